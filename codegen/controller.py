@@ -1,0 +1,194 @@
+"""The controller as CasADi Functions built from a spec: the very Functions the generator emits.
+
+One control step, from one measurement, is
+
+    estimate = ESO estimate from the stored prior and y            (eq. 41, per discretisation)
+    eta      = xh3 (+ f_nom(y, v) when model-assisted)
+    u_unc    = eq. 12 with e = y - r, x2 = gyro or xh2
+    u        = clamp(kappa_w u_unc, u_lo, u_hi)                    (eq. 10-11, 21)
+    kappa    = u / u_unc                                           (eq. 22)
+    prior'   = ESO update with v = b u (+ f_nom)
+
+Everything that depends only on tunables (gains of h, eps, Ts, w and the limit) is a separate
+`derived` Function, evaluated when a parameter changes, never inside `step`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from codegen import control_law, observer
+from codegen.errors import SpecError
+from codegen.spec import PlantSpec
+
+VELOCITY_SOURCES = ("observer", "gyro")
+
+STEP_INPUTS = ("state", "y", "gyro", "r", "rd", "rdd", "derived")
+STEP_OUTPUTS = ("u", "kappa", "state_next", "u_unc", "estimate")
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """Structural choices fixed at generation time (not tunable at run time).
+
+    discretisation : "euler", "zoh" or "current" (see codegen.observer).
+    model_assisted : keep f_nom in the law so the ESO estimates only eta - f_nom.
+    velocity_source : "observer" uses xh2 in the law; "gyro" uses the measured rate.
+    """
+
+    discretisation: str = "current"
+    model_assisted: bool = False
+    velocity_source: str = "observer"
+
+    def validate(self) -> "ControllerOptions":
+        if self.discretisation not in observer.DISCRETISATIONS:
+            raise SpecError(
+                f"discretisation {self.discretisation!r}: choose from {', '.join(observer.DISCRETISATIONS)}"
+            )
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise SpecError(f"velocity_source {self.velocity_source!r}: choose from {VELOCITY_SOURCES}")
+        return self
+
+    @property
+    def label(self) -> str:
+        parts = [self.discretisation, "model" if self.model_assisted else "plain", self.velocity_source]
+        return "-".join(parts)
+
+
+class Controller:
+    """CasADi Functions of the law, the ESO and the full step for one spec and option set."""
+
+    def __init__(self, spec: PlantSpec, options: ControllerOptions | None = None) -> None:
+        self.spec = spec.validate()
+        self.options = (options or ControllerOptions()).validate()
+        self.b = spec.b_nominal
+
+    # ----------------------------------------------------------------- tunables and derived
+    @cached_property
+    def tunable_names(self) -> list[str]:
+        return [t.name for t in self.spec.tunables]
+
+    @cached_property
+    def _tunable_symbols(self) -> ca.SX:
+        return ca.vertcat(*[ca.SX.sym(n) for n in self.tunable_names])
+
+    def _tunable(self, name: str) -> ca.SX:
+        return self._tunable_symbols[self.tunable_names.index(name)]
+
+    @cached_property
+    def _derived_expressions(self) -> dict[str, ca.SX]:
+        h = self._tunable("prediction_time")
+        limit = self._tunable("torque_limit")
+        lo, hi = self.spec.input_bounds
+        derived = {
+            # eq. 12 as u_unc = -(k_e e + k_v (x2 - r') + k_a (eta - r''))
+            "law_k_e": 2.0 / (self.b * h**2),
+            "law_k_v": 2.0 / (self.b * h),
+            "law_k_a": ca.SX(1.0 / self.b),
+            "law_kappa_w": control_law.weight_reduction_factor(self._tunable("control_weight"), h, self.b),
+            "u_lo": ca.fmax(lo, -limit),
+            "u_hi": ca.fmin(hi, limit),
+        }
+        derived.update(
+            observer.constants(
+                self.options.discretisation, self._tunable("observer_eps"), self._tunable("sample_time")
+            )
+        )
+        return derived
+
+    @cached_property
+    def derived_names(self) -> list[str]:
+        return list(self._derived_expressions)
+
+    @cached_property
+    def derived(self) -> ca.Function:
+        """derived(tunables) -> the constants `step` uses, in `derived_names` order."""
+        return ca.Function(
+            "kappa_derived",
+            [self._tunable_symbols],
+            [ca.vertcat(*self._derived_expressions.values())],
+            ["tunables"],
+            ["derived"],
+        )
+
+    def tunable_vector(self, values: dict[str, float] | None = None) -> np.ndarray:
+        full = self.spec.tunable_values(values)
+        return np.array([full[n] for n in self.tunable_names])
+
+    def derived_values(self, values: dict[str, float] | None = None) -> np.ndarray:
+        return np.array(self.derived(self.tunable_vector(values))).ravel()
+
+    # ----------------------------------------------------------------- the law alone
+    @cached_property
+    def law_unconstrained(self) -> ca.Function:
+        """u_unc(x1, x2, eta, r, rd, rdd, h): eq. 12."""
+        x1, x2, eta, r, rd, rdd, h = (ca.SX.sym(n) for n in ("x1", "x2", "eta", "r", "rd", "rdd", "h"))
+        u = control_law.unconstrained_torque(x1 - r, x2 - rd, eta, rdd, h, self.b)
+        return ca.Function("law_unconstrained", [x1, x2, eta, r, rd, rdd, h], [u],
+                           ["x1", "x2", "eta", "r", "rd", "rdd", "h"], ["u_unc"])
+
+    @cached_property
+    def law_weighted(self) -> ca.Function:
+        """u_w(x1, x2, eta, r, rd, rdd, h, w): eq. 10 with kappa of eq. 11."""
+        x1, x2, eta, r, rd, rdd, h, w = (
+            ca.SX.sym(n) for n in ("x1", "x2", "eta", "r", "rd", "rdd", "h", "w"))
+        u = control_law.weighted_torque(x1 - r, x2 - rd, eta, rdd, h, self.b, w)
+        return ca.Function("law_weighted", [x1, x2, eta, r, rd, rdd, h, w], [u],
+                           ["x1", "x2", "eta", "r", "rd", "rdd", "h", "w"], ["u"])
+
+    @cached_property
+    def law_constrained(self) -> ca.Function:
+        """(u_cons, kappa)(x1, x2, eta, r, rd, rdd, h, u_min, u_max): eq. 21 and 22."""
+        names = ("x1", "x2", "eta", "r", "rd", "rdd", "h", "u_min", "u_max")
+        x1, x2, eta, r, rd, rdd, h, lo, hi = (ca.SX.sym(n) for n in names)
+        u_unc = control_law.unconstrained_torque(x1 - r, x2 - rd, eta, rdd, h, self.b)
+        u = control_law.constrained_torque(u_unc, lo, hi)
+        kappa = control_law.reduction_factor(u, u_unc)
+        return ca.Function("law_constrained", [x1, x2, eta, r, rd, rdd, h, lo, hi], [u, kappa],
+                           list(names), ["u", "kappa"])
+
+    @cached_property
+    def eso_continuous(self) -> ca.Function:
+        """xh' = eso(xh, y, u, eps): eq. 41 with + b u (and + f_nom(y, xh2) if model-assisted)."""
+        xh, y, u, eps = ca.SX.sym("xh", 3), ca.SX.sym("y"), ca.SX.sym("u"), ca.SX.sym("eps")
+        v = self.b * u
+        if self.options.model_assisted:
+            v = v + self.spec.nominal_drift(y, xh[1])
+        return ca.Function("eso_continuous", [xh, y, u, eps],
+                           [observer.continuous_derivative(xh, y, v, eps)],
+                           ["xh", "y", "u", "eps"], ["xh_dot"])
+
+    # ----------------------------------------------------------------- the full step
+    @cached_property
+    def step(self) -> ca.Function:
+        """(u, kappa, state_next, u_unc, estimate) = step(state, y, gyro, r, rd, rdd, derived)."""
+        state = ca.SX.sym("state", 3)
+        y, gyro, r, rd, rdd = (ca.SX.sym(n) for n in ("y", "gyro", "r", "rd", "rdd"))
+        derived = ca.SX.sym("derived", len(self.derived_names))
+        c = {name: derived[i] for i, name in enumerate(self.derived_names)}
+        form = self.options.discretisation
+
+        xh = observer.estimate(form, state, y, c)
+        velocity = gyro if self.options.velocity_source == "gyro" else xh[1]
+        f_nom = self.spec.nominal_drift(y, velocity) if self.options.model_assisted else 0.0
+        eta = xh[2] + f_nom
+        u_unc = -(c["law_k_e"] * (y - r) + c["law_k_v"] * (velocity - rd) + c["law_k_a"] * (eta - rdd))
+        u = control_law.constrained_torque(c["law_kappa_w"] * u_unc, c["u_lo"], c["u_hi"])
+        kappa = control_law.reduction_factor(u, u_unc, c["law_kappa_w"])
+        v = self.b * u + f_nom
+        state_next = observer.update(form, state, xh, y, v, c)
+        return ca.Function(
+            "kappa_step",
+            [state, y, gyro, r, rd, rdd, derived],
+            [u, kappa, state_next, u_unc, xh],
+            list(STEP_INPUTS),
+            list(STEP_OUTPUTS),
+        )
+
+    def initial_state(self, y0: float = 0.0) -> np.ndarray:
+        """ESO prior at start-up: at the first measurement, at rest, no perturbation."""
+        return np.array([y0, 0.0, 0.0])

@@ -1,0 +1,367 @@
+"""The plant spec: the single source of truth for controller, observer, C code and host tables.
+
+A spec describes a plant of the paper's class (eq. 1-3)
+
+    x1' = x2
+    x2' = f(x1, x2) + b u + d,     b != 0 constant,   U_min <= u <= U_max
+
+as CasADi SX expressions in named symbols, together with the physical parameters (nominal values
+and units), the signal ranges every later stage needs (fixed-point formats, input checks), and the
+tunable parameters with their bounds. `PlantSpec.validate` refuses anything not of that form with
+a message that names the offending part. Builders live in `codegen/specs/*.py`; see
+`codegen.specs.lever_arm` for the default.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+
+from codegen.errors import ParameterError, SpecError
+
+#: Signal ranges every spec must declare (name -> what it bounds).
+REQUIRED_RANGES: dict[str, str] = {
+    "position": "measured and reference position x1, r",
+    "velocity": "velocity x2, measured or estimated, and reference velocity r'",
+    "acceleration": "reference acceleration r''",
+    "eta": "lumped perturbation eta = f + d (the ESO's extended state)",
+}
+
+#: Tunable parameters every spec must declare (name -> what the controller uses it for).
+REQUIRED_TUNABLES: dict[str, str] = {
+    "prediction_time": "h of eq. 10-14",
+    "observer_eps": "eps of eq. 41 (ESO poles at -1/eps)",
+    "torque_limit": "symmetric bound on |u|, inside [U_min, U_max]",
+    "control_weight": "w of eq. 10-11",
+    "sample_time": "control period Ts",
+}
+
+
+@dataclass(frozen=True)
+class PhysicalParameter:
+    """A named physical constant of the plant with its nominal value; `symbol` enters the ODE."""
+
+    name: str
+    value: float
+    unit: str
+    doc: str = ""
+    symbol: ca.SX = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "symbol", ca.SX.sym(self.name))
+
+
+@dataclass(frozen=True)
+class SignalRange:
+    """Closed interval [min, max] a signal is declared to stay in, in `unit`."""
+
+    name: str
+    min: float
+    max: float
+    unit: str
+    doc: str = ""
+
+    def contains(self, value: float) -> bool:
+        return self.min <= value <= self.max
+
+
+@dataclass(frozen=True)
+class Tunable:
+    """A parameter the user may change at run time (over serial), with bounds and a default.
+
+    `kind` is "float" or "int"; an "int" tunable holds whole numbers only (a mode selector).
+    """
+
+    name: str
+    default: float
+    min: float
+    max: float
+    unit: str
+    doc: str = ""
+    kind: str = "float"
+
+    def check(self, value: float) -> float:
+        """Return `value` as stored, or raise ParameterError saying why it is refused."""
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f"{self.name}: {value} is not a finite number")
+        if self.kind == "int" and value != round(value):
+            raise ParameterError(f"{self.name}: {value} is not a whole number")
+        if not self.min <= value <= self.max:
+            raise ParameterError(
+                f"{self.name}: {value:g} {self.unit} is outside [{self.min:g}, {self.max:g}]"
+            )
+        return value
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """A second-order plant x'' = f(x, x') + b u + d with everything the toolchain derives from it.
+
+    Parameters
+    ----------
+    name, doc : identification; `name` becomes part of generated file names.
+    position, velocity, torque : scalar SX symbols x1, x2 and u.
+    ode : the pair (x1', x2') as SX expressions in the three symbols above and the
+        physical parameters' symbols. x1' must be exactly `velocity`.
+    physical : named constants with nominal values (the controller's model).
+    input_bounds : (U_min, U_max) of eq. 3 in the torque unit; must contain 0.
+    ranges : SignalRange for each name in REQUIRED_RANGES.
+    tunables : Tunable for each name in REQUIRED_TUNABLES, plus any extras (reference settings).
+    units : units of position, velocity and torque, for tables and plots.
+    """
+
+    name: str
+    doc: str
+    position: ca.SX
+    velocity: ca.SX
+    torque: ca.SX
+    ode: tuple[ca.SX, ca.SX]
+    physical: tuple[PhysicalParameter, ...]
+    input_bounds: tuple[float, float]
+    ranges: dict[str, SignalRange]
+    tunables: tuple[Tunable, ...]
+    units: dict[str, str] = field(
+        default_factory=lambda: {"position": "rad", "velocity": "rad/s", "torque": "N m"}
+    )
+
+    # ----------------------------------------------------------------- validation
+    def validate(self) -> "PlantSpec":
+        """Check the spec is of the supported form; return it, or raise SpecError naming the part."""
+        self._validate_symbols()
+        self._validate_ode()
+        self._validate_bounds_and_ranges()
+        self._validate_tunables()
+        return self
+
+    def _validate_symbols(self) -> None:
+        for role in ("position", "velocity", "torque"):
+            sym = getattr(self, role)
+            if not isinstance(sym, ca.SX) or sym.numel() != 1 or not sym.is_symbolic():
+                raise SpecError(f"spec {self.name!r}: {role} must be one scalar SX symbol")
+        names = [p.name for p in self.physical]
+        if len(set(names)) != len(names):
+            raise SpecError(f"spec {self.name!r}: physical parameter names repeat: {names}")
+        for p in self.physical:
+            if not math.isfinite(p.value):
+                raise SpecError(f"spec {self.name!r}: physical parameter {p.name} is not finite")
+
+    def _validate_ode(self) -> None:
+        if len(self.ode) != 2:
+            raise SpecError(
+                f"spec {self.name!r}: the ode must have two rows (x1', x2'), got {len(self.ode)}:"
+                " only second-order plants x'' = f(x, x') + b u + d are supported"
+            )
+        first, accel = (ca.SX(e) for e in self.ode)
+        if first.numel() != 1 or accel.numel() != 1:
+            raise SpecError(f"spec {self.name!r}: each ode row must be a scalar expression")
+        if not ca.is_equal(ca.simplify(first), self.velocity, 10):
+            raise SpecError(
+                f"spec {self.name!r}: ode[0] must be the velocity {self.velocity} (x1' = x2),"
+                f" got {first}: the plant is not in second-order form"
+            )
+        allowed = {self.position.name(), self.velocity.name(), self.torque.name()}
+        allowed |= {p.name for p in self.physical}
+        unknown = sorted({s.name() for s in ca.symvar(accel)} - allowed)
+        if unknown:
+            raise SpecError(
+                f"spec {self.name!r}: ode[1] uses undeclared symbols {unknown};"
+                " declare them as physical parameters"
+            )
+        b = ca.jacobian(accel, self.torque)
+        if ca.depends_on(b, self.torque):
+            raise SpecError(
+                f"spec {self.name!r}: b = d(x2')/du = {b} depends on the input u:"
+                " the plant must be affine in u (eq. 1)"
+            )
+        if ca.depends_on(b, ca.vertcat(self.position, self.velocity)):
+            raise SpecError(
+                f"spec {self.name!r}: b = d(x2')/du = {b} depends on the state;"
+                " eq. 1 needs a constant b"
+            )
+        if not math.isfinite(self.b_nominal) or self.b_nominal == 0.0:
+            raise SpecError(f"spec {self.name!r}: b = {self.b_nominal} at nominal values; b != 0 needed")
+
+    def _validate_bounds_and_ranges(self) -> None:
+        lo, hi = self.input_bounds
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= 0.0 <= hi and lo < hi):
+            raise SpecError(
+                f"spec {self.name!r}: input_bounds {self.input_bounds} must be finite with"
+                " U_min <= 0 <= U_max and U_min < U_max"
+            )
+        for name, what in REQUIRED_RANGES.items():
+            rng = self.ranges.get(name)
+            if rng is None:
+                raise SpecError(f"spec {self.name!r}: missing signal range {name!r} ({what})")
+            if not (math.isfinite(rng.min) and math.isfinite(rng.max) and rng.min < rng.max):
+                raise SpecError(
+                    f"spec {self.name!r}: range {name!r} = [{rng.min}, {rng.max}] must be finite"
+                    " with min < max"
+                )
+
+    def _validate_tunables(self) -> None:
+        names = [t.name for t in self.tunables]
+        if len(set(names)) != len(names):
+            raise SpecError(f"spec {self.name!r}: tunable names repeat: {names}")
+        for name, what in REQUIRED_TUNABLES.items():
+            if name not in names:
+                raise SpecError(f"spec {self.name!r}: missing tunable {name!r} ({what})")
+        for t in self.tunables:
+            if t.kind not in ("float", "int"):
+                raise SpecError(f"spec {self.name!r}: tunable {t.name} has kind {t.kind!r}")
+            if not (math.isfinite(t.min) and math.isfinite(t.max) and t.min <= t.default <= t.max):
+                raise SpecError(
+                    f"spec {self.name!r}: tunable {t.name} needs finite min <= default <= max,"
+                    f" got [{t.min}, {t.max}] with default {t.default}"
+                )
+        positive = ("prediction_time", "observer_eps", "sample_time")
+        for name in positive:
+            if self.tunable(name).min <= 0.0:
+                raise SpecError(f"spec {self.name!r}: tunable {name} must have min > 0")
+        limit = self.tunable("torque_limit")
+        if limit.min < 0.0 or limit.max > max(-self.input_bounds[0], self.input_bounds[1]):
+            raise SpecError(
+                f"spec {self.name!r}: torque_limit range [{limit.min}, {limit.max}] must lie"
+                f" in [0, max(|U_min|, U_max)] of input_bounds {self.input_bounds}"
+            )
+        if self.tunable("control_weight").min < 0.0:
+            raise SpecError(f"spec {self.name!r}: control_weight must have min >= 0")
+
+    # ----------------------------------------------------------------- derived model
+    @cached_property
+    def physical_symbols(self) -> ca.SX:
+        return ca.vertcat(*[p.symbol for p in self.physical]) if self.physical else ca.SX(0, 1)
+
+    @cached_property
+    def physical_nominal(self) -> list[float]:
+        return [p.value for p in self.physical]
+
+    @cached_property
+    def acceleration(self) -> ca.SX:
+        return ca.SX(self.ode[1])
+
+    @cached_property
+    def drift(self) -> ca.SX:
+        """f(x1, x2; p) of eq. 1: the acceleration with u = 0."""
+        return ca.substitute(self.acceleration, self.torque, ca.SX(0))
+
+    @cached_property
+    def input_gain(self) -> ca.SX:
+        """b(p) of eq. 1."""
+        return ca.jacobian(self.acceleration, self.torque)
+
+    @cached_property
+    def b_nominal(self) -> float:
+        fn = ca.Function("b", [self.physical_symbols], [self.input_gain])
+        return float(fn(self.physical_nominal))
+
+    def nominal_drift(self, position: ca.SX, velocity: ca.SX) -> ca.SX:
+        """f_nom(x1, x2): the drift with nominal physical values, in new position/velocity."""
+        expr = ca.substitute(
+            [self.drift],
+            [self.position, self.velocity, self.physical_symbols],
+            [position, velocity, ca.DM(self.physical_nominal)],
+        )[0]
+        return expr
+
+    def plant_function(self) -> ca.Function:
+        """xdot = F(x[2], u, d, p): the true plant with disturbance d added to x2' (eq. 1)."""
+        x = ca.vertcat(self.position, self.velocity)
+        d = ca.SX.sym("d")
+        rhs = ca.vertcat(self.velocity, self.acceleration + d)
+        return ca.Function(
+            f"{self.name}_plant",
+            [x, self.torque, d, self.physical_symbols],
+            [rhs],
+            ["x", "u", "d", "p"],
+            ["xdot"],
+        )
+
+    # ----------------------------------------------------------------- tunables
+    def tunable(self, name: str) -> Tunable:
+        for t in self.tunables:
+            if t.name == name:
+                return t
+        known = ", ".join(t.name for t in self.tunables)
+        raise ParameterError(f"unknown parameter {name!r}; known: {known}")
+
+    def tunable_defaults(self) -> dict[str, float]:
+        return {t.name: t.default for t in self.tunables}
+
+    def tunable_values(self, overrides: dict[str, float] | None = None) -> dict[str, float]:
+        """Defaults with `overrides` applied, each checked against its bounds."""
+        values = self.tunable_defaults()
+        for name, value in (overrides or {}).items():
+            values[name] = self.tunable(name).check(value)
+        return values
+
+    def physical_value(self, name: str) -> float:
+        for p in self.physical:
+            if p.name == name:
+                return p.value
+        raise SpecError(f"spec {self.name!r} has no physical parameter {name!r}")
+
+    # ----------------------------------------------------------------- identity
+    def canonical(self) -> dict:
+        """Everything that defines the spec, as plain JSON-able data (the hash's input)."""
+        return {
+            "name": self.name,
+            "symbols": [self.position.name(), self.velocity.name(), self.torque.name()],
+            "ode": [str(ca.SX(e)) for e in self.ode],
+            "physical": [[p.name, repr(float(p.value)), p.unit] for p in self.physical],
+            "input_bounds": [repr(float(v)) for v in self.input_bounds],
+            "ranges": {
+                k: [repr(float(r.min)), repr(float(r.max)), r.unit] for k, r in sorted(self.ranges.items())
+            },
+            "tunables": [
+                [t.name, t.kind, repr(float(t.default)), repr(float(t.min)), repr(float(t.max)), t.unit]
+                for t in self.tunables
+            ],
+            "units": dict(sorted(self.units.items())),
+        }
+
+    @cached_property
+    def hash(self) -> str:
+        """SHA-256 of the canonical form, hex: the same on every run and machine."""
+        blob = json.dumps(self.canonical(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    @property
+    def hash32(self) -> int:
+        """First 32 bits of `hash`: what travels in the firmware's handshake."""
+        return int(self.hash[:8], 16)
+
+
+def standard_tunables(
+    torque_limit: float,
+    prediction_time: float = 0.2,
+    observer_eps: float = 0.02,
+    sample_time: float = 0.002,
+    reference_amplitude: float = 1.0,
+    reference_frequency: float = 0.2,
+) -> tuple[Tunable, ...]:
+    """The tunables every spec needs, with the paper's lever-arm choices as defaults."""
+    return (
+        Tunable("prediction_time", prediction_time, 0.02, 1.0, "s",
+                "prediction time h of eq. 10: closed-loop poles at (-1 +- j)/h (eq. 14)"),
+        Tunable("observer_eps", observer_eps, 0.005, 0.5, "s",
+                "ESO time constant eps: observer poles at -1/eps (eq. 41-45)"),
+        Tunable("torque_limit", torque_limit, 0.0, torque_limit, "N m",
+                "symmetric torque limit; the clamp of eq. 21 uses [-limit, limit]"),
+        Tunable("control_weight", 0.0, 0.0, 10.0, "rad^2/(N m)^2",
+                "weight w on u^2 in J (eq. 10-11); 0 gives the constrained law of eq. 21"),
+        Tunable("sample_time", sample_time, 0.001, 0.02, "s",
+                "control period Ts; the ESO is discretised for it"),
+        Tunable("reference_mode", 0, 0, 3, "",
+                "on-board reference: 0 step, 1 harmonic, 2 periodic multi-sine, 3 streamed",
+                kind="int"),
+        Tunable("reference_amplitude", reference_amplitude, -3.0, 3.0, "rad",
+                "step height or sine amplitude of the on-board reference"),
+        Tunable("reference_frequency", reference_frequency, 0.0, 5.0, "Hz",
+                "base frequency of the harmonic and periodic references"),
+    )
