@@ -11,11 +11,19 @@ so the error dynamics have the matrix Ac = A - L C with a triple eigenvalue at -
 Discretisations (all hold v constant over the sample, as the ZOH on the torque does):
 
 - ``euler``: forward Euler of the continuous ESO; stable only while |1 - Ts/eps| < 1.
-- ``zoh``: exact zero-order-hold discretisation of the continuous ESO, predictive form (the
-  estimate for sample k uses y up to k-1); eigenvalues exp(-Ts/eps) for any eps > 0.
+- ``zoh``: the predictive discrete ESO on the exact ZOH model of the triple integrator
+  (x1, x2, x3 = eta with v held): predict and correct with y[k] into the prior for k+1, gain
+  Lp = Phi Lc, so its error poles are the current estimator's: exp(-Ts/eps) for any eps > 0.
+  The estimate for sample k uses y up to k-1 (one sample of lag).
 - ``current``: the ZOH current estimator of Miklosovic, Radke and Gao (2006): predict with the
   exact discrete model of the triple integrator, then correct with the same sample's y, so the
   law sees no sample of observer lag; the error poles are placed at beta = exp(-Ts/eps).
+
+Why not the exact ZOH of the continuous ESO itself (`discrete_matrices("continuous_zoh", ...)`)?
+It is exact only for a staircase y. Its transfer from y to xh3 keeps one zero at z = 1 where the
+continuous one has two, so on a moving plant xh3 is biased in proportion to the velocity
+(tests/test_observer.py measures it: about -0.04 rad/s^2 per rad/s at eps 0.02, -2.6 at
+eps 0.005, Ts 2 ms). Discretising the model and placing the poles in z avoids that.
 
 Each form is described by its derived constants (functions of eps and Ts only, computed at
 parameter-set time, never in the step), an `estimate` (what the law uses at sample k) and an
@@ -57,63 +65,49 @@ def constants(form: str, eps, ts) -> dict[str, ca.SX]:
         o1, o2, o3 = observer_gains(eps)
         return {"obs_ts": ts, "obs_ts_o1": ts * o1, "obs_ts_o2": ts * o2, "obs_ts_o3": ts * o3}
     if form == "current":
-        beta = ca.exp(-ts / eps)
-        return {
-            "obs_ts": ts,
-            "obs_half_ts2": 0.5 * ts**2,
-            "obs_lc1": 1.0 - beta**3,
-            "obs_lc2": 1.5 / ts * (1.0 - beta) ** 2 * (1.0 + beta),
-            "obs_lc3": (1.0 - beta) ** 3 / ts**2,
-        }
-    phi, gv, gy = _zoh_closed_form(eps, ts)
-    names: dict[str, ca.SX] = {}
-    for i in range(3):
-        for j in range(3):
-            names[f"obs_phi{i + 1}{j + 1}"] = phi[i, j]
-    for i in range(3):
-        names[f"obs_gv{i + 1}"] = gv[i]
-    for i in range(3):
-        names[f"obs_gy{i + 1}"] = gy[i]
-    return names
+        lc = current_gains(eps, ts)
+        return {"obs_ts": ts, "obs_half_ts2": 0.5 * ts**2,
+                "obs_lc1": lc[0], "obs_lc2": lc[1], "obs_lc3": lc[2]}
+    lc = current_gains(eps, ts)
+    half_ts2 = 0.5 * ts**2
+    return {  # Lp = Phi Lc: the predictive gain with the current estimator's error poles
+        "obs_ts": ts,
+        "obs_half_ts2": half_ts2,
+        "obs_lp1": lc[0] + ts * lc[1] + half_ts2 * lc[2],
+        "obs_lp2": lc[1] + ts * lc[2],
+        "obs_lp3": lc[2],
+    }
 
 
-def _zoh_closed_form(eps, ts):
-    """Phi = expm(Ac Ts), Gv = int_0^Ts expm(Ac s) ds e2, Gy = (I - Phi) e1, in closed form.
+def current_gains(eps, ts):
+    """Lc of Miklosovic et al. (2006): Phi (I - Lc C) has the triple eigenvalue beta = exp(-Ts/eps)."""
+    beta = ca.exp(-ts / eps)
+    return (
+        1.0 - beta**3,
+        1.5 / ts * (1.0 - beta) ** 2 * (1.0 + beta),
+        (1.0 - beta) ** 3 / ts**2,
+    )
 
-    Ac + I/eps = M is nilpotent (Cayley-Hamilton with the triple eigenvalue -1/eps), so
-    expm(Ac Ts) = exp(-Ts/eps) (I + Ts M + Ts^2 M^2 / 2) exactly. Since Ac e1 = -L,
-    the y-input column is Ac^-1 (Phi - I) L = (I - Phi) e1, and the v column is
-    Ac^-1 (Phi - I) e2, with Ac^-1 written out (Ac is a companion matrix, det = -O3).
+
+def discrete_matrices(kind: str, eps: float, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, Gv, Gy) of x[k+1] = Phi x[k] + Gv v + Gy y, by scipy.linalg.expm: an independent check.
+
+    kind ``model``: the ZOH model of the triple integrator that ``zoh`` and ``current`` use
+    (open loop, Gy = 0). kind ``continuous_zoh``: the exact ZOH of the continuous ESO (inputs
+    v and y held over the sample), kept for analysis only. kind ``euler``: forward Euler of the
+    continuous ESO. The ZOH integral comes from the exponential of [[A, B], [0, 0]].
     """
-    o1, o2, o3 = observer_gains(eps)
-    ac = ca.SX(3, 3)
-    ac[0, 0], ac[0, 1] = -o1, 1.0
-    ac[1, 0], ac[1, 2] = -o2, 1.0
-    ac[2, 0] = -o3
-    m = ac + ca.SX.eye(3) / eps
-    phi = ca.exp(-ts / eps) * (ca.SX.eye(3) + ts * m + 0.5 * ts**2 * ca.mtimes(m, m))
-    w = phi[:, 1] - ca.vertcat(0, 1, 0)
-    z1 = -w[2] / o3
-    gv = ca.vertcat(z1, w[0] + o1 * z1, w[1] + o2 * z1)
-    gy = ca.vertcat(1, 0, 0) - phi[:, 0]
-    return phi, gv, gy
-
-
-def discrete_matrices(form: str, eps: float, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Phi, Gv, Gy) of x[k+1] = Phi x[k] + Gv v + Gy y by scipy.linalg.expm, as an independent check.
-
-    For ``current`` this is the open-loop triple-integrator model (Gy = 0); its correction gain is
-    separate. The ZOH integral comes from the exponential of the augmented matrix [[Ac, B], [0, 0]].
-    """
-    _check_form(form)
-    a_open = np.diag([1.0, 1.0], 1)
-    if form == "euler":
+    if kind == "euler":
         o = np.array(observer_gains(eps))
         return np.eye(3) + ts * error_matrix(eps), ts * np.array([0.0, 1.0, 0.0]), ts * o
-    ac = a_open if form == "current" else error_matrix(eps)
-    inputs = np.column_stack([[0.0, 1.0, 0.0], np.zeros(3) if form == "current" else observer_gains(eps)])
+    if kind not in ("model", "continuous_zoh"):
+        raise ValueError(f"unknown kind {kind!r}")
+    closed = kind == "continuous_zoh"
+    a = error_matrix(eps) if closed else np.diag([1.0, 1.0], 1)
+    y_input = np.array(observer_gains(eps)) if closed else np.zeros(3)
     aug = np.zeros((5, 5))
-    aug[:3, :3], aug[:3, 3:] = ac, inputs
+    aug[:3, :3] = a
+    aug[:3, 3], aug[:3, 4] = [0.0, 1.0, 0.0], y_input
     e = scipy.linalg.expm(aug * ts)
     return e[:3, :3], e[:3, 3], e[:3, 4]
 
@@ -138,13 +132,13 @@ def update(form: str, prior, current_estimate, y, v, c: dict):
             x3 - c["obs_ts_o3"] * e,
         )
     if form == "zoh":
-        rows = []
-        for i in range(3):
-            row = c[f"obs_gv{i + 1}"] * v + c[f"obs_gy{i + 1}"] * y
-            for j in range(3):
-                row += c[f"obs_phi{i + 1}{j + 1}"] * prior[j]
-            rows.append(row)
-        return ca.vertcat(*rows)
+        innovation = y - x1
+        accel = x3 + v
+        return ca.vertcat(
+            x1 + c["obs_ts"] * x2 + c["obs_half_ts2"] * accel + c["obs_lp1"] * innovation,
+            x2 + c["obs_ts"] * accel + c["obs_lp2"] * innovation,
+            x3 + c["obs_lp3"] * innovation,
+        )
     x1, x2, x3 = current_estimate[0], current_estimate[1], current_estimate[2]
     accel = x3 + v
     return ca.vertcat(x1 + c["obs_ts"] * x2 + c["obs_half_ts2"] * accel, x2 + c["obs_ts"] * accel, x3)

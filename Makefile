@@ -1,0 +1,28 @@
+# The two commands of the README: `make demo` (the main job, on the emulated board) and
+# `make test` (the whole suite). Both do all set-up first and are quick when it is done.
+PY := .venv/bin/python
+KAPPA := .venv/bin/kappa
+PYTEST_ARGS ?=
+
+.PHONY: setup demo test bench generate firmware clean
+
+setup:
+	@bash scripts/setup.sh
+
+demo: setup
+	$(KAPPA) demo
+
+test: setup
+	$(PY) -m pytest -n 2 -q $(PYTEST_ARGS)
+
+bench: setup
+	$(KAPPA) bench
+
+generate: setup
+	$(KAPPA) generate
+
+firmware: setup
+	$(MAKE) -C firmware
+
+clean:
+	rm -rf build report .pytest_cache

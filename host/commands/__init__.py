@@ -1,0 +1,1 @@
+"""One module per `kappa` subcommand; each defines register(subparsers) and run(args)."""

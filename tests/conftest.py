@@ -1,0 +1,16 @@
+"""Shared fixtures: the default spec and its controller, built once per test session."""
+
+import pytest
+
+from codegen.controller import Controller
+from codegen.specs import load_spec
+
+
+@pytest.fixture(scope="session")
+def spec():
+    return load_spec()
+
+
+@pytest.fixture(scope="session")
+def controller(spec):
+    return Controller(spec)
