@@ -1,7 +1,8 @@
 """The kappa controller (law + ESO) as a SampledController, evaluated by the spec's CasADi step.
 
 This is the Python reference every generated back end (float C, fixed-point C, firmware) is
-compared against.
+compared against. The step is called through CasADi's buffer interface: a plain Function call
+spends ~70 us converting its seven arguments, the buffer call well under 1 us.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from sim.interfaces import ControlOutput, Measurement, ReferenceSample
 
 
 class KappaController:
-    """Observer-based constrained predictive law, one `Controller.step` call per sample."""
+    """Observer-based constrained predictive law, one `Controller.step` evaluation per sample."""
 
     def __init__(
         self,
@@ -25,24 +26,41 @@ class KappaController:
     ) -> None:
         self.controller = Controller(spec, options)
         self.tunables = spec.tunable_values(tunables)
-        self.derived = self.controller.derived_values(self.tunables)
         self.sample_time = self.tunables["sample_time"]
         self.label = label
-        self._step = self.controller.step
-        self.state = self.controller.initial_state()
+        derived = self.controller.derived_values(self.tunables)
+        # argument buffers in STEP_INPUTS order: state, y, gyro, r, rd, rdd, derived
+        self._state = self.controller.initial_state()
+        self._scalars = [np.zeros(1) for _ in range(5)]
+        self._derived = np.ascontiguousarray(derived, dtype=float)
+        # result buffers in STEP_OUTPUTS order: u, kappa, state_next, u_unc, estimate
+        self._u, self._kappa, self._u_unc = np.zeros(1), np.zeros(1), np.zeros(1)
+        self._next, self._estimate = np.zeros(3), np.zeros(3)
+        self._buffer, self._trigger = self.controller.step.buffer()
+        for i, arr in enumerate([self._state, *self._scalars, self._derived]):
+            self._buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate([self._u, self._kappa, self._next, self._u_unc, self._estimate]):
+            self._buffer.set_res(i, memoryview(arr))
+
+    @property
+    def state(self) -> np.ndarray:
+        """The stored ESO prior for the next sample."""
+        return self._state.copy()
 
     def reset(self, measurement: Measurement, reference: ReferenceSample) -> None:
-        self.state = self.controller.initial_state(measurement.position)
+        self._state[:] = self.controller.initial_state(measurement.position)
 
     def step(self, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
-        gyro = measurement.gyro if measurement.gyro is not None else 0.0
-        u, kappa, state_next, u_unc, estimate = self._step(
-            self.state, measurement.position, gyro, reference.r, reference.rd, reference.rdd, self.derived
-        )
-        self.state = np.array(state_next).ravel()
-        xh = np.array(estimate).ravel()
+        y, gyro, r, rd, rdd = self._scalars
+        y[0] = measurement.position
+        gyro[0] = measurement.gyro if measurement.gyro is not None else 0.0
+        r[0], rd[0], rdd[0] = reference.r, reference.rd, reference.rdd
+        self._trigger()
+        self._state[:] = self._next
+        xh = self._estimate
         return ControlOutput(
-            torque=float(u),
-            kappa=float(kappa),
-            extras={"u_unc": float(u_unc), "xh1": xh[0], "xh2": xh[1], "xh3": xh[2]},
+            torque=float(self._u[0]),
+            kappa=float(self._kappa[0]),
+            extras={"u_unc": float(self._u_unc[0]), "xh1": float(xh[0]), "xh2": float(xh[1]),
+                    "xh3": float(xh[2])},
         )

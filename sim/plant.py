@@ -1,0 +1,166 @@
+"""The true plant the controllers are simulated against.
+
+Its physical parameters may differ from the spec's nominal ones (the controller's model), which
+is how the paper's "20 % error in the arm lengths" (figs. 10-13) is reproduced. One control
+period is integrated by fixed-step RK4 with the torque held (ZOH) and the disturbance evaluated
+at the RK4 stage times, compiled once per (disturbance, sample time, substeps) into a CasADi
+Function.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+from codegen.errors import SpecError
+from codegen.spec import PlantSpec
+from sim.disturbances import Disturbance, NoDisturbance
+
+#: Longest RK4 substep [s] used when `substeps` is not given.
+MAX_SUBSTEP_S = 0.5e-3
+
+
+def arm_length_error(spec: PlantSpec, fraction: float) -> dict[str, float]:
+    """Scale factors {"r1": 1 + fraction, "r2": 1 + fraction}: arm lengths off by `fraction`."""
+    names = {p.name for p in spec.physical}
+    missing = sorted({"r1", "r2"} - names)
+    if missing:
+        raise SpecError(
+            f"spec {spec.name!r} has no arm-length parameters {missing} (it has {sorted(names)});"
+            " give physical_scale explicitly for this plant"
+        )
+    return {"r1": 1.0 + fraction, "r2": 1.0 + fraction}
+
+
+def default_substeps(sample_time: float) -> int:
+    """Fewest RK4 substeps per sample with each substep <= MAX_SUBSTEP_S."""
+    return max(1, math.ceil(sample_time / MAX_SUBSTEP_S - 1e-9))
+
+
+class PlantStepper:
+    """Fast scalar evaluation of a one-period Function through CasADi's buffer interface.
+
+    A plain `Function.__call__` costs ~10 us per argument in conversions; the buffer call costs
+    well under 1 us, which is what makes 10 000-step runs cheap.
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        self.function = function
+        self._x = np.zeros(2)
+        self._u = np.zeros(1)
+        self._t0 = np.zeros(1)
+        self._out = np.zeros(2)
+        try:
+            self._buffer, self._trigger = function.buffer()
+        except AttributeError:  # CasADi without Function.buffer: slow but correct
+            self._buffer = None
+            return
+        for i, arr in enumerate((self._x, self._u, self._t0)):
+            self._buffer.set_arg(i, memoryview(arr))
+        self._buffer.set_res(0, memoryview(self._out))
+
+    def __call__(self, x1: float, x2: float, u: float, t0: float) -> list[float]:
+        """[x1, x2] one sample after t0 [s], from (x1 [rad], x2 [rad/s]) with u held."""
+        if self._buffer is None:
+            return np.asarray(self.function([x1, x2], u, t0)).ravel().tolist()
+        self._x[0] = x1
+        self._x[1] = x2
+        self._u[0] = u
+        self._t0[0] = t0
+        self._trigger()
+        return self._out.tolist()
+
+
+class PlantModel:
+    """The true plant x'' = f_true(x) + b_true u + d(t) of a spec.
+
+    physical_scale : multipliers on the spec's nominal physical values, e.g. {"r1": 1.2, "r2": 1.2}
+        (see `arm_length_error`); None or {} is the nominal plant.
+    """
+
+    def __init__(self, spec: PlantSpec, physical_scale: dict[str, float] | None = None) -> None:
+        self.spec = spec
+        self.physical_scale = dict(physical_scale or {})
+        names = [p.name for p in spec.physical]
+        unknown = sorted(set(self.physical_scale) - set(names))
+        if unknown:
+            raise SpecError(f"physical_scale names {unknown} are not parameters of spec {spec.name!r} ({names})")
+        self.physical_values = {
+            p.name: p.value * float(self.physical_scale.get(p.name, 1.0)) for p in spec.physical
+        }
+        self._p = ca.DM([self.physical_values[n] for n in names])
+        self._rhs = spec.plant_function()
+        x = ca.vertcat(spec.position, spec.velocity)
+        drift = ca.densify(ca.substitute([spec.drift], [spec.physical_symbols], [self._p])[0])
+        self._drift = ca.Function("f_true", [x], [drift], ["x"], ["f"])
+        gain = ca.substitute([spec.input_gain], [spec.physical_symbols], [self._p])[0]
+        self.b_true = float(ca.evalf(gain))
+        self._periods: dict[tuple, ca.Function] = {}
+
+    def describe(self) -> str:
+        if not self.physical_scale:
+            return f"{self.spec.name} (nominal)"
+        scaled = ", ".join(f"{k} x{v:g}" for k, v in sorted(self.physical_scale.items()))
+        return f"{self.spec.name} ({scaled})"
+
+    # ----------------------------------------------------------------- integration
+    def one_period(
+        self,
+        disturbance: Disturbance | None = None,
+        sample_time: float = 0.002,
+        substeps: int | None = None,
+    ) -> ca.Function:
+        """(x[2], u, t0) -> x_next: RK4 over [t0, t0 + sample_time], u held, d(t) at stage times."""
+        disturbance = disturbance or NoDisturbance()
+        substeps = default_substeps(sample_time) if substeps is None else int(substeps)
+        if substeps < 1 or not sample_time > 0.0:
+            raise ValueError(f"need sample_time > 0 and substeps >= 1, got {sample_time}, {substeps}")
+        key = (disturbance.key, float(sample_time), substeps)
+        if key not in self._periods:
+            self._periods[key] = self._build_period(disturbance, float(sample_time), substeps)
+        return self._periods[key]
+
+    def _build_period(self, disturbance: Disturbance, sample_time: float, substeps: int) -> ca.Function:
+        x0 = ca.SX.sym("x", 2)
+        u = ca.SX.sym("u")
+        t0 = ca.SX.sym("t0")
+        dt = sample_time / substeps
+
+        def rhs(x: ca.SX, t: ca.SX) -> ca.SX:
+            return self._rhs(x, u, disturbance.expression(t), self._p)
+
+        x = x0
+        for i in range(substeps):
+            t = t0 + i * dt
+            k1 = rhs(x, t)
+            k2 = rhs(x + dt / 2 * k1, t + dt / 2)
+            k3 = rhs(x + dt / 2 * k2, t + dt / 2)
+            k4 = rhs(x + dt * k3, t + dt)
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function(
+            f"{self.spec.name}_period", [x0, u, t0], [x], ["x", "u", "t0"], ["x_next"]
+        )
+
+    def stepper(
+        self, disturbance: Disturbance | None = None, sample_time: float = 0.002, substeps: int | None = None
+    ) -> PlantStepper:
+        """`one_period` wrapped for fast calls with plain floats (what `simulate` uses)."""
+        return PlantStepper(self.one_period(disturbance, sample_time, substeps))
+
+    # ----------------------------------------------------------------- perturbation
+    def f_true(self, x: Sequence) -> np.ndarray:
+        """f_true(x1, x2) [rad/s^2], the true drift; x = (x1, x2) with scalars or equal-shape arrays."""
+        x1, x2 = (np.asarray(v, dtype=float) for v in x)
+        shape = np.broadcast(x1, x2).shape
+        row = np.vstack([np.broadcast_to(x1, shape).ravel(), np.broadcast_to(x2, shape).ravel()])
+        return np.asarray(self._drift.map(row.shape[1], "serial")(row)).reshape(shape)
+
+    def eta_true(self, x: Sequence, t, disturbance: Disturbance | None = None) -> np.ndarray:
+        """eta = f_true(x) + d(t) [rad/s^2]: the lumped perturbation the ESO's xh3 estimates."""
+        f = self.f_true(x)
+        if disturbance is None:
+            return f
+        return f + disturbance.evaluate(np.broadcast_to(np.asarray(t, dtype=float), f.shape))

@@ -1,0 +1,103 @@
+"""PNG figures in the paper's layout, drawn with matplotlib's Agg canvas (never opens a window).
+
+`plot_runs` stacks angle + reference, tracking error, torque with the +-limit, and kappa (for runs
+that report it); `plot_estimation` shows the three ESO estimation errors of fig. 11.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from sim.simulate import Trace
+
+_PANEL_HEIGHT_IN = 2.1
+_WIDTH_IN = 8.0
+
+
+def _new_figure(rows: int) -> tuple[Figure, list]:
+    fig = Figure(figsize=(_WIDTH_IN, _PANEL_HEIGHT_IN * rows + 0.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    return fig, list(axes)
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def plot_runs(traces: Sequence[Trace], path: str | Path, torque_limit: float, title: str = "") -> Path:
+    """One PNG: angle and reference, error x1 - r, torque with dashed +-limit, kappa if reported."""
+    if not traces:
+        raise ValueError("plot_runs needs at least one trace")
+    with_kappa = [tr for tr in traces if tr.reports_kappa]
+    fig, axes = _new_figure(4 if with_kappa else 3)
+    angle, error, torque = axes[:3]
+
+    same_reference = all(
+        len(tr.r) == len(traces[0].r) and (tr.r == traces[0].r).all() for tr in traces[1:]
+    )
+    if same_reference:
+        angle.plot(traces[0].t, traces[0].r, "k--", lw=1.2, label="reference")
+    for tr in traces:
+        line, = angle.plot(tr.t, tr.x1, lw=1.2, label=tr.label)
+        if not same_reference:
+            angle.plot(tr.t, tr.r, "--", color=line.get_color(), lw=0.8)
+        error.plot(tr.t, tr.error, lw=1.0, color=line.get_color())
+        torque.plot(tr.t, tr.u, lw=1.0, color=line.get_color())
+        if tr.reports_kappa:
+            axes[3].plot(tr.t, tr.kappa, lw=1.0, color=line.get_color(), label=tr.label)
+    for bound in (torque_limit, -torque_limit):
+        torque.axhline(bound, color="k", ls="--", lw=0.9)
+    angle.set_ylabel("angle [rad]")
+    error.set_ylabel("error x1 - r [rad]")
+    torque.set_ylabel("torque [N m]")
+    angle.legend(loc="best", fontsize="small")
+    if with_kappa:
+        axes[3].set_ylabel("kappa [-]")
+        axes[3].set_ylim(-0.05, 1.05)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+#: (extras key, true signal attribute, axis label) of the three ESO estimation errors.
+_ESTIMATES = (
+    ("xh1", "x1", "x1 - xh1 [rad]"),
+    ("xh2", "x2", "x2 - xh2 [rad/s]"),
+    ("xh3", "eta", "eta - xh3 [rad/s^2]"),
+)
+
+
+def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = "",
+                    eta_signal: str = "eta") -> Path:
+    """One PNG with x1 - xh1, x2 - xh2 and eta - xh3 for every trace that has ESO extras.
+
+    eta_signal "eta" compares xh3 with the true f_true + d; "eta_effective" with what a
+    nominal-b ESO converges to (see Trace), which removes the input-gain bias from the picture.
+    """
+    if eta_signal not in ("eta", "eta_effective"):
+        raise ValueError(f"eta_signal {eta_signal!r}: choose 'eta' or 'eta_effective'")
+    estimates = _ESTIMATES[:2] + (("xh3", eta_signal, f"{eta_signal} - xh3 [rad/s^2]"),)
+    usable = [tr for tr in traces if all(key in tr.extras for key, _, _ in _ESTIMATES)]
+    if not usable:
+        raise ValueError("plot_estimation: no trace carries xh1, xh2, xh3 in its extras")
+    fig, axes = _new_figure(len(estimates))
+    for tr in usable:
+        for ax, (key, true_name, _) in zip(axes, estimates):
+            ax.plot(tr.t, getattr(tr, true_name) - tr.extras[key], lw=1.0, label=tr.label)
+    for ax, (_, _, ylabel) in zip(axes, estimates):
+        ax.set_ylabel(ylabel)
+    axes[0].legend(loc="best", fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
