@@ -42,8 +42,9 @@ Discretisation and safeguards (all documented choices, not part of the textbook 
 
 - The law is evaluated at each sample with the current estimates; the update laws are integrated
   by forward Euler over Ts afterwards (theta_hat += Ts Gamma phi z2, ...).
-- Projection: theta_hat is clamped to `theta_bounds` and p_hat to p_nom * `p_ratio_bounds`
-  (default [0.25, 4]: b within a factor 4 of nominal, which also keeps sign(p_hat) = sign(b)).
+- Projection: theta_hat is clamped to `theta_bounds` (default [-2, 4]) and p_hat to
+  p_nom * `p_ratio_bounds` (default [0.25, 4]: b within a factor 4 of nominal, which also keeps
+  sign(p_hat) = sign(b) and u = p_hat u_bar well defined).
   For a box that contains the true value, clamping after the Euler step is the projection
   of the update and does not increase V.
 - Actuator saturation: the torque is clamped to the limit. The p-update then uses the applied
@@ -59,6 +60,13 @@ natural frequency sqrt(2)/h. Equal natural frequency: c1 c2 + 1 = 2/h^2, and wit
 sqrt(1 - h^2/2) = 0.99 instead of 0.71. Both coefficients cannot be matched with this V: the
 cross terms +-1 force c1 c2 + 1 <= (c1 + c2)^2/4 + 1, i.e. damping >= sqrt(1 - h^2/2).
 
+Adaptation gains: Gamma = 2 [s^2/rad^2], gamma = 1e-3 [N m s^4/rad^3] by default, picked on the
+lever arm with 20 % arm-length error, d = 0.3 sin(0.5 t), the default periodic path, 0.3 deg
+encoder and 50 Hz gyro, at Ts = 2 and 10 ms with either velocity source: without adaptation the
+RMS error (last 20 of 40 s) is about 0.032 rad, with these gains 0.002-0.004 rad at a peak torque
+near 0.6 N m (unsaturated). Gamma = 5-10 or gamma = 3e-3 saturate the torque in the first
+seconds and, with the differenced velocity, drive theta_hat to its clamps.
+
 Velocity x2: from `sim.baselines.velocity` (gyro, or the filtered encoder difference), so the
 comparison of fig. 13 can give backstepping exactly the ESO controller's sensors.
 """
@@ -73,15 +81,6 @@ from codegen.spec import PlantSpec
 from sim.baselines.model_law import torque_window
 from sim.baselines.velocity import DEFAULT_VELOCITY_CUTOFF_HZ, VelocitySource
 from sim.interfaces import ControlOutput, Measurement, ReferenceSample
-
-
-#: How the default adaptation gains were chosen.
-DEFAULT_GAINS_NOTE = """Gamma = 2, gamma = 1e-3: picked on the lever arm with 20 % arm-length error,
-d = 0.3 sin(0.5 t), the default periodic path, 0.3 deg encoder, 50 Hz gyro, Ts 2 and 10 ms, gyro
-or differenced velocity. Without adaptation the RMS error is about 0.032 rad; these gains bring it
-to 0.002-0.004 rad with a peak torque near 0.6 N m (no saturation). Gamma = 5-10 or gamma = 3e-3
-saturate the torque in the first seconds and, with the differenced velocity, drive theta_hat to
-its bounds (the noise correlates with the regressor)."""
 
 
 def matched_gain(prediction_time: float) -> float:
@@ -112,7 +111,7 @@ class AdaptiveBackstepping:
         """c1, c2 [1/s]: default `matched_gain(h)` of the tunable prediction_time h.
 
         theta_gain Gamma [s^2/rad^2] and p_gain gamma [N m s^4/rad^3] are the adaptation gains
-        (see DEFAULT_GAINS_NOTE). Initial estimates: see `reset`.
+        (defaults: see the module docstring). Initial estimates: see `reset`.
         """
         self.spec = spec.validate()
         self.tunables = spec.tunable_values(tunables)

@@ -39,6 +39,7 @@ optimum within rounding; the returned moves are used either way).
 
 from __future__ import annotations
 
+import math
 import time
 
 import casadi as ca
@@ -47,8 +48,12 @@ import numpy as np
 from codegen.spec import PlantSpec
 from sim.baselines.model_law import torque_window
 from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from sim.references import Reference
 
 SOLVERS = ("sqpmethod", "ipopt")
+
+#: Samples of reference preview evaluated per `reference.evaluate` call.
+PREVIEW_BLOCK = 500
 
 #: Always-present part of the u^2 weight [1/(N m)^2]: conditioning, not a tuning knob.
 INPUT_REGULARISATION = 1e-6
@@ -121,7 +126,7 @@ class NMPC:
     def __init__(
         self,
         spec: PlantSpec,
-        reference,
+        reference: Reference,
         tunables: dict[str, float] | None = None,
         sample_time: float | None = None,
         horizon: int = 10,
@@ -157,6 +162,7 @@ class NMPC:
         self._solver = self._build(solver_options(solver))
         self.solve_time_s: list[float] = []
         self.failures = 0
+        self.last_success, self.last_iterations = True, 0
         self._reset_warm_start()
 
     # ----------------------------------------------------------------- problem
@@ -176,6 +182,7 @@ class NMPC:
     def _reset_warm_start(self) -> None:
         self._moves = np.zeros(self.control_horizon)
         self._lam_x = np.zeros(self.control_horizon)
+        self._block_t0, self._block = math.nan, np.zeros(0)
 
     @staticmethod
     def _shift(values: np.ndarray) -> np.ndarray:
@@ -184,14 +191,20 @@ class NMPC:
     def preview(self, t: float) -> np.ndarray:
         """r(t + k Ts) for k = 1..N [rad]: the reference the horizon tracks.
 
-        One vectorised `reference.evaluate` call where the reference has one (a tenth of the
-        cost of N `sample` calls, which would otherwise exceed the solve time itself).
+        Evaluated by blocks of PREVIEW_BLOCK samples with one vectorised `reference.evaluate`
+        call and sliced while t stays on that block's sample grid: N separate `sample` calls
+        cost about 3x the sqpmethod solve itself, a cost a real implementation would not pay.
         """
-        times = t + self._preview_offsets
         evaluate = getattr(self.reference, "evaluate", None)
-        if evaluate is not None:
-            return np.asarray(evaluate(times)[0], dtype=float).ravel()
-        return np.array([self.reference.sample(tk).r for tk in times])
+        if evaluate is None:
+            return np.array([self.reference.sample(t + dt).r for dt in self._preview_offsets])
+        offset = (t - self._block_t0) / self.sample_time
+        i = round(offset) if math.isfinite(offset) else -1
+        if not (0 <= i <= PREVIEW_BLOCK and abs(offset - i) < 1e-6):
+            times = t + np.arange(1, PREVIEW_BLOCK + self.horizon + 1) * self.sample_time
+            self._block = np.asarray(evaluate(times)[0], dtype=float).ravel()
+            self._block_t0, i = t, 0
+        return self._block[i : i + self.horizon]
 
     def solve(self, t: float, state: tuple[float, float]) -> np.ndarray:
         """The optimal moves [N m] from state (x1 [rad], x2 [rad/s]) at time t [s]; warm-started."""
@@ -218,6 +231,8 @@ class NMPC:
         self.failures = 0
 
     def step(self, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
+        """First optimal move at measurement.t; the preview comes from the constructor's
+        reference (the sample passed here is its value at t and is not needed)."""
         if measurement.gyro is None:
             raise ValueError("NMPC uses full-state feedback: the measurement must carry a gyro rate")
         moves = self.solve(measurement.t, (measurement.position, measurement.gyro))
