@@ -1,0 +1,83 @@
+"""kappa_manifest.json: what the generated C contains, for the host (tables, telemetry, checks).
+
+The manifest is the readable JSON between the Python description and the C (as acados keeps one):
+spec identity (name, SHA-256 hash and the 32-bit hash the firmware reports), generator version,
+the parameter table in id order (the ids of `kappa_param_set`), the derived constants, the
+telemetry fields the firmware streams, the options the C was generated for and a SHA-256 of each
+generated C file. `dumps` is deterministic (fixed key order, repr floats, trailing newline).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Mapping
+
+from codegen.controller import Controller, ControllerOptions
+from codegen.spec import PlantSpec
+
+MANIFEST_VERSION = 1
+
+
+def telemetry_fields(spec: PlantSpec) -> list[dict]:
+    """The telemetry record the firmware sends once per sample, in wire order.
+
+    type is the wire type (little-endian); a value on the wire times `scale` is the value in `unit`.
+    """
+    pos, vel, torque = spec.units["position"], spec.units["velocity"], spec.units["torque"]
+    accel = f"{pos}/s^2" if vel.endswith("/s") else f"{vel}/s"
+    rows = [
+        ("t_ms", "uint32", "ms", "time since the controller started"),
+        ("y", "float32", pos, "measured position"),
+        ("r", "float32", pos, "reference position"),
+        ("u", "float32", torque, "applied torque (eq. 21, always inside the bounds)"),
+        ("u_unc", "float32", torque, "unconstrained torque (eq. 12)"),
+        ("kappa", "float32", "", "reduction factor u / u_unc (eq. 22)"),
+        ("xh1", "float32", pos, "ESO estimate of the position"),
+        ("xh2", "float32", vel, "ESO estimate of the velocity"),
+        ("xh3", "float32", accel, "ESO estimate of the lumped perturbation eta"),
+        ("step_cycles", "uint16", "cycles", "CPU cycles of the last kappa_step (16 MHz)"),
+        ("overruns", "uint16", "", "control periods missed since start"),
+    ]
+    return [{"id": i, "name": n, "type": t, "unit": u, "scale": 1.0, "doc": d}
+            for i, (n, t, u, d) in enumerate(rows)]
+
+
+def parameter_table(spec: PlantSpec) -> list[dict]:
+    """The tunables in id order, as `kappa_param_set` numbers them."""
+    return [
+        {"id": i, "name": t.name, "unit": t.unit, "kind": t.kind, "type": "float32",
+         "min": float(t.min), "max": float(t.max), "default": float(t.default), "doc": t.doc}
+        for i, t in enumerate(spec.tunables)
+    ]
+
+
+def build_manifest(spec: PlantSpec, options: ControllerOptions, controller: Controller, *, numeric: str,
+                   generator: str, generator_version: str, files: Mapping[str, str]) -> dict:
+    lo, hi = spec.input_bounds
+    return {
+        "manifest_version": MANIFEST_VERSION,
+        "generator": {"name": generator, "version": generator_version},
+        "spec": {"name": spec.name, "doc": spec.doc, "hash": spec.hash, "hash32": spec.hash32,
+                 "hash32_hex": f"0x{spec.hash32:08X}"},
+        "numeric": numeric,
+        "options": {"discretisation": options.discretisation, "model_assisted": options.model_assisted,
+                    "velocity_source": options.velocity_source, "label": options.label},
+        "units": dict(spec.units),
+        "input_bounds": {"min": float(lo), "max": float(hi), "unit": spec.units["torque"]},
+        "ranges": {name: {"min": float(r.min), "max": float(r.max), "unit": r.unit}
+                   for name, r in sorted(spec.ranges.items())},
+        "parameters": parameter_table(spec),
+        "derived": list(controller.derived_names),
+        "telemetry": telemetry_fields(spec),
+        "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(files.items())},
+    }
+
+
+def dumps(manifest: dict) -> str:
+    return json.dumps(manifest, indent=2, sort_keys=False, ensure_ascii=True) + "\n"
+
+
+def load(path) -> dict:
+    with open(path) as f:
+        return json.load(f)

@@ -1,0 +1,90 @@
+"""`kappa bench`: cycles on the emulated ATmega328P, host ns per step, and the NMPC ratios.
+
+    kappa bench [--spec NAME|PATH] [--quick] [--no-variants] [--no-nmpc] [--json]
+
+`--json` prints one object with three sections (nested, not dotted keys):
+
+    {"spec": ..., "hash32": ...,
+     "avr":  {"float_step_cycles", "casadi_step_cycles", "step_flash_bytes", "float_to_casadi",
+              "float_kappa_cycles", "casadi_split_step_cycles", "timer1_agrees", "targets",
+              "variants": {"<discretisation>-<plain|model>-observer": {...}}, ...},
+     "host": {"float_step_ns", ...},
+     "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason}}
+
+so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
+cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside):
+"float" is the generated C, "casadi" casadi's CodeGenerator output of the same step with the
+derived constants computed inside it (what casadi gives for the controller as one Function),
+"casadi_split" casadi's output of the same split as ours (derived constants as an input).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from host.commands.common import add_spec_argument, print_json
+
+
+def register(sub) -> None:
+    parser = sub.add_parser("bench", help="cycle counts on the emulated MCU, host timing, NMPC ratios")
+    add_spec_argument(parser)
+    parser.add_argument("--quick", action="store_true", help="shorter NMPC benchmark")
+    parser.add_argument("--no-variants", action="store_true", help="only the default options on the AVR")
+    parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC benchmark")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.set_defaults(func=run)
+
+
+def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bool = True) -> dict:
+    from codegen.specs import load_spec
+    from host import bench_avr, emulator
+
+    spec = load_spec(spec_name)
+    result: dict = {"spec": spec.name, "hash32": f"0x{spec.hash32:08X}"}
+    missing = emulator.missing_tools()
+    if missing:
+        result["avr"] = {"skipped": f"missing {', '.join(missing)}; install with: {emulator.APT_HINT}"}
+    else:
+        result["avr"] = bench_avr.benchmark(spec, variants=variants)
+    result["host"] = bench_avr.host_benchmark(spec)
+    if nmpc:
+        try:
+            from sim.bench_nmpc import nmpc_benchmark
+        except ImportError as exc:
+            result["nmpc"] = {"skipped": f"sim.bench_nmpc not available ({exc})"}
+        else:
+            nmpc_result = nmpc_benchmark(quick)
+            # sim.bench_nmpc returns {"nmpc": {...}}: keep one level of nesting
+            result["nmpc"] = nmpc_result.get("nmpc", nmpc_result) if isinstance(nmpc_result, dict) else nmpc_result
+    else:
+        result["nmpc"] = {"skipped": "--no-nmpc"}
+    return result
+
+
+def run(args: argparse.Namespace) -> int:
+    result = collect(args.spec, quick=args.quick, variants=not args.no_variants, nmpc=not args.no_nmpc)
+    if args.json:
+        print_json(result)
+        return 0
+    avr = result["avr"]
+    if "skipped" in avr:
+        print(f"avr: skipped: {avr['skipped']}", file=sys.stderr)
+    else:
+        t = avr["targets"]
+        print(f"AVR (simavr, ATmega328P 16 MHz, avr-gcc -Os), {result['spec']} {avr['options']}:")
+        print(f"  float step        {avr['float_step_cycles']:6d} cycles max, {avr['float_step_cycles_mean']:.0f} mean"
+              f"  (target <= {t['float_step_cycles_max']}: {'met' if t['float_step_cycles_met'] else 'NOT met'})")
+        print(f"  casadi step       {avr['casadi_step_cycles']:6d} cycles max  (float / casadi = "
+              f"{avr['float_to_casadi']:.2f}, target <= {t['float_to_casadi_max']:.2f}: "
+              f"{'met' if t['float_to_casadi_met'] else 'NOT met'})")
+        print(f"  casadi split step {avr['casadi_split_step_cycles']:6d} cycles max")
+        print(f"  kappa (eq. 22)    {avr['float_kappa_cycles']:6d} cycles max, outside the step")
+        print(f"  step flash        {avr['step_flash_bytes']:6d} bytes (controller {avr['controller_flash_bytes']})")
+        for label, row in avr.get("variants", {}).items():
+            print(f"  {label:24s} float {row['float_step_cycles']:6d}  casadi {row['casadi_step_cycles']:6d}"
+                  f"  ratio {row['float_to_casadi']:.2f}  flash {row['step_flash_bytes']}")
+    print(f"host: float step {result['host']['float_step_ns']} ns")
+    nmpc = result["nmpc"]
+    print(f"nmpc: {nmpc.get('skipped') or nmpc}")
+    return 0

@@ -1,0 +1,74 @@
+"""`kappa generate`: write the controller C, its headers and the manifest for a spec.
+
+    kappa generate [--spec NAME|PATH] [--numeric float] [--out DIR]
+                   [--discretisation euler|zoh|current] [--model-assisted] [--velocity-source observer|gyro]
+                   [--check] [--json]
+
+Default output is firmware/generated/ (the committed copy for the default spec and options).
+`--check` writes nothing and exits 1 if DIR differs from a fresh generation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from host.commands.common import add_spec_argument, print_json
+
+
+def add_option_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ControllerOptions flags, shared by the commands that generate C."""
+    from codegen import observer
+    from codegen.controller import VELOCITY_SOURCES, ControllerOptions
+
+    defaults = ControllerOptions()
+    parser.add_argument("--discretisation", choices=observer.DISCRETISATIONS, default=defaults.discretisation,
+                        help=f"ESO discretisation (default {defaults.discretisation})")
+    parser.add_argument("--model-assisted", action="store_true", default=defaults.model_assisted,
+                        help="keep the nominal model f_nom in the law (the ESO estimates the rest)")
+    parser.add_argument("--velocity-source", choices=VELOCITY_SOURCES, default=defaults.velocity_source,
+                        help=f"velocity in the law (default {defaults.velocity_source})")
+
+
+def options_from(args: argparse.Namespace):
+    from codegen.controller import ControllerOptions
+
+    return ControllerOptions(args.discretisation, args.model_assisted, args.velocity_source).validate()
+
+
+def register(sub) -> None:
+    parser = sub.add_parser("generate", help="generate the controller C and manifest from a spec")
+    add_spec_argument(parser)
+    parser.add_argument("--numeric", default="float", help="numeric back end (float)")
+    parser.add_argument("--out", type=Path, default=None, help="output directory (default firmware/generated)")
+    add_option_arguments(parser)
+    parser.add_argument("--check", action="store_true", help="only compare DIR with a fresh generation")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from codegen import generate as gen
+    from codegen.specs import load_spec
+
+    spec = load_spec(args.spec)
+    options = options_from(args)
+    out = args.out if args.out is not None else gen.DEFAULT_OUT_DIR
+    if args.check:
+        differ = gen.differences(spec, out, options, args.numeric)
+        if args.json:
+            print_json({"out": str(out), "up_to_date": not differ, "differ": differ})
+        elif differ:
+            print(f"kappa generate: {out} is stale: {', '.join(differ)} differ; run `kappa generate`", file=sys.stderr)
+        else:
+            print(f"{out} is up to date", file=sys.stderr)
+        return 1 if differ else 0
+    written = gen.generate(spec, options, out, args.numeric)
+    if args.json:
+        print_json({"spec": spec.name, "hash32": f"0x{spec.hash32:08X}", "options": options.label,
+                    "numeric": args.numeric, "files": {k: str(v) for k, v in written.items()}})
+    else:
+        for path in written.values():
+            print(path)
+    return 0

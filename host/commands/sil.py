@@ -1,0 +1,31 @@
+"""`kappa sil SCENARIO`: run a paper scenario with the generated C in place of the Python law.
+
+Same arguments and the same JSON shape as `kappa sim` (`--json`): every kappa-law run of the
+scenario is a `host.sil.SilController`, i.e. the C from `kappa generate` for that run's options,
+built for the host and called through ctypes; the plant, sensors and baselines are unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from host.commands.sim import add_scenario_arguments
+
+
+def register(sub) -> None:
+    parser = sub.add_parser("sil", help="run a paper scenario with the generated C (software in the loop)")
+    add_scenario_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def sil_backend(spec, tunables, options, label):
+    """The KappaBackend of sim.scenarios: a SilController with the Python controller's signature."""
+    from host.sil import SilController
+
+    return SilController(spec, tunables, options, label)
+
+
+def run(args: argparse.Namespace) -> int:
+    from host.commands import sim
+
+    return sim.run(args, kappa_backend=sil_backend, what="software in the loop")

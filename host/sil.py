@@ -1,0 +1,211 @@
+"""Software in the loop: the generated C controller, built for the host, as a SampledController.
+
+`SilController` has the constructor and interface of `sim.kappa_controller.KappaController`,
+so any scenario can run it in place of the Python reference. Behind it is the very C that goes
+on the UNO (`codegen.generate.render` for the spec and options) compiled with
+
+    gcc -std=c99 -O2 -shared -fPIC -ffp-contract=off ... kappa_controller.c bench_host.c
+
+into build/sil/<content hash>/libkappa_sil.so and loaded with ctypes. The hash covers the
+generated sources, the host shim (firmware/bench/bench_host.c) and the compiler command, so an
+unchanged controller is never rebuilt; builds are atomic, so parallel test workers may share it.
+`-ffp-contract=off` keeps every float operation rounded on its own, as on the AVR (no fused
+multiply-add), which is what the equivalence bound of the tests assumes.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from codegen import generate as gen
+from codegen.controller import ControllerOptions
+from codegen.errors import KappaError, ParameterError
+from codegen.spec import PlantSpec
+from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil"
+HOST_SHIM = REPO_ROOT / "firmware" / "bench" / "bench_host.c"
+CC = os.environ.get("KAPPA_HOST_CC", "gcc")
+CFLAGS = ("-std=c99", "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
+          "-pedantic", "-Wl,-Bsymbolic")
+LIB_NAME = "libkappa_sil.so"
+#: columns of kappa_sil_batch / kappa_sil_sequence outputs
+OUTPUT_COLUMNS = ("u", "u_unc", "kappa", "xh1", "xh2", "xh3", "next1", "next2", "next3")
+STATUS_TEXT = {1: "unknown parameter", 2: "out of range", 3: "not finite"}
+
+
+class SilBuildError(KappaError):
+    """The generated C did not compile for the host."""
+
+
+@lru_cache(maxsize=None)
+def _compiler_id() -> str:
+    try:
+        return subprocess.run([CC, "--version"], capture_output=True, text=True, check=True).stdout.splitlines()[0]
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise SilBuildError(f"host C compiler {CC!r} not usable: {exc}") from exc
+
+
+def build_library(spec: PlantSpec, options: ControllerOptions | None = None, numeric: str = "float",
+                  build_dir: Path | str | None = None) -> Path:
+    """Generate, compile (unless cached) and return the path of the SIL shared library."""
+    files = gen.render(spec, options, numeric)
+    shim = HOST_SHIM.read_text()
+    command = [CC, *CFLAGS]
+    key = gen.content_hash(files, [shim, " ".join(command), _compiler_id()])[:16]
+    root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
+    target = root / f"{spec.name}-{key}"
+    lib = target / LIB_NAME
+    if lib.exists():
+        return lib
+    root.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{spec.name}-", dir=root))
+    for name, text in files.items():
+        (work / name).write_text(text)
+    (work / "bench_host.c").write_text(shim)
+    cmd = command + ["-I", str(work), str(work / "kappa_controller.c"), str(work / "bench_host.c"),
+                     "-lm", "-o", str(work / LIB_NAME)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SilBuildError(f"{' '.join(cmd)} failed:\n{proc.stderr[-4000:]}")
+    try:
+        work.rename(target)  # atomic; another process may have won the race
+    except OSError:
+        shutil.rmtree(work, ignore_errors=True)
+        if not lib.exists():
+            raise
+    return lib
+
+
+@dataclass
+class SilLibrary:
+    """The loaded shared library with its ctypes signatures and sizes."""
+
+    path: Path
+    lib: ctypes.CDLL
+    param_count: int
+    derived_count: int
+
+    @classmethod
+    def load(cls, path: Path) -> "SilLibrary":
+        lib = _load(str(path))
+        f, p, i32 = ctypes.c_float, ctypes.c_void_p, ctypes.c_int
+        lib.kappa_params_init.argtypes = [p, p]
+        lib.kappa_params_init.restype = None
+        lib.kappa_param_set.argtypes = [p, p, ctypes.c_uint8, f]
+        lib.kappa_param_set.restype = i32
+        lib.kappa_state_init.argtypes = [p, f]
+        lib.kappa_state_init.restype = None
+        lib.kappa_step.argtypes = [p, p, p, p]
+        lib.kappa_step.restype = f
+        lib.kappa_reduction_factor.argtypes = [f, f, p]
+        lib.kappa_reduction_factor.restype = f
+        lib.kappa_sil_batch.argtypes = [i32, p, p, p, p]
+        lib.kappa_sil_batch.restype = None
+        lib.kappa_sil_sequence.argtypes = [i32, f, p, p, p]
+        lib.kappa_sil_sequence.restype = None
+        lib.kappa_sil_time_ns.argtypes = [ctypes.c_long, i32, p, p]
+        lib.kappa_sil_time_ns.restype = ctypes.c_double
+        lib.kappa_sil_spec_hash.restype = ctypes.c_uint32
+        return cls(path, lib, lib.kappa_sil_param_count(), lib.kappa_sil_derived_count())
+
+
+@lru_cache(maxsize=None)
+def _load(path: str) -> ctypes.CDLL:
+    return ctypes.CDLL(path)
+
+
+def _floats(n: int):
+    return (ctypes.c_float * n)()
+
+
+class SilController:
+    """The generated C controller as a SampledController (see module docstring).
+
+    Parameters
+    ----------
+    spec, tunables, options, label : as for `sim.kappa_controller.KappaController`; tunables are
+        applied through `kappa_param_set`, so the C's own range checks are the ones in force.
+    numeric : the generator back end ("float").
+    build_dir : where libraries are cached (default build/sil/).
+    """
+
+    def __init__(self, spec: PlantSpec, tunables: dict[str, float] | None = None,
+                 options: ControllerOptions | None = None, label: str = "kappa-sil",
+                 numeric: str = "float", build_dir: Path | str | None = None) -> None:
+        self.spec = spec.validate()
+        self.options = (options or ControllerOptions()).validate()
+        self.numeric = numeric
+        self.label = label
+        self.tunables = spec.tunable_values(tunables)
+        self.sample_time = self.tunables["sample_time"]
+        self.library = SilLibrary.load(build_library(self.spec, self.options, numeric, build_dir))
+        self._lib = self.library.lib
+        self.params = _floats(self.library.param_count)
+        self.derived = _floats(self.library.derived_count)
+        self._lib.kappa_params_init(self.params, self.derived)
+        for i, t in enumerate(self.spec.tunables):
+            self.set_parameter(t.name, self.tunables[t.name], _index=i)
+        self.state = _floats(3)
+        self._input = _floats(5)
+        self._output = _floats(5)
+        self._lib.kappa_state_init(self.state, 0.0)
+
+    def set_parameter(self, name: str, value: float, _index: int | None = None) -> None:
+        """kappa_param_set by name; raises ParameterError with the C's reason when refused."""
+        index = _index if _index is not None else [t.name for t in self.spec.tunables].index(name)
+        status = self._lib.kappa_param_set(self.params, self.derived, index, float(value))
+        if status != 0:
+            raise ParameterError(f"{name}: {value!r} refused by the generated C ({STATUS_TEXT.get(status, status)})")
+        self.tunables[name] = float(np.float32(value))
+
+    def derived_values(self) -> np.ndarray:
+        return np.array(self.derived[:], dtype=np.float64)
+
+    def reset(self, measurement: Measurement, reference: ReferenceSample) -> None:
+        self._lib.kappa_state_init(self.state, measurement.position)
+
+    def step(self, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
+        gyro = measurement.gyro if measurement.gyro is not None else 0.0
+        i = self._input
+        i[0], i[1], i[2], i[3], i[4] = measurement.position, gyro, reference.r, reference.rd, reference.rdd
+        out = self._output
+        u = self._lib.kappa_step(self.state, self.derived, i, out)
+        kappa = self._lib.kappa_reduction_factor(out[0], out[1], self.derived)
+        return ControlOutput(
+            torque=float(u),
+            kappa=float(kappa),
+            extras={"u_unc": float(out[1]), "xh1": float(out[2]), "xh2": float(out[3]), "xh3": float(out[4])},
+        )
+
+    # ----------------------------------------------------------------- batch helpers (tests, bench)
+    def batch(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Independent steps: states (N, 3), inputs (N, 5) -> (N, 9), columns OUTPUT_COLUMNS."""
+        states = np.ascontiguousarray(states, dtype=np.float32)
+        inputs = np.ascontiguousarray(inputs, dtype=np.float32)
+        n = len(states)
+        out = np.zeros((n, len(OUTPUT_COLUMNS)), dtype=np.float32)
+        self._lib.kappa_sil_batch(n, states.ctypes.data, inputs.ctypes.data, self.derived, out.ctypes.data)
+        return out
+
+    def sequence(self, inputs: np.ndarray, y0: float = 0.0) -> np.ndarray:
+        """Steps in sequence from kappa_state_init(y0): inputs (N, 5) -> (N, 9)."""
+        inputs = np.ascontiguousarray(inputs, dtype=np.float32)
+        out = np.zeros((len(inputs), len(OUTPUT_COLUMNS)), dtype=np.float32)
+        self._lib.kappa_sil_sequence(len(inputs), y0, inputs.ctypes.data, self.derived, out.ctypes.data)
+        return out
+
+    def time_step_ns(self, inputs: np.ndarray, steps: int = 200_000) -> float:
+        """Mean ns per kappa_step, timed by a loop inside the library (no ctypes overhead)."""
+        inputs = np.ascontiguousarray(inputs, dtype=np.float32)
+        return float(self._lib.kappa_sil_time_ns(steps, len(inputs), inputs.ctypes.data, self.derived))

@@ -1,0 +1,118 @@
+"""Exact cycle counts of the generated step on the emulated ATmega328P (simavr, avr-gcc -Os).
+
+Numbers measured with avr-gcc 5.4.0 / avr-libc 2.0 / simavr 1.6 (max over the 48 recorded
+samples, lever arm): default (current ESO) 3796, euler 3422, zoh 3799; model-assisted
+5594-5964; casadi's CodeGenerator output of the same step with the derived constants inside it
+7942-14883; of the same split as ours (derived precomputed) about 7 % slower than ours.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from codegen.controller import ControllerOptions
+from codegen.specs import load_spec
+from host import bench_avr
+from host.emulator import missing_tools
+from host.sil import SilController
+
+_MISSING = missing_tools()
+pytestmark = [pytest.mark.avr, pytest.mark.skipif(bool(_MISSING), reason=f"AVR toolchain/simavr absent: {_MISSING}")]
+
+DEFAULT = ControllerOptions()
+EULER = ControllerOptions(discretisation="euler")
+
+
+@pytest.fixture(scope="module")
+def default_runs():
+    spec = load_spec()
+    inputs = bench_avr.recorded_inputs(spec, DEFAULT)
+    return {impl: bench_avr.bench(spec, DEFAULT, impl, inputs=inputs) for impl in bench_avr.IMPLEMENTATIONS}, inputs
+
+
+def test_cycle_counts_are_exact_and_repeatable(default_runs):
+    runs, inputs = default_runs
+    again = bench_avr.run_elf(runs["kappa"].elf, "kappa", DEFAULT)
+    assert again.step_cycles == runs["kappa"].step_cycles
+    assert len(runs["kappa"].step_cycles) == len(inputs) == bench_avr.SAMPLES
+    assert len(set(runs["kappa"].step_cycles)) > 10  # soft float: the cost depends on the data
+
+
+def test_timer1_inside_the_firmware_agrees_with_the_markers(default_runs):
+    runs, _ = default_runs
+    for run in runs.values():
+        assert run.timer_agrees, run.timer_offsets
+        assert abs(run.timer_offset) <= 1
+
+
+def test_avr_results_equal_the_host_build_of_the_same_c(default_runs):
+    runs, inputs = default_runs
+    host = SilController(load_spec()).sequence(inputs)
+    avr = runs["kappa"].results
+    np.testing.assert_allclose(avr[:, 0], host[:, 0], rtol=1e-5, atol=1e-6)   # u
+    np.testing.assert_allclose(avr[:, 1], host[:, 1], rtol=1e-5, atol=1e-5)   # u_unc
+    np.testing.assert_allclose(avr[:, 2:], host[:, 6:9], rtol=1e-5, atol=1e-4)  # ESO state
+    casadi = runs["casadi"].results
+    np.testing.assert_allclose(casadi[:, 0], host[:, 0], rtol=1e-5, atol=1e-5)
+
+
+def test_generated_step_is_at_most_60_percent_of_casadi(default_runs):
+    runs, _ = default_runs
+    assert runs["kappa"].max_cycles <= bench_avr.TARGET_RATIO_TO_CASADI * runs["casadi"].max_cycles
+    # with the same split (derived constants precomputed) casadi's output is still slower
+    assert runs["kappa"].max_cycles < runs["casadi-split"].max_cycles
+    assert runs["kappa"].flash["step_bytes"] < runs["casadi"].flash["step_bytes"]
+
+
+def test_default_step_budget_regression(default_runs):
+    runs, _ = default_runs
+    assert runs["kappa"].max_cycles <= 3850  # measured 3796
+    assert max(runs["kappa"].kappa_cycles) <= 1000  # eq. 22, outside the step
+
+
+@pytest.mark.xfail(strict=True, reason="default (current ESO): 23 soft-float ops, measured 3796 cycles > 3500; "
+                                       "the euler form meets it (see test_euler_step_meets_3500)")
+def test_default_step_meets_3500(default_runs):
+    runs, _ = default_runs
+    assert runs["kappa"].max_cycles <= bench_avr.TARGET_STEP_CYCLES
+
+
+def test_euler_step_meets_3500():
+    run = bench_avr.bench(load_spec(), EULER, "kappa")
+    assert run.max_cycles <= bench_avr.TARGET_STEP_CYCLES
+
+
+@pytest.mark.parametrize("options", bench_avr.option_variants(), ids=lambda o: o.label)
+def test_every_variant_beats_casadi(options):
+    spec = load_spec()
+    inputs = bench_avr.recorded_inputs(spec, options)
+    ours = bench_avr.bench(spec, options, "kappa", inputs=inputs)
+    theirs = bench_avr.bench(spec, options, "casadi", inputs=inputs)
+    assert ours.max_cycles <= bench_avr.TARGET_RATIO_TO_CASADI * theirs.max_cycles
+    assert ours.max_cycles <= (4000 if not options.model_assisted else 6200)
+
+
+def test_second_plant_benches_with_no_special_case():
+    spec = load_spec("damped_pendulum")
+    options = ControllerOptions(model_assisted=True)
+    inputs = bench_avr.recorded_inputs(spec, options)
+    ours = bench_avr.bench(spec, options, "kappa", inputs=inputs)
+    theirs = bench_avr.bench(spec, options, "casadi", inputs=inputs)
+    assert ours.max_cycles <= bench_avr.TARGET_RATIO_TO_CASADI * theirs.max_cycles
+    host = SilController(spec, options=options).sequence(inputs)
+    np.testing.assert_allclose(ours.results[:, 0], host[:, 0], rtol=1e-4, atol=1e-5)
+
+
+def test_kappa_bench_json(capsys):
+    from host.cli import main
+
+    assert main(["bench", "--json", "--no-variants", "--no-nmpc"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("float_step_cycles", "casadi_step_cycles", "step_flash_bytes", "float_to_casadi", "targets"):
+        assert key in out["avr"]
+    assert out["host"]["float_step_ns"] > 0
+    assert out["nmpc"] == {"skipped": "--no-nmpc"}
+    assert out["avr"]["targets"]["float_to_casadi_met"]

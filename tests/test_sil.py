@@ -1,0 +1,194 @@
+"""Software in the loop: the generated C as a SampledController, its C API, and closed loops.
+
+The closed-loop comparisons run the paper's scenarios twice, once with the Python reference
+(CasADi, float64) and once with the generated C (float32): RMS angle difference <= 1e-4 rad.
+With the encoder's 0.3 deg quantisation (figs 12, 13) a 1-ulp difference eventually lands a sample
+on the other side of a count, so those runs differ by occasional one-count measurements and sit
+near 1e-4 rad; with exact sensors (fig 4, the pendulum loop below) they agree to ~1e-6.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from codegen.controller import Controller, ControllerOptions
+from codegen.errors import ParameterError
+from codegen.specs import load_spec
+from host.sil import SilController, build_library
+from sim.interfaces import Measurement, ReferenceSample
+from sim.kappa_controller import KappaController
+
+
+@pytest.fixture(scope="module")
+def sil():
+    return SilController(load_spec())
+
+
+def test_same_constructor_and_interface_as_the_python_controller(sil):
+    ours = list(inspect.signature(SilController).parameters)
+    theirs = list(inspect.signature(KappaController).parameters)
+    assert ours[: len(theirs)] == theirs
+    assert sil.label == "kappa-sil" and sil.sample_time == pytest.approx(load_spec().tunable("sample_time").default)
+    out = sil.step(Measurement(0.0, 0.1), ReferenceSample(1.0, 0.0, 0.0))
+    assert set(out.extras) == {"u_unc", "xh1", "xh2", "xh3"}
+
+
+def test_build_is_cached_by_content(tmp_path):
+    spec = load_spec()
+    a = build_library(spec, build_dir=tmp_path)
+    mtime = a.stat().st_mtime_ns
+    assert build_library(spec, build_dir=tmp_path) == a and a.stat().st_mtime_ns == mtime
+    b = build_library(spec, ControllerOptions(discretisation="zoh"), build_dir=tmp_path)
+    assert b != a and b.exists()
+
+
+def test_parameter_set_refuses_and_keeps_the_old_value():
+    spec = load_spec()
+    c = SilController(spec)
+    lib = c.library.lib
+    before = list(c.params), list(c.derived)
+    h = spec.tunable("prediction_time")
+    cases = [(0, h.max * 2, 2), (0, float("nan"), 3), (0, float("inf"), 3), (len(spec.tunables), 0.1, 1),
+             ([t.name for t in spec.tunables].index("reference_mode"), 1.5, 2)]
+    for index, value, status in cases:
+        assert lib.kappa_param_set(c.params, c.derived, index, value) == status
+        assert (list(c.params), list(c.derived)) == before
+    with pytest.raises(ParameterError, match="out of range"):
+        c.set_parameter("prediction_time", 5.0)
+    assert lib.kappa_param_set(c.params, c.derived, 5, 2.0) == 0  # a whole number is fine
+    c.set_parameter("prediction_time", 0.1)
+    ref = Controller(spec).derived_values({"prediction_time": 0.1})
+    np.testing.assert_allclose(c.derived_values(), ref, rtol=2e-6)
+
+
+def test_tunables_reach_the_c():
+    spec = load_spec()
+    values = {"prediction_time": 0.05, "observer_eps": 0.01, "control_weight": 0.5}
+    c = SilController(spec, values)
+    np.testing.assert_allclose(c.derived_values(), Controller(spec).derived_values(values), rtol=2e-6)
+    with pytest.raises(ParameterError):
+        SilController(spec, {"observer_eps": 10.0})
+
+
+@pytest.mark.parametrize("field", range(5))
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_input_gives_zero_torque_and_keeps_the_estimate(sil, field, bad):
+    states = np.array([[0.3, 1.0, -2.0]], dtype=np.float32)
+    row = np.array([[0.35, 0.5, 1.0, 0.2, -3.0]], dtype=np.float32)
+    row[0, field] = bad
+    out = sil.batch(states, row)[0]
+    if field == 1:  # the gyro is not read with the observer's velocity
+        assert np.isfinite(out[0]) and out[0] != 0.0
+        return
+    assert out[0] == 0.0
+    np.testing.assert_array_equal(out[6:9], states[0])  # the ESO state is not updated
+
+
+def test_a_non_finite_state_restarts_from_the_measurement(sil):
+    out = sil.batch(np.array([[np.nan, 0.0, 0.0]], np.float32), np.array([[0.4, 0, 0, 0, 0]], np.float32))[0]
+    assert out[0] == 0.0
+    np.testing.assert_array_equal(out[6:9], [np.float32(0.4), 0.0, 0.0])
+
+
+finite32 = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(finite32, min_size=8, max_size=8))
+def test_torque_limit_holds_for_any_input(values):
+    c = _shared_gyro()
+    out = c.batch(np.array([values[:3]], np.float32), np.array([values[3:]], np.float32))[0]
+    lo, hi = load_spec().input_bounds
+    assert lo <= float(out[0]) <= hi  # in real numbers, not only in float32
+    if not all(math.isfinite(v) for v in [values[0], values[2]] + values[3:]):
+        assert out[0] == 0.0  # a non-finite input, or a state the law reads
+    state = out[6:9]
+    assert np.all(np.isfinite(state)) or np.array_equal(state, np.array(values[:3], np.float32), equal_nan=True)
+
+
+_GYRO = {}
+
+
+def _shared_gyro():
+    if "c" not in _GYRO:  # the gyro variant reads every input
+        _GYRO["c"] = SilController(load_spec(), options=ControllerOptions(velocity_source="gyro"))
+    return _GYRO["c"]
+
+
+def test_torque_limit_holds_with_a_reduced_limit():
+    c = SilController(load_spec(), {"torque_limit": 0.3})
+    rng = np.random.default_rng(2)
+    out = c.batch(rng.normal(0, 50, (2000, 3)), rng.normal(0, 50, (2000, 5)))
+    assert np.all(np.abs(out[:, 0]) <= np.float32(0.3)) and np.any(np.abs(out[:, 0]) == np.float32(0.3))
+
+
+# --------------------------------------------------------------------------- closed loops
+def _closed_loop(controller, spec, duration=3.0):
+    """Nominal plant (RK4), exact sensors, harmonic reference: the recorded positions."""
+    plant = spec.plant_function()
+    p = spec.physical_nominal
+    ts = controller.sample_time
+    x = np.zeros(2)
+    controller.reset(Measurement(0.0, 0.0, 0.0), ReferenceSample(0.0, 0.0, 0.0))
+    xs = []
+    for k in range(int(duration / ts)):
+        t = k * ts
+        w = 2 * math.pi * 0.4
+        ref = ReferenceSample(0.5 * math.sin(w * t), 0.5 * w * math.cos(w * t), -0.5 * w * w * math.sin(w * t))
+        u = controller.step(Measurement(t, float(x[0]), float(x[1])), ref).torque
+        f = lambda xx: np.array(plant(xx, u, 0.1 * math.sin(t), p)).ravel()  # noqa: E731
+        k1 = f(x)
+        k2 = f(x + 0.5 * ts * k1)
+        k3 = f(x + 0.5 * ts * k2)
+        k4 = f(x + ts * k3)
+        x = x + ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs.append(x[0])
+    return np.array(xs)
+
+
+@pytest.mark.parametrize("spec_name", ["lever_arm", "damped_pendulum"])
+@pytest.mark.parametrize("options", [ControllerOptions(), ControllerOptions("euler", True, "gyro")],
+                         ids=lambda o: o.label)
+def test_closed_loop_sil_matches_python(spec_name, options):
+    spec = load_spec(spec_name)
+    a = _closed_loop(KappaController(spec, options=options), spec)
+    b = _closed_loop(SilController(spec, options=options), spec)
+    assert np.sqrt(np.mean((a - b) ** 2)) <= 1e-5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["fig4", "fig12", "fig13"])
+def test_scenarios_sil_matches_python(scenario):
+    from host.commands.sil import sil_backend
+    from sim.scenarios import run_scenario
+
+    python = run_scenario(scenario)
+    sil = run_scenario(scenario, kappa_backend=sil_backend)
+    compared = 0
+    for a, b in zip(python.runs, sil.runs):
+        assert a.label == b.label
+        if a.controller_kind != "kappa":
+            continue
+        rms = float(np.sqrt(np.mean((a.trace.x1 - b.trace.x1) ** 2)))
+        assert rms <= 1e-4, f"{scenario} {a.label}: RMS angle difference {rms:.3g} rad"
+        compared += 1
+    assert compared >= 1
+
+
+def test_cli_sil_prints_the_sim_json_shape(capsys):
+    from host.cli import main
+
+    assert main(["sim", "fig4", "--json", "--duration", "0.5"]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    assert main(["sil", "fig4", "--json", "--duration", "0.5"]) == 0
+    sil = json.loads(capsys.readouterr().out)
+    assert sil.keys() == sim.keys()
+    assert [r["label"] for r in sil["runs"]] == [r["label"] for r in sim["runs"]]
+    assert [set(r) for r in sil["runs"]] == [set(r) for r in sim["runs"]]
+    assert abs(sil["runs"][0]["rms_error_rad"] - sim["runs"][0]["rms_error_rad"]) < 1e-5
