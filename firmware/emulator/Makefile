@@ -9,9 +9,10 @@ SIMAVR_INC ?= /usr/include/simavr
 .PHONY: all clean
 all: $(BUILD)/kappa-simavr
 
-$(BUILD)/kappa-simavr: $(HERE)harness.c $(HERE)Makefile
+# plant_link.c: full-peripheral runs (the plant on the host, through the pins)
+$(BUILD)/kappa-simavr: $(HERE)harness.c $(HERE)plant_link.c $(HERE)plant_link.h $(HERE)Makefile
 	@mkdir -p $(BUILD)
-	$(CC) $(CFLAGS) -I$(SIMAVR_INC) $< -lsimavr -lutil -o $@
+	$(CC) $(CFLAGS) -I$(SIMAVR_INC) $(HERE)harness.c $(HERE)plant_link.c -lsimavr -lutil -o $@
 
 clean:
 	rm -rf $(BUILD)

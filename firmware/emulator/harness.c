@@ -11,6 +11,8 @@
  *     --realtime          keep avr->cycle / 16 MHz aligned with the wall clock
  *     --eeprom FILE       load EEPROM from FILE (if it exists), write it back at exit
  *     --quadrature S[:N]  encoder on PD2/PD3 (INT0/INT1): an edge every |S| cycles, S<0 reverse, N edges
+ *     --plant-socket P    full-peripheral lockstep with a host plant on Unix socket P
+ *     --plant-period C    ... every C cycles (default 8000); see plant_link.h
  *     --stdin-watch       stop (STATE stopped) when stdin reaches EOF (parent died)
  *     -v                  pass simavr's own log messages through to stderr
  *
@@ -41,6 +43,7 @@
 #include "avr_uart.h"
 #include "avr_eeprom.h"
 #include "avr_ioport.h"
+#include "plant_link.h"            /* full-peripheral runs: --plant-socket (plant_link.c) */
 
 #define FREQ_HZ      16000000u
 #define GPIOR0_ADDR  0x3E          /* data-space addresses */
@@ -354,6 +357,7 @@ int main(int argc, char **argv)
 			if (*end == ':') H.quad_left = strtol(end + 1, NULL, 0);
 			i++;
 		}
+		else if (plant_link_option(a, v) == 2) i++;   /* --plant-socket, --plant-period */
 		else if (!strcmp(a, "--pty")) pty = 1;
 		else if (!strcmp(a, "--realtime")) H.realtime = 1;
 		else if (!strcmp(a, "--stdin-watch")) H.stdin_watch = 1;
@@ -384,6 +388,7 @@ int main(int argc, char **argv)
 	if (H.eeprom_path) eeprom_init();
 	if (pty) pty_open();
 	if (tcp_port >= 0) tcp_listen(tcp_port);
+	plant_link_init(H.avr);                     /* full-peripheral runs; no-op without --plant-socket */
 
 	H.rt_wall0 = now_s();
 	H.rt_cycle0 = H.avr->cycle;

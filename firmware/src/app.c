@@ -1,0 +1,225 @@
+/* app: see app.h. Runs in the main loop only (never in an interrupt). */
+#include "app.h"
+
+#include <string.h>
+
+#include "control.h"
+#include "encoder.h"
+#include "frame.h"
+#include "hal_system.h"
+#include "hal_uart.h"
+#include "kappa_config.h"
+#include "params.h"
+#include "telemetry.h"
+
+static frame_rx_t rx;
+static uint8_t tx_seq;
+static uint16_t tx_dropped;
+static uint8_t eeprom_status, reset_cause;
+static uint8_t list_next = 0xFF;   /* next PARAM_INFO index to send, 0xFF: none */
+
+/* Send a frame; if wait, block until the transmit ring has room, else drop (and count). */
+static void send(uint8_t id, const void *payload, uint8_t len, uint8_t wait)
+{
+    uint8_t wire[FRAME_WIRE_MAX];
+    uint8_t n = frame_encode(wire, id, tx_seq, frame_tx_crc_extra(id), payload, len);
+    if (hal_uart_tx_free() < n) {
+        if (!wait) {
+            tx_dropped++;
+            return;
+        }
+        while (hal_uart_tx_free() < n) {
+        }
+    }
+    tx_seq++;
+    hal_uart_write(wire, n);
+}
+
+static void send_ack(const frame_t *f, uint8_t status)
+{
+    kappa_msg_ack_t a = { f->id, f->seq, status };
+    send(KAPPA_MSG_ACK, &a, sizeof a, 1);
+}
+
+static void send_hello(uint16_t request_seq)
+{
+    kappa_msg_hello_t h;
+    memset(&h, 0, sizeof h);
+    h.request_seq = request_seq;
+    h.protocol_hash = KAPPA_PROTOCOL_HASH;
+    h.spec_hash = (uint32_t)KAPPA_SPEC_HASH;
+    h.param_hash = params_hash();
+    h.firmware_version = KAPPA_FIRMWARE_VERSION;
+    h.param_count = PARAMS_COUNT;
+    h.telemetry_count = TELEMETRY_FIELD_COUNT;
+    h.state = control_state();
+    h.eeprom = eeprom_status;
+    h.reset_cause = reset_cause;
+    strncpy((char *)h.spec_name, KAPPA_SPEC_NAME, sizeof h.spec_name);
+    strncpy((char *)h.eso, KAPPA_DISCRETISATION, sizeof h.eso);
+    h.model_assisted = KAPPA_MODEL_ASSISTED;
+    h.velocity_gyro = KAPPA_VELOCITY_FROM_GYRO;
+    send(KAPPA_MSG_HELLO, &h, sizeof h, 1);
+}
+
+static void send_param_value(uint8_t id, uint8_t status)
+{
+    float value = 0.0f;
+    params_get(id, &value);
+    kappa_msg_param_value_t v = { id, status, value };
+    send(KAPPA_MSG_PARAM_VALUE, &v, sizeof v, 1);
+}
+
+static void send_counters(void)
+{
+    const frame_counters_t *c = &rx.counters;
+    kappa_msg_counters_t m;
+    m.rx_frames = c->frames;
+    m.rx_bad_cobs = c->bad_cobs;
+    m.rx_too_short = c->too_short;
+    m.rx_too_long = c->too_long;
+    m.rx_unknown = c->unknown;
+    m.rx_bad_crc = c->bad_crc;
+    m.rx_bad_length = c->bad_length;
+    m.rx_seq_gaps = c->seq_gaps;
+    m.uart_errors = hal_uart_errors();
+    m.tx_dropped = tx_dropped;
+    m.overruns = control_overruns();
+    m.cycles_max = control_cycles_max();
+    m.uptime_ms = control_uptime_ms();
+    m.state = control_state();
+    send(KAPPA_MSG_COUNTERS, &m, sizeof m, 1);
+}
+
+/* EEPROM commands: refused while armed (a save blocks for ~3 ms per changed byte). */
+static uint8_t eeprom_command(uint8_t id)
+{
+    if (control_armed())
+        return KAPPA_STATUS_ARMED;
+    if (id == KAPPA_MSG_PARAM_SAVE) {
+        params_save();
+        return KAPPA_STATUS_OK;
+    }
+    uint8_t status = KAPPA_STATUS_OK;
+    if (id == KAPPA_MSG_PARAM_LOAD) {
+        if (params_load() != KAPPA_EEPROM_LOADED)
+            status = KAPPA_STATUS_EEPROM_INVALID;   /* and the defaults are in force */
+    } else {
+        params_defaults();
+    }
+    control_apply_params();
+    return status;
+}
+
+static void dispatch(const frame_t *f)
+{
+    const uint8_t *p = f->payload;
+    switch (f->id) {
+    case KAPPA_MSG_HELLO_REQUEST:
+        send_hello(f->seq);
+        break;
+    case KAPPA_MSG_PARAM_LIST:
+        list_next = p[0];
+        break;
+    case KAPPA_MSG_PARAM_GET: {
+        float v;
+        send_param_value(p[0], params_get(p[0], &v));
+        break;
+    }
+    case KAPPA_MSG_PARAM_SET: {
+        kappa_msg_param_set_t m;
+        memcpy(&m, p, sizeof m);
+        send_param_value(m.id, control_set_param(m.id, m.value));
+        break;
+    }
+    case KAPPA_MSG_PARAM_SAVE:
+    case KAPPA_MSG_PARAM_LOAD:
+    case KAPPA_MSG_PARAM_RESET:
+        send_ack(f, eeprom_command(f->id));
+        break;
+    case KAPPA_MSG_ARM:
+        send_ack(f, control_arm());
+        break;
+    case KAPPA_MSG_DISARM:
+        control_disarm();
+        send_ack(f, KAPPA_STATUS_OK);
+        break;
+    case KAPPA_MSG_HEARTBEAT:
+        break;
+    case KAPPA_MSG_REFERENCE: {
+        kappa_msg_reference_t m;
+        memcpy(&m, p, sizeof m);
+        control_stream_reference(m.r, m.rd, m.rdd);
+        break;
+    }
+    case KAPPA_MSG_PIL_STEP: {
+        kappa_msg_pil_step_t m;
+        kappa_msg_pil_result_t r;
+        memcpy(&m, p, sizeof m);
+        control_pil_step(&m, &r);
+        send(KAPPA_MSG_PIL_RESULT, &r, sizeof r, 1);
+        break;
+    }
+    case KAPPA_MSG_COUNTERS_REQUEST:
+        send_counters();
+        break;
+    case KAPPA_MSG_DEBUG: {
+        kappa_msg_debug_t m;
+        memcpy(&m, p, sizeof m);
+        if (m.magic != KAPPA_DEBUG_MAGIC) {
+            send_ack(f, KAPPA_STATUS_BAD_REQUEST);
+        } else if (m.action == KAPPA_DEBUG_HANG) {
+            send_ack(f, KAPPA_STATUS_OK);
+            while (hal_uart_tx_free() < HAL_UART_TX_SIZE - 1) {
+            }                                          /* let the ACK out first */
+            hal_hang();
+        } else if (m.action == KAPPA_DEBUG_POISON) {
+            control_poison_next();
+            send_ack(f, KAPPA_STATUS_OK);
+        } else {
+            send_ack(f, KAPPA_STATUS_BAD_REQUEST);
+        }
+        break;
+    }
+    default:
+        break;                                         /* frame_rx_lookup knows no other id */
+    }
+}
+
+void app_init(uint8_t eeprom, uint8_t reset)
+{
+    frame_rx_init(&rx);
+    eeprom_status = eeprom;
+    reset_cause = reset;
+    send_hello(0xFFFFu);                               /* unsolicited: the host sees every boot */
+}
+
+uint8_t app_poll(void)
+{
+    int16_t c;
+    frame_t f;
+    while ((c = hal_uart_getc()) >= 0) {
+        if (frame_rx_feed(&rx, (uint8_t)c, &f)) {
+            control_heard_host();
+            hal_mark(HAL_MARK_FRAME);
+            dispatch(&f);
+        }
+    }
+    telemetry_record_t rec;
+    if (control_take_telemetry(&rec)) {
+        uint8_t payload[1 + sizeof rec];
+        payload[0] = control_state();
+        memcpy(payload + 1, &rec, sizeof rec);
+        send(KAPPA_MSG_TELEMETRY, payload, sizeof payload, 0);
+    }
+    if (list_next != 0xFF && hal_uart_tx_free() >= FRAME_WIRE_MAX) {
+        kappa_msg_param_info_t info;
+        if (params_info(list_next, &info)) {
+            send(KAPPA_MSG_PARAM_INFO, &info, sizeof info, 1);
+            list_next++;
+        } else {
+            list_next = 0xFF;
+        }
+    }
+    return (uint8_t)(list_next != 0xFF || hal_uart_rx_pending());
+}

@@ -1,0 +1,355 @@
+/* control: see control.h. */
+#include "control.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "encoder.h"
+#include "gyro.h"
+#include "hal_pwm.h"
+#include "hal_system.h"
+#include "hal_timer.h"
+#include "hal_uart.h"
+#include "kappa_controller.h"
+#include "motor.h"
+#include "params.h"
+#include "reference.h"
+
+#define TWO_PI 6.2831853f
+#define LATCHED_FAULTS (KAPPA_STATE_FAULT_NAN | KAPPA_STATE_FAULT_HEARTBEAT)
+
+static volatile uint8_t busy, armed, alive, faults, boot_bits, poison, telemetry_ready;
+static volatile uint16_t tick16, last_heard, overruns, cycles_max, cycles_last;
+static volatile uint32_t uptime_ms;
+static uint16_t us_acc, period_us, heartbeat_ticks, stamp_overhead;
+static uint8_t decimation, decim_count, gyro_on, gyro_ok;
+static float period_s, applied_ts, rad_per_count;
+static motor_model_t motor;
+static kappa_state_t state;
+static reference_t ref;
+static telemetry_record_t snap;
+
+/* The stamps and their markers are taken with interrupts off, so an interrupt is either inside
+ * both intervals (stamps and simavr markers) or outside both. */
+static inline hal_stamp_t stamp_begin(void)
+{
+    uint8_t s = hal_irq_save();
+    hal_stamp_t t = hal_stamp();
+    hal_mark(HAL_MARK_STEP_BEGIN);
+    hal_irq_restore(s);
+    return t;
+}
+
+static inline hal_stamp_t stamp_end(void)
+{
+    uint8_t s = hal_irq_save();
+    hal_mark(HAL_MARK_STEP_END);
+    hal_stamp_t t = hal_stamp();
+    hal_irq_restore(s);
+    return t;
+}
+
+/* Cycles of an empty begin/end pair: subtracted, so a step reports the cycles between its two
+ * markers (calibrated against simavr's marker log by tests/test_firmware_loop.py). */
+static void calibrate(void)
+{
+    uint8_t s = hal_irq_save();
+    hal_stamp_t a = hal_stamp();
+    hal_mark(HAL_MARK_CALIBRATE);
+    hal_mark(HAL_MARK_CALIBRATE);
+    hal_stamp_t b = hal_stamp();
+    hal_irq_restore(s);
+    stamp_overhead = (uint16_t)(hal_stamp_cycles(a, b) - 1u);
+}
+
+/* The timed step; interrupts stay on, transmission waits. Returns the clamped torque. */
+static float timed_step(const kappa_input_t *in, kappa_output_t *out)
+{
+    hal_uart_tx_hold(1);
+    hal_stamp_t a = stamp_begin();
+    float u = kappa_step(&state, &params.derived, in, out);
+    hal_stamp_t b = stamp_end();
+    hal_uart_tx_hold(0);
+    uint16_t c = (uint16_t)(hal_stamp_cycles(a, b) - stamp_overhead);
+    cycles_last = c;
+    if (c > cycles_max)
+        cycles_max = c;
+    return u;
+}
+
+static uint8_t all_finite(const kappa_input_t *in, const kappa_output_t *out, float u)
+{
+    return (uint8_t)(isfinite(in->y) && isfinite(in->gyro) && isfinite(in->r) && isfinite(in->rd) &&
+                     isfinite(in->rdd) && isfinite(u) && isfinite(out->u_unc) &&
+                     isfinite(out->xh[0]) && isfinite(out->xh[1]) && isfinite(out->xh[2]));
+}
+
+/* torque 0 first, then the flag: called from the tick or with the tick masked */
+static void disarm_now(void)
+{
+    hal_pwm_set(0);
+    armed = 0;
+    hal_mark(HAL_MARK_DISARM);
+}
+
+void control_init(void)
+{
+    hal_pwm_set(0);
+    applied_ts = -1.0f;
+    control_apply_params();
+    calibrate();
+}
+
+void control_apply_params(void)
+{
+    hal_control_irq_mask(1);
+    float ts = params.spec.values[KAPPA_PARAM_SAMPLE_TIME];
+    if (ts != applied_ts) {
+        period_s = hal_control_timer_start(ts);   /* restarts the period: only on a change */
+        applied_ts = ts;
+        period_us = (uint16_t)lroundf(period_s * 1e6f);
+    }
+    float hb = PARAM_BOARD(KAPPA_BOARD_PARAM_HEARTBEAT_TIMEOUT) / period_s;
+    heartbeat_ticks = hb < 1.0f ? 1u : (uint16_t)lroundf(hb);
+    decimation = (uint8_t)PARAM_BOARD(KAPPA_BOARD_PARAM_TELEMETRY_DECIMATION);
+    float counts = 4.0f * PARAM_BOARD(KAPPA_BOARD_PARAM_ENCODER_PPR);
+    rad_per_count = (PARAM_BOARD(KAPPA_BOARD_PARAM_ENCODER_INVERT) != 0.0f ? -TWO_PI : TWO_PI) / counts;
+    motor_configure(&motor, PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_TORQUE_CONSTANT),
+                    PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_RESISTANCE),
+                    PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_SUPPLY_VOLTAGE),
+                    PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_GEAR_RATIO),
+                    PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_BACKEMF) != 0.0f,
+                    (int16_t)(HAL_PWM_PERIOD - 1));
+    uint8_t want_gyro = PARAM_BOARD(KAPPA_BOARD_PARAM_GYRO_ENABLE) != 0.0f;
+    if (want_gyro && !gyro_on)
+        gyro_ok = (uint8_t)(gyro_init() == 0);
+    gyro_on = want_gyro;
+    hal_control_irq_mask(0);
+}
+
+uint8_t control_set_param(uint8_t id, float value)
+{
+    if (armed && id == KAPPA_PARAM_SAMPLE_TIME)
+        return KAPPA_STATUS_ARMED;
+    hal_control_irq_mask(1);
+    uint8_t status = params_set(id, value);
+    hal_control_irq_mask(0);
+    if (status == KAPPA_STATUS_OK)
+        control_apply_params();
+    return status;
+}
+
+void control_on_tick(void)
+{
+    if (busy) {
+        overruns++;
+        return;
+    }
+    busy = 1;
+    hal_irq_enable();                /* nested: UART and encoder interrupts run during the step */
+
+    tick16++;
+    us_acc += period_us;
+    while (us_acc >= 1000u) {
+        us_acc -= 1000u;
+        uptime_ms++;
+    }
+    alive = 1;
+
+    kappa_input_t in;
+    in.y = (float)encoder_count() * rad_per_count;
+    if (poison) {
+        poison = 0;
+        in.y = NAN;
+    }
+    in.gyro = 0.0f;
+    if (gyro_on) {
+        gyro_ok = (uint8_t)(gyro_ok ? gyro_read(2, &in.gyro) == 0 : gyro_init() == 0);
+        if (!gyro_ok)
+            in.gyro = 0.0f;
+    }
+    in.r = in.rd = in.rdd = 0.0f;
+
+    if (armed && (uint16_t)(tick16 - last_heard) > heartbeat_ticks) {
+        faults |= KAPPA_STATE_FAULT_HEARTBEAT;
+        disarm_now();
+        hal_mark(HAL_MARK_HEARTBEAT_LOST);
+    }
+
+    kappa_output_t out = { 0.0f, 0.0f, { in.y, 0.0f, 0.0f } };
+    float u = 0.0f, kappa = 1.0f;
+    if (armed) {
+        reference_sample_t rs;
+        reference_next(&ref, (uint8_t)params.spec.values[KAPPA_PARAM_REFERENCE_MODE],
+                       params.spec.values[KAPPA_PARAM_REFERENCE_AMPLITUDE],
+                       params.spec.values[KAPPA_PARAM_REFERENCE_FREQUENCY], period_s, &rs);
+        in.r = rs.r;
+        in.rd = rs.rd;
+        in.rdd = rs.rdd;
+        u = timed_step(&in, &out);
+        if (!all_finite(&in, &out, u)) {
+            faults |= KAPPA_STATE_FAULT_NAN;
+            disarm_now();
+            hal_mark(HAL_MARK_FAULT_NAN);
+            u = 0.0f;
+        } else {
+            hal_pwm_set(motor_duty(&motor, u, out.xh[1]));
+            kappa = kappa_reduction_factor(u, out.u_unc, &params.derived);
+        }
+    }
+
+    if (decimation && ++decim_count >= decimation) {
+        decim_count = 0;
+        snap.t_ms = uptime_ms;
+        snap.y = in.y;
+        snap.r = in.r;
+        snap.u = u;
+        snap.u_unc = out.u_unc;
+        snap.kappa = kappa;
+        snap.xh1 = out.xh[0];
+        snap.xh2 = out.xh[1];
+        snap.xh3 = out.xh[2];
+        snap.step_cycles = cycles_last;
+        snap.overruns = overruns;
+        telemetry_ready = 1;
+    }
+
+    hal_irq_disable();
+    busy = 0;
+}
+
+uint8_t control_arm(void)
+{
+    if (faults & LATCHED_FAULTS)
+        return KAPPA_STATUS_FAULT;
+    hal_control_irq_mask(1);
+    if (!armed) {
+        kappa_state_init(&state, (float)encoder_count() * rad_per_count);
+        reference_start(&ref);
+        last_heard = tick16;
+        armed = 1;
+        hal_mark(HAL_MARK_ARM);
+    }
+    hal_control_irq_mask(0);
+    return KAPPA_STATUS_OK;
+}
+
+void control_disarm(void)
+{
+    hal_control_irq_mask(1);
+    disarm_now();
+    faults = 0;
+    hal_control_irq_mask(0);
+}
+
+uint8_t control_armed(void) { return armed; }
+
+uint8_t control_state(void)
+{
+    uint8_t bits = (uint8_t)(faults | boot_bits);
+    if (armed)
+        bits |= KAPPA_STATE_ARMED;
+    if (gyro_on && !gyro_ok)
+        bits |= KAPPA_STATE_FAULT_GYRO;
+    if (overruns)
+        bits |= KAPPA_STATE_OVERRUN;
+    return bits;
+}
+
+void control_set_boot_state(uint8_t bits) { boot_bits = bits; }
+
+void control_heard_host(void)
+{
+    uint8_t s = hal_irq_save();
+    last_heard = tick16;
+    hal_irq_restore(s);
+}
+
+uint8_t control_take_alive(void)
+{
+    uint8_t s = hal_irq_save();
+    uint8_t a = alive;
+    alive = 0;
+    hal_irq_restore(s);
+    return a;
+}
+
+uint8_t control_take_telemetry(telemetry_record_t *rec)
+{
+    uint8_t s = hal_irq_save();
+    uint8_t ready = telemetry_ready;
+    if (ready) {
+        memcpy(rec, &snap, sizeof snap);
+        telemetry_ready = 0;
+    }
+    hal_irq_restore(s);
+    return ready;
+}
+
+void control_stream_reference(float r, float rd, float rdd)
+{
+    uint8_t s = hal_irq_save();
+    ref.streamed.r = r;
+    ref.streamed.rd = rd;
+    ref.streamed.rdd = rdd;
+    hal_irq_restore(s);
+}
+
+void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *res)
+{
+    memset(res, 0, sizeof *res);
+    if (armed) {
+        res->status = KAPPA_STATUS_ARMED;
+        res->state = control_state();
+        return;
+    }
+    kappa_input_t in = { req->y, req->gyro, req->r, req->rd, req->rdd };
+    kappa_output_t out;
+    hal_control_irq_mask(1);         /* the step is timed alone: no tick in between */
+    if (req->flags & KAPPA_PIL_RESET)
+        kappa_state_init(&state, req->y);
+    float u = timed_step(&in, &out);
+    hal_control_irq_mask(0);
+    if (!all_finite(&in, &out, u)) {
+        faults |= KAPPA_STATE_FAULT_NAN;
+        hal_mark(HAL_MARK_FAULT_NAN);
+        u = 0.0f;
+        res->kappa = 1.0f;
+    } else {
+        res->kappa = kappa_reduction_factor(u, out.u_unc, &params.derived);
+    }
+    res->status = KAPPA_STATUS_OK;
+    res->state = control_state();
+    res->cycles = cycles_last;
+    res->u = u;
+    res->u_unc = out.u_unc;
+    res->xh[0] = out.xh[0];
+    res->xh[1] = out.xh[1];
+    res->xh[2] = out.xh[2];
+}
+
+void control_poison_next(void) { poison = 1; }
+
+uint16_t control_overruns(void)
+{
+    uint8_t s = hal_irq_save();
+    uint16_t v = overruns;
+    hal_irq_restore(s);
+    return v;
+}
+
+uint16_t control_cycles_max(void)
+{
+    uint8_t s = hal_irq_save();
+    uint16_t v = cycles_max;
+    hal_irq_restore(s);
+    return v;
+}
+
+uint32_t control_uptime_ms(void)
+{
+    uint8_t s = hal_irq_save();
+    uint32_t v = uptime_ms;
+    hal_irq_restore(s);
+    return v;
+}

@@ -1,0 +1,47 @@
+/* kappa firmware for the Arduino UNO (ATmega328P, 16 MHz): boot, then the main loop.
+ *
+ * The control period runs in the timer interrupt (control.c); the main loop handles the
+ * serial protocol (app.c), kicks the watchdog only while the control loop is alive, and sleeps
+ * until the next interrupt. Every boot is disarmed. */
+#include <stdint.h>
+
+#include "app.h"
+#include "control.h"
+#include "encoder.h"
+#include "hal_encoder.h"
+#include "hal_pwm.h"
+#include "hal_system.h"
+#include "hal_uart.h"
+#include "params.h"
+
+#ifndef KAPPA_BAUD
+#define KAPPA_BAUD 115200UL
+#endif
+
+int main(void)
+{
+    hal_system_init();
+    hal_mark(HAL_MARK_BOOT);
+    uint8_t reset = hal_reset_cause();
+    uint8_t eeprom = params_load();
+    hal_pwm_init();                  /* output off; Timer1 also runs the cycle stamps */
+    hal_encoder_init();
+    encoder_init(hal_encoder_pins());
+    hal_uart_init(KAPPA_BAUD);
+    control_set_boot_state((uint8_t)((eeprom != KAPPA_EEPROM_LOADED ? KAPPA_STATE_EEPROM_DEFAULTS : 0) |
+                                     ((reset & KAPPA_RESET_WATCHDOG) ? KAPPA_STATE_WATCHDOG_RESET : 0)));
+    control_init();
+    hal_irq_enable();
+    app_init(eeprom, reset);
+    hal_watchdog_enable();
+    for (;;) {
+        uint8_t busy = app_poll();
+        if (control_take_alive())
+            hal_watchdog_kick();
+        hal_irq_disable();
+        if (busy || hal_uart_rx_pending())
+            hal_irq_enable();
+        else
+            hal_sleep_until_irq();
+    }
+}

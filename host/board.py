@@ -1,0 +1,419 @@
+"""A client for a board running the kappa firmware: identity, parameters, arming, telemetry,
+processor-in-the-loop steps and link counters, over any `host.transport` link.
+
+>>> with Board.open("sim") as board:             # doctest: +SKIP
+...     board.check(manifest)                     # refuses firmware built for another spec
+...     board.param_set("prediction_time", 0.15)  # -> the value the board applied
+...     board.arm(); rows = board.telemetry(count=50, keepalive=True); board.disarm()
+
+Parameter names come from the generated manifest (the spec's tunables) and from
+`codegen.protocol.BOARD_PARAMS` (the firmware's own); without a manifest only ids and board
+parameter names work. Refusals (a save while armed, a value out of range) raise `BoardRefused`
+with the board's status code; a board built for other definitions raises `BoardMismatch`.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from codegen import protocol as spec
+from codegen.errors import KappaError
+from host.protocol import Codec, Decoder, Frame
+from host.transport import Transport, open_transport
+
+__all__ = ["Board", "BoardError", "BoardMismatch", "BoardRefused", "BoardTimeout", "Hello", "ParamInfo",
+           "TelemetryLayout", "expected_param_hash", "load_manifest", "DEFAULT_MANIFEST"]
+
+DEFAULT_MANIFEST = Path(__file__).resolve().parent.parent / "firmware" / "generated" / "kappa_manifest.json"
+BOOT_HELLO = 0xFFFF   # HELLO.request_seq of the HELLO a board sends when it boots
+_WIRE_TYPES = {"uint8": "B", "int8": "b", "uint16": "H", "int16": "h", "uint32": "I", "int32": "i",
+               "float32": "f"}
+
+
+class BoardError(KappaError):
+    """The board did not answer as the protocol says."""
+
+
+class BoardTimeout(BoardError, TimeoutError):
+    """No answer in time."""
+
+
+class BoardMismatch(BoardError):
+    """The board runs firmware for another spec or another protocol description."""
+
+
+class BoardRefused(BoardError):
+    """The board answered with an error status (the status name is in `.status`)."""
+
+    def __init__(self, message: str, status: str, value: float | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+        self.value = value
+
+
+def load_manifest(path: Path | str | None = None) -> dict:
+    from codegen import manifest as manifest_module
+
+    return manifest_module.load(Path(path) if path else DEFAULT_MANIFEST)
+
+
+def expected_param_hash(manifest: dict) -> int:
+    """HELLO.param_hash of firmware built from this manifest and codegen.protocol."""
+    entries = [(p["id"], spec.PARAM_KINDS[p["kind"]], p["min"], p["max"], p["default"])
+               for p in manifest["parameters"]]
+    entries += [(spec.BOARD_PARAM_BASE + i, spec.PARAM_KINDS[p.kind], p.min, p.max, p.default)
+                for i, p in enumerate(spec.BOARD_PARAMS)]
+    return spec.param_table_hash(entries)
+
+
+@dataclass(frozen=True)
+class Hello:
+    request_seq: int
+    protocol_hash: int
+    spec_hash: int
+    param_hash: int
+    firmware_version: int
+    param_count: int
+    telemetry_count: int
+    state: int
+    eeprom: str
+    reset_cause: int
+    spec_name: str
+    eso: str
+    model_assisted: int
+    velocity_gyro: int
+
+    @classmethod
+    def from_frame(cls, f: Frame) -> "Hello":
+        d = dict(f.fields)
+        d["eeprom"] = spec.EEPROM_STATUS.name_of(d["eeprom"])
+        for key in ("spec_name", "eso"):
+            d[key] = d[key].rstrip(b"\0").decode(errors="replace")
+        return cls(**d)
+
+    @property
+    def options(self):
+        """The ControllerOptions the board's controller was generated with."""
+        from codegen.controller import ControllerOptions
+
+        return ControllerOptions(self.eso, bool(self.model_assisted),
+                                 "gyro" if self.velocity_gyro else "observer")
+
+    @property
+    def at_boot(self) -> bool:
+        """Sent unsolicited at boot (not an answer to HELLO_REQUEST)."""
+        return self.request_seq == BOOT_HELLO
+
+    @property
+    def state_names(self) -> list[str]:
+        return spec.STATE.names_of(self.state)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.state & spec.STATE.value("armed"))
+
+    @property
+    def eeprom_defaults(self) -> bool:
+        """The board runs the defaults because its EEPROM image was missing or invalid."""
+        return bool(self.state & spec.STATE.value("eeprom_defaults"))
+
+    @property
+    def watchdog_reset(self) -> bool:
+        return bool(self.reset_cause & spec.RESET_CAUSE.value("watchdog"))
+
+    def to_json(self) -> dict:
+        return {"spec_name": self.spec_name, "spec_hash": f"0x{self.spec_hash:08X}",
+                "protocol_hash": f"0x{self.protocol_hash:08X}", "param_hash": f"0x{self.param_hash:04X}",
+                "firmware_version": f"{self.firmware_version >> 8}.{self.firmware_version & 0xFF}",
+                "options": self.options.label,
+                "param_count": self.param_count, "state": self.state_names, "eeprom": self.eeprom,
+                "reset_cause": spec.RESET_CAUSE.names_of(self.reset_cause)}
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    index: int
+    id: int
+    name: str
+    kind: str
+    value: float
+    min: float
+    max: float
+    default: float
+    unit: str = ""
+
+
+class TelemetryLayout:
+    """Decodes TELEMETRY records by the manifest's `telemetry` field list (wire order)."""
+
+    def __init__(self, fields: list[dict]) -> None:
+        self.names = [f["name"] for f in fields]
+        self.scales = [float(f.get("scale", 1.0)) for f in fields]
+        self.format = "<" + "".join(_WIRE_TYPES[f["type"]] for f in fields)
+        self.size = struct.calcsize(self.format)
+
+    def decode(self, record: bytes) -> dict[str, float]:
+        if len(record) != self.size:
+            raise BoardError(f"telemetry record of {len(record)} bytes; the manifest describes {self.size}")
+        values = struct.unpack(self.format, record)
+        return {n: (v * s if s != 1.0 else v) for n, v, s in zip(self.names, values, self.scales)}
+
+
+class Board:
+    """Request/answer client over a Transport; telemetry is queued as it arrives."""
+
+    def __init__(self, transport: Transport, manifest: dict | None = None, timeout: float = 5.0) -> None:
+        self.transport = transport
+        self.serial = transport.serial
+        self.timeout = timeout
+        self.codec = Codec()
+        self.decoder = Decoder("board", joined=True)   # the port may open mid-frame
+        self._frames: deque[Frame] = deque()
+        self.telemetry_frames: deque[Frame] = deque(maxlen=100_000)
+        self.hellos: list[Frame] = []            # every HELLO seen, asked for or not (boots)
+        self._last_sent = 0.0
+        self.keepalive_s = 0.05
+        self.use_manifest(manifest)
+
+    def use_manifest(self, manifest: dict | None) -> None:
+        """Take parameter names and the telemetry layout from `manifest` (None: board names only)."""
+        self.manifest = manifest
+        self.layout = TelemetryLayout(manifest["telemetry"]) if manifest else None
+        self._ids: dict[str, int] = {}
+        self._names: dict[int, tuple[str, str, str]] = {}
+        for p in (manifest or {}).get("parameters", []):
+            self._ids[p["name"]] = p["id"]
+            self._names[p["id"]] = (p["name"], p["unit"], p["kind"])
+        for i, p in enumerate(spec.BOARD_PARAMS):
+            self._ids[p.name] = spec.BOARD_PARAM_BASE + i
+            self._names[spec.BOARD_PARAM_BASE + i] = (p.name, p.unit, p.kind)
+
+    @classmethod
+    def open(cls, url: str = "sim", manifest: dict | None = None, timeout: float = 5.0, **kwargs) -> "Board":
+        return cls(open_transport(url, **kwargs), manifest, timeout)
+
+    def close(self) -> None:
+        self.transport.close()
+
+    def __enter__(self) -> "Board":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ link
+    def send(self, name: str, **fields) -> int:
+        """Send one message; returns its sequence number."""
+        seq = self.codec.seq
+        self.write(self.codec.encode(name, **fields))
+        return seq
+
+    def write(self, data: bytes) -> None:
+        self.serial.write(data)
+        self._last_sent = time.monotonic()
+
+    def pump(self, timeout: float = 0.0, keepalive: bool = False) -> int:
+        """Read what has arrived (waiting up to `timeout` for the first byte); returns frames."""
+        if keepalive and time.monotonic() - self._last_sent >= self.keepalive_s:
+            self.send("heartbeat")
+        self.serial.timeout = timeout
+        data = self.serial.read(max(1, self.serial.in_waiting))
+        if not data:
+            return 0
+        if self.serial.in_waiting:
+            data += self.serial.read(self.serial.in_waiting)
+        frames = self.decoder.feed(data)
+        for f in frames:
+            if f.name == "telemetry":
+                self.telemetry_frames.append(f)
+            else:
+                if f.name == "hello":
+                    self.hellos.append(f)
+                self._frames.append(f)
+        return len(frames)
+
+    def wait(self, name: str, match: Callable[[Frame], bool] = lambda f: True,
+             timeout: float | None = None, keepalive: bool = False) -> Frame:
+        """The first queued or arriving frame `name` that `match`es (others stay queued)."""
+        deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
+        while True:
+            for f in self._frames:
+                if f.name == name and match(f):
+                    self._frames.remove(f)
+                    return f
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise BoardTimeout(f"no {name.upper()} from the board within "
+                                   f"{self.timeout if timeout is None else timeout:g} s")
+            self.pump(min(left, 0.02), keepalive)
+
+    def discard(self, name: str | None = None) -> None:
+        """Drop queued frames (of one kind): read everything that has arrived first."""
+        while self.pump(0.0):
+            pass
+        self._frames = deque(f for f in self._frames if name is not None and f.name != name)
+
+    def _command(self, name: str, **fields) -> str:
+        seq = self.send(name, **fields)
+        msg_id = spec.message(name).id
+        ack = self.wait("ack", lambda f: f["request_id"] == msg_id and f["request_seq"] == seq)
+        return spec.STATUS.name_of(ack["status"])
+
+    def _checked(self, name: str, **fields) -> None:
+        status = self._command(name, **fields)
+        if status != "ok":
+            raise BoardRefused(f"{name.upper()} refused by the board: {status}", status)
+
+    # ------------------------------------------------------------------ identity
+    def hello(self) -> Hello:
+        seq = self.send("hello_request")
+        return Hello.from_frame(self.wait("hello", lambda f: f["request_seq"] == seq))
+
+    def boots(self) -> list[Hello]:
+        """The boot HELLOs received so far (each a reset of the board since the port opened)."""
+        while self.pump(0.0):
+            pass
+        return [Hello.from_frame(f) for f in self.hellos if f["request_seq"] == BOOT_HELLO]
+
+    def check(self, manifest: dict | None = None) -> Hello:
+        """HELLO, then refuse a board whose firmware was built for another spec or protocol."""
+        manifest = manifest or self.manifest
+        h = self.hello()
+        if h.protocol_hash != spec.PROTOCOL_HASH:
+            raise BoardMismatch(
+                f"the board's firmware speaks protocol 0x{h.protocol_hash:08X}, this host 0x{spec.PROTOCOL_HASH:08X}:"
+                " rebuild and flash it (kappa build && kappa flash --port PORT)")
+        if manifest is not None:
+            want = manifest["spec"]
+            if h.spec_hash != want["hash32"]:
+                raise BoardMismatch(
+                    f"the board runs spec {h.spec_name!r} (hash 0x{h.spec_hash:08X}), not {want['name']!r}"
+                    f" (hash 0x{want['hash32']:08X}): build and flash firmware for it"
+                    f" (kappa build --spec {want['name']} && kappa flash --port PORT)")
+            expected = expected_param_hash(manifest)
+            if h.param_hash != expected:
+                raise BoardMismatch(
+                    f"the board's parameter table (hash 0x{h.param_hash:04X}) differs from the manifest's"
+                    f" (0x{expected:04X}) although the spec {h.spec_name!r} matches: rebuild the firmware")
+        return h
+
+    # ------------------------------------------------------------------ parameters
+    def param_id(self, name_or_id: str | int) -> int:
+        if isinstance(name_or_id, int):
+            return name_or_id
+        try:
+            return self._ids[name_or_id]
+        except KeyError:
+            raise BoardError(f"no parameter {name_or_id!r}; known: {', '.join(self._ids)}") from None
+
+    def param_name(self, pid: int) -> str:
+        return self._names.get(pid, (f"param_{pid}", "", ""))[0]
+
+    def _param_value(self, name: str, pid: int, **fields) -> Frame:
+        self.send(name, **fields)
+        return self.wait("param_value", lambda f: f["id"] == pid)
+
+    def param_get(self, name_or_id: str | int) -> float:
+        pid = self.param_id(name_or_id)
+        f = self._param_value("param_get", pid, id=pid)
+        if f["status"] != spec.STATUS.value("ok"):
+            raise BoardRefused(f"PARAM_GET {self.param_name(pid)}: {spec.STATUS.name_of(f['status'])}",
+                               spec.STATUS.name_of(f["status"]))
+        return f["value"]
+
+    def param_set(self, name_or_id: str | int, value: float) -> float:
+        """Set a parameter; returns the value the board applied (raises BoardRefused if kept)."""
+        pid = self.param_id(name_or_id)
+        f = self._param_value("param_set", pid, id=pid, value=float(value))
+        status = spec.STATUS.name_of(f["status"])
+        if status != "ok":
+            raise BoardRefused(f"{self.param_name(pid)} = {value!r} refused: {status}"
+                               f" (the board keeps {f['value']:g})", status, f["value"])
+        return f["value"]
+
+    def param_list(self) -> list[ParamInfo]:
+        self.discard("param_info")
+        self.send("param_list", start=0)
+        rows: list[ParamInfo] = []
+        count = None
+        while count is None or len(rows) < count:
+            f = self.wait("param_info")
+            count = f["count"]
+            name, unit, _ = self._names.get(f["id"], (f"param_{f['id']}", "", ""))
+            kind = "int" if f["kind"] == 1 else "float"
+            rows.append(ParamInfo(f["index"], f["id"], name, kind, f["value"], f["min"], f["max"],
+                                  f["default_value"], unit))
+        return rows
+
+    def save(self) -> None:
+        self._checked("param_save")
+
+    def load(self) -> None:
+        self._checked("param_load")
+
+    def reset_params(self) -> None:
+        self._checked("param_reset")
+
+    # ------------------------------------------------------------------ running
+    def arm(self) -> None:
+        self._checked("arm")
+
+    def disarm(self) -> None:
+        self._checked("disarm")
+
+    def heartbeat(self) -> None:
+        self.send("heartbeat")
+
+    def reference(self, r: float, rd: float = 0.0, rdd: float = 0.0) -> None:
+        self.send("reference", r=r, rd=rd, rdd=rdd)
+
+    def debug(self, action: str) -> str:
+        return self._command("debug", action=spec.DEBUG_ACTIONS.value(action), magic=spec.DEBUG_MAGIC)
+
+    def pil_step(self, y: float, gyro: float, r: float, rd: float, rdd: float, reset: bool = False) -> dict:
+        """One kappa_step on the board; returns status, state, cycles, u, u_unc, kappa, xh."""
+        self.send("pil_step", flags=spec.PIL_FLAGS.value("reset") if reset else 0,
+                  y=y, gyro=gyro, r=r, rd=rd, rdd=rdd)
+        f = self.wait("pil_result")
+        status = spec.STATUS.name_of(f["status"])
+        if status != "ok":
+            raise BoardRefused(f"PIL_STEP refused: {status}", status)
+        return dict(f.fields)
+
+    def counters(self) -> dict:
+        self.send("counters_request")
+        return dict(self.wait("counters").fields)
+
+    def telemetry(self, count: int | None = None, duration_s: float | None = None,
+                  keepalive: bool = False, timeout: float | None = None, fresh: bool = False) -> list[dict]:
+        """Collect `count` telemetry records (or all within `duration_s` wall seconds), decoded by
+        the manifest, oldest first: records queued since the port opened come first unless
+        `fresh` drops them. keepalive sends heartbeats meanwhile (an armed board needs them)."""
+        if self.layout is None:
+            raise BoardError("decoding telemetry needs the manifest (Board(..., manifest=...))")
+        if fresh:
+            while self.pump(0.0):
+                pass
+            self.telemetry_frames.clear()
+        rows: list[dict] = []
+        start = time.monotonic()
+        deadline = start + (timeout if timeout is not None else (duration_s or 0) + 10 * self.timeout)
+        while True:
+            while self.telemetry_frames and (count is None or len(rows) < count):
+                f = self.telemetry_frames.popleft()
+                row = self.layout.decode(f["record"])
+                row["state"] = f["state"]
+                rows.append(row)
+            now = time.monotonic()
+            if count is not None and len(rows) >= count:
+                return rows
+            if duration_s is not None and now - start >= duration_s:
+                return rows
+            if now > deadline:
+                raise BoardTimeout(f"{len(rows)} telemetry records in {now - start:.1f} s, wanted {count}")
+            self.pump(0.01, keepalive)

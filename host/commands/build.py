@@ -1,0 +1,41 @@
+"""`kappa build`: build the UNO firmware (firmware/Makefile: avr-gcc, avr-objcopy, avr-size).
+
+The default spec builds against the committed firmware/generated; `--spec` (or non-default
+controller options) generates the controller C first. Prints the ELF/HEX paths and the flash
+and static RAM use (`--json`: one object).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from host.commands.common import add_spec_argument, print_json
+
+
+def register(sub) -> None:
+    parser = sub.add_parser("build", help="build the firmware for the Arduino UNO (avr-gcc)")
+    add_spec_argument(parser)
+    parser.add_argument("--baud", type=int, default=115200, choices=(115200, 1000000),
+                        help="UART baud rate of the firmware (default 115200)")
+    parser.add_argument("--out", type=Path, help="build directory (default build/firmware[-variant])")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from codegen.specs import DEFAULT_SPEC
+    from host import firmware
+
+    spec = None if args.spec == DEFAULT_SPEC else args.spec
+    result = firmware.build(args.out, spec=spec, baud=args.baud)
+    if args.json:
+        print_json(result.to_json())
+        return 0
+    print(f"firmware: {result.hex}", file=sys.stderr)
+    print(f"  elf {result.elf}\n  generated code from {result.generated}")
+    print(f"  flash {result.flash_bytes} B of {firmware.FLASH_BYTES} "
+          f"({100 * result.flash_bytes / firmware.FLASH_BYTES:.1f} %), static RAM {result.sram_bytes} B "
+          f"of {firmware.SRAM_BYTES} ({100 * result.sram_bytes / firmware.SRAM_BYTES:.1f} %), {result.baud} baud")
+    return 0

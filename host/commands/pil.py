@@ -1,0 +1,32 @@
+"""`kappa pil SCENARIO`: run a paper scenario with the firmware in the loop.
+
+Same arguments and the same JSON shape as `kappa sim` (`--json`), plus `--port`: every
+kappa-law run of the scenario is a `host.pil.PilController`, i.e. the firmware on a board
+computing each step from the measurements the host sends over the serial protocol (PIL_STEP),
+while the plant, sensors and baselines run on the host. `--port sim` (the default) starts the
+emulated board (simavr) with firmware built for the spec and each run's controller options;
+a real port needs a board flashed with firmware for the options the scenario uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from host.commands.sim import add_scenario_arguments
+
+
+def register(sub) -> None:
+    parser = sub.add_parser("pil", help="run a paper scenario with the firmware in the loop (PIL_STEP)")
+    add_scenario_arguments(parser)
+    parser.add_argument("--port", default="sim",
+                        help="'sim' (emulated board, default), a serial device or a pyserial URL")
+    parser.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from host.commands import sim
+    from host.pil import PilBackend
+
+    with PilBackend(args.port, spec_name=args.spec, baud=args.baud) as backend:
+        return sim.run(args, kappa_backend=backend, what="processor in the loop")

@@ -1,0 +1,130 @@
+"""Building the firmware ELF (firmware/Makefile) and reading its size, for `kappa build`,
+the "sim" transport and the tests.
+
+The default spec builds against the committed `firmware/generated/`; another spec (or a
+missing `firmware/generated/`) is generated first into `<build>/generated` by
+`codegen.generate.generate`. Builds are serialised across processes (pytest-xdist) by
+`host.emulator.run_make`'s lock, and make only rebuilds what changed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import re
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from codegen.errors import KappaError
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+FIRMWARE_DIR = REPO_ROOT / "firmware"
+GENERATED_DIR = FIRMWARE_DIR / "generated"
+DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "firmware"
+APT_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr"
+FLASH_BYTES = 32768
+SRAM_BYTES = 2048
+
+__all__ = ["BuildResult", "FirmwareError", "build", "default_build_dir", "default_elf", "sizes",
+           "generated_dir_for"]
+
+
+class FirmwareError(KappaError):
+    """The firmware could not be generated or built."""
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    elf: Path
+    hex: Path
+    generated: Path
+    flash_bytes: int  # .text + .data (what avrdude writes)
+    sram_bytes: int  # .data + .bss + .noinit (static RAM, before the stack)
+    baud: int
+
+    def to_json(self) -> dict:
+        return {"elf": str(self.elf), "hex": str(self.hex), "generated": str(self.generated),
+                "flash_bytes": self.flash_bytes, "sram_bytes": self.sram_bytes,
+                "flash_total": FLASH_BYTES, "sram_total": SRAM_BYTES, "baud": self.baud}
+
+
+def generated_dir_for(spec_name: str | None, build_dir: Path, options=None) -> Path:
+    """Where the generated C for `spec_name` and `options` comes from (generating it if needed):
+    the committed firmware/generated for the default spec and options, else build_dir/generated."""
+    from codegen.controller import ControllerOptions
+    from codegen.specs import DEFAULT_SPEC, load_spec
+
+    name = spec_name or DEFAULT_SPEC
+    options = (options or ControllerOptions()).validate()
+    if name == DEFAULT_SPEC and options == ControllerOptions() and (GENERATED_DIR / "kappa_controller.c").exists():
+        return GENERATED_DIR
+    from codegen.generate import generate
+
+    out = Path(build_dir) / "generated"
+    with _lock(out):
+        generate(load_spec(name), options, out)
+    return out
+
+
+@contextlib.contextmanager
+def _lock(directory: Path):
+    """Serialise generation into one directory across processes (pytest-xdist workers)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    with open(directory / ".generate.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def default_build_dir(spec: str | None = None, options=None, baud: int = 115200) -> Path:
+    """build/firmware for the default spec, options and baud; build/firmware-<variant> else."""
+    from codegen.controller import ControllerOptions
+    from codegen.specs import DEFAULT_SPEC
+
+    parts = []
+    if spec and spec != DEFAULT_SPEC:
+        parts.append(Path(spec).stem)
+    if options is not None and options.validate() != ControllerOptions():
+        parts.append(options.label)
+    if baud != 115200:
+        parts.append(str(baud))
+    return DEFAULT_BUILD_DIR.with_name("-".join(["firmware", *parts])) if parts else DEFAULT_BUILD_DIR
+
+
+def build(build_dir: Path | str | None = None, *, spec: str | None = None, options=None,
+          baud: int = 115200, generated: Path | str | None = None) -> BuildResult:
+    """make -C firmware into build_dir (default: `default_build_dir(spec, options, baud)`)."""
+    from host.emulator import EmulatorError, run_make
+
+    if shutil.which("avr-gcc") is None:
+        raise FirmwareError(f"avr-gcc not found; install the AVR toolchain: {APT_HINT}")
+    build_dir = Path(build_dir or default_build_dir(spec, options, baud)).resolve()
+    gen = Path(generated).resolve() if generated else generated_dir_for(spec, build_dir, options)
+    try:
+        run_make(FIRMWARE_DIR, "all", f"GENERATED={gen}", f"BAUD={baud}", build_dir=build_dir)
+    except EmulatorError as exc:
+        raise FirmwareError(str(exc).splitlines()[0] + "\n" + str(exc)) from None
+    elf = build_dir / "kappa.elf"
+    flash, sram = sizes(elf)
+    return BuildResult(elf, build_dir / "kappa.hex", gen, flash, sram, baud)
+
+
+def default_elf() -> Path:
+    """The default firmware ELF, built (or brought up to date) first."""
+    return build().elf
+
+
+def sizes(elf: Path | str) -> tuple[int, int]:
+    """(flash bytes, static SRAM bytes) of an ELF from `avr-size -A`."""
+    try:
+        out = subprocess.run(["avr-size", "-A", str(elf)], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise FirmwareError(f"avr-size failed on {elf}: {exc}; install: {APT_HINT}") from None
+    section = {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\.\w+)\s+(\d+)\s+\d+", out, re.M)}
+    flash = section.get(".text", 0) + section.get(".data", 0)
+    sram = section.get(".data", 0) + section.get(".bss", 0) + section.get(".noinit", 0)
+    return flash, sram

@@ -1,0 +1,162 @@
+"""Processor in the loop: the firmware on a board (emulated or real) as a SampledController.
+
+`PilController` has the constructor of `sim.kappa_controller.KappaController` (spec, tunables,
+options, label) plus the board to use. Each `step` sends one PIL_STEP with the measurement and
+the reference over the real protocol; the board runs the generated kappa_step in its firmware
+and answers with the torque, u_unc, kappa, the ESO estimate and the cycles the step took. The
+plant stays on the host (sim.simulate), so any scenario runs unchanged:
+
+>>> with pil_session() as backend:                                  # doctest: +SKIP
+...     result = run_scenario("fig12", kappa_backend=backend)
+
+Before the first step the controller checks that the board runs firmware for this spec and
+these options (refusing with the name of the spec the board runs), disarms it, turns telemetry
+off and sets every tunable, checking that the board applied exactly the float32 value.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Iterator
+
+import numpy as np
+
+from codegen import manifest as manifest_module
+from codegen.controller import ControllerOptions
+from codegen.errors import KappaError
+from codegen.spec import PlantSpec
+from host.board import Board, BoardMismatch
+from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+
+__all__ = ["PilBackend", "PilController", "PilError", "pil_session", "spec_manifest"]
+
+
+class PilError(KappaError):
+    """The board cannot run this controller (other options, a parameter not applied)."""
+
+
+def spec_manifest(spec: PlantSpec, options: ControllerOptions | None = None) -> dict:
+    """The parts of a manifest a Board checks, computed from the spec itself."""
+    options = (options or ControllerOptions()).validate()
+    return {
+        "spec": {"name": spec.name, "hash32": spec.hash32},
+        "parameters": manifest_module.parameter_table(spec),
+        "telemetry": manifest_module.telemetry_fields(spec),
+        "options": {"discretisation": options.discretisation, "model_assisted": options.model_assisted,
+                    "velocity_source": options.velocity_source, "label": options.label},
+    }
+
+
+class PilController:
+    """The kappa law running in the board's firmware, one PIL_STEP round trip per sample.
+
+    Parameters
+    ----------
+    spec, tunables, options, label : as for KappaController. The board's firmware must have been
+        generated for this spec and these options (HELLO reports both); else PilError.
+    board : an open `host.board.Board` (may be shared between controllers; not closed here).
+    """
+
+    def __init__(self, spec: PlantSpec, tunables: dict[str, float] | None = None,
+                 options: ControllerOptions | None = None, label: str = "kappa-pil", *,
+                 board: Board) -> None:
+        self.spec = spec
+        self.options = (options or ControllerOptions()).validate()
+        self.board = board
+        self.label = label
+        self.tunables = spec.tunable_values(tunables)
+        self.sample_time = self.tunables["sample_time"]
+        self.cycles: list[int] = []
+        self._reset = True
+        wanted = spec_manifest(spec, self.options)
+        try:
+            self.hello = board.check(wanted)
+        except BoardMismatch as exc:
+            raise PilError(f"{label}: {exc}") from None
+        if self.hello.options != self.options:
+            raise PilError(f"{label}: the run needs controller options {self.options.label}; the board's"
+                           f" firmware was generated for {self.hello.options.label}: build firmware for them"
+                           " or run the scenario in SIL")
+        if board.manifest is None or board.manifest.get("spec", {}).get("hash32") != spec.hash32:
+            board.use_manifest(wanted)
+        board.disarm()
+        board.param_set("telemetry_decimation", 0)
+        for name, value in self.tunables.items():
+            applied = board.param_set(name, value)
+            if applied != float(np.float32(value)):
+                raise PilError(f"{label}: the board applied {name} = {applied!r}, not {value!r}")
+
+    def reset(self, measurement: Measurement, reference: ReferenceSample) -> None:
+        """The next step starts the ESO at that step's measurement (kappa_state_init)."""
+        self._reset = True
+        self.cycles = []
+
+    def step(self, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
+        gyro = measurement.gyro if measurement.gyro is not None else 0.0
+        res = self.board.pil_step(measurement.position, gyro, reference.r, reference.rd, reference.rdd,
+                                  reset=self._reset)
+        self._reset = False
+        self.cycles.append(res["cycles"])
+        xh = res["xh"]
+        return ControlOutput(
+            torque=res["u"], kappa=res["kappa"],
+            extras={"u_unc": res["u_unc"], "xh1": xh[0], "xh2": xh[1], "xh3": xh[2],
+                    "cycles": float(res["cycles"]), "fault": float(bool(res["state"] & 0x02))},
+        )
+
+
+class PilBackend:
+    """A kappa_backend for sim.scenarios.run_scenario that runs every kappa law on a board.
+
+    With url "sim" each distinct option set gets its own emulated board running firmware
+    generated and built for the spec and those options (host.firmware.build); with a real port
+    (or any other URL) all runs share that one board, which must hold firmware for the options
+    the scenario asks for. Close it (or use it as a context manager) to stop the boards.
+    """
+
+    def __init__(self, url: str = "sim", *, spec_name: str | None = None, baud: int = 115200,
+                 **transport_kwargs) -> None:
+        self.url = url
+        self.spec_name = spec_name
+        self.baud = baud
+        self.transport_kwargs = transport_kwargs
+        self.boards: dict[str, Board] = {}
+        self.controllers: list[PilController] = []
+
+    def board_for(self, options: ControllerOptions) -> Board:
+        key = options.label if self.url == "sim" else "*"
+        if key not in self.boards:
+            kwargs = dict(self.transport_kwargs)
+            if self.url == "sim" and "elf" not in kwargs:
+                from host import firmware
+
+                kwargs["elf"] = firmware.build(spec=self.spec_name, options=options, baud=self.baud).elf
+            self.boards[key] = Board.open(self.url, baudrate=self.baud, **kwargs)
+        return self.boards[key]
+
+    def __call__(self, spec, tunables, options, label) -> PilController:
+        options = (options or ControllerOptions()).validate()
+        controller = PilController(spec, tunables, options, label, board=self.board_for(options))
+        self.controllers.append(controller)
+        return controller
+
+    def close(self) -> None:
+        for board in self.boards.values():
+            board.close()
+        self.boards.clear()
+
+    def __enter__(self) -> "PilBackend":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@contextlib.contextmanager
+def pil_session(url: str = "sim", **kwargs) -> Iterator[PilBackend]:
+    """`with pil_session() as backend: run_scenario(name, kappa_backend=backend)`."""
+    backend = PilBackend(url, **kwargs)
+    try:
+        yield backend
+    finally:
+        backend.close()

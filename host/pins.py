@@ -1,0 +1,169 @@
+"""Full-peripheral runs: the firmware on the emulated board drives the plant through its pins.
+
+The simavr harness, started with `--plant-socket` (firmware/emulator/plant_link.c), stops the
+AVR every `period_cycles` and reports the signed mean duty the firmware put on the H-bridge
+pins (duty from OCR1A/ICR1 while OC1A is connected, direction from the PB0/PB2 pins) over that period; `PinPlant` (a thread here) turns
+it into a torque with the DC-motor model (the board's motor parameters), integrates the plant
+(`sim.plant.PlantModel`, the same model the simulations use) over the period and answers with
+the encoder count of the new angle, which the harness plays out as quadrature edges on
+PD2/PD3. Firmware and plant run in lockstep, so a run is deterministic.
+
+The arm is held at rest until the firmware first drives the motor (it is armed), and the plant
+time starts there, which is when the on-board reference starts too.
+
+>>> plant = PinPlant(spec)                                                 # doctest: +SKIP
+>>> with Board.open("sim", elf=elf, extra_args=plant.harness_args) as b:
+...     plant.start(); b.arm(); plant.wait_until(10.0, keepalive=b); b.disarm()
+>>> plant.trace()["x1"]
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from codegen import protocol as proto
+from codegen.spec import PlantSpec
+from host.emulator import F_CPU_HZ
+from sim.disturbances import Disturbance, NoDisturbance
+from sim.plant import PlantModel
+
+__all__ = ["PinPlant", "motor_params"]
+
+RECORD = struct.Struct("<QdIi")   # cycle, drive, period, count (plant_link.h)
+REPLY = struct.Struct("<i")
+
+
+def motor_params(**overrides: float) -> dict[str, float]:
+    """The board's motor and encoder parameters (codegen.protocol defaults, then overrides)."""
+    values = {p.name: float(p.default) for p in proto.BOARD_PARAMS}
+    values.update(overrides)
+    return values
+
+
+class PinPlant:
+    """The plant side of a full-peripheral run (see the module docstring).
+
+    Parameters
+    ----------
+    spec : the plant spec; `plant` defaults to its nominal PlantModel.
+    disturbance : d(t) added to the plant, t from the release.
+    board_params : motor and encoder parameters as on the board (`motor_params()`).
+    period_cycles : lockstep period (8000 cycles = 0.5 ms).
+    """
+
+    def __init__(self, spec: PlantSpec, plant: PlantModel | None = None,
+                 disturbance: Disturbance | None = None, board_params: dict[str, float] | None = None,
+                 period_cycles: int = 8000) -> None:
+        self.spec = spec
+        self.params = board_params or motor_params()
+        self.period_cycles = int(period_cycles)
+        self.dt = self.period_cycles / F_CPU_HZ
+        self.stepper = (plant or PlantModel(spec)).stepper(disturbance or NoDisturbance(), self.dt)
+        self.rad_per_count = 2 * math.pi / (4 * self.params["encoder_ppr"])
+        if self.params["encoder_invert"]:
+            self.rad_per_count = -self.rad_per_count
+        self._tmp = tempfile.TemporaryDirectory(prefix="kappa-plant-")
+        self.path = str(Path(self._tmp.name) / "plant.sock")
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._listener.bind(self.path)
+        self._listener.listen(1)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self.t = 0.0                      # plant time since the release [s]
+        self.released_at: int | None = None   # cycle
+        self.rows: list[tuple[float, float, float, float, float, int, int]] = []
+        self.duty_log: list[tuple[int, float]] = []   # (cycle at the period's end, mean duty), all periods
+        self.x = [0.0, 0.0]
+
+    @property
+    def harness_args(self) -> tuple[str, ...]:
+        """extra_args for host.emulator.EmulatedBoard / open_transport("sim", ...)."""
+        return ("--plant-socket", self.path, "--plant-period", str(self.period_cycles))
+
+    def torque(self, duty: float, velocity: float) -> float:
+        """Arm torque [N m] of the DC motor at mean signed duty `duty` and arm rate `velocity`."""
+        p = self.params
+        kt, g = p["motor_torque_constant"], p["motor_gear_ratio"]
+        current = (duty * p["motor_supply_voltage"] - kt * g * velocity) / p["motor_resistance"]
+        return g * kt * current
+
+    def start(self) -> "PinPlant":
+        self._thread = threading.Thread(target=self._serve, name="kappa-pin-plant", daemon=True)
+        self._thread.start()
+        return self
+
+    def _serve(self) -> None:
+        try:
+            self._listener.settimeout(30.0)
+            conn, _ = self._listener.accept()
+            conn.settimeout(30.0)
+            with conn:
+                while not self._stop.is_set():
+                    data = _recv_exactly(conn, RECORD.size)
+                    if data is None:
+                        return
+                    cycle, drive, period, count = RECORD.unpack(data)
+                    duty = drive / period
+                    self.duty_log.append((cycle, duty))
+                    if self.released_at is None and duty != 0.0:
+                        self.released_at = cycle - period
+                    if self.released_at is not None:
+                        x1, x2 = self.x
+                        tau = self.torque(duty, x2)
+                        self.x = self.stepper(x1, x2, tau, self.t)
+                        self.t += period / F_CPU_HZ
+                        self.rows.append((self.t, self.x[0], self.x[1], tau, duty, count, cycle))
+                    conn.sendall(REPLY.pack(int(round(self.x[0] / self.rad_per_count))))
+        except BaseException as exc:  # reported by wait_until / trace
+            self.error = exc
+
+    def wait_until(self, t_end: float, keepalive=None, timeout_s: float = 120.0) -> None:
+        """Block until the plant time reaches t_end [s]; keepalive: a Board to send heartbeats."""
+        deadline = time.monotonic() + timeout_s
+        while self.t < t_end:
+            if self.error is not None:
+                raise RuntimeError(f"pin plant failed: {self.error!r}") from self.error
+            if self._thread is not None and not self._thread.is_alive():
+                raise RuntimeError("the harness closed the plant link")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"plant time {self.t:.3f} s after {timeout_s:g} s; wanted {t_end:g} s")
+            if keepalive is not None:
+                keepalive.pump(0.02, keepalive=True)
+            else:
+                time.sleep(0.02)
+
+    def trace(self) -> dict[str, np.ndarray]:
+        """t [s] since the release, x1 [rad], x2 [rad/s], tau [N m], duty, encoder count, cycle."""
+        a = np.array(self.rows, dtype=float).reshape(-1, 7)
+        return {"t": a[:, 0], "x1": a[:, 1], "x2": a[:, 2], "tau": a[:, 3], "duty": a[:, 4], "count": a[:, 5],
+                "cycle": a[:, 6]}
+
+    def close(self) -> None:
+        self._stop.set()
+        self._listener.close()
+        self._tmp.cleanup()
+
+    def __enter__(self) -> "PinPlant":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _recv_exactly(conn: socket.socket, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        chunk = conn.recv(n - len(buf))
+        if not chunk:
+            return None
+        buf += chunk
+    return buf

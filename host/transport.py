@@ -1,0 +1,89 @@
+"""Byte links to a board: a serial device, a pyserial URL, or the emulated board.
+
+`open_transport(url)` accepts
+
+- a device path (`/dev/ttyACM0`, `COM3`),
+- any pyserial URL (`socket://host:port`, `loop://`, `rfc2217://...`),
+- `sim`: start the simavr harness (host.emulator.EmulatedBoard) on the firmware ELF
+  (default `build/firmware/kappa.elf`, built first if missing) and open its pty.
+
+The result is a `Transport` holding the pyserial object; closing it also stops an emulated
+board. Errors are `TransportError`, one line each.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import serial
+
+from codegen.errors import KappaError
+
+__all__ = ["Transport", "TransportError", "open_transport", "DEFAULT_BAUD"]
+
+DEFAULT_BAUD = 115200
+
+
+class TransportError(KappaError, OSError):
+    """A link that cannot be opened or that failed."""
+
+
+@dataclass
+class Transport:
+    """An open link: `serial` for the bytes; `board` is the EmulatedBoard behind "sim" (or None)."""
+
+    url: str
+    serial: serial.SerialBase
+    board: object | None = None
+
+    def close(self) -> None:
+        try:
+            self.serial.close()
+        finally:
+            if self.board is not None:
+                self.board.stop()
+                self.board = None
+
+    def __enter__(self) -> "Transport":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_transport(url: str, baudrate: int = DEFAULT_BAUD, timeout: float = 0.05, *,
+                   elf: Path | str | None = None, eeprom: Path | str | None = None,
+                   realtime: bool = False, extra_args: tuple[str, ...] = ()) -> Transport:
+    """Open `url` (see the module doc). elf, eeprom, realtime, extra_args apply to "sim" only."""
+    if url == "sim":
+        return _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args)
+    try:
+        if "://" in url:
+            ser = serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
+        else:
+            if not os.path.exists(url):
+                raise TransportError(f"no serial port {url}: is the board plugged in?")
+            ser = serial.Serial(url, baudrate=baudrate, timeout=timeout)
+    except (serial.SerialException, ValueError) as exc:
+        raise TransportError(f"cannot open {url}: {exc}") from None
+    return Transport(url, ser)
+
+
+def _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args) -> Transport:
+    from host import firmware
+    from host.emulator import EmulatedBoard, EmulatorError
+
+    elf = Path(elf) if elf is not None else firmware.default_elf()
+    try:
+        board = EmulatedBoard(elf, realtime=realtime, eeprom=Path(eeprom) if eeprom else None,
+                              extra_args=extra_args).start()
+    except EmulatorError as exc:
+        raise TransportError(f"cannot start the emulated board: {exc}") from None
+    try:
+        ser = serial.Serial(board.port, baudrate=baudrate, timeout=timeout)
+    except serial.SerialException as exc:
+        board.stop()
+        raise TransportError(f"cannot open the emulated board's pty: {exc}") from None
+    return Transport("sim", ser, board)

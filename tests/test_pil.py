@@ -1,0 +1,74 @@
+"""Processor in the loop: the firmware on the emulated board computes every step of a paper
+scenario over the real protocol (PIL_STEP) and matches the SIL run of the same generated C."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from codegen.controller import ControllerOptions
+from codegen.specs import load_spec
+from host.cli import main
+from host.pil import PilController, PilError, pil_session
+from host.sil import SilController
+from sim.scenarios import EXACT_MODEL, run_scenario
+from fw_support import build_default, needs_avr, open_board
+
+pytestmark = needs_avr
+
+
+@pytest.fixture(scope="module")
+def fw():
+    return build_default()
+
+
+def test_fig12_pil_matches_sil(fw):
+    with pil_session("sim", elf=fw.elf) as backend:
+        pil = run_scenario("fig12", kappa_backend=backend)
+        (controller,) = backend.controllers
+    sil = run_scenario("fig12", kappa_backend=lambda s, t, o, label: SilController(s, t, o, label))
+    a, b = pil.run("with ESO").trace, sil.run("with ESO").trace
+    assert len(a.t) == len(b.t) == 10001
+    rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
+    assert rms <= 1e-4, rms
+    # float32 on both sides with the same rounding: in practice bit-identical
+    np.testing.assert_array_equal(a.u, b.u)
+    assert not np.any(a.extras["fault"])
+    cycles = np.array(controller.cycles)
+    assert len(cycles) == 10001 and 2000 < cycles.min() and cycles.max() < 6000
+
+
+def test_pil_refuses_a_board_for_another_spec(fw):
+    with open_board(fw) as board:
+        with pytest.raises(PilError, match=r"board runs spec 'lever_arm' \(hash 0x[0-9A-F]{8}\), not 'damped_pendulum'"):
+            PilController(load_spec("damped_pendulum"), board=board)
+
+
+def test_pil_refuses_other_controller_options(fw):
+    with open_board(fw) as board:
+        with pytest.raises(PilError, match="generated for current-plain-observer"):
+            PilController(load_spec(), options=EXACT_MODEL, board=board)
+        PilController(load_spec(), options=ControllerOptions(), board=board)   # the firmware's own
+
+
+def test_pil_applies_every_tunable_and_reports_it(fw):
+    with open_board(fw) as board:
+        c = PilController(load_spec(), {"prediction_time": 0.15, "observer_eps": 0.03}, board=board)
+        assert board.param_get("prediction_time") == pytest.approx(0.15)
+        assert board.param_get("observer_eps") == pytest.approx(0.03)
+        assert board.param_get("telemetry_decimation") == 0
+        assert c.sample_time == pytest.approx(0.002)
+
+
+def test_kappa_pil_json_has_the_shape_of_kappa_sim(fw, capsys):
+    assert main(["pil", "fig12", "--duration", "1", "--json"]) == 0
+    pil = json.loads(capsys.readouterr().out)
+    assert main(["sim", "fig12", "--duration", "1", "--json"]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    assert pil.keys() == sim.keys()
+    assert [r["label"] for r in pil["runs"]] == [r["label"] for r in sim["runs"]]
+    assert [r.keys() for r in pil["runs"]] == [r.keys() for r in sim["runs"]]
+    for p, s in zip(pil["runs"], sim["runs"]):      # float32 firmware vs float64 Python law
+        assert p["rms_error_rad"] == pytest.approx(s["rms_error_rad"], rel=1e-3, abs=1e-5)
