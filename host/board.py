@@ -176,6 +176,7 @@ class Board:
         self._frames: deque[Frame] = deque()
         self.telemetry_frames: deque[Frame] = deque(maxlen=100_000)
         self.hellos: list[Frame] = []            # every HELLO seen, asked for or not (boots)
+        self.frame_listeners: list[Callable[[Frame], None]] = []  # called for every frame, in order
         self._last_sent = 0.0
         self.keepalive_s = 0.05
         self.use_manifest(manifest)
@@ -229,6 +230,8 @@ class Board:
             data += self.serial.read(self.serial.in_waiting)
         frames = self.decoder.feed(data)
         for f in frames:
+            for listener in self.frame_listeners:
+                listener(f)
             if f.name == "telemetry":
                 self.telemetry_frames.append(f)
             else:

@@ -107,6 +107,10 @@ class CaptureWriter:
         self._fh.flush()
 
     # ----------------------------------------------------------------- frames
+    def skip(self, seq: int) -> None:
+        """A frame of another kind from the same sender: not written, but it is no gap."""
+        self.gaps.feed(seq)
+
     def write(self, t_host_s: float, seq: int, values: dict[str, float]) -> None:
         self.gaps.feed(seq)
         self.count += 1

@@ -71,9 +71,15 @@ class ScenarioResult:
             "scenario": self.name,
             "title": self.title,
             "settings": self.settings,
-            "runs": [{"label": r.label, "controller": r.controller_kind, **r.metrics} for r in self.runs],
+            "runs": [{"label": r.label, "controller": r.controller_kind, **_json_numbers(r.metrics)}
+                     for r in self.runs],
             "claims": [c.to_json() for c in self.claims],
         }
+
+
+def _json_numbers(metrics: dict) -> dict:
+    """NaN (e.g. a settling time never reached) is not JSON: it becomes null."""
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in metrics.items()}
 
 
 @dataclass

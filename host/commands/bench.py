@@ -47,6 +47,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
         result["avr"] = {"skipped": f"missing {', '.join(missing)}; install with: {emulator.APT_HINT}"}
     else:
         result["avr"] = bench_avr.benchmark(spec, variants=variants)
+        result["avr"].update(_firmware_size(spec_name))
     result["host"] = bench_avr.host_benchmark(spec)
     if nmpc:
         try:
@@ -60,6 +61,15 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     else:
         result["nmpc"] = {"skipped": "--no-nmpc"}
     return result
+
+
+def _firmware_size(spec_name: str) -> dict:
+    """Flash and static SRAM of the whole firmware (avr-size) for this spec's default options."""
+    from host import firmware
+
+    built = firmware.build(spec=spec_name)
+    return {"firmware_flash_bytes": built.flash_bytes, "firmware_sram_bytes": built.sram_bytes,
+            "firmware_flash_total": firmware.FLASH_BYTES, "firmware_sram_total": firmware.SRAM_BYTES}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,10 +91,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"  casadi split step {avr['casadi_split_step_cycles']:6d} cycles max")
         print(f"  kappa (eq. 22)    {avr['float_kappa_cycles']:6d} cycles max, outside the step")
         print(f"  step flash        {avr['step_flash_bytes']:6d} bytes (controller {avr['controller_flash_bytes']})")
+        print(f"  firmware          {avr['firmware_flash_bytes']:6d} B flash of {avr['firmware_flash_total']},"
+              f" {avr['firmware_sram_bytes']} B static SRAM of {avr['firmware_sram_total']}")
         for label, row in avr.get("variants", {}).items():
             print(f"  {label:24s} float {row['float_step_cycles']:6d}  casadi {row['casadi_step_cycles']:6d}"
                   f"  ratio {row['float_to_casadi']:.2f}  flash {row['step_flash_bytes']}")
     print(f"host: float step {result['host']['float_step_ns']} ns")
     nmpc = result["nmpc"]
-    print(f"nmpc: {nmpc.get('skipped') or nmpc}")
+    if "skipped" in nmpc:
+        print(f"nmpc: skipped: {nmpc['skipped']}")
+    else:
+        print(f"NMPC vs closed form ({nmpc['scenario']}, Ts {nmpc['sample_time_s']:g} s, {nmpc['duration_s']:g} s):")
+        for solver in ("sqpmethod", "ipopt"):
+            print(f"  {solver:9s} per step {nmpc[f'{solver}_per_step_ratio']:7.0f}x slower,"
+                  f" whole scenario {nmpc[f'{solver}_scenario_ratio']:7.0f}x slower")
+        print(f"  (paper: {nmpc['paper_scenario_ratio']:.0f}x for the whole simulation)")
     return 0

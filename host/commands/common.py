@@ -18,3 +18,41 @@ def print_json(obj: object) -> None:
     json.dump(obj, sys.stdout, indent=None, sort_keys=False)
     sys.stdout.write("\n")
     sys.stdout.flush()
+
+
+#: EEPROM image of the emulated board (`--port sim`), kept between commands like a real board's.
+SIM_EEPROM = "build/emulator/eeprom.bin"
+
+
+def add_port_arguments(parser: argparse.ArgumentParser) -> None:
+    """The transport flags every board command shares."""
+    parser.add_argument("--port", required=True,
+                        help="serial device, pyserial URL (socket://, loop://), can:INTERFACE:CHANNEL,"
+                             " or 'sim' for the emulated board")
+    parser.add_argument("--baud", type=int, default=115200, help="serial baud rate")
+    parser.add_argument("--manifest", help="kappa_manifest.json of the firmware (default: firmware/generated)")
+    parser.add_argument("--eeprom", default=SIM_EEPROM, help="with --port sim: the emulated EEPROM file")
+
+
+def open_board(args: argparse.Namespace, realtime: bool = False):
+    """Open the link, say HELLO and refuse a board built for another spec than the manifest's."""
+    from pathlib import Path
+
+    from codegen.errors import KappaError
+    from host.board import Board, load_manifest
+
+    try:
+        manifest = load_manifest(args.manifest)
+    except (OSError, ValueError) as exc:
+        raise KappaError(f"cannot read the manifest {args.manifest}: {exc}") from None
+    kwargs = {}
+    if args.port == "sim":
+        Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
+        kwargs = {"eeprom": args.eeprom, "realtime": realtime}
+    board = Board.open(args.port, manifest, baudrate=args.baud, **kwargs)
+    try:
+        board.check(manifest)
+    except BaseException:
+        board.close()
+        raise
+    return board

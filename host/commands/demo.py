@@ -1,34 +1,24 @@
-"""`kappa demo`: the main job in one command (what `make demo` runs).
-
-With the firmware and the emulator available it runs the lever arm on the emulated UNO; until
-then (or with --simulate) it runs the paper's scenarios in simulation. Either way it writes
-`report/` and prints where it is.
-"""
+"""`kappa demo`: the main job in one command (what `make demo` runs); see host/demo.py."""
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 
 def register(sub) -> None:
-    parser = sub.add_parser("demo", help="run the default lever-arm demo and write report/")
+    parser = sub.add_parser("demo", help="the lever arm on the emulated UNO, end to end, into report/")
     parser.add_argument("--out", type=Path, default=Path("report"), help="report directory")
-    parser.add_argument("--simulate", action="store_true", help="simulation only (no emulated board)")
+    parser.add_argument("--duration", type=float, default=20.0, help="plant time of the board run [s]")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from codegen.specs import load_spec
-    from sim import report
-    from sim.scenarios import SCENARIOS, run_scenario
+    from codegen.errors import KappaError
+    from host.demo import run_demo
 
-    spec = load_spec()
-    results = []
-    for name in SCENARIOS:
-        print(f"demo: simulating {name} ...", file=sys.stderr)
-        results.append(run_scenario(name, spec=spec, progress=True))
-    path = report.write_report(results, args.out, spec.tunable("torque_limit").default)
+    if not 0.0 < args.duration <= 600.0:
+        raise KappaError(f"--duration {args.duration:g} s: allowed 0 < duration <= 600")
+    path = run_demo(args.out, args.duration)
     print(f"demo: report written to {path.resolve()}")
     return 0

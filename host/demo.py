@@ -1,0 +1,203 @@
+"""The main job in one call: the lever arm on the emulated UNO, end to end, into report/.
+
+generate (the committed sources of the default spec) -> build the firmware -> start the
+emulated board with the plant on its pins -> set the periodic path over the protocol, arm ->
+capture telemetry -> the same experiment in software-in-the-loop and in the Python reference ->
+report/: markdown, PNG plots, a metrics table, the capture files, and the paper's scenarios.
+
+The experiment is fig. 13's setting: periodic path, arm lengths 20 % off the nominal model,
+disturbance d = 0.3 sin(0.5 t), the HN3806 encoder (600 PPR, x4) read by the firmware's
+interrupts, the torque through the firmware's PWM and the DC-motor model.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from codegen.specs import load_spec
+from host import firmware
+from host.board import Board, load_manifest
+from host.pins import PinPlant
+from host.sil import SilController
+from host.telemetry_capture import capture, capture_metadata
+from host.telemetry_log import read_capture
+from host.telemetry_plot import plot_capture
+from sim import report as sim_report
+from sim.disturbances import Sinusoid
+from sim.kappa_controller import KappaController
+from sim.metrics import run_metrics
+from sim.plant import PlantModel, arm_length_error
+from sim.plots import plot_runs
+from sim.references import make_reference
+from sim.scenarios import SCENARIOS, UNCERTAINTY, run_scenario
+from sim.sensors import Encoder, SensorSuite
+from sim.simulate import simulate
+
+DURATION_S = 20.0  # two periods of the default periodic path
+REFERENCE_MODE_PERIODIC = 2  # the board's on-board reference = sim.references.PeriodicMultiSine()
+COUNTS_PER_REV = 4 * 600
+
+
+@dataclass
+class BoardRun:
+    """What the board experiment measured."""
+
+    trace: object  # duck-typed Trace of the pin-level run (plant truth at the board's samples)
+    capture: Path
+    summary: dict[str, str]
+    counters: dict
+    hello: dict
+    build: firmware.BuildResult
+    step_cycles: np.ndarray
+
+
+def _say(text: str) -> None:
+    print(f"demo: {text}", file=sys.stderr, flush=True)
+
+
+def run_board_experiment(out: Path, duration_s: float = DURATION_S) -> BoardRun:
+    spec = load_spec()
+    manifest = load_manifest()
+    build = firmware.build()
+    _say(f"firmware built: {build.flash_bytes} B flash, {build.sram_bytes} B static SRAM")
+    plant = PlantModel(spec, arm_length_error(spec, UNCERTAINTY))
+    with PinPlant(spec, plant=plant, disturbance=Sinusoid()) as pins:
+        with Board.open("sim", manifest, elf=build.elf, extra_args=pins.harness_args) as board:
+            pins.start()
+            hello = board.check(manifest)
+            _say(f"emulated UNO says HELLO: spec {hello.spec_name}, firmware {hello.to_json()['firmware_version']}")
+            board.param_set("heartbeat_timeout", 1.0)
+            board.param_set("reference_mode", REFERENCE_MODE_PERIODIC)
+            board.param_set("telemetry_decimation", 5)  # 100 Hz at the 500 Hz loop
+            meta = capture_metadata(board, board.hello())
+            meta["demo.plant"] = plant.describe()
+            meta["demo.disturbance"] = Sinusoid().describe()
+            path = out / "telemetry.mcap"
+            _say(f"armed; capturing {duration_s:g} s of telemetry into {path}")
+            summary = capture(board, path, None, meta, arm=True, until=lambda: pins.t >= duration_s)
+            counters = board.counters()
+        tr = pins.trace()
+    cap = read_capture(path)
+    trace = _pin_trace(tr, duration_s)
+    return BoardRun(trace, path, summary, counters, hello.to_json(), build, cap.columns["step_cycles"])
+
+
+def _pin_trace(tr: dict, duration_s: float):
+    """The plant's truth from the pin-level run as a duck-typed Trace, on the board's 2 ms grid."""
+    from types import SimpleNamespace
+
+    keep = tr["t"] <= duration_s
+    t = tr["t"][keep]
+    r, rd, rdd = make_reference("periodic").evaluate(t)
+    x1 = tr["x1"][keep]
+    return SimpleNamespace(t=t, x1=x1, x2=tr["x2"][keep], r=r, error=x1 - r, u=tr["tau"][keep],
+                           kappa=np.ones_like(t), reports_kappa=False, label="board (pins)",
+                           wall_time_s=float("nan"))
+
+
+def run_host_twins(duration_s: float = DURATION_S) -> list:
+    """The same experiment with the generated C (SIL) and the Python reference, same quantisation."""
+    spec = load_spec()
+    runs = []
+    for label, controller in (("SIL (generated C)", SilController(spec, label="SIL (generated C)")),
+                              ("Python reference", KappaController(spec, label="Python reference"))):
+        plant = PlantModel(spec, arm_length_error(spec, UNCERTAINTY))
+        runs.append(simulate(controller, plant, make_reference("periodic"), duration_s,
+                             SensorSuite(Encoder(2 * math.pi / COUNTS_PER_REV)), Sinusoid(), label=label))
+    return runs
+
+
+def _metrics_rows(board: BoardRun, twins: list, limit: float) -> list[str]:
+    lines = ["| run | RMS error [rad] | max error [rad] | peak torque [N m] | RMS torque [N m] |",
+             "|---|---|---|---|---|"]
+    bt = board.trace
+    rms = float(np.sqrt(np.mean(bt.error**2)))
+    lines.append(f"| {bt.label} | {rms:.4g} | {np.abs(bt.error).max():.4g} | {np.abs(bt.u).max():.4g} | "
+                 f"{float(np.sqrt(np.mean(bt.u**2))):.4g} |")
+    for tr in twins:
+        m = run_metrics(tr, limit)
+        lines.append(f"| {tr.label} | {m['rms_error_rad']:.4g} | {m['max_error_rad']:.4g} | "
+                     f"{m['peak_torque_nm']:.4g} | {m['rms_torque_nm']:.4g} |")
+    return lines
+
+
+def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
+    spec = load_spec()
+    limit = spec.tunable("torque_limit").default
+    plot_capture(board.capture, out / "telemetry.png", limit, "the emulated UNO's telemetry (100 Hz)")
+    plot_runs([board.trace, *twins], out / "comparison.png", limit,
+              "periodic path, 20 % arm error + disturbance: board vs SIL vs Python")
+    csv_path = out / "telemetry.csv"
+    _mcap_to_csv(board.capture, csv_path)
+    cycles = board.step_cycles[board.step_cycles > 0]
+    paper_dir = out / "paper"
+    sim_report.write_report(paper, paper_dir, limit)
+    held = sum(c.holds for r in paper for c in r.claims)
+    total = sum(len(r.claims) for r in paper)
+    lines = [
+        "# kappa demo: the lever arm on the emulated Arduino UNO",
+        "",
+        "The real firmware ELF runs on an ATmega328P emulated cycle by cycle (simavr). The lever arm",
+        "(arm lengths 20 % off the controller's model, disturbance 0.3 sin(0.5 t)) is simulated on the",
+        "host and closes the loop through the board's pins: PWM and direction out, quadrature encoder",
+        "in (600 PPR, x4). Parameters and the periodic reference were set over the serial protocol;",
+        "the telemetry below was captured over it.",
+        "",
+        "## Board",
+        "",
+        f"- firmware: {board.build.flash_bytes} B flash of 32768, {board.build.sram_bytes} B static SRAM of 2048",
+        f"- HELLO: spec {board.hello['spec_name']} ({board.hello['spec_hash']}), firmware "
+        f"{board.hello['firmware_version']}, options {board.hello['options']}",
+        f"- control step on the AVR: {int(cycles.min())}-{int(cycles.max())} cycles "
+        f"(mean {cycles.mean():.0f}) of the 32000 in a 2 ms period",
+        f"- loop overruns: {board.counters.get('overruns', 'n/a')}; telemetry: {board.summary['frames']} frames, "
+        f"{board.summary['lost_frames']} lost in {board.summary['gaps']} gaps",
+        "",
+        "![telemetry](telemetry.png)",
+        "",
+        "## Board vs the generated C on the host vs the Python reference",
+        "",
+        "![comparison](comparison.png)",
+        "",
+        *_metrics_rows(board, twins, limit),
+        "",
+        f"Capture files: [telemetry.mcap](telemetry.mcap) (Foxglove, PlotJuggler), "
+        f"[telemetry.csv](telemetry.csv).",
+        "",
+        "## The paper's experiments in simulation",
+        "",
+        f"{held} of {total} claims of the paper hold as measured: see [paper/report.md](paper/report.md).",
+        "",
+    ]
+    for result in paper:
+        for c in result.claims:
+            lines.append(f"- {result.name}: **{'holds' if c.holds else 'does NOT hold'}**: {c.text}")
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _mcap_to_csv(mcap_path: Path, csv_path: Path) -> None:
+    from host.telemetry_log import CaptureWriter
+
+    cap = read_capture(mcap_path)
+    writer = CaptureWriter(csv_path, cap.fields, cap.metadata)
+    for i in range(len(cap)):
+        writer.write(cap.columns["t_host_s"][i], int(cap.columns["seq"][i]),
+                     {f: cap.columns[f][i] for f in cap.fields})
+    writer.close(cap.summary)
+
+
+def run_demo(out: Path, duration_s: float = DURATION_S) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    board = run_board_experiment(out, duration_s)
+    _say("running the same experiment in SIL and in the Python reference")
+    twins = run_host_twins(duration_s)
+    _say("simulating the paper's scenarios")
+    paper = [run_scenario(name, progress=True) for name in SCENARIOS]
+    return write_report(out, board, twins, paper)

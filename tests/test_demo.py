@@ -1,0 +1,30 @@
+"""`kappa demo` (what `make demo` runs) end to end, shortened: report, plots, capture, numbers."""
+
+import subprocess
+import sys
+
+import numpy as np
+
+from host.telemetry_log import read_capture
+from fw_support import needs_avr
+
+pytestmark = needs_avr
+
+
+def test_demo_writes_the_report(tmp_path):
+    out = tmp_path / "report"
+    run = subprocess.run([sys.executable, "-m", "host.cli", "demo", "--out", str(out), "--duration", "3"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert f"report written to {(out / 'report.md').resolve()}" in run.stdout
+    text = (out / "report.md").read_text()
+    assert "loop overruns: 0" in text and "0 lost in 0 gaps" in text
+    for name in ("telemetry.png", "comparison.png", "paper/report.md", "paper/fig12.png"):
+        assert (out / name).stat().st_size > 1000, name
+    cap = read_capture(out / "telemetry.mcap")
+    # the capture holds what the plots show: angle, reference, torque, kappa, at 100 Hz
+    assert {"y", "r", "u", "kappa", "step_cycles"} <= set(cap.fields)
+    assert len(cap) >= 290 and np.all(np.abs(cap.columns["u"]) <= 0.98)
+    assert np.all((cap.columns["kappa"] >= 0) & (cap.columns["kappa"] <= 1))
+    csv = read_capture(out / "telemetry.csv")
+    np.testing.assert_array_equal(csv.columns["u"], cap.columns["u"])

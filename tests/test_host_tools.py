@@ -1,0 +1,148 @@
+"""`kappa param` and `kappa telemetry` end to end against the real firmware on the emulated board."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from codegen.generate import generate
+from codegen.controller import ControllerOptions
+from codegen.specs import load_spec
+from host.telemetry_capture import capture
+from host.telemetry_log import read_capture
+from fw_support import build_default, manifest_of, needs_avr, open_board
+
+pytestmark = needs_avr
+
+FRAMES_10S = 1000  # 10 s of board time at 100 Hz (decimation 5 of the 500 Hz loop)
+
+
+def kappa(*args, check=False):
+    out = subprocess.run([sys.executable, "-m", "host.cli", *args], capture_output=True, text=True)
+    if check:
+        assert out.returncode == 0, out.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def fw():
+    return build_default()
+
+
+def test_param_round_trip_through_the_cli(tmp_path, fw):
+    port = ["--port", "sim", "--eeprom", str(tmp_path / "eeprom.bin")]
+    listed = json.loads(kappa("param", "list", "--json", *port, check=True).stdout)["parameters"]
+    manifest = {p["name"]: p for p in manifest_of(fw)["parameters"]}
+    for row in listed:
+        if row["name"] in manifest:  # names, bounds and defaults are the manifest's
+            m = manifest[row["name"]]
+            assert (row["min"], row["max"], row["default"]) == pytest.approx((m["min"], m["max"], m["default"]))
+    out = json.loads(kappa("param", "set", "prediction_time", "0.3", "--save", "--json", *port, check=True).stdout)
+    assert out["applied"] == pytest.approx(0.3, rel=1e-7)  # float32 on the board
+    # a fresh boot of the emulated board loads the saved value from the EEPROM image
+    assert json.loads(kappa("param", "get", "prediction_time", "--json", *port, check=True).stdout)["value"] == \
+        pytest.approx(0.3, rel=1e-7)
+    kappa("param", "reset", "--save", *port, check=True)
+    assert json.loads(kappa("param", "get", "prediction_time", "--json", *port, check=True).stdout)["value"] == \
+        pytest.approx(0.2, rel=1e-7)
+
+
+def test_out_of_range_is_refused_and_the_old_value_kept(tmp_path, fw):
+    port = ["--port", "sim", "--eeprom", str(tmp_path / "eeprom.bin")]
+    out = kappa("param", "set", "observer_eps", "7", *port)
+    assert out.returncode == 2
+    assert out.stderr.strip() == ("kappa param: error: observer_eps = 7.0 refused: out_of_range "
+                                  "(the board keeps 0.02); allowed [0.005, 0.5] s")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["param", "get", "prediction_time", "--port", "/dev/ttyKAPPA0"], "no serial port /dev/ttyKAPPA0"),
+    (["param", "get", "nope", "--port", "sim"], "no parameter 'nope'; known: prediction_time"),
+    (["param", "get", "--port", "sim"], "needs a parameter name"),
+    (["telemetry", "plot", "/nonexistent/cap.mcap"], "no such capture file"),
+    (["telemetry", "capture", "--port", "/dev/ttyKAPPA0", "--out", "x.txt"], "must end in .csv or .mcap"),
+    (["param", "list", "--port", "sim", "--manifest", "/nonexistent.json"], "cannot read the manifest"),
+])
+def test_bad_input_is_one_line_and_nonzero(tmp_path, fw, args, message):
+    out = kappa(*args)
+    assert out.returncode != 0 and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
+
+
+def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):
+    generate(load_spec("damped_pendulum"), ControllerOptions(), tmp_path)
+    out_file = tmp_path / "cap.csv"
+    out = kappa("telemetry", "capture", "--port", "sim", "--manifest", str(tmp_path / "kappa_manifest.json"),
+                "--duration", "1", "--out", str(out_file))
+    assert out.returncode == 2
+    assert "the board runs spec 'lever_arm'" in out.stderr and "not 'damped_pendulum'" in out.stderr
+    assert not out_file.exists()  # nothing half-written
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".mcap"])
+def test_ten_seconds_at_100_hz_lose_no_frame(tmp_path, fw, suffix):
+    path = tmp_path / f"cap{suffix}"
+    with open_board(fw) as board:
+        board.check()
+        seen = []
+        board.frame_listeners.append(lambda f: seen.append(f.name))
+        summary = capture(board, path, None, {"test": "1"}, arm=False,
+                          until=lambda: seen.count("telemetry") >= FRAMES_10S + 1)
+    cap = read_capture(path)
+    assert summary["gaps"] == "0" and summary["lost_frames"] == "0"
+    assert len(cap) >= FRAMES_10S + 1
+    t_ms = cap.columns["t_ms"]
+    assert t_ms[FRAMES_10S] - t_ms[0] == 10_000  # exactly 10 s of board time, every 10 ms frame present
+    np.testing.assert_array_equal(np.diff(t_ms), 10)
+
+
+class CorruptingLink:
+    """Flips one byte inside every `every`-th frame coming from the board (never a 0x00)."""
+
+    def __init__(self, serial, every: int = 23) -> None:
+        object.__setattr__(self, "_serial", serial)
+        object.__setattr__(self, "every", every)
+        object.__setattr__(self, "frame", -1)  # -1: not yet at a frame boundary
+        object.__setattr__(self, "pos", 0)
+        object.__setattr__(self, "corrupted", 0)
+
+    def __getattr__(self, name):
+        return getattr(self._serial, name)
+
+    def __setattr__(self, name, value):
+        setattr(self._serial, name, value)
+
+    def read(self, n=1):
+        data = bytearray(self._serial.read(n))
+        for i, byte in enumerate(data):
+            if byte == 0:
+                object.__setattr__(self, "frame", self.frame + 1 if self.frame >= 0 else 0)
+                object.__setattr__(self, "pos", 0)
+                continue
+            object.__setattr__(self, "pos", self.pos + 1)
+            if self.frame > 0 and self.frame % self.every == 0 and self.pos == 3:
+                data[i] = byte ^ 0x55 if byte ^ 0x55 else byte ^ 0xAA
+                object.__setattr__(self, "corrupted", self.corrupted + 1)
+        return bytes(data)
+
+
+def test_corruption_on_the_link_is_detected_and_counted_exactly(tmp_path, fw):
+    path = tmp_path / "cap.mcap"
+    with open_board(fw) as board:
+        board.check()
+        link = CorruptingLink(board.serial)
+        board.serial = link
+        bad_before = board.decoder.bad_frames
+        count = []
+        board.frame_listeners.append(lambda f: count.append(1))
+        summary = capture(board, path, None, {}, until=lambda: len(count) >= 600)
+        dropped = board.decoder.bad_frames - bad_before
+    assert link.corrupted >= 20
+    assert int(summary["lost_frames"]) == link.corrupted == dropped
+    assert int(summary["gaps"]) == link.corrupted  # never two neighbours: one gap each
+    cap = read_capture(path)
+    assert cap.summary["lost_frames"] == str(link.corrupted)
