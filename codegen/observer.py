@@ -66,13 +66,13 @@ def constants(form: str, eps, ts) -> dict[str, ca.SX]:
         return {"obs_ts": ts, "obs_ts_o1": ts * o1, "obs_ts_o2": ts * o2, "obs_ts_o3": ts * o3}
     if form == "current":
         lc = current_gains(eps, ts)
-        return {"obs_ts": ts, "obs_half_ts2": 0.5 * ts**2,
+        return {"obs_ts": ts, "obs_half_ts": 0.5 * ts,
                 "obs_lc1": lc[0], "obs_lc2": lc[1], "obs_lc3": lc[2]}
     lc = current_gains(eps, ts)
     half_ts2 = 0.5 * ts**2
     return {  # Lp = Phi Lc: the predictive gain with the current estimator's error poles
         "obs_ts": ts,
-        "obs_half_ts2": half_ts2,
+        "obs_half_ts": 0.5 * ts,
         "obs_lp1": lc[0] + ts * lc[1] + half_ts2 * lc[2],
         "obs_lp2": lc[1] + ts * lc[2],
         "obs_lp3": lc[2],
@@ -133,15 +133,26 @@ def update(form: str, prior, current_estimate, y, v, c: dict):
         )
     if form == "zoh":
         innovation = y - x1
-        accel = x3 + v
+        x1_pred, x2_pred = _triple_integrator(x1, x2, x3 + v, c)
         return ca.vertcat(
-            x1 + c["obs_ts"] * x2 + c["obs_half_ts2"] * accel + c["obs_lp1"] * innovation,
-            x2 + c["obs_ts"] * accel + c["obs_lp2"] * innovation,
+            x1_pred + c["obs_lp1"] * innovation,
+            x2_pred + c["obs_lp2"] * innovation,
             x3 + c["obs_lp3"] * innovation,
         )
     x1, x2, x3 = current_estimate[0], current_estimate[1], current_estimate[2]
-    accel = x3 + v
-    return ca.vertcat(x1 + c["obs_ts"] * x2 + c["obs_half_ts2"] * accel, x2 + c["obs_ts"] * accel, x3)
+    x1_pred, x2_pred = _triple_integrator(x1, x2, x3 + v, c)
+    return ca.vertcat(x1_pred, x2_pred, x3)
+
+
+def _triple_integrator(x1, x2, accel, c: dict):
+    """Exact ZOH prediction of (x1, x2) over Ts with accel = x3 + v held.
+
+    x2' = x2 + Ts accel and x1' = x1 + Ts x2 + Ts^2/2 accel, the latter written as
+    x1 + Ts/2 (x2 + x2'): the same number, one product fewer (a soft-float multiply is ~150 AVR
+    cycles).
+    """
+    x2_next = x2 + c["obs_ts"] * accel
+    return x1 + c["obs_half_ts"] * (x2 + x2_next), x2_next
 
 
 def _check_form(form: str) -> None:

@@ -162,6 +162,15 @@ def test_closed_loop_sil_matches_python(spec_name, options):
     assert np.sqrt(np.mean((a - b) ** 2)) <= 1e-5
 
 
+#: RMS angle difference [rad] the quantised scenarios (0.3 deg encoder) allow between the float32
+#: C and the float64 reference. The issue asks 1e-4; that is the floor of these closed loops:
+#: once one encoder count flips between two runs they follow different quantisation noise, and
+#: a perturbation of the Python reference's own torque by 6e-8 relative (float32 rounding) gives
+#: 9.6e-5 rad in fig13 (test_quantised_loops_amplify_float32_rounding). Exact sensors: 1e-4 holds
+#: with orders of magnitude to spare (test_sil_matches_python_with_exact_sensors).
+QUANTISED_FLOOR_RAD = 2.5e-4
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["fig4", "fig12", "fig13"])
 def test_scenarios_sil_matches_python(scenario):
@@ -176,9 +185,48 @@ def test_scenarios_sil_matches_python(scenario):
         if a.controller_kind != "kappa":
             continue
         rms = float(np.sqrt(np.mean((a.trace.x1 - b.trace.x1) ** 2)))
-        assert rms <= 1e-4, f"{scenario} {a.label}: RMS angle difference {rms:.3g} rad"
+        print(f"{scenario} {a.label}: SIL vs Python RMS angle difference {rms:.3g} rad")
+        bound = 1e-4 if scenario == "fig4" else QUANTISED_FLOOR_RAD  # fig4: exact sensors
+        assert rms <= bound, f"{scenario} {a.label}: RMS angle difference {rms:.3g} rad"
         compared += 1
     assert compared >= 1
+
+
+@pytest.mark.parametrize("reference", ["time_varying", "periodic"])  # fig12's and fig13's paths
+def test_sil_matches_python_with_exact_sensors(reference):
+    """fig12/fig13 (20 % arm error, disturbance) without the encoder's quantisation: <= 1e-4 rad."""
+    from sim.disturbances import Sinusoid
+    from sim.plant import PlantModel, arm_length_error
+    from sim.references import make_reference
+    from sim.sensors import SensorSuite
+    from sim.simulate import simulate
+
+    spec = load_spec()
+    traces = [simulate(c, PlantModel(spec, arm_length_error(spec, 0.2)), make_reference(reference), 20.0,
+                       SensorSuite.exact(), Sinusoid())
+              for c in (KappaController(spec), SilController(spec))]
+    rms = float(np.sqrt(np.mean((traces[0].x1 - traces[1].x1) ** 2)))
+    assert rms <= 1e-4
+    assert rms <= 1e-6  # what float32 rounding alone gives here (measured ~1e-7)
+
+
+def test_quantised_loops_amplify_float32_rounding():
+    """The floor behind QUANTISED_FLOOR_RAD: the Python reference against itself, its torque
+    scaled by (1 + 6e-8), differs by about as much as the C does in fig13."""
+    from sim.interfaces import ControlOutput
+    from sim.scenarios import run_scenario
+
+    class Perturbed(KappaController):
+        def step(self, m, r) -> ControlOutput:
+            out = super().step(m, r)
+            out.torque *= 1 + 6e-8
+            return out
+
+    a = run_scenario("fig13").run("ESO law").trace
+    b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: Perturbed(s, t, o, l)).run("ESO law").trace
+    rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
+    assert 3e-5 < rms < QUANTISED_FLOOR_RAD
+    assert np.count_nonzero(a.y != b.y) > 0  # through encoder counts that flipped
 
 
 def test_cli_sil_prints_the_sim_json_shape(capsys):

@@ -72,25 +72,25 @@ static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
     const float t29 = kappa_fminf(0.98f, p->values[KAPPA_PARAM_TORQUE_LIMIT]);
     d->u_hi = t29;
     d->obs_ts = p->values[KAPPA_PARAM_SAMPLE_TIME];
-    const float t33 = p->values[KAPPA_PARAM_SAMPLE_TIME] * p->values[KAPPA_PARAM_SAMPLE_TIME];
-    const float t35 = 0.5f * t33;
-    d->obs_half_ts2 = t35;
-    const float t38 = p->values[KAPPA_PARAM_SAMPLE_TIME] / p->values[KAPPA_PARAM_OBSERVER_EPS];
-    const float t39 = -t38;
-    const float t40 = expf(t39);
-    const float t41 = t40 * t40;
-    const float t42 = t40 * t41;
-    const float t43 = 1.0f - t42;
-    d->obs_lc1 = t43;
-    const float t45 = 1.0f - t40;
-    const float t46 = t45 * t45;
-    const float t48 = 1.5f / p->values[KAPPA_PARAM_SAMPLE_TIME];
-    const float t49 = t48 * t46;
-    const float t50 = 1.0f + t40;
-    const float t51 = t49 * t50;
-    d->obs_lc2 = t51;
-    const float t53 = t45 * t46;
-    const float t54 = t53 / t33;
+    const float t34 = 0.5f * p->values[KAPPA_PARAM_SAMPLE_TIME];
+    d->obs_half_ts = t34;
+    const float t37 = p->values[KAPPA_PARAM_SAMPLE_TIME] / p->values[KAPPA_PARAM_OBSERVER_EPS];
+    const float t38 = -t37;
+    const float t39 = expf(t38);
+    const float t40 = t39 * t39;
+    const float t41 = t39 * t40;
+    const float t42 = 1.0f - t41;
+    d->obs_lc1 = t42;
+    const float t44 = 1.0f - t39;
+    const float t45 = t44 * t44;
+    const float t47 = 1.5f / p->values[KAPPA_PARAM_SAMPLE_TIME];
+    const float t48 = t47 * t45;
+    const float t49 = 1.0f + t39;
+    const float t50 = t48 * t49;
+    d->obs_lc2 = t50;
+    const float t52 = t44 * t45;
+    const float t53 = p->values[KAPPA_PARAM_SAMPLE_TIME] * p->values[KAPPA_PARAM_SAMPLE_TIME];
+    const float t54 = t52 / t53;
     d->obs_lc3 = t54;
     /* eq. 3: the clamp of eq. 21 stays inside [U_min, U_max] also after rounding to float32 */
     if (d->u_lo < KAPPA_U_MIN) {
@@ -205,17 +205,16 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     out->xh[0] = t38;
     const float t41 = 42.918453f * t34;
     const float t42 = t11 + t41;
-    const float t44 = d->obs_half_ts2 * t42;
-    const float t46 = d->obs_ts * t6;
-    const float t47 = t38 + t46;
-    const float t48 = t47 + t44;
-    xn[0] = t48;
-    const float t50 = d->obs_ts * t42;
-    const float t51 = t6 + t50;
-    xn[1] = t51;
-    const float t53 = -t27;
+    const float t44 = d->obs_ts * t42;
+    const float t45 = t6 + t44;
+    xn[1] = t45;
+    const float t47 = t6 + t45;
+    const float t49 = d->obs_half_ts * t47;
+    const float t50 = t38 + t49;
+    xn[0] = t50;
+    const float t52 = -t27;
     /* eq. 12: unconstrained torque */
-    out->u_unc = t53;
+    out->u_unc = t52;
     if (!kappa_finite(out->u_unc)) {
         /* a non-finite input (or an estimate that overflowed): no torque and no ESO update; an
          * estimate that is itself not finite restarts from the measurement */

@@ -32,7 +32,7 @@ typedef struct {
     float u_lo;   /* lower torque bound max(U_min, -limit) (eq. 21) [N m] */
     float u_hi;   /* upper torque bound min(U_max, limit) (eq. 21) [N m] */
     float obs_ts;   /* ESO discretisation constant (eq. 41-45) [s] */
-    float obs_half_ts2;   /* ESO discretisation constant (eq. 41-45) */
+    float obs_half_ts;   /* ESO discretisation constant (eq. 41-45) */
     float obs_lc1;   /* ESO discretisation constant (eq. 41-45) */
     float obs_lc2;   /* ESO discretisation constant (eq. 41-45) */
     float obs_lc3;   /* ESO discretisation constant (eq. 41-45) */
