@@ -4,15 +4,28 @@
 #   make GENERATED=dir BUILD=dir -> with generated controller code from another directory
 #   make BAUD=1000000            -> 1 Mbaud UART (default 115200)
 #   make size                    -> flash and static RAM use (avr-size)
+#   make CAN=1 [CAN_NODE=1] [CAN_OSC=16000000] [CAN_BITRATE=500000]
+#                                -> the protocol over CAN (MCP2515 on SPI) instead of the UART,
+#                                   into build/firmware-can (PROTOCOL_CAN.md)
 #
 # Used by `kappa build`, the tests and CI. Needs gcc-avr, avr-libc, binutils-avr.
 HERE      := $(dir $(abspath $(lastword $(MAKEFILE_LIST))))
 ROOT      := $(abspath $(HERE)..)
-BUILD     ?= $(ROOT)/build/firmware
+CAN       ?= 0
+BUILD     ?= $(ROOT)/build/firmware$(if $(filter 1,$(CAN)),-can)
 GENERATED ?= $(HERE)generated
 BAUD      ?= 115200
 MCU       := atmega328p
 F_CPU     := 16000000UL
+
+# CAN transport (off by default: the default build does not reference the CAN files)
+CAN_NODE    ?= 1
+CAN_OSC     ?= 16000000
+CAN_BITRATE ?= 500000
+ifeq ($(CAN),1)
+CAN_CFLAGS := -DKAPPA_CAN=1 -DKAPPA_CAN_NODE=$(CAN_NODE) -DKAPPA_CAN_OSC_HZ=$(CAN_OSC)UL \
+              -DKAPPA_CAN_BITRATE=$(CAN_BITRATE)UL
+endif
 
 CC      := avr-gcc
 OBJCOPY := avr-objcopy
@@ -22,7 +35,7 @@ SIZE    := avr-size
 # under 16 KB of the UNO's 32 KB flash.
 CFLAGS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DKAPPA_BAUD=$(BAUD)UL -Os -std=gnu99 \
            -Wall -Wextra -Wshadow -ffunction-sections -fdata-sections \
-           -I$(HERE)src -I$(GENERATED) $(EXTRA_CFLAGS)
+           -I$(HERE)src -I$(GENERATED) $(CAN_CFLAGS) $(EXTRA_CFLAGS)
 LTO     := -flto
 LDFLAGS := -mmcu=$(MCU) -Os $(LTO) -Wl,--gc-sections -Wl,-Map=$(BUILD)/kappa.map $(EXTRA_CFLAGS)
 LDLIBS  := -lm

@@ -16,6 +16,7 @@ from host.protocol import Frame
 from host.telemetry_log import CaptureWriter
 
 LIVE_REFRESH_HZ = 4.0
+DRAIN_S = 0.1  # after the capture: read what was already in flight, at most this long (a stream never ends)
 
 
 def capture_metadata(board: Board, hello) -> dict[str, str]:
@@ -61,7 +62,8 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
                 view.refresh(time.monotonic() - start)
         if arm:
             board.disarm()
-        while board.pump(0.05):  # what was already on its way
+        drain_until = time.monotonic() + DRAIN_S
+        while time.monotonic() < drain_until and board.pump(0.02):  # what was already on its way
             board.telemetry_frames.clear()
     finally:
         board.frame_listeners.remove(on_frame)

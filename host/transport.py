@@ -5,7 +5,9 @@
 - a device path (`/dev/ttyACM0`, `COM3`),
 - any pyserial URL (`socket://host:port`, `loop://`, `rfc2217://...`),
 - `sim`: start the simavr harness (host.emulator.EmulatedBoard) on the firmware ELF
-  (default `build/firmware/kappa.elf`, built first if missing) and open its pty.
+  (default `build/firmware/kappa.elf`, built first if missing) and open its pty,
+- `can:<interface>:<channel>` (`can:virtual:NAME`, `can:socketcan:vcan0`, `can:sim`): the same
+  protocol over CAN through python-can (host.can_transport, firmware/PROTOCOL_CAN.md).
 
 The result is a `Transport` holding the pyserial object; closing it also stops an emulated
 board. Errors are `TransportError`, one line each.
@@ -59,6 +61,10 @@ def open_transport(url: str, baudrate: int = DEFAULT_BAUD, timeout: float = 0.05
     """Open `url` (see the module doc). elf, eeprom, realtime, extra_args apply to "sim" only."""
     if url == "sim":
         return _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args)
+    if url.startswith("can:"):                       # CAN: python-can is imported only here
+        from host.can_transport import open_can
+
+        return open_can(url, timeout, eeprom=eeprom)
     try:
         if "://" in url:
             ser = serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)

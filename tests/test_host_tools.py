@@ -12,6 +12,7 @@ import pytest
 from codegen.generate import generate
 from codegen.controller import ControllerOptions
 from codegen.specs import load_spec
+from host.board import Board
 from host.telemetry_capture import capture
 from host.telemetry_log import read_capture
 from fw_support import build_default, manifest_of, needs_avr, open_board
@@ -33,8 +34,9 @@ def fw():
     return build_default()
 
 
-def test_param_round_trip_through_the_cli(tmp_path, fw):
-    port = ["--port", "sim", "--eeprom", str(tmp_path / "eeprom.bin")]
+@pytest.mark.parametrize("url", ["sim", "can:sim"])  # UART on simavr; CAN: the firmware core on a virtual bus
+def test_param_round_trip_through_the_cli(tmp_path, fw, url):
+    port = ["--port", url, "--eeprom", str(tmp_path / "eeprom.bin")]
     listed = json.loads(kappa("param", "list", "--json", *port, check=True).stdout)["parameters"]
     manifest = {p["name"]: p for p in manifest_of(fw)["parameters"]}
     for row in listed:
@@ -83,10 +85,11 @@ def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):
     assert not out_file.exists()  # nothing half-written
 
 
-@pytest.mark.parametrize("suffix", [".csv", ".mcap"])
-def test_ten_seconds_at_100_hz_lose_no_frame(tmp_path, fw, suffix):
+@pytest.mark.parametrize("suffix, url", [(".csv", "sim"), (".mcap", "sim"), (".mcap", "can:sim")])
+def test_ten_seconds_at_100_hz_lose_no_frame(tmp_path, fw, suffix, url):
     path = tmp_path / f"cap{suffix}"
-    with open_board(fw) as board:
+    board = open_board(fw) if url == "sim" else Board.open(url, manifest_of(fw))
+    with board:
         board.check()
         seen = []
         board.frame_listeners.append(lambda f: seen.append(f.name))

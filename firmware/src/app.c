@@ -12,6 +12,25 @@
 #include "params.h"
 #include "telemetry.h"
 
+/* The protocol's byte link: the UART, or CAN through the MCP2515 with KAPPA_CAN=1
+ * (can_link.h, firmware/PROTOCOL_CAN.md). COUNTERS.uart_errors then counts CAN link errors. */
+#if KAPPA_CAN
+#include "can_link.h"
+#define link_getc can_link_getc
+#define link_rx_pending can_link_rx_pending
+#define link_tx_free can_link_tx_free
+#define link_write can_link_write
+#define link_errors can_link_errors
+#define LINK_TX_SIZE CAN_LINK_TX_SIZE
+#else
+#define link_getc hal_uart_getc
+#define link_rx_pending hal_uart_rx_pending
+#define link_tx_free hal_uart_tx_free
+#define link_write hal_uart_write
+#define link_errors hal_uart_errors
+#define LINK_TX_SIZE HAL_UART_TX_SIZE
+#endif
+
 static frame_rx_t rx;
 static uint8_t tx_seq;
 static uint16_t tx_dropped;
@@ -23,16 +42,16 @@ static void send(uint8_t id, const void *payload, uint8_t len, uint8_t wait)
 {
     uint8_t wire[FRAME_WIRE_MAX];
     uint8_t n = frame_encode(wire, id, tx_seq, frame_tx_crc_extra(id), payload, len);
-    if (hal_uart_tx_free() < n) {
+    if (link_tx_free() < n) {
         if (!wait) {
             tx_dropped++;
             return;
         }
-        while (hal_uart_tx_free() < n) {
+        while (link_tx_free() < n) {
         }
     }
     tx_seq++;
-    hal_uart_write(wire, n);
+    link_write(wire, n);
 }
 
 static void send_ack(const frame_t *f, uint8_t status)
@@ -82,7 +101,7 @@ static void send_counters(void)
     m.rx_bad_crc = c->bad_crc;
     m.rx_bad_length = c->bad_length;
     m.rx_seq_gaps = c->seq_gaps;
-    m.uart_errors = hal_uart_errors();
+    m.uart_errors = link_errors();
     m.tx_dropped = tx_dropped;
     m.overruns = control_overruns();
     m.cycles_max = control_cycles_max();
@@ -170,7 +189,7 @@ static void dispatch(const frame_t *f)
             send_ack(f, KAPPA_STATUS_BAD_REQUEST);
         } else if (m.action == KAPPA_DEBUG_HANG) {
             send_ack(f, KAPPA_STATUS_OK);
-            while (hal_uart_tx_free() < HAL_UART_TX_SIZE - 1) {
+            while (link_tx_free() < LINK_TX_SIZE - 1) {
             }                                          /* let the ACK out first */
             hal_hang();
         } else if (m.action == KAPPA_DEBUG_POISON) {
@@ -198,7 +217,7 @@ uint8_t app_poll(void)
 {
     int16_t c;
     frame_t f;
-    while ((c = hal_uart_getc()) >= 0) {
+    while ((c = link_getc()) >= 0) {
         if (frame_rx_feed(&rx, (uint8_t)c, &f)) {
             control_heard_host();
             hal_mark(HAL_MARK_FRAME);
@@ -212,7 +231,7 @@ uint8_t app_poll(void)
         memcpy(payload + 1, &rec, sizeof rec);
         send(KAPPA_MSG_TELEMETRY, payload, sizeof payload, 0);
     }
-    if (list_next != 0xFF && hal_uart_tx_free() >= FRAME_WIRE_MAX) {
+    if (list_next != 0xFF && link_tx_free() >= FRAME_WIRE_MAX) {
         kappa_msg_param_info_t info;
         if (params_info(list_next, &info)) {
             send(KAPPA_MSG_PARAM_INFO, &info, sizeof info, 1);
@@ -221,5 +240,5 @@ uint8_t app_poll(void)
             list_next = 0xFF;
         }
     }
-    return (uint8_t)(list_next != 0xFF || hal_uart_rx_pending());
+    return (uint8_t)(list_next != 0xFF || link_rx_pending());
 }

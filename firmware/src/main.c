@@ -18,6 +18,18 @@
 #define KAPPA_BAUD 115200UL
 #endif
 
+/* KAPPA_CAN=1: the protocol runs over CAN (MCP2515 on SPI, can_link.h) instead of the UART. */
+#if KAPPA_CAN
+#include "can_link.h"
+#define LINK_INIT() can_link_init()
+#define LINK_POLL() can_link_poll()
+#define LINK_PENDING() (can_link_rx_pending() || can_link_busy())
+#else
+#define LINK_INIT() 0
+#define LINK_POLL() 0
+#define LINK_PENDING() hal_uart_rx_pending()
+#endif
+
 int main(void)
 {
     hal_system_init();
@@ -28,6 +40,7 @@ int main(void)
     hal_encoder_init();
     encoder_init(hal_encoder_pins());
     hal_uart_init(KAPPA_BAUD);
+    (void)LINK_INIT();
     control_set_boot_state((uint8_t)((eeprom != KAPPA_EEPROM_LOADED ? KAPPA_STATE_EEPROM_DEFAULTS : 0) |
                                      ((reset & KAPPA_RESET_WATCHDOG) ? KAPPA_STATE_WATCHDOG_RESET : 0)));
     control_init();
@@ -36,10 +49,11 @@ int main(void)
     hal_watchdog_enable();
     for (;;) {
         uint8_t busy = app_poll();
+        busy |= LINK_POLL();
         if (control_take_alive())
             hal_watchdog_kick();
         hal_irq_disable();
-        if (busy || hal_uart_rx_pending())
+        if (busy || LINK_PENDING())
             hal_irq_enable();
         else
             hal_sleep_until_irq();

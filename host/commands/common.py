@@ -49,6 +49,9 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     if args.port == "sim":
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom, "realtime": realtime}
+    elif args.port.startswith("can:sim"):
+        Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
+        kwargs = {"eeprom": args.eeprom}
     board = Board.open(args.port, manifest, baudrate=args.baud, **kwargs)
     try:
         board.check(manifest)
