@@ -190,9 +190,9 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     in_law = {step_ops.inputs[i].name for i, _ in cone}
     guard_inputs = [STEP_INPUT_C[n] for n in used_inputs(step_ops)
                     if n not in ("state", "derived") and n not in in_law]
-    # likewise ESO state elements the law does not read are checked before they are stored
-    state_port = step_ops.input_index("state")
-    guard_state = [STEP_OUTPUT_C["state_next"].format(e=e) for e in range(3) if (state_port, e) not in cone]
+    # the next ESO state is stored only while finite: an update can overflow (a state far outside
+    # its declared range) even where u_unc did not
+    guard_state = [STEP_OUTPUT_C["state_next"].format(e=e) for e in range(3)]
     libm = sorted(derived_code.libm | step_code.libm | kappa_code.libm)
 
     params = []

@@ -155,14 +155,36 @@ def fig12(result: "ScenarioResult", limit: float) -> list[Claim]:
     ]
 
 
+SETTLED_AFTER_S = 5.0  # fig13: past the start-up transient (the adaptation of backstepping has settled)
+
+
+def _rms_after(trace, t0: float) -> float:
+    keep = trace.t > t0
+    return float(np.sqrt(np.mean((trace.x1[keep] - trace.r[keep]) ** 2)))
+
+
 def fig13(result: "ScenarioResult", limit: float) -> list[Claim]:
     eso, bs = result.run("ESO law"), result.run("backstepping")
     a, b = eso.metrics["rms_error_rad"], bs.metrics["rms_error_rad"]
     ta, tb = eso.metrics["rms_torque_nm"], bs.metrics["rms_torque_nm"]
-    return [
+    sa, sb = _rms_after(eso.trace, SETTLED_AFTER_S), _rms_after(bs.trace, SETTLED_AFTER_S)
+    claims = [
         _bound_claim(result, limit),
         Claim("the ESO law tracks with a lower error than adaptive backstepping",
               f"RMS error ESO {a:.4f} rad, backstepping {b:.4f} rad", a < b),
+        Claim(f"after the start-up transient (t > {SETTLED_AFTER_S:g} s) the ESO law still tracks better",
+              f"RMS error ESO {sa:.4f} rad, backstepping {sb:.4f} rad", sa < sb),
         Claim("the ESO law uses less control effort than adaptive backstepping",
               f"RMS torque ESO {ta:.4f} N m, backstepping {tb:.4f} N m", ta < tb),
     ]
+    from sim.scenarios import FIG13_CONDITIONS
+
+    for suffix, _, _ in FIG13_CONDITIONS:
+        try:
+            e, s = result.run(f"ESO law ({suffix})"), result.run(f"backstepping ({suffix})")
+        except KeyError:
+            continue
+        ea, sb = e.metrics["rms_error_rad"], s.metrics["rms_error_rad"]
+        claims.append(Claim(f"with {suffix}, the ESO law still tracks better than backstepping",
+                            f"RMS error ESO {ea:.4f} rad, backstepping {sb:.4f} rad", ea < sb))
+    return claims

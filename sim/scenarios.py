@@ -192,16 +192,31 @@ def _fig12(ctx: _Context) -> list[Run]:
     ]
 
 
+#: Conditions fig13 is also run under, to say where the paper's claim holds: (label suffix,
+#: sensors factory name, with disturbance).
+FIG13_CONDITIONS = (("exact sensors", "exact", True), ("no disturbance", "hardware", False))
+
+
 def _fig13(ctx: _Context) -> list[Run]:
     ref = make_reference("periodic")
-    plant, dist = ctx.uncertain_plant(), Sinusoid()
-    return [
-        ctx.simulate("ESO law", "kappa", ctx.kappa("ESO law"), ref, plant, ctx.hardware_sensors(), dist),
-        ctx.simulate("backstepping", "backstepping",
-                     AdaptiveBackstepping(ctx.spec, ctx.tunables(), velocity="gyro"),
-                     ref, plant, ctx.hardware_sensors(), dist),
-        ctx.simulate("pid", "pid", ArduinoPID(ctx.spec, ctx.tunables()), ref, plant, ctx.hardware_sensors(), dist),
-    ]
+    plant = ctx.uncertain_plant()
+
+    def pair(suffix: str, sensors: str, disturbed: bool) -> list[Run]:
+        tag = f" ({suffix})" if suffix else ""
+        dist = Sinusoid() if disturbed else NoDisturbance()
+        make = ctx.hardware_sensors if sensors == "hardware" else SensorSuite.exact
+        return [
+            ctx.simulate("ESO law" + tag, "kappa", ctx.kappa("ESO law" + tag), ref, plant, make(), dist),
+            ctx.simulate("backstepping" + tag, "backstepping",
+                         AdaptiveBackstepping(ctx.spec, ctx.tunables(), velocity="gyro"), ref, plant, make(), dist),
+        ]
+
+    runs = pair("", "hardware", True)
+    runs.append(ctx.simulate("pid", "pid", ArduinoPID(ctx.spec, ctx.tunables()), ref, plant,
+                             ctx.hardware_sensors(), Sinusoid()))
+    for condition in FIG13_CONDITIONS:
+        runs += pair(*condition)
+    return runs
 
 
 @dataclass(frozen=True)

@@ -224,9 +224,12 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
         out->u = 0.0f;
         return 0.0f;
     }
-    s->xh[0] = xn[0];
-    s->xh[1] = xn[1];
-    s->xh[2] = xn[2];
+    /* the next ESO state, stored only while finite (an update far outside the ranges can overflow) */
+    if (kappa_finite(xn[0]) && kappa_finite(xn[1]) && kappa_finite(xn[2])) {
+        s->xh[0] = xn[0];
+        s->xh[1] = xn[1];
+        s->xh[2] = xn[2];
+    }
     out->u = u;
     return u;
 }
