@@ -1,0 +1,460 @@
+"""The fixed-point back end: `generate_fixed(spec, options, out_dir) -> report`.
+
+    report = generate_fixed(load_spec(), ControllerOptions(), "firmware/generated")
+
+writes kappa_controller_fixed.h, kappa_controller_fixed.c and kappa_fixed.json (the manifest
+fragment with every proven bound, format and saturation) into out_dir, next to the float back
+end's kappa_config.h (written too if missing: the parameter ids, defaults and ranges both back
+ends share). Nothing else is touched. `render_fixed` returns the same files without writing;
+`format_report` prints the bound.
+
+Pipeline: `codegen.fixed.design.FixedDesign` (ranges, word lengths, the bound), then
+`codegen.fixed.fixed_c` (the step), `codegen.float_c` (the float setter and eq. 22), then the
+templates fixed_header.j2 / fixed_source.j2, which only place the strings computed here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from codegen import float_c, generate as gen
+from codegen.controller import ControllerOptions
+from codegen.fixed import fixed_c
+from codegen.fixed.design import FixedDesign, FixedOptions
+from codegen.fixed.formats import Fmt, frac_bits
+from codegen.fixed.primitives import primitive_sources
+from codegen.fixed.program import TABLE_N
+from codegen.spec import PlantSpec
+from codegen.sx_ops import from_function
+
+FILES = ("kappa_controller_fixed.h", "kappa_controller_fixed.c", "kappa_fixed.json")
+SIGNALS = ("y", "gyro", "r", "rd", "rdd")
+STATE_FIELDS = ("x1", "x2", "x3")
+STATE_UNITS = ("position", "velocity", "eta")
+REPORT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class FixedBuild:
+    """The rendered files and what the C needs to be driven from Python (SIL, tests, bench)."""
+
+    files: dict[str, str]
+    report: dict
+    design: FixedDesign
+    context: dict  # what the templates got (the host shim of codegen.fixed.sil reuses it)
+
+
+def _macro(name: str) -> str:
+    return gen._macro(name)
+
+
+def _q(fmt: Fmt) -> str:
+    return fmt.describe()
+
+
+def _lit(x: float) -> str:
+    return float_c.c_float(x)
+
+
+def _lsb(fmt: Fmt) -> str:
+    return float_c.c_float(math.ldexp(1.0, -fmt.f))
+
+
+def _scale(fmt: Fmt) -> str:
+    return float_c.c_float(math.ldexp(1.0, fmt.f))
+
+
+def derived_formats(design: FixedDesign, program) -> list[Fmt]:
+    """The format of every derived constant: the step's where it reads it, else 32 bits."""
+    d = design.port["derived"]
+    ranges, errors = design.derived_ranges
+    out = []
+    for e, iv in enumerate(ranges):
+        fmt = program.input_formats.get((d, e))
+        if fmt is None:
+            mag = float(np.max(iv.mag) + np.max(errors[e]))
+            fmt = Fmt(32, frac_bits(mag * (1 + 2.0**-12), 32))
+        out.append(fmt)
+    return out
+
+
+def signal_formats(design: FixedDesign, program) -> dict[str, Fmt]:
+    out = {}
+    for name in SIGNALS:
+        i = design.port[name]
+        fmt = program.input_formats.get((i, 0))
+        if fmt is None:
+            lo, hi = design.signal_range(name)
+            fmt = Fmt(16, frac_bits(max(abs(lo), abs(hi)), 16))
+        out[name] = fmt
+    return out
+
+
+def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
+                 fixed: FixedOptions | None = None) -> FixedBuild:
+    """Analyse, emit and render; nothing is written. Raises RangeError / UnsupportedOpError."""
+    design = FixedDesign(spec, options, fixed)
+    analysis = design.chosen
+    program = analysis.program
+    controller = design.controller
+    names = controller.derived_names
+    dfmt = derived_formats(design, program)
+    sfmt = signal_formats(design, program)
+    state_fmt = program.state_formats
+
+    # ----------------------------------------------------------------- the step
+    inputs = {}
+    sp, dp = design.port["state"], design.port["derived"]
+    saturate = design.fixed.saturate_inputs
+    pre_lines = []
+    for name in SIGNALS:
+        i = design.port[name]
+        if (i, 0) not in program.input_formats:
+            continue
+        if saturate:
+            m = f"KAPPA_Q_{_macro(name)}"
+            pre_lines.append(f"const int16_t {name} = (in->{name} < {m}_MIN_Q) ? (int16_t){m}_MIN_Q :"
+                             f" ((in->{name} > {m}_MAX_Q) ? (int16_t){m}_MAX_Q : in->{name});")
+            inputs[(i, 0)] = name
+        else:
+            inputs[(i, 0)] = f"in->{name}"
+    for e in range(3):
+        inputs[(sp, e)] = f"s->{STATE_FIELDS[e]}"
+    for e, n in enumerate(names):
+        inputs[(dp, e)] = f"d->{n}"
+    ou = design.out_port
+    outputs = {(ou["u"], 0): "out->u", (ou["u_unc"], 0): "out->u_unc"}
+    for e in range(3):
+        outputs[(ou["estimate"], e)] = f"out->xh{e + 1}"
+        outputs[(ou["state_next"], e)] = f"s->{STATE_FIELDS[e]}"
+    comments = {ou["u"]: "eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi)",
+                ou["state_next"]: "ESO update for the next sample (eq. 41, discretised), saturated to the state box",
+                ou["u_unc"]: "eq. 12: unconstrained torque (-S; u = clamp(-kappa_w S))",
+                ou["estimate"]: "ESO estimate the law used at this sample (eq. 41-45)"}
+    aliases = {(ou["state_next"], e): (sp, e) for e in range(3)}
+    step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm, aliases=aliases)
+    out_nodes = {
+        "u": program.outputs[(ou["u"], 0)], "u_unc": program.outputs[(ou["u_unc"], 0)],
+        **{f"xh{e + 1}": program.outputs[(ou["estimate"], e)] for e in range(3)},
+    }
+    out_fmt = {k: program.nodes[i].fmt for k, i in out_nodes.items()}
+
+    # ----------------------------------------------------------------- the setter (float)
+    derived_ops = from_function(controller.derived, design.context)
+    tunable_in = {(0, j): f"p->values[KAPPA_PARAM_{_macro(t.name)}]" for j, t in enumerate(spec.tunables)}
+    derive = float_c.emit(derived_ops, tunable_in, {(0, e): f"c[{e}]" for e in range(len(names))})
+    quantise = []
+    lo_b, hi_b = spec.input_bounds
+    for e, (n, fmt) in enumerate(zip(names, dfmt)):
+        quantise.append(f"d->{n} = ({fmt.ctype})kappa_quantise(c[{e}], {_scale(fmt)}, {fmt.qmax}L);"
+                        f"   /* {_q(fmt)} */")
+        if n == "u_hi":
+            q = math.floor(hi_b * 2.0 ** fmt.f)
+            quantise.append(f"if (d->u_hi > {q}L) {{ d->u_hi = ({fmt.ctype}){q}L; }}   /* eq. 3: never above U_max */")
+        if n == "u_lo":
+            q = math.ceil(lo_b * 2.0 ** fmt.f)
+            quantise.append(f"if (d->u_lo < {q}L) {{ d->u_lo = ({fmt.ctype})({q}L); }}   /* eq. 3: never below U_min */")
+
+    # ----------------------------------------------------------------- float API and eq. 22
+    y0_slope = controller.initial_state(1.0) - controller.initial_state(0.0)
+    y0_offset = controller.initial_state(0.0)
+    state_init = []
+    for e, fmt in enumerate(state_fmt):
+        lo, hi = design.state_ranges[e]
+        lo_q, hi_q = math.ceil(lo * 2.0 ** fmt.f), math.floor(hi * 2.0 ** fmt.f)
+        expr = "y" if y0_slope[e] == 1.0 else f"{_lit(y0_slope[e])} * y"
+        if y0_slope[e] == 0.0:
+            expr = "0.0f"
+        if y0_offset[e] != 0.0:
+            expr = f"{expr} + {_lit(y0_offset[e])}"
+        v = f"kappa_quantise({expr}, {_scale(fmt)}, {fmt.qmax}L)"
+        state_init.append(f"{{ const int32_t q = {v};")
+        state_init.append(f"  s->{STATE_FIELDS[e]} = ({fmt.ctype})((q < {lo_q}L) ? {lo_q}L : ((q > {hi_q}L) ? {hi_q}L : q)); }}")
+    used = [n for n in SIGNALS if (design.port[n], 0) in program.input_formats]
+    finite_check = " && ".join(f"kappa_finite(in->{n})" for n in used) or "true"
+    convert_in = []
+    for n in SIGNALS:
+        if n in used:
+            m = f"KAPPA_Q_{_macro(n)}"
+            convert_in.append(f"q.{n} = kappa_input_q(in->{n}, {_scale(sfmt[n])}, {m}_MIN_Q, {m}_MAX_Q);")
+        else:
+            convert_in.append(f"q.{n} = 0;   /* not read by this controller */")
+    convert_out = [f"out->u = (float)o.u * {_lsb(out_fmt['u'])};",
+                   f"out->u_unc = (float)o.u_unc * {_lsb(out_fmt['u_unc'])};"]
+    convert_out += [f"out->xh[{e}] = (float)o.xh{e + 1} * {_lsb(out_fmt[f'xh{e + 1}'])};" for e in range(3)]
+    hold = [f"out->xh[{e}] = (float)s->{STATE_FIELDS[e]} * {_lsb(state_fmt[e])};" for e in range(3)]
+    fns = gen.emitted_functions(spec, options)
+    kappa_ops = from_function(fns.kappa, design.context)
+    kd = kappa_ops.input_index("derived")
+    kin = {(kappa_ops.input_index("u"), 0): "u", (kappa_ops.input_index("u_unc"), 0): "u_unc"}
+    for e, (n, fmt) in enumerate(zip(names, dfmt)):
+        kin[(kd, e)] = f"((float)d->{n} * {_lsb(fmt)})"
+    kappa = float_c.emit(kappa_ops, kin, {(0, 0): "kappa"},
+                         comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"})
+    libm = sorted(derive.libm | kappa.libm)
+
+    # ----------------------------------------------------------------- report and context
+    report = build_report(design, analysis, dfmt, sfmt, out_fmt)
+    formats = []
+    for n in SIGNALS:
+        formats.append({"macro": f"KAPPA_Q_{_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
+                        "doc": f"input {n}", "unit": ""})
+    for k, fmt in out_fmt.items():
+        formats.append({"macro": f"KAPPA_Q_{_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
+                        "unit": ""})
+    for e, fmt in enumerate(state_fmt):
+        formats.append({"macro": f"KAPPA_Q_{STATE_FIELDS[e].upper()}", "frac": fmt.f, "q": _q(fmt),
+                        "doc": f"ESO state {STATE_FIELDS[e]}", "unit": ""})
+    signals = []
+    for n in SIGNALS:
+        lo, hi = design.signal_range(n)
+        f = sfmt[n]
+        signals.append({"name": n, "macro": f"KAPPA_Q_{_macro(n)}", "q": _q(f),
+                        "lo_q": max(math.ceil(lo * 2.0 ** f.f), -f.qmax), "hi_q": min(math.floor(hi * 2.0 ** f.f), f.qmax)})
+    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": gen._comment(gen._derived_doc(n))}
+                   for n, f in zip(names, dfmt)]
+    state_ctx = [{"field": STATE_FIELDS[e], "ctype": f.ctype, "q": _q(f),
+                  "lo": f"{design.state_ranges[e][0]:.6g}", "hi": f"{design.state_ranges[e][1]:.6g}",
+                  "unit": spec.ranges[STATE_UNITS[e]].unit} for e, f in enumerate(state_fmt)]
+    outputs_q = [{"field": "u", "ctype": out_fmt["u"].ctype, "q": _q(out_fmt["u"]), "doc": "applied torque (eq. 21)"},
+                 {"field": "u_unc", "ctype": out_fmt["u_unc"].ctype, "q": _q(out_fmt["u_unc"]),
+                  "doc": "unconstrained torque (eq. 12)"}]
+    outputs_q += [{"field": f"xh{e + 1}", "ctype": out_fmt[f"xh{e + 1}"].ctype, "q": _q(out_fmt[f"xh{e + 1}"]),
+                   "doc": f"ESO estimate x{e + 1}"} for e in range(3)]
+    tables = []
+    for name, values in step.tables:
+        rows = [", ".join(str(v) for v in values[i:i + 12]) + "," for i in range(0, len(values), 12)]
+        doc = ("sin(2 pi i / 256), Q1.14" if "sin" in name else "tanh(-8 + i / 16), Q1.14")
+        tables.append({"name": name, "size": len(values), "rows": rows, "doc": doc})
+    bounds = report["bounds"]
+    params = []
+    for t in spec.tunables:
+        base = f"KAPPA_{_macro(t.name)}"
+        params.append({"id_macro": f"KAPPA_PARAM_{_macro(t.name)}", "min_macro": f"{base}_MIN",
+                       "max_macro": f"{base}_MAX", "default_macro": f"{base}_DEFAULT", "is_int": t.kind == "int"})
+    context = {
+        "generator": gen.GENERATOR_NAME, "generator_version": gen.GENERATOR_VERSION,
+        "spec_name": spec.name, "spec_doc": gen._comment(spec.doc), "spec_hash": spec.hash,
+        "spec_hash32": f"0x{spec.hash32:08X}UL", "options_label": design.options.label,
+        "bound_u_all": f"{bounds['u']['all']:.3g}", "bound_u_default": f"{bounds['u']['default']:.3g}",
+        "bound_u_float_all": f"{bounds['u_float_api']['all']:.3g}",
+        "bound_u_all_c": _lit(bounds["u"]["all"]), "bound_u_float_all_c": _lit(bounds["u_float_api"]["all"]),
+        "formats": formats, "signals": signals, "derived": derived_ctx, "derived_count": len(names),
+        "state": state_ctx, "outputs_q": outputs_q, "u_ctype": out_fmt["u"].ctype,
+        "needs_math_h": bool(libm), "libm": libm, "tables": tables,
+        "primitives": primitive_sources(step.primitives, design.fixed.avr_asm) + list(step.shifts),
+        "derive_lines": derive.lines, "quantise_lines": quantise, "params": params,
+        "state_init_lines": state_init, "step_lines": pre_lines + list(step.lines),
+        "finite_check": finite_check, "hold_lines": hold, "convert_in_lines": convert_in,
+        "convert_out_lines": convert_out, "kappa_lines": kappa.lines,
+    }
+    env = gen.template_environment()
+    files = {
+        "kappa_controller_fixed.h": env.get_template("fixed_header.j2").render(**context),
+        "kappa_controller_fixed.c": env.get_template("fixed_source.j2").render(**context),
+    }
+    report["files"] = {n: _sha(t) for n, t in sorted(files.items())}
+    files["kappa_fixed.json"] = json.dumps(report, indent=2, ensure_ascii=True) + "\n"
+    context["signal_names"] = list(SIGNALS)
+    return FixedBuild(files, report, design, context)
+
+
+_BUILDS: dict[tuple, FixedBuild] = {}
+
+
+def cached_build(spec: PlantSpec, options: ControllerOptions | None = None,
+                 fixed: FixedOptions | None = None) -> FixedBuild:
+    """render_fixed, once per (spec, options, fixed options) in a process (the analysis takes
+    a few seconds: SIL, tests and the bench share it)."""
+    options = (options or ControllerOptions()).validate()
+    key = (spec.hash, options, repr(fixed or FixedOptions()))
+    if key not in _BUILDS:
+        _BUILDS[key] = render_fixed(spec, options, fixed)
+    return _BUILDS[key]
+
+
+def _sha(text: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _r(x: float, digits: int = 6) -> float:
+    """A float for the JSON: rounded up in its last printed digit (a bound stays a bound)."""
+    if x == 0 or not math.isfinite(x):
+        return float(x)
+    e = math.floor(math.log10(abs(x))) - digits + 1
+    return math.copysign(math.ceil(abs(x) / 10.0**e) * 10.0**e, x)
+
+
+def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
+    """The manifest fragment: bounds, formats, saturation, overflow proof, assumptions."""
+    program, errors, ferr = analysis.program, analysis.errors, analysis.errors_float_api
+    d = design.default_box
+    spec = design.spec
+    u = design.u_node(program)
+    drift = design.accumulated_u_error(analysis)
+
+    def pair(arr) -> dict:
+        return {"all": _r(float(np.max(arr))), "default": _r(float(arr[d]))}
+
+    state = []
+    for e, node in enumerate(design.state_nodes(program)):
+        sat_lo, sat_hi = errors.saturation[node]
+        sat = np.maximum(np.abs(sat_lo), np.abs(sat_hi))
+        real = errors.real[node]
+        box = design.state_ranges[e]
+        state.append({
+            "name": STATE_FIELDS[e], "format": _q(program.nodes[node].fmt),
+            "declared_box": [box[0], box[1]],
+            "one_step_image": [_r(float(np.min(real.lo))), _r(float(np.max(real.hi)))],
+            "image_at_default": [_r(float(real.lo[d])), _r(float(real.hi[d]))],
+            "invariant": bool(np.min(real.lo) >= box[0] and np.max(real.hi) <= box[1]),
+            "arithmetic_bound": pair(errors.arithmetic_bound(node)),
+            "saturation_part": pair(sat),
+            "total_bound": pair(errors.bound(node)),
+        })
+    ou = design.out_port
+    estimate = []
+    for e in range(3):
+        node = program.outputs[(ou["estimate"], e)]
+        estimate.append({"name": f"xh{e + 1}", "format": _q(program.nodes[node].fmt),
+                         "bound": pair(errors.bound(node))})
+    unc = program.outputs[(ou["u_unc"], 0)]
+    checks = analysis.checks
+    tight = min(checks, key=lambda c: c.headroom_bits)
+    nodes = []
+    for i, n in enumerate(program.nodes):
+        r = errors.real[i]
+        nodes.append({"node": i, "kind": n.kind + (f" {n.prim}" if n.prim else ""), "op": n.op,
+                      "format": _q(n.fmt), "range": [_r(float(np.min(r.lo))), _r(float(np.max(r.hi)))],
+                      "error": _r(float(np.max(errors.bound(i))))})
+    invariant = all(s["invariant"] for s in state)
+    saturating = [{"where": f"stored ESO state {s['name']}", "why":
+                   f"one step from the box can reach {s['one_step_image']} (declared {s['declared_box']})"}
+                  for s in state if not s["invariant"]]
+    if design.fixed.saturate_inputs:
+        saturating.append({"where": "kappa_step_q inputs", "why": "clamped to their declared ranges (the proof's "
+                           "premise; a no-op for inputs that respect the spec)"})
+    saturating.append({"where": "kappa_step float inputs", "why": "rounded and clamped to their declared ranges"})
+    tunables = {n: list(b) for n, b in design.tunable_bounds.items()}
+    # the torque bound per cell of each tunable (max over the other tunables): where it is useful
+    ubound = errors.bound(u)[:-1]
+    box = design.tunable_boxes
+    by_tunable = {}
+    for n in design.tunable_dims:
+        edges = sorted(set(box.lo[n][:-1].tolist()) | set(box.hi[n][:-1].tolist()))
+        cells = []
+        for lo_e, hi_e in zip(edges[:-1], edges[1:]):
+            sel = (box.lo[n][:-1] == lo_e) & (box.hi[n][:-1] == hi_e)
+            if sel.any():
+                cells.append({"range": [_r(lo_e), _r(hi_e)], "u_bound": _r(float(np.max(ubound[sel])))})
+        by_tunable[n] = cells
+    within = ubound <= design.u_budget
+    return {
+        "report_version": REPORT_VERSION,
+        "spec": {"name": spec.name, "hash": spec.hash},
+        "options": design.options.label,
+        "fixed_options": {"state_margin": design.fixed.state_margin,
+                          "u_budget_fraction": design.fixed.u_budget_fraction,
+                          "budget_scope": design.fixed.budget_scope, "splits": dict(design.fixed.splits),
+                          "drift_budget_fraction": design.fixed.drift_budget_fraction,
+                          "saturate_inputs": design.fixed.saturate_inputs, "avr_asm": design.fixed.avr_asm},
+        "box": {"signals": {n: list(design.signal_range(n)) for n in SIGNALS},
+                "state": {STATE_FIELDS[e]: list(b) for e, b in enumerate(design.state_ranges)},
+                "tunables": tunables, "tunable_boxes": design.n_boxes - 1,
+                "default_tunables": {n: spec.tunable(n).default for n in design.tunable_dims}},
+        "bounds": {
+            "u": pair(errors.bound(u)),
+            "u_float_api": pair(ferr.bound(u)),
+            "u_budget": _r(design.u_budget),
+            "u_drift_from_state_rounding": {
+                "default": _r(drift), "budget": _r(design.u_budget * (design.fixed.drift_budget_fraction or 0)
+                                                   / design.fixed.u_budget_fraction),
+                "gains_per_state_unit": [_r(float(g)) for g in design.accumulation_gains],
+                "per_step_rounding": [_r(float(x)) for x in design.rounding_only_state_error(program)],
+                "torque_rounding": _r(design.rounding_only_u_error(program)),
+                "meaning": ("bound of the persistent torque offset at the default tunables: the l1 gain of the "
+                            "ESO's error dynamics times the stored state's per-step rounding (the drift a "
+                            "rounded integrator builds up; inputs and applied torque the same for the fixed "
+                            "and the real controller), plus the torque's own rounding, which a slowly "
+                            "moving torque repeats like a bias"),
+            },
+            "u_unc": pair(errors.bound(unc)),
+            "u_by_tunable": by_tunable,
+            "u_within_budget_fraction_of_boxes": round(float(np.mean(within)), 4),
+            "estimate": estimate,
+            "state": state,
+            "meaning": ("one step, exact stored state and derived constants as quantised at set time: "
+                        "|fixed - real| over every input in its declared range, every state in the ESO "
+                        "box and every tunable in [min, max] ('all') or at the defaults ('default'). "
+                        "State bounds split into arithmetic and the saturation to the box."),
+        },
+        "ranges_consistent": invariant,
+        "overflow": {"proved": all(c.ok for c in checks), "containers_checked": len(checks),
+                     "least_headroom_bits": round(tight.headroom_bits, 3),
+                     "least_headroom_at": f"node {tight.node} {tight.what}"},
+        "saturating_arithmetic": saturating,
+        "formats": {
+            "inputs": {n: _q(f) for n, f in sfmt.items()},
+            "outputs": {n: _q(f) for n, f in out_fmt.items()},
+            "state": {STATE_FIELDS[e]: _q(f) for e, f in enumerate(program.state_formats)},
+            "derived": {n: _q(f) for n, f in zip(design.controller.derived_names, dfmt)},
+            "nodes": nodes,
+        },
+        "products": {p: program.count("mul", p) for p in ("m16", "m32x16", "m32x32")},
+        "tables": {n.kind: {"entries": TABLE_N + 1, "format": "Q1.14"} for n in program.nodes
+                   if n.kind in ("sin", "cos", "tanh")},
+        "cost_model_cycles": round(analysis.cost, 1),
+        "assumptions": [
+            "derived constants: float32 setter, libm within 4 ulps (as codegen.float_c), rounded to nearest",
+            "C: arithmetic right shift of negative values; unsigned-to-signed conversion wraps",
+            "kappa = u / u_unc (eq. 22) is computed in float outside the step and is not bounded here",
+        ],
+    }
+
+
+def generate_fixed(spec: PlantSpec, options: ControllerOptions | None = None, out_dir: Path | str | None = None,
+                   fixed: FixedOptions | None = None) -> dict:
+    """Write the fixed-point files into out_dir (default firmware/generated/); return the report."""
+    build = cached_build(spec, options, fixed)
+    out = Path(out_dir) if out_dir is not None else gen.DEFAULT_OUT_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    files = dict(build.files)
+    if not (out / "kappa_config.h").exists():
+        files["kappa_config.h"] = gen.render(spec, options)["kappa_config.h"]
+    for name, text in files.items():
+        path = out / name
+        if not path.exists() or path.read_text() != text:
+            tmp = path.with_suffix(path.suffix + ".tmp")
+            tmp.write_text(text)
+            tmp.replace(path)
+    return build.report
+
+
+def format_report(report: dict) -> str:
+    """A few lines for the terminal: the bounds the generator proved."""
+    b = report["bounds"]
+    lines = [
+        f"fixed point, spec {report['spec']['name']} ({report['options']}):",
+        f"  |u - u_real| <= {b['u']['all']:.3g} N m over the whole box and tunable range"
+        f" ({b['u']['default']:.3g} at the defaults; float API {b['u_float_api']['all']:.3g});"
+        f" budget {b['u_budget']:.3g}",
+        f"  torque drift the stored state's rounding can build up over time <= {b['u_drift_from_state_rounding']['default']:.3g}"
+        " (at the defaults)",
+    ]
+    for s in b["state"]:
+        lines.append(f"  ESO {s['name']} {s['format']}: arithmetic <= {s['arithmetic_bound']['all']:.3g}"
+                     f" ({s['arithmetic_bound']['default']:.3g} default); saturation to {s['declared_box']}:"
+                     f" <= {s['saturation_part']['all']:.3g}")
+    o = report["overflow"]
+    lines.append(f"  overflow: {'none (proved)' if o['proved'] else 'POSSIBLE'}, {o['containers_checked']} containers,"
+                 f" least headroom {o['least_headroom_bits']} bits")
+    if not report["ranges_consistent"]:
+        lines.append("  the declared ESO box is not invariant over one step: the stored state is saturated")
+    return "\n".join(lines)

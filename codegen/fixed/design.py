@@ -1,0 +1,736 @@
+"""The fixed-point design of a spec's step: boxes, ranges, word lengths, the proven bound.
+
+`FixedDesign(spec, options, fixed_options).chosen` runs the whole analysis:
+
+1. the step's op list (u, state_next, u_unc, estimate; kappa = u / u_unc is only reported and
+   is computed outside the step, in float) and the derived-constants op list;
+2. the tunable box (every tunable `derived` depends on, over its declared [min, max]) is
+   partitioned (`FixedOptions.splits`, geometric for h, eps and Ts); the default tunables are
+   one more (point) box, so the bound at the defaults is reported too;
+3. per box: the derived constants' ranges (with a finer split along each constant's own
+   tunables, so h or Ts appearing twice does not blow the interval up) and their float32
+   evaluation error; then the ranges of every node of the step with the declared signal ranges,
+   the declared ESO state box and those derived ranges (`codegen.fixed.ranges`);
+4. word lengths (16 or 32 bits per value) by a greedy descent from all-32-bit that keeps two
+   budgets at the default tunables, minimising `CostModel` cycles: the one-step torque bound,
+   and the torque drift the stored state's rounding can build up over time through the ESO's
+   error dynamics (`accumulation_gains`: a rounded integrator drifts, and the ESO turns a
+   velocity bias into a perturbation estimate). Fraction lengths follow from the proven ranges
+   (`codegen.fixed.formats`), then move by up to 7 bits where that makes shifts byte-aligned;
+5. the rounding-error bound and the overflow proof over every box (`codegen.fixed.error_bound`).
+
+The ESO state box is declared here, from the spec's ranges widened by `state_margin`: x1 in the
+position range, x2 in the velocity range, x3 in the eta range (x3 is eta - f_nom when
+model-assisted, so its box is widened by |f_nom|). One step from inside that box can leave it
+(an innovation of a whole position range times the observer gains); the generated code then
+saturates the stored state to the box, and the report says by how much the real next state can
+exceed it, so the bound states both the arithmetic error and the saturation part.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from codegen.controller import Controller, ControllerOptions
+from codegen.fixed import error_bound, program as prog
+from codegen.fixed.fixed_c import headroom
+from codegen.fixed.formats import CostModel
+from codegen.fixed.ranges import Interval, evaluate_intervals, input_dependencies, tunable_partition
+from codegen.spec import PlantSpec
+from codegen.sx_ops import OpList, from_function
+
+#: the outputs of the fixed step (kappa is computed outside the step from u and u_unc)
+FIXED_OUTPUTS = ("u", "state_next", "u_unc", "estimate")
+SIGNAL_RANGES = {"y": "position", "gyro": "velocity", "r": "position", "rd": "velocity", "rdd": "acceleration"}
+STATE_RANGES = ("position", "velocity", "eta")
+
+DEFAULT_SPLITS = {"prediction_time": 8, "observer_eps": 8, "sample_time": 8, "control_weight": 4,
+                  "torque_limit": 2}
+FINE_SPLITS = 6  # extra split of each box along a derived constant's own tunables
+
+
+@dataclass(frozen=True)
+class FixedOptions:
+    """Choices of the fixed-point design (not of the controller); the defaults are the design
+    `kappa generate --numeric fixed` writes.
+
+    state_margin : the ESO state box is each declared range widened by this fraction of its
+        half-width on both sides.
+    u_budget_fraction : target of the torque bound, as a fraction of the largest torque limit.
+    budget_scope : "default" (the budget holds at the default tunables, the bound over the
+        whole tunable box is reported) or "all" (the budget holds over the whole box).
+    splits : cells per tunable in the partition of the tunable box.
+    words : forced word lengths, op position -> 16/32 (after the greedy choice).
+    input_words : word length of the signal inputs y, gyro, r, rd, rdd.
+    greedy : search word lengths (False: all 32 bits, then `words`).
+    search_width : feasible narrowings compared per step of the search.
+    align : move fraction lengths for byte-aligned shifts (`FixedDesign.align`).
+    saturate_inputs : kappa_step_q clamps its inputs to their declared ranges (the premise of
+        the proof holds by construction instead of by contract; about 20 cycles per input). The
+        float API kappa_step always clamps when it converts.
+    avr_asm : inline MULS/MULSU products on the AVR (else avr-gcc's library calls).
+    drift_budget_fraction : target of the persistent torque offset (`accumulated_u_error`:
+        what the stored state's rounding can build up over time, plus the torque's own
+        rounding, at the defaults), as a fraction of the largest torque limit; None: not a
+        target. It is five times tighter than the one-step budget because a steady offset du
+        moves the tracking error by about b du h^2 / 2 (eq. 14): 0.86 mrad per mN m for the
+        lever arm at h = 0.2 s, while a one-step error is not repeated. (With the torque
+        rounding left out of this budget, a design with a Q7.8 torque met the one-step budget
+        and tracked fig. 12 25 % worse than float.)
+    range_budget_fraction : target of the torque bound over the whole tunable box (every
+        sub-box), as a fraction of the largest torque limit; None: only reported.
+    """
+
+    state_margin: float = 0.25
+    u_budget_fraction: float = 0.01
+    budget_scope: str = "default"
+    splits: dict = field(default_factory=lambda: dict(DEFAULT_SPLITS))
+    words: dict = field(default_factory=dict)
+    input_words: int = 16
+    greedy: bool = True
+    search_width: int = 3
+    align: bool = True
+    saturate_inputs: bool = False
+    avr_asm: bool = True
+    drift_budget_fraction: float | None = 0.002
+    range_budget_fraction: float | None = 0.05
+
+
+@dataclass
+class Analysis:
+    """Everything the analysis knows about one design (one word-length choice)."""
+
+    program: prog.FixedProgram
+    errors: error_bound.NodeErrors
+    errors_float_api: error_bound.NodeErrors
+    checks: list[error_bound.ContainerCheck]
+    cost: float
+    boxes: np.ndarray | None = None  # the tunable boxes analysed (None: all)
+    drops: dict = field(default_factory=dict)  # fraction bits dropped per op (byte alignment)
+
+
+class FixedDesign:
+    """The analysis of one spec + controller options; see the module docstring."""
+
+    def __init__(self, spec: PlantSpec, options: ControllerOptions | None = None,
+                 fixed: FixedOptions | None = None) -> None:
+        self.controller = Controller(spec, options)
+        self.spec = self.controller.spec
+        self.options = self.controller.options
+        self.fixed = fixed or FixedOptions()
+        self.context = f"spec {self.spec.name!r}"
+        self.cost_model = CostModel()
+
+    # ----------------------------------------------------------------- op lists
+    @cached_property
+    def step_ops(self) -> OpList:
+        ops = from_function(self.controller.step, self.context)
+        return ops.select_outputs(FIXED_OUTPUTS).simplify().schedule()
+
+    @cached_property
+    def derived_ops(self) -> OpList:
+        return from_function(self.controller.derived, self.context).simplify()
+
+    @cached_property
+    def port(self) -> dict[str, int]:
+        return {p.name: i for i, p in enumerate(self.step_ops.inputs)}
+
+    @cached_property
+    def out_port(self) -> dict[str, int]:
+        return {p.name: i for i, p in enumerate(self.step_ops.outputs)}
+
+    # ----------------------------------------------------------------- boxes
+    @cached_property
+    def tunable_dims(self) -> list[str]:
+        """Tunables the derived constants depend on (the others do not enter the step)."""
+        deps = input_dependencies(self.derived_ops)
+        used = sorted({e for d in deps.values() for _, e in d})
+        names = self.controller.tunable_names
+        return [names[e] for e in used]
+
+    @cached_property
+    def tunable_bounds(self) -> dict[str, tuple[float, float]]:
+        """Per used tunable: every float32 value the C's kappa_param_set accepts, [min, max]
+        widened to the float32 literals of the bounds (0.98f is a little above 0.98)."""
+        out = {}
+        for n in self.tunable_dims:
+            t = self.spec.tunable(n)
+            lo, hi = float(np.float32(t.min)), float(np.float32(t.max))
+            out[n] = (min(lo, t.min), max(hi, t.max))
+        return out
+
+    @cached_property
+    def tunable_boxes(self):
+        """(partition Box of the tunable box, index of the default point box = last)."""
+        box = tunable_partition(self.tunable_bounds, self.fixed.splits)
+        default = {n: float(np.float32(self.spec.tunable(n).default)) for n in self.tunable_dims}
+        for n in self.tunable_dims:
+            box.lo[n] = np.append(box.lo[n], default[n])
+            box.hi[n] = np.append(box.hi[n], default[n])
+        return box
+
+    def box_index(self, tunables: dict[str, float]) -> int:
+        """Index of a partition box that contains these tunable values (a face belongs to both)."""
+        box = self.tunable_boxes
+        inside = np.ones(self.n_boxes - 1, dtype=bool)
+        for n in self.tunable_dims:
+            v = float(tunables[n])
+            inside &= (box.lo[n][:-1] <= v) & (v <= box.hi[n][:-1])
+        hits = np.flatnonzero(inside)
+        if not hits.size:
+            raise ValueError(f"tunables {tunables} are outside the analysed box")
+        return int(hits[0])
+
+    @property
+    def n_boxes(self) -> int:
+        return self.tunable_boxes.size
+
+    @property
+    def default_box(self) -> int:
+        return self.n_boxes - 1
+
+    def _derived_input_box(self, lo: dict, hi: dict) -> dict:
+        names = self.controller.tunable_names
+        box = {}
+        for j, n in enumerate(names):
+            t = self.spec.tunable(n)
+            if n in lo:
+                box[(0, j)] = (lo[n], hi[n])
+            else:
+                box[(0, j)] = (float(np.float32(t.default)),) * 2
+        return box
+
+    @cached_property
+    def derived_ranges(self) -> tuple[list[Interval], list[np.ndarray]]:
+        """Per derived constant: its interval and float32 error bound, per tunable box."""
+        ops = self.derived_ops
+        box = self.tunable_boxes
+        deps = input_dependencies(ops)
+        names = self.controller.tunable_names
+        out_op = {op.port: op.args[0] for op in ops.ops if op.kind == "output"}
+        n_derived = ops.outputs[0].size
+        ranges: list[Interval] = []
+        errors: list[np.ndarray] = []
+        for j in range(n_derived):
+            dims = sorted({names[e] for _, e in deps.get((0, j), set())})
+            k = out_op.get((0, j))
+            if k is None:  # a structural zero
+                z = np.zeros(box.size)
+                ranges.append(Interval(z, z.copy()))
+                errors.append(z.copy())
+                continue
+            fine = FINE_SPLITS if dims else 1
+            lo, hi, err = self._fine_derived(ops, box, dims, fine, k)
+            ranges.append(Interval(lo, hi))
+            errors.append(err)
+        return ranges, errors
+
+    def _fine_derived(self, ops: OpList, box, dims: list[str], fine: int, k: int):
+        """Hull of the derived op k's interval over `fine`^len(dims) sub-cells of every box."""
+        grids = np.meshgrid(*[np.arange(fine) for _ in dims], indexing="ij") if dims else []
+        cells = [g.ravel() for g in grids]
+        n_cells = len(cells[0]) if dims else 1
+        lo_acc = np.full(box.size, np.inf)
+        hi_acc = np.full(box.size, -np.inf)
+        err_acc = np.zeros(box.size)
+        for c in range(n_cells):
+            lo, hi = dict(box.lo), dict(box.hi)
+            for d, cell in zip(dims, cells):
+                a, b = box.lo[d], box.hi[d]
+                geometric = (a > 0) & (b > 2 * a)
+                i = cell[c]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    ga = np.where(geometric, a * (b / np.where(a > 0, a, 1)) ** (i / fine), a + (b - a) * i / fine)
+                    gb = np.where(geometric, a * (b / np.where(a > 0, a, 1)) ** ((i + 1) / fine),
+                                  a + (b - a) * (i + 1) / fine)
+                lo[d] = np.where(i == 0, a, ga)
+                hi[d] = np.where(i == fine - 1, b, gb)
+            iv = evaluate_intervals(ops, self._derived_input_box(lo, hi), context=self.context)
+            fe = error_bound.float32_errors(ops, iv)
+            lo_acc = np.minimum(lo_acc, iv[k].lo)
+            hi_acc = np.maximum(hi_acc, iv[k].hi)
+            err_acc = np.maximum(err_acc, fe[k])
+        return lo_acc, hi_acc, err_acc
+
+    @cached_property
+    def state_ranges(self) -> tuple[tuple[float, float], ...]:
+        """The declared ESO state box (see the module docstring)."""
+        out = []
+        for e, key in enumerate(STATE_RANGES):
+            r = self.spec.ranges[key]
+            c, half = 0.5 * (r.min + r.max), 0.5 * (r.max - r.min)
+            if e == 2 and self.options.model_assisted:
+                half += self.nominal_drift_bound
+            half *= 1.0 + self.fixed.state_margin
+            out.append((c - half, c + half))
+        return tuple(out)
+
+    @cached_property
+    def nominal_drift_bound(self) -> float:
+        """max |f_nom(x1, x2)| over the declared position and velocity ranges (sound)."""
+        import casadi as ca
+
+        x1, x2 = ca.SX.sym("x1"), ca.SX.sym("x2")
+        fn = ca.Function("f_nom", [x1, x2], [self.spec.nominal_drift(x1, x2)],
+                         [self.spec.position.name(), self.spec.velocity.name()], ["f_nom"])
+        ops = from_function(fn, self.context)
+        p, v = self.spec.ranges["position"], self.spec.ranges["velocity"]
+        iv = evaluate_intervals(ops, {(0, 0): (p.min, p.max), (1, 0): (v.min, v.max)}, context=self.context)
+        k = next(op.args[0] for op in ops.ops if op.kind == "output")
+        return float(np.max(iv[k].mag)) if ops.ops[k].kind != "const" else abs(ops.ops[k].value)
+
+    def signal_range(self, name: str) -> tuple[float, float]:
+        r = self.spec.ranges[SIGNAL_RANGES[name]]
+        return r.min, r.max
+
+    @cached_property
+    def step_boxes(self) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
+        boxes: dict = {}
+        n = self.n_boxes
+        for name, i in self.port.items():
+            size = self.step_ops.inputs[i].size
+            if name == "state":
+                for e in range(size):
+                    lo, hi = self.state_ranges[e]
+                    boxes[(i, e)] = (np.full(n, lo), np.full(n, hi))
+            elif name == "derived":
+                ranges, _ = self.derived_ranges
+                for e in range(size):
+                    boxes[(i, e)] = (ranges[e].lo, ranges[e].hi)
+            else:
+                lo, hi = self.signal_range(name)
+                boxes[(i, 0)] = (np.full(n, lo), np.full(n, hi))
+        return boxes
+
+    @cached_property
+    def input_names(self) -> dict[tuple[int, int], str]:
+        names = {}
+        for name, i in self.port.items():
+            size = self.step_ops.inputs[i].size
+            for e in range(size):
+                if name == "derived":
+                    names[(i, e)] = f"derived.{self.controller.derived_names[e]}"
+                elif size > 1:
+                    names[(i, e)] = f"{name}[{e}]"
+                else:
+                    names[(i, e)] = name
+        return names
+
+    @cached_property
+    def step_intervals(self) -> list[Interval | None]:
+        return evaluate_intervals(self.step_ops, self.step_boxes, self.input_names, self.context)
+
+    # ----------------------------------------------------------------- planning
+    def magnitudes(self, errors: error_bound.NodeErrors | None = None,
+                   program: prog.FixedProgram | None = None, boxes: np.ndarray | None = None) -> dict[int, float]:
+        """Per op: bound on |real + error| over the boxes (all boxes for the real part)."""
+        mags = {}
+        for k, iv in enumerate(self.step_intervals):
+            if iv is not None:
+                mags[k] = float(np.max(iv.mag))
+        if errors is not None and program is not None:
+            for k, i in program.node_of_op().items():
+                r = errors.real[i]
+                peak = float(np.max(np.maximum(np.abs(r.lo + errors.lo[i]), np.abs(r.hi + errors.hi[i]))))
+                mags[k] = max(mags[k], peak) * (1.0 + 2.0**-20)
+        return mags
+
+    def plan(self, words: dict[int, int], state_words: tuple[int, ...], mags: dict[int, float],
+             drops: dict[int, int] | None = None, caps: dict[int, int] | None = None) -> prog.Plan:
+        ops = self.step_ops
+        input_mag, input_word = {}, {}
+        for k, op in enumerate(ops.ops):
+            if op.kind == "input":
+                input_mag[op.port] = mags[k]
+                input_word[op.port] = words.get(k, 16)
+        rounding = {}
+        for k, op in enumerate(ops.ops):
+            if op.kind == "output" and op.port[0] in (self.out_port["u"],):
+                rounding[op.args[0]] = "nearest"
+        return prog.Plan(
+            magnitude=mags, word=dict(words), state_ranges=self.state_ranges, state_words=state_words,
+            input_magnitude=input_mag, input_word=input_word, rounding=rounding,
+            state_port=self.port["state"], state_output=self.out_port["state_next"],
+            state_frac_cap=dict(caps or {}), unit_ports=self.unit_ports,
+            frac_drop=dict(drops or {}),
+        )
+
+    @cached_property
+    def unit_ports(self) -> frozenset:
+        """Derived constants that are exactly 1 at the defaults (kappa_w with w = 0): products
+        with them get a bypass when the quantised constant is exactly 1 (x * 1 = x, exact)."""
+        d = self.port["derived"]
+        values = self.controller.derived_values()
+        return frozenset((d, e) for e, v in enumerate(values) if float(v) == 1.0)
+
+    def input_errors(self, program: prog.FixedProgram, float_api: bool) -> dict:
+        """Errors of the integer inputs: derived constants always, signals with the float API."""
+        _, derr = self.derived_ranges
+        out = {}
+        d = self.port["derived"]
+        for port, fmt in program.input_formats.items():
+            i, e = port
+            if i == d:
+                # rounded to nearest; the torque bounds are then moved inside [U_min, U_max]
+                lsb = fmt.lsb if self.controller.derived_names[e] in ("u_lo", "u_hi") else 0.5 * fmt.lsb
+                m = derr[e] + lsb
+                lo, hi = -m, m
+                # a point box (the defaults): when every float32 value within the setter's error
+                # rounds to the same integer, the quantisation error is that integer's, exactly
+                r = self.derived_ranges[0][e]
+                c = 0.5 * (r.lo + r.hi)
+                width = 0.5 * (r.hi - r.lo)
+                q_lo = np.array([fmt.quantise(v) for v in (c - derr[e] - width)])
+                q_hi = np.array([fmt.quantise(v) for v in (c + derr[e] + width)])
+                name = self.controller.derived_names[e]
+                exact = (q_lo == q_hi) & (width <= 1e-9 * np.maximum(np.abs(c), 1e-300)) & \
+                    (name not in ("u_lo", "u_hi"))
+                qv = q_lo * fmt.lsb
+                lo = np.where(exact, qv - r.hi, lo)
+                hi = np.where(exact, qv - r.lo, hi)
+                out[port] = (lo, hi)
+            elif float_api and i != self.port["state"]:
+                h = 0.5 * fmt.lsb
+                out[port] = (np.full(self.n_boxes, -h), np.full(self.n_boxes, h))
+        return out
+
+    def quick_lower(self, words: dict, state_words: tuple, drops: dict | None = None):
+        """Lower with formats from the real ranges and the stored state no finer than the value
+        stored into it (no error analysis): what `analyse` starts from, and what the word-length
+        search ranks by. Returns (program, state fraction caps)."""
+        mags = self.magnitudes()
+        caps: dict[int, int] = {}
+        for _ in range(3):
+            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps), self.context)
+            src = {e: program.nodes[program.nodes[n].args[0]].fmt.f for e, n in enumerate(self.state_nodes(program))}
+            if all(program.state_formats[e].f <= src[e] for e in src):
+                break
+            caps = {e: min(src[e], program.state_formats[e].f) for e in src}
+        return program, caps
+
+    def intervals_of(self, boxes: np.ndarray | None) -> list[Interval | None]:
+        if boxes is None:
+            return self.step_intervals
+        return [None if iv is None else Interval(iv.lo[boxes], iv.hi[boxes]) for iv in self.step_intervals]
+
+    def input_errors_of(self, program, float_api: bool, boxes: np.ndarray | None) -> dict:
+        errs = self.input_errors(program, float_api)
+        if boxes is None:
+            return errs
+        return {p: (np.broadcast_to(lo, (self.n_boxes,))[boxes], np.broadcast_to(hi, (self.n_boxes,))[boxes])
+                for p, (lo, hi) in errs.items()}
+
+    def analyse(self, words: dict[int, int], state_words: tuple[int, ...], boxes: np.ndarray | None = None,
+                iterations: int = 4, drops: dict[int, int] | None = None) -> Analysis:
+        """Lower with these word lengths, formats from the ranges (+ errors), and bound it.
+
+        boxes : analyse these tunable boxes only (a quick look during the word-length search);
+            None: all of them (the proof). Formats always come from the hull over all boxes.
+        """
+        mags = self.magnitudes()
+        intervals = self.intervals_of(boxes)
+        program, caps = self.quick_lower(words, state_words, drops)
+        for _ in range(iterations):
+            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps), self.context)
+            errors = error_bound.propagate(program, intervals, self.input_errors_of(program, False, boxes))
+            checks = error_bound.overflow_checks(program, errors)
+            if all(c.ok for c in checks):
+                break
+            mags = self.magnitudes(errors, program, boxes)
+        errors_f = error_bound.propagate(program, intervals, self.input_errors_of(program, True, boxes))
+        return Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}))
+
+    # ----------------------------------------------------------------- cost and budget
+    def cost(self, program: prog.FixedProgram) -> float:
+        c = self.cost_model
+        total = 0.0
+        used = set()
+        for n in program.nodes:
+            used.update(n.args)
+        for i, n in enumerate(program.nodes):
+            k = n.kind
+            if k in ("state", "in"):
+                total += c.load(n.fmt.w)
+            elif k == "mul":
+                a, b = (16 if (n.narrow[j] or program.nodes[x].fmt.w == 16) else 32 for j, x in enumerate(n.args))
+                total += c.mul(a, b) + sum(c.shift(s, 32) for s in n.align)
+                if not (n.fmt.w == 16 and n.post == -16):  # the high word of a product is free
+                    total += c.shift(n.post, 32, headroom(n, n.work_f, 32))
+                total += c.load(program.nodes[n.args[0]].fmt.w) if program.nodes[n.args[0]].kind == "const" else 0
+            elif k in ("add", "sub", "fmin", "fmax"):
+                total += c.add(n.work) + (c.compare(n.work) if k in ("fmin", "fmax") else 0)
+                for j, s in zip(n.args, n.align):
+                    total += c.shift(s, n.work) + (c.widen if program.nodes[j].fmt.w < n.work else 0)
+                if not (n.fmt.w == 16 and n.work == 32 and n.post == -16):
+                    total += c.shift(n.post, n.work, headroom(n, n.work_f, n.work))
+            elif k in ("neg", "fabs"):
+                total += c.add(n.fmt.w)
+            elif k in ("sin", "cos", "tanh"):
+                total += c.table + c.m16
+            elif k == "div":
+                total += 600.0
+            elif k == "sat":
+                total += 2 * c.compare(32) + c.shift(n.post, 32) + c.load(n.fmt.w)
+        for port, i in program.outputs.items():
+            total += c.load(program.nodes[i].fmt.w)
+        return total
+
+    @property
+    def u_budget(self) -> float:
+        lo, hi = self.spec.input_bounds
+        return self.fixed.u_budget_fraction * max(-lo, hi, self.spec.tunable("torque_limit").max)
+
+    def u_node(self, program: prog.FixedProgram) -> int:
+        return program.outputs[(self.out_port["u"], 0)]
+
+    def state_nodes(self, program: prog.FixedProgram) -> list[int]:
+        o = self.out_port["state_next"]
+        return [program.outputs[(o, e)] for e in range(self.step_ops.outputs[o].size)]
+
+    @cached_property
+    def accumulation_gains(self) -> np.ndarray:
+        """Per stored-state element: how much torque a bounded rounding of that element, made
+        at every step, can add up to over time (ℓ1 gain), at the default tunables.
+
+        Stored-state errors d_k of the fixed ESO against the real one on the same measurements
+        and torques obey d_{k+1} = A d_k + delta_k with A the observer's error dynamics (the
+        update's Jacobian in the prior with y and v = b u held: linear, eigenvalues inside the
+        unit circle), and the torque (before the clamp, which does not increase differences)
+        moves by g E d_k, g E the Jacobian of kappa_w u_unc in the prior. So
+        |du_k| <= sum_m |g E A^m| |delta| for every sequence |delta_k| <= |delta|: this catches
+        the slow drift of a rounded integrator (a biased x2 becomes a biased eta estimate),
+        which a one-step bound does not. (With a model-assisted law whose nominal model depends
+        on the estimated velocity, g and A are linearised at rest.)
+        """
+        import casadi as ca
+
+        from codegen import observer
+
+        form = self.options.discretisation
+        names = self.controller.derived_names
+        values = self.controller.derived_values()
+        c = {n: ca.DM(float(v)) for n, v in zip(names, values)}
+        prior, y, v = ca.SX.sym("prior", 3), ca.SX.sym("y"), ca.SX.sym("v")
+        est = observer.estimate(form, prior, y, c)
+        nxt = observer.update(form, prior, est, y, v, c)
+        a = np.array(ca.evalf(ca.substitute(ca.jacobian(nxt, prior), ca.vertcat(prior, y, v), ca.DM.zeros(5))))
+        step = self.controller.step
+        state = ca.SX.sym("state", 3)
+        args = [state] + [ca.DM(0.0)] * 5 + [ca.DM(values)]
+        u_unc = step(*args)[3]
+        kw = float(values[names.index("law_kappa_w")]) if "law_kappa_w" in names else 1.0
+        # linear in the state for the plain law; with a nominal model that depends on the
+        # estimated velocity, linearised at rest (an approximation, stated in the report)
+        jac = ca.Function("g", [state], [ca.jacobian(u_unc, state)])
+        g = kw * np.array(jac(ca.DM.zeros(3))).ravel()
+        total = np.zeros(3)
+        row = g.copy()
+        for _ in range(200_000):
+            total += np.abs(row)
+            row = row @ a
+            if np.max(np.abs(row)) <= 1e-12 * max(np.max(total), 1e-300):
+                break
+        else:
+            return np.full(3, np.inf)
+        return total * (1 + 1e-9)
+
+    def rounding_only_state_error(self, program: prog.FixedProgram) -> np.ndarray:
+        """Per stored-state element: its one-step arithmetic error at the default tunables with
+        the derived constants taken as exact.
+
+        The quantisation of a gain makes the fixed ESO a (very slightly) different observer,
+        still stable, so it causes no drift; what an integrator accumulates is the rounding of
+        the arithmetic itself, which this isolates.
+        """
+        d = np.array([self.default_box])
+        # the applied torque is the same for the plant and both observers: not an ESO error
+        consts = {i for i, n in enumerate(program.nodes) if n.kind == "const"}
+        errors = error_bound.propagate(program, self.intervals_of(d), {}, {self.u_node(program)} | consts)
+        return np.array([errors.arithmetic_bound(n)[0] for n in self.state_nodes(program)])
+
+    def rounding_only_u_error(self, program: prog.FixedProgram) -> float:
+        """The torque's own rounding at the default tunables (derived constants and literals
+        exact): the part of the one-step error that does not average out (a slowly moving
+        torque keeps the same rounding error for many steps, as a bias would)."""
+        d = np.array([self.default_box])
+        consts = {i for i, n in enumerate(program.nodes) if n.kind == "const"}
+        errors = error_bound.propagate(program, self.intervals_of(d), {}, consts)
+        return float(errors.bound(self.u_node(program))[0])
+
+    def accumulated_u_error(self, analysis: Analysis) -> float:
+        """Bound of the persistent torque offset the arithmetic can cause at the defaults: the
+        drift the stored state's rounding can build up (ℓ1 gain) plus the torque's own rounding."""
+        program = analysis.program
+        return float(self.accumulation_gains @ self.rounding_only_state_error(program)) + \
+            self.rounding_only_u_error(program)
+
+    def scope(self) -> np.ndarray:
+        if self.fixed.budget_scope == "all" or self.fixed.range_budget_fraction is not None:
+            return np.arange(self.n_boxes)
+        if self.fixed.budget_scope != "default":
+            raise ValueError(f"budget_scope {self.fixed.budget_scope!r}: 'default' or 'all'")
+        return np.array([self.default_box])
+
+    def meets_budget(self, analysis: Analysis) -> tuple[bool, float]:
+        """(torque bound and next-step torque error within the budget on the scope, worst)."""
+        if not all(c.ok for c in analysis.checks):
+            return False, math.inf
+        bound = analysis.errors.bound(self.u_node(analysis.program))
+        boxes = np.arange(self.n_boxes) if analysis.boxes is None else np.asarray(analysis.boxes)
+        at_default = boxes == self.default_box
+        if self.fixed.budget_scope == "default" and at_default.any():
+            u = float(np.max(bound[at_default]))
+        else:
+            u = float(np.max(bound))
+        if self.fixed.range_budget_fraction is not None:
+            whole = float(np.max(bound)) * self.fixed.u_budget_fraction / self.fixed.range_budget_fraction
+            u = max(u, whole)  # the range budget, in the units of the torque budget
+        if self.fixed.drift_budget_fraction is None:
+            return u <= self.u_budget, u
+        drift = self.accumulated_u_error(analysis)
+        ok = u <= self.u_budget and drift <= self.u_budget * self.fixed.drift_budget_fraction / self.fixed.u_budget_fraction
+        return ok, max(u, drift)
+
+    # ----------------------------------------------------------------- word lengths
+    def candidates(self) -> list[int]:
+        """Op positions whose result word length is a choice (values, derived, consts)."""
+        out = []
+        s = self.port["state"]
+        for k, op in enumerate(self.step_ops.ops):
+            if op.kind == "output":
+                continue
+            if op.kind == "input" and op.port[0] == s:
+                continue
+            if op.kind == "input" and op.port[0] != self.port["derived"]:
+                continue  # signals: fixed.input_words
+            out.append(k)
+        return out
+
+    @cached_property
+    def chosen(self) -> Analysis:
+        """The word-length choice (see the module docstring), analysed over all boxes.
+
+        From all-32-bit, repeatedly narrow to 16 bits the value, or the value with its operands
+        or its users (a product is only cheaper when both its operands are narrow), that saves
+        the most cycles (CostModel) while the budget holds on the scope. Then fraction lengths
+        are moved (`align`) so shifts move whole bytes where the budget allows.
+        """
+        scope = self.scope()
+        words, state_words, _ = self._top_down(None, None, scope)
+        words = words | dict(self.fixed.words)
+        drops = self.align(words, state_words, scope) if self.fixed.align else {}
+        return self.analyse(words, state_words, drops=drops)
+
+    def _top_down(self, words: dict | None, state_words: tuple | None, scope: np.ndarray):
+        cands = self.candidates()
+        n_state = self.step_ops.inputs[self.port["state"]].size
+        signal_words = {k: self.fixed.input_words for k, op in enumerate(self.step_ops.ops)
+                        if op.kind == "input" and op.port[0] not in (self.port["state"], self.port["derived"])}
+        if words is None:
+            words = {k: 32 for k in cands} | signal_words
+            state_words = (32,) * n_state
+        if self.fixed.greedy:
+            current = self.analyse(words, state_words, scope)
+            if not self.meets_budget(current)[0]:
+                return words, state_words, math.inf
+            rejected: set = set()
+            while True:
+                options = []
+                users: dict[int, set] = {}
+                for j, op in enumerate(self.step_ops.ops):
+                    for a in op.args:
+                        users.setdefault(a, set()).add(j)
+                cand_set = set(cands)
+                for k in cands:
+                    if words[k] != 32:
+                        continue
+                    groups = {("op", k): {k},
+                              ("op+args", k): {k} | {a for a in self.step_ops.ops[k].args
+                                                     if a in cand_set and words[a] == 32},
+                              ("op+users", k): {k} | {u for u in users.get(k, ()) if u in cand_set and words[u] == 32}}
+                    seen = set()
+                    for key, group in groups.items():
+                        frozen = frozenset(group)
+                        if key in rejected or frozen in seen:
+                            continue
+                        seen.add(frozen)
+                        options.append((key, words | {g: 16 for g in group}, state_words))
+                for e in range(n_state):
+                    if state_words[e] == 32 and ("state", e) not in rejected:
+                        sw = tuple(16 if j == e else w for j, w in enumerate(state_words))
+                        options.append((("state", e), words, sw))
+                # rank by the cycles saved (cheap: lowering only), then try in that order
+                ranked = []
+                base_cost = self.cost(self.quick_lower(words, state_words)[0])
+                for key, w, sw in options:
+                    ranked.append((base_cost - self.cost(self.quick_lower(w, sw)[0]), key, w, sw))
+                ranked.sort(key=lambda item: item[0], reverse=True)
+                # among the most saving, the one that spends the least of the budget per cycle
+                _, base_worst = self.meets_budget(current)
+                best = None
+                feasible = 0
+                for saving, key, w, sw in ranked:
+                    if saving <= 0:
+                        continue  # may save later, after other values are narrowed
+                    if feasible >= self.fixed.search_width:
+                        break
+                    trial = self.analyse(w, sw, scope)
+                    ok, worst = self.meets_budget(trial)
+                    if not ok:
+                        rejected.add(key)
+                        continue
+                    feasible += 1
+                    score = saving / (max(worst - base_worst, 0.0) + 1e-3 * self.u_budget)
+                    if best is None or score > best[0]:
+                        best = (score, w, sw, trial)
+                if best is None:
+                    break
+                _, words, state_words, current = best
+            return words, state_words, current.cost
+        return words, state_words, 0.0
+
+    def align(self, words: dict, state_words: tuple, scope: np.ndarray, sweeps: int = 2) -> dict[int, int]:
+        """Fraction bits to drop per value (0-7) so that shifts move whole bytes.
+
+        Coordinate descent: for each value, the drop that lowers the CostModel cycles most while
+        the budget still holds on the scope; two sweeps. The torque and its bounds are left as
+        they are (a coarser torque could round past U_max).
+        """
+        drops: dict[int, int] = {}
+        current = self.analyse(words, state_words, scope, drops=drops)
+        if not self.meets_budget(current)[0]:
+            return drops
+        mags = self.magnitudes()
+        keys = [k for k, op in enumerate(self.step_ops.ops)
+                if op.kind not in ("output",) and not (op.kind == "input" and op.port[0] == self.port["state"])
+                and not (op.kind == "input" and op.port[0] != self.port["derived"])]
+        # the torque keeps the format of its bounds, so rounding it can never leave [u_lo, u_hi]
+        u_op = next(op.args[0] for op in self.step_ops.ops if op.kind == "output" and op.port == (self.out_port["u"], 0))
+        names = self.controller.derived_names
+        bound_ops = {k for k, op in enumerate(self.step_ops.ops) if op.kind == "input" and
+                     op.port[0] == self.port["derived"] and names[op.port[1]] in ("u_lo", "u_hi")}
+        keys = [k for k in keys if k != u_op and k not in bound_ops]
+        for _ in range(sweeps):
+            changed = False
+            for k in keys:
+                options = []
+                for dbits in range(8):
+                    if dbits == drops.get(k, 0):
+                        continue
+                    trial = drops | {k: dbits}
+                    options.append((self.cost(self.quick_lower(words, state_words, trial)[0]), dbits, trial))
+                options.sort(key=lambda o: o[0])
+                for cost, dbits, trial in options:
+                    if cost >= current.cost:
+                        break
+                    a = self.analyse(words, state_words, scope, drops=trial)
+                    if self.meets_budget(a)[0]:
+                        drops, current, changed = trial, a, True
+                        break
+            if not changed:
+                break
+        return drops

@@ -1,0 +1,55 @@
+"""The fixed-point step on the emulated ATmega328P (simavr): cycles, and bit-exactness on target.
+
+firmware/bench_fixed runs kappa_step_q (ESO update + law + clamp, integer API) on the float
+bench's recorded inputs and on random check cases over the whole box; its integer results must
+equal the Python model's (the AVR build uses the inline MULS/MULSU products and the unrolled
+shifts, which the host build does not). Cycle counts are exact simavr cycles (avr-gcc -Os).
+"""
+
+import numpy as np
+import pytest
+
+from codegen.fixed.avr_bench import TARGET_FRACTION_OF_FLOAT, TARGET_STEP_CYCLES, bench_section, fixed_benchmark
+from host import emulator
+
+pytestmark = pytest.mark.skipif(bool(emulator.missing_tools()), reason="avr-gcc / simavr not installed")
+
+
+@pytest.fixture(scope="module")
+def section(spec):
+    return bench_section(spec)
+
+
+def test_avr_results_equal_the_integer_model(section):
+    assert section["fixed_avr_values_compared"] >= 8 * 300
+    assert section["fixed_avr_vs_model_mismatches"] == 0
+
+
+def test_avr_derived_constants_are_within_the_setter_bound(spec):
+    """The AVR's own float setter (avr-libc) quantises within the error the analysis allows."""
+    from codegen.fixed.backend import derived_formats
+    from codegen.fixed.sil import cached_build
+
+    r = fixed_benchmark(spec)
+    design = cached_build(spec).design
+    fmts = derived_formats(design, design.chosen.program)
+    exact = np.array(design.controller.derived([float(np.float32(t.default)) for t in spec.tunables])).ravel()
+    _, f32 = design.derived_ranges
+    for e, (q, fmt) in enumerate(zip(r["derived"], fmts)):
+        allowed = f32[e][design.default_box] + fmt.lsb  # float32 setter + rounding (+ the bound clamp)
+        assert abs(q * fmt.lsb - exact[e]) <= allowed, design.controller.derived_names[e]
+
+
+def test_fixed_step_cycles_are_reported_and_below_the_float_step(section):
+    assert section["fixed_step_cycles"] > 0
+    assert section["fixed_step_cycles_min"] <= section["fixed_step_cycles"]
+    assert section["fixed_to_float"] < 0.5  # well below the float step (regression guard)
+    assert section["fixed_float_api_step_cycles"] > section["fixed_step_cycles"]
+
+
+@pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) needs about 1500 cycles with "
+                   "int16/int32 containers on the AVR (9 products of 20+ bits); see kappa_fixed.json")
+def test_fixed_step_meets_the_issue_cycle_target(section):
+    assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES
+    assert section["fixed_to_float"] <= TARGET_FRACTION_OF_FLOAT

@@ -1,0 +1,183 @@
+"""The real-valued spec (float64 CasADi Function) vs the fixed-point C: inside the proven bound.
+
+For every tested point (tunables anywhere in their declared range, the stored ESO state anywhere
+in its box, every input anywhere in its declared range; the box corners included) the fixed C's
+torque, unconstrained torque, estimate and next ESO state differ from the float64 spec by no
+more than what codegen.fixed proved for the tunable sub-box the point lies in. The bound is also
+required to be useful: at most 1 % of the torque limit at the lever arm's defaults.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from codegen.fixed.sil import FixedLibrary, cached_build
+from test_fixed_support import random_cases, random_tunables, real_outputs, scales, signal_scales, state_scales
+
+COLUMNS = ("u", "u_unc", "xh1", "xh2", "xh3", "x1", "x2", "x3")
+
+
+@pytest.fixture(scope="module")
+def setup(spec):
+    build = cached_build(spec)
+    lib = FixedLibrary(build)
+    design = build.design
+    analysis = design.chosen
+    program = analysis.program
+    ou = design.out_port
+    nodes = [program.outputs[(ou["u"], 0)], program.outputs[(ou["u_unc"], 0)]] + \
+        [program.outputs[(ou["estimate"], e)] for e in range(3)] + design.state_nodes(program)
+    bounds = np.stack([analysis.errors.bound(n) for n in nodes], axis=1)  # (boxes, 8)
+    return build, lib, design, bounds
+
+
+def _check(setup, tunables: np.ndarray, states: np.ndarray, inputs: np.ndarray) -> float:
+    """Assert every column inside its bound; return the largest |du| / bound."""
+    build, lib, design, bounds = setup
+    names = design.controller.tunable_names
+    derived = lib.derived_of(tunables)
+    fixed = lib.batch(states, inputs, derived) * scales(build)
+    real = real_outputs(build, tunables, states * state_scales(build), inputs * signal_scales(build))
+    worst = 0.0
+    for k in range(len(states)):
+        box = design.box_index(dict(zip(names, tunables[k])))
+        err = np.abs(fixed[k] - real[k])
+        slack = bounds[box] * (1 + 1e-9) + 1e-12 * np.abs(real[k])  # float64 reference rounding
+        bad = [COLUMNS[c] for c in range(8) if not err[c] <= slack[c]]
+        assert not bad, (f"outside the proven bound in box {box}: {bad}; errors {err.tolist()}, "
+                         f"bounds {bounds[box].tolist()}, tunables {tunables[k].tolist()}, "
+                         f"state {states[k].tolist()}, inputs {inputs[k].tolist()}")
+        worst = max(worst, err[0] / bounds[box][0])
+    return worst
+
+
+def test_random_points_and_box_corners_are_inside_the_bound(setup):
+    build, _, design, _ = setup
+    rng = np.random.default_rng(77)
+    tunables = random_tunables(design, 64, rng)
+    states, inputs = random_cases(build, 64 * 40, rng, corner_fraction=0.5)
+    which = np.repeat(np.arange(64), 40)
+    worst = _check(setup, tunables[which], states, inputs)
+    assert worst > 0.05, "the bound is far above every observed error: suspiciously loose"
+
+
+def _tunable_strategy(spec, name):
+    t = spec.tunable(name)
+    return st.floats(min_value=float(np.float32(t.min)), max_value=float(np.float32(t.max)), width=32)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+@example(data=None)
+def test_hypothesis_points_are_inside_the_bound(setup, data):
+    build, _, design, _ = setup
+    spec = design.spec
+    names = design.controller.tunable_names
+    row = np.array([float(np.float32(spec.tunable(n).default)) for n in names])
+    program = design.chosen.program
+    state = np.zeros((1, 3), dtype=np.int64)
+    inputs = np.zeros((1, 5), dtype=np.int64)
+    sig = build.context["signals"]
+    if data is None:  # the corner the bound is tightest at: smallest h and eps, largest Ts
+        for n, v in (("prediction_time", spec.tunable("prediction_time").min),
+                     ("observer_eps", spec.tunable("observer_eps").min),
+                     ("sample_time", spec.tunable("sample_time").max)):
+            row[names.index(n)] = float(np.float32(v))
+        for e, f in enumerate(program.state_formats):
+            state[0, e] = math.floor(design.state_ranges[e][1] * 2.0**f.f)
+        for j, s in enumerate(sig):
+            inputs[0, j] = s["lo_q"]
+    else:
+        for n in design.tunable_dims:
+            row[names.index(n)] = data.draw(_tunable_strategy(spec, n), label=n)
+        for e, f in enumerate(program.state_formats):
+            lo, hi = design.state_ranges[e]
+            state[0, e] = data.draw(st.integers(math.ceil(lo * 2.0**f.f), math.floor(hi * 2.0**f.f)), label=f"x{e + 1}")
+        for j, s in enumerate(sig):
+            inputs[0, j] = data.draw(st.integers(s["lo_q"], s["hi_q"]), label=s["name"])
+    _check(setup, row.reshape(1, -1), state, inputs)
+
+
+def test_the_bound_is_useful_at_the_lever_arm_defaults(setup):
+    build, _, design, _ = setup
+    report = build.report
+    limit = design.spec.tunable("torque_limit").max
+    assert report["bounds"]["u"]["default"] <= 0.01 * limit
+    assert report["bounds"]["u_drift_from_state_rounding"]["default"] <= 0.01 * limit
+    # and it is what the analysis of the default point box says
+    analysis = design.chosen
+    assert analysis.errors.bound(design.u_node(analysis.program))[design.default_box] <= 0.01 * limit
+
+
+def test_no_overflow_is_proved_over_the_whole_box(setup):
+    build, _, design, _ = setup
+    checks = design.chosen.checks
+    assert checks and all(c.ok for c in checks), [c for c in checks if not c.ok][:3]
+    assert build.report["overflow"]["proved"]
+    assert build.report["overflow"]["containers_checked"] == len(checks)
+
+
+def test_state_bound_splits_arithmetic_and_saturation(setup):
+    """Where the real next state stays in the declared box only the arithmetic part applies."""
+    build, lib, design, _ = setup
+    analysis = design.chosen
+    rng = np.random.default_rng(9)
+    tunables = random_tunables(design, 1, rng)  # the defaults
+    states, inputs = random_cases(build, 4000, rng, corner_fraction=0.0)
+    derived = lib.derived_of(tunables)
+    fixed = lib.batch(states, inputs, derived) * scales(build)
+    real = real_outputs(build, np.repeat(tunables, len(states), axis=0), states * state_scales(build),
+                        inputs * signal_scales(build))
+    for e, node in enumerate(design.state_nodes(analysis.program)):
+        lo, hi = design.state_ranges[e]
+        inside = (real[:, 5 + e] >= lo) & (real[:, 5 + e] <= hi)
+        arithmetic = analysis.errors.arithmetic_bound(node)[design.default_box]
+        assert inside.any()
+        assert np.all(np.abs(fixed[inside, 5 + e] - real[inside, 5 + e]) <= arithmetic * (1 + 1e-9) + 1e-12)
+        # outside, the stored value is the box's edge (saturated), never beyond it
+        assert np.all(fixed[:, 5 + e] >= lo - 1e-12) and np.all(fixed[:, 5 + e] <= hi + 1e-12)
+
+
+def test_torque_never_leaves_the_input_bounds(setup):
+    build, lib, design, _ = setup
+    rng = np.random.default_rng(4)
+    tunables = random_tunables(design, 40, rng)
+    derived = lib.derived_of(tunables)
+    states, inputs = random_cases(build, 40 * 200, rng, corner_fraction=0.5)
+    u = lib.batch(states, inputs, derived[np.repeat(np.arange(40), 200)])[:, 0] * scales(build)[0]
+    lo, hi = design.spec.input_bounds
+    assert np.all(u >= lo) and np.all(u <= hi)
+
+
+@pytest.mark.parametrize("spec_name", ["lever_arm", "damped_pendulum"])
+def test_tables_of_model_assisted_laws_stay_inside_the_bound(spec_name):
+    """cos (lever arm) and sin + tanh (pendulum) tables in the law: all-32-bit quick designs."""
+    from codegen.controller import ControllerOptions
+    from codegen.fixed.design import FixedOptions
+    from codegen.specs import load_spec
+
+    spec = load_spec(spec_name)
+    fixed = FixedOptions(greedy=False, align=False, splits={"prediction_time": 3, "observer_eps": 3,
+                                                           "sample_time": 3, "control_weight": 2})
+    build = cached_build(spec, ControllerOptions(model_assisted=True), fixed)
+    lib = FixedLibrary(build)
+    design = build.design
+    analysis = design.chosen
+    program = analysis.program
+    ou = design.out_port
+    nodes = [program.outputs[(ou["u"], 0)], program.outputs[(ou["u_unc"], 0)]] + \
+        [program.outputs[(ou["estimate"], e)] for e in range(3)] + design.state_nodes(program)
+    assert {"cos", "sin", "tanh"} & {n.kind for n in program.nodes}
+    bounds = np.stack([analysis.errors.bound(n) for n in nodes], axis=1)
+    rng = np.random.default_rng(13)
+    tunables = random_tunables(design, 24, rng)
+    states, inputs = random_cases(build, 24 * 200, rng, corner_fraction=0.3)
+    which = np.repeat(np.arange(24), 200)
+    fixed_out = lib.batch(states, inputs, lib.derived_of(tunables)[which]) * scales(build)
+    real = real_outputs(build, tunables[which], states * state_scales(build), inputs * signal_scales(build))
+    names = design.controller.tunable_names
+    box = np.array([design.box_index(dict(zip(names, t))) for t in tunables])[which]
+    assert np.all(np.abs(fixed_out - real) <= bounds[box] * (1 + 1e-9) + 1e-12 * np.abs(real))

@@ -1,0 +1,142 @@
+"""Generated fixed-point C vs the bit-exact Python integer model (codegen.fixed.int_model).
+
+The C is built for the host with gcc -std=c99 -Wall -Wextra -Werror -pedantic (codegen.fixed.sil)
+and run on 10^5 random integer cases (states in the ESO box, inputs in their declared ranges,
+derived constants quantised by the C's own setter for random tunables, box corners included):
+every integer result must equal the model's. The model also checks every container (no
+overflow) on the same cases.
+"""
+
+import numpy as np
+import pytest
+
+from codegen.controller import ControllerOptions
+from codegen.fixed import int_model
+from codegen.fixed.avr_bench import to_q
+from codegen.fixed.design import FixedOptions
+from codegen.fixed.sil import CFLAGS, FixedLibrary, cached_build
+from test_fixed_support import model_outputs, random_cases, random_tunables, signal_scales
+
+N_CASES = 100_000
+
+
+@pytest.fixture(scope="module")
+def built(spec):
+    build = cached_build(spec)
+    return build, FixedLibrary(build)
+
+
+def test_host_build_is_strict_c99():
+    for flag in ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"):
+        assert flag in CFLAGS
+
+
+def test_c_equals_the_integer_model_on_1e5_cases(built):
+    build, lib = built
+    rng = np.random.default_rng(20240601)
+    tunables = random_tunables(build.design, 96, rng)
+    derived = lib.derived_of(tunables)
+    states, inputs = random_cases(build, N_CASES, rng)
+    which = rng.integers(0, len(tunables), N_CASES)
+    c_out = lib.batch(states, inputs, derived[which])
+    model = model_outputs(build, states, inputs, derived[which])  # raises OverflowFound on overflow
+    mismatches = int(np.sum(c_out != model))
+    assert mismatches == 0, f"{mismatches} integer results differ between C and model"
+    assert c_out.shape == (N_CASES, 8)
+
+
+def test_every_container_holds_at_the_corners(built):
+    """All 2^8 corners of (state, y, r, rd, rdd) at the extreme tunables: no overflow (model check)."""
+    build, lib = built
+    design = build.design
+    rng = np.random.default_rng(5)
+    tunables = random_tunables(design, 33, rng)  # default + the 2^5 tunable corners
+    derived = lib.derived_of(tunables)
+    states, inputs = random_cases(build, 4096, rng, corner_fraction=1.0)
+    for d in derived:
+        outs = model_outputs(build, states, inputs, d)  # the model raises if a container overflows
+        assert np.array_equal(outs, lib.batch(states, inputs, d))
+
+
+def test_overflow_found_is_raised_outside_the_box(built):
+    build, _ = built
+    design = build.design
+    program = design.chosen.program
+    feed = {}
+    for port, fmt in program.input_formats.items():
+        feed[port] = np.array([fmt.qmax])  # far outside the declared ranges and derived values
+    with pytest.raises(int_model.OverflowFound, match="node"):
+        int_model.run(program, feed)
+
+
+def test_float_api_rounds_inputs_as_documented(built):
+    """kappa_step (float) = kappa_step_q on the inputs rounded to nearest and clamped."""
+    import ctypes
+
+    build, lib = built
+    design = build.design
+    rng = np.random.default_rng(11)
+    sig = {s["name"]: s for s in build.context["signals"]}
+    names = ("y", "gyro", "r", "rd", "rdd")
+    scale = signal_scales(build)
+    params, derived = lib.new(0), lib.new(1)
+    lib.lib.kappa_params_init(params, derived)
+    d = np.zeros(lib.n_derived, dtype=np.int32)
+    lib.lib.kappa_fx_derived_get(derived, d.ctypes.data)
+    for _ in range(50):
+        x = np.array([rng.uniform(1.2 * sig[n]["lo_q"], 1.2 * sig[n]["hi_q"]) * scale[j] for j, n in enumerate(names)],
+                     dtype=np.float32)
+        q = np.array([to_q(x[j:j + 1], int(round(-np.log2(scale[j]))), sig[n]["lo_q"], sig[n]["hi_q"])[0]
+                      for j, n in enumerate(names)])
+        state = lib.new(2)
+        lib.lib.kappa_state_init(state, ctypes.c_float(float(x[0])))
+        s = np.zeros(3, dtype=np.int32)
+        lib.lib.kappa_fx_state_get(state, s.ctypes.data)
+        inp = (ctypes.c_float * 5)(*x.tolist())
+        out = (ctypes.c_float * 5)()
+        u = lib.lib.kappa_step(state, derived, inp, out)
+        expect = model_outputs(build, s.reshape(1, 3), q.reshape(1, 5), d)[0]
+        lsb_u = 2.0 ** -design.chosen.program.nodes[design.u_node(design.chosen.program)].fmt.f
+        assert u == pytest.approx(expect[0] * lsb_u, abs=0.0), (x, q)
+
+
+def test_non_finite_input_gives_zero_torque_and_no_update(built):
+    import ctypes
+
+    build, lib = built
+    params, derived, state = lib.new(0), lib.new(1), lib.new(2)
+    lib.lib.kappa_params_init(params, derived)
+    lib.lib.kappa_state_init(state, ctypes.c_float(0.5))
+    before = np.zeros(3, dtype=np.int32)
+    lib.lib.kappa_fx_state_get(state, before.ctypes.data)
+    inp = (ctypes.c_float * 5)(float("nan"), 0.0, 0.0, 0.0, 0.0)
+    out = (ctypes.c_float * 5)()
+    assert lib.lib.kappa_step(state, derived, inp, out) == 0.0
+    after = np.zeros(3, dtype=np.int32)
+    lib.lib.kappa_fx_state_get(state, after.ctypes.data)
+    assert np.array_equal(before, after)
+
+
+@pytest.mark.parametrize("spec_name,options", [
+    ("lever_arm", ControllerOptions(model_assisted=True)),
+    ("lever_arm", ControllerOptions(discretisation="euler", velocity_source="gyro")),
+    ("lever_arm", ControllerOptions(discretisation="zoh")),
+    ("damped_pendulum", ControllerOptions(model_assisted=True)),
+], ids=lambda x: x if isinstance(x, str) else x.label)
+def test_other_options_and_specs_are_bit_exact_too(spec_name, options):
+    """The cos table (model-assisted lever arm), sin and tanh tables (model-assisted pendulum),
+    the Euler and ZOH observers: all-32-bit designs (quick to analyse), C == model."""
+    from codegen.specs import load_spec
+
+    spec = load_spec(spec_name)
+    fixed = FixedOptions(greedy=False, align=False, splits={"prediction_time": 3, "observer_eps": 3,
+                                                           "sample_time": 3, "control_weight": 2})
+    build = cached_build(spec, options, fixed)
+    lib = FixedLibrary(build)
+    rng = np.random.default_rng(2)
+    tunables = random_tunables(build.design, 16, rng)
+    derived = lib.derived_of(tunables)
+    states, inputs = random_cases(build, 20_000, rng)
+    which = rng.integers(0, len(tunables), len(states))
+    assert np.array_equal(lib.batch(states, inputs, derived[which]),
+                          model_outputs(build, states, inputs, derived[which]))

@@ -1,0 +1,160 @@
+"""Range analysis (codegen.fixed.ranges): sound intervals, subdivision, and the refusals."""
+
+import dataclasses
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from codegen.controller import ControllerOptions
+from codegen.fixed.backend import render_fixed
+from codegen.fixed.design import FixedDesign, FixedOptions
+from codegen.fixed.ranges import (Box, RangeError, bisect_range, evaluate_intervals, point_values,
+                                  tunable_partition)
+from codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
+from codegen.sx_ops import expression_ops, from_function
+
+
+def _ops(expr_of, n=2):
+    xs = [ca.SX.sym(f"x{i}") for i in range(n)]
+    fn = ca.Function("f", xs, [expr_of(*xs)], [f"x{i}" for i in range(n)], ["f"], {"live_variables": False})
+    return from_function(fn)
+
+
+CASES = {
+    "poly": (lambda a, b: a * b - a * a + 3 * b, [(-2, 3), (-1, 4)]),
+    "sin_cos": (lambda a, b: ca.sin(a) * ca.cos(b) + ca.sin(a + b), [(-4, 1), (0.5, 7)]),
+    "div": (lambda a, b: a / b + 1 / (b * b), [(-3, 2), (0.5, 2)]),
+    "tanh_exp": (lambda a, b: ca.tanh(5 * a) + ca.exp(b / 3), [(-1, 1), (-2, 3)]),
+    "minmax_abs": (lambda a, b: ca.fmin(ca.fmax(a, -0.5), b) + ca.fabs(a - b), [(-2, 2), (-1, 1)]),
+    "sqrt_log": (lambda a, b: ca.sqrt(a) + ca.log(b), [(0, 4), (0.1, 10)]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_intervals_contain_every_sampled_value(name):
+    fn, box = CASES[name]
+    ops = _ops(fn)
+    rng = np.random.default_rng(0)
+    k = 200  # sub-boxes
+    lo = [rng.uniform(a, b, k) for a, b in box]
+    hi = [np.minimum(l + rng.uniform(0, (b - a) / 3, k), b) for l, (a, b) in zip(lo, box)]
+    iv = evaluate_intervals(ops, {(i, 0): (lo[i], hi[i]) for i in range(2)})
+    out = next(op.args[0] for op in ops.ops if op.kind == "output")
+    for _ in range(20):
+        pts = {(i, 0): lo[i] + rng.uniform(0, 1, k) * (hi[i] - lo[i]) for i in range(2)}
+        corners = {(i, 0): np.where(rng.integers(0, 2, k) == 1, hi[i], lo[i]) for i in range(2)}
+        for p in (pts, corners):
+            v = point_values(ops, p)[out]
+            assert np.all(iv[out].lo <= v) and np.all(v <= iv[out].hi), name
+
+
+def test_sin_interval_is_exact_at_its_extrema():
+    ops = _ops(lambda a: ca.sin(a), 1)
+    iv = evaluate_intervals(ops, {(0, 0): (np.array([1.0, -0.1, 3.0]), np.array([2.0, 0.1, 3.5]))})
+    out = next(op.args[0] for op in ops.ops if op.kind == "output")
+    assert iv[out].hi[0] == 1.0 and iv[out].lo[0] == pytest.approx(math.sin(1.0), abs=1e-12)
+    assert iv[out].lo[1] == pytest.approx(-math.sin(0.1), abs=1e-12)
+    assert iv[out].hi[2] == pytest.approx(math.sin(3.0), abs=1e-12)
+
+
+def test_subdivision_tightens_the_observer_gain_where_intervals_blow_up():
+    """lc3 = (1 - exp(-Ts/eps))^3 / Ts^2: Ts twice; one box is 100x too wide, bisection is tight."""
+    ts, eps = ca.SX.sym("ts"), ca.SX.sym("eps")
+    beta = ca.exp(-ts / eps)
+    ops = expression_ops((1 - beta) ** 3 / ts**2, [ts, eps], "lc3")
+    out = next(op.args[0] for op in ops.ops if op.kind == "output")
+    bounds = {"ts": (0.001, 0.02), "eps": (0.005, 0.5)}
+    plain = evaluate_intervals(ops, {(0, 0): bounds["ts"], (1, 0): bounds["eps"]})[out].hi[0]
+
+    def iv(box):
+        r = evaluate_intervals(ops, {(0, 0): (box.lo["ts"], box.hi["ts"]), (1, 0): (box.lo["eps"], box.hi["eps"])})
+        return r[out].lo, r[out].hi
+
+    def pts(p):
+        return point_values(ops, {(0, 0): p["ts"], (1, 0): p["eps"]})[out]
+
+    lo, hi = bisect_range(iv, pts, Box.of(bounds), ["ts", "eps"], rel_tol=1e-3)
+    grid = np.meshgrid(np.geomspace(0.001, 0.02, 400), np.geomspace(0.005, 0.5, 400))
+    sampled = pts({"ts": grid[0].ravel(), "eps": grid[1].ravel()}).max()
+    assert sampled <= hi <= sampled * 1.01
+    assert plain > 50 * hi
+
+
+def test_partition_covers_the_tunable_box():
+    box = tunable_partition({"h": (0.02, 1.0), "w": (0.0, 10.0)}, {"h": 5, "w": 3})
+    assert box.size == 15
+    assert box.lo["h"].min() == 0.02 and box.hi["h"].max() == 1.0
+    assert box.lo["w"].min() == 0.0 and box.hi["w"].max() == 10.0
+    rng = np.random.default_rng(1)
+    for h, w in zip(np.exp(rng.uniform(np.log(0.02), 0, 500)), rng.uniform(0, 10, 500)):
+        assert np.any((box.lo["h"] <= h) & (h <= box.hi["h"]) & (box.lo["w"] <= w) & (w <= box.hi["w"]))
+
+
+def test_derived_ranges_contain_the_derived_constants_of_sampled_tunables(spec):
+    design = FixedDesign(spec, fixed=FixedOptions(splits={"prediction_time": 3, "observer_eps": 3,
+                                                          "sample_time": 3, "control_weight": 2}))
+    ranges, _ = design.derived_ranges
+    rng = np.random.default_rng(3)
+    names = design.controller.tunable_names
+    for _ in range(300):
+        values = {n: spec.tunable(n).default for n in names}
+        for n in design.tunable_dims:
+            t = spec.tunable(n)
+            values[n] = float(np.exp(rng.uniform(np.log(t.min), np.log(t.max)))) if t.min > 0 else rng.uniform(t.min, t.max)
+        box = design.box_index(values)
+        d = design.controller.derived_values(values)
+        for e, v in enumerate(d):
+            assert ranges[e].lo[box] <= v <= ranges[e].hi[box], (design.controller.derived_names[e], v)
+
+
+# --------------------------------------------------------------------------- refusals
+def _spec_with_drift(build_drift, name="bad_arm"):
+    theta, omega, tau = ca.SX.sym("theta"), ca.SX.sym("omega"), ca.SX.sym("tau")
+    inertia = PhysicalParameter("I", 0.0233, "kg m^2")
+    k = PhysicalParameter("k", 0.01, "N m rad")
+    return PlantSpec(
+        name=name, doc="a plant whose model the analysis cannot bound",
+        position=theta, velocity=omega, torque=tau,
+        ode=(omega, (tau + build_drift(theta, k.symbol)) / inertia.symbol),
+        physical=(inertia, k), input_bounds=(-0.98, 0.98),
+        ranges={"position": SignalRange("position", -math.pi, math.pi, "rad"),
+                "velocity": SignalRange("velocity", -20.0, 20.0, "rad/s"),
+                "acceleration": SignalRange("acceleration", -100.0, 100.0, "rad/s^2"),
+                "eta": SignalRange("eta", -100.0, 100.0, "rad/s^2")},
+        tunables=standard_tunables(torque_limit=0.98),
+    ).validate()
+
+
+def test_division_by_a_range_containing_zero_is_refused_naming_the_node():
+    spec = _spec_with_drift(lambda theta, k: k / theta)  # f_nom = k / (I theta): theta can be 0
+    with pytest.raises(RangeError, match=r"node \d+ \(.*\).*divisor of node \d+ \(div\).*contains 0: "
+                                         r"\[-3\.14159, 3\.14159\]"):
+        render_fixed(spec, ControllerOptions(model_assisted=True))
+
+
+def test_a_pole_in_a_range_is_refused_naming_the_node():
+    spec = _spec_with_drift(lambda theta, k: k * ca.tan(theta))
+    with pytest.raises(RangeError, match=r"node \d+ \(input\) = theta is the argument of node \d+ \(tan\) and "
+                                         r"contains a pole: range \[-3\.14159, 3\.14159\]"):
+        render_fixed(spec, ControllerOptions(model_assisted=True))
+
+
+def test_an_unbounded_input_is_refused_naming_it():
+    ops = _ops(lambda a, b: a + b)
+    with pytest.raises(RangeError, match=r"node \d+ \(input\) = x1 is an unbounded input: range \[-inf, inf\]"):
+        evaluate_intervals(ops, {(0, 0): (0.0, 1.0), (1, 0): (-math.inf, math.inf)})
+
+
+def test_an_input_without_a_declared_range_is_refused():
+    ops = _ops(lambda a, b: a * b)
+    with pytest.raises(RangeError, match="x1 has no declared range"):
+        evaluate_intervals(ops, {(0, 0): (0.0, 1.0)})
+
+
+def test_a_spec_with_an_infinite_range_is_refused_before_the_analysis(spec):
+    bad = dataclasses.replace(spec, ranges={**spec.ranges,
+                                            "velocity": SignalRange("velocity", -math.inf, math.inf, "rad/s")})
+    with pytest.raises(ValueError, match="velocity"):
+        render_fixed(bad)
