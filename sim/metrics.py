@@ -15,8 +15,10 @@ import scipy.optimize
 
 from sim.simulate import Trace
 
-#: A sample counts as saturated when |u| >= limit * (1 - SATURATION_TOLERANCE).
-SATURATION_TOLERANCE = 1e-6
+#: A sample counts as saturated when |u| >= limit * (1 - SATURATION_TOLERANCE). Not tighter: the
+#: fixed-point back end clamps to the limit rounded toward zero in its output format (0.97998 N m
+#: for 0.98 at 2^-16), float32 to 0.97999996.
+SATURATION_TOLERANCE = 1e-4
 
 
 def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:

@@ -48,6 +48,9 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     else:
         result["avr"] = bench_avr.benchmark(spec, variants=variants)
         result["avr"].update(_firmware_size(spec_name))
+        from codegen.fixed.avr_bench import bench_section
+
+        result["avr"].update(bench_section(spec, float_cycles=result["avr"]["float_step_cycles"]))
     result["host"] = bench_avr.host_benchmark(spec)
     if nmpc:
         try:
@@ -91,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  casadi split step {avr['casadi_split_step_cycles']:6d} cycles max")
         print(f"  kappa (eq. 22)    {avr['float_kappa_cycles']:6d} cycles max, outside the step")
         print(f"  step flash        {avr['step_flash_bytes']:6d} bytes (controller {avr['controller_flash_bytes']})")
+        print(f"  fixed step        {avr['fixed_step_cycles']:6d} cycles max (fixed / float = "
+              f"{avr['fixed_to_float']:.2f}), |u - u_real| <= {avr['fixed_u_bound_default']:.3g} N m at the"
+              f" defaults, {avr['fixed_u_bound']:.3g} N m over the whole tunable range")
         print(f"  firmware          {avr['firmware_flash_bytes']:6d} B flash of {avr['firmware_flash_total']},"
               f" {avr['firmware_sram_bytes']} B static SRAM of {avr['firmware_sram_total']}")
         for label, row in avr.get("variants", {}).items():

@@ -40,7 +40,9 @@ def options_from(args: argparse.Namespace):
 def register(sub) -> None:
     parser = sub.add_parser("generate", help="generate the controller C and manifest from a spec")
     add_spec_argument(parser)
-    parser.add_argument("--numeric", default="float", help="numeric back end (float)")
+    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
+                        help="float32 C, or fixed point with a proven error bound (written beside the float"
+                             " files as kappa_controller_fixed.{h,c} and kappa_fixed.json)")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default firmware/generated)")
     add_option_arguments(parser)
     parser.add_argument("--check", action="store_true", help="only compare DIR with a fresh generation")
@@ -55,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     options = options_from(args)
     out = args.out if args.out is not None else gen.DEFAULT_OUT_DIR
+    if args.numeric == "fixed":
+        return _run_fixed(args, spec, options, Path(out))
     if args.check:
         differ = gen.differences(spec, out, options, args.numeric)
         if args.json:
@@ -71,4 +75,25 @@ def run(args: argparse.Namespace) -> int:
     else:
         for path in written.values():
             print(path)
+    return 0
+
+
+def _run_fixed(args: argparse.Namespace, spec, options, out: Path) -> int:
+    """The fixed-point back end: analysis, proof, emission; prints the proven bounds."""
+    from codegen.fixed.backend import format_report, generate_fixed, render_fixed
+
+    if args.check:
+        files = render_fixed(spec, options).files
+        differ = [n for n, text in files.items() if not (out / n).exists() or (out / n).read_text() != text]
+        if args.json:
+            print_json({"out": str(out), "up_to_date": not differ, "differ": differ})
+        elif differ:
+            print(f"kappa generate: {out} is stale: {', '.join(differ)} differ", file=sys.stderr)
+        return 1 if differ else 0
+    report = generate_fixed(spec, options, out)
+    if args.json:
+        print_json({"spec": spec.name, "options": options.label, "numeric": "fixed", "out": str(out),
+                    "bounds": report["bounds"]})
+    else:
+        print(format_report(report))
     return 0

@@ -15,6 +15,8 @@ from host.commands.sim import add_scenario_arguments
 def register(sub) -> None:
     parser = sub.add_parser("sil", help="run a paper scenario with the generated C (software in the loop)")
     add_scenario_arguments(parser)
+    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
+                        help="the float32 C, or the fixed-point C (through its float API, as the firmware)")
     parser.set_defaults(func=run)
 
 
@@ -28,4 +30,8 @@ def sil_backend(spec, tunables, options, label):
 def run(args: argparse.Namespace) -> int:
     from host.commands import sim
 
+    if args.numeric == "fixed":
+        from codegen.fixed.sil import fixed_backend
+
+        return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point")
     return sim.run(args, kappa_backend=sil_backend, what="software in the loop")
