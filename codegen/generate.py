@@ -290,7 +290,11 @@ def generate(spec: PlantSpec, options: ControllerOptions | None = None, out_dir:
     Files whose content is unchanged are not rewritten. Returns file name -> path.
     """
     files = render(spec, options, numeric)  # any error before anything is written
-    out = Path(out_dir) if out_dir is not None else DEFAULT_OUT_DIR
+    return write_files(files, Path(out_dir) if out_dir is not None else DEFAULT_OUT_DIR)
+
+
+def write_files(files: dict[str, str], out: Path) -> dict[str, Path]:
+    """Write name -> text into `out`, each atomically, leaving unchanged files untouched."""
     out.mkdir(parents=True, exist_ok=True)
     written = {}
     for name, text in files.items():

@@ -424,16 +424,10 @@ def generate_fixed(spec: PlantSpec, options: ControllerOptions | None = None, ou
     """Write the fixed-point files into out_dir (default firmware/generated/); return the report."""
     build = cached_build(spec, options, fixed)
     out = Path(out_dir) if out_dir is not None else gen.DEFAULT_OUT_DIR
-    out.mkdir(parents=True, exist_ok=True)
     files = dict(build.files)
     if not (out / "kappa_config.h").exists():
         files["kappa_config.h"] = gen.render(spec, options)["kappa_config.h"]
-    for name, text in files.items():
-        path = out / name
-        if not path.exists() or path.read_text() != text:
-            tmp = path.with_suffix(path.suffix + ".tmp")
-            tmp.write_text(text)
-            tmp.replace(path)
+    gen.write_files(files, out)
     return build.report
 
 
