@@ -201,7 +201,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         if t.kind == "int" and max(abs(t.min), abs(t.max)) > 2**31 - 1:
             raise SpecError(f"spec {spec.name!r}: int tunable {t.name} does not fit 32 bits")
         params.append({
-            "name": t.name, "id_macro": macro, "min_macro": f"{base}_MIN", "max_macro": f"{base}_MAX",
+            "name": t.name, "id_macro": macro, "table_name": _macro(t.name), "min_macro": f"{base}_MIN", "max_macro": f"{base}_MAX",
             "default_macro": f"{base}_DEFAULT", "min": float_c.c_float(t.min, f"{t.name} min"),
             "max": float_c.c_float(t.max, f"{t.name} max"),
             "default": float_c.c_float(t.default, f"{t.name} default"),
@@ -211,8 +211,13 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
                "unit": r.unit, "doc": _comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
     derived = [{"name": n, "doc": _comment(_derived_doc(n)), "unit": DERIVED_UNITS.get(n, "")}
                for n in derived_names]
+    c_types = {"uint32": "uint32_t", "uint16": "uint16_t", "float32": "float", "int16": "int16_t",
+               "int32": "int32_t", "uint8": "uint8_t", "int8": "int8_t"}
+    telemetry = [{"name": f["name"], "c_type": c_types[f["type"]], "unit": f["unit"] or "-",
+                  "doc": _comment(f["doc"])} for f in manifest.telemetry_fields(spec)]
     lo, hi = spec.input_bounds
     return {
+        "telemetry": telemetry,
         "generator": GENERATOR_NAME,
         "generator_version": GENERATOR_VERSION,
         "spec_name": spec.name,

@@ -78,6 +78,35 @@ typedef enum {
 #define KAPPA_REFERENCE_FREQUENCY_MAX 5.0f
 #define KAPPA_REFERENCE_FREQUENCY_DEFAULT 0.2f
 
+/* the tunables as an X-macro, X(NAME, kind) in id order (kind 0 float, 1 int): the firmware's
+ * parameter table, EEPROM image and HELLO.param_hash walk it */
+#define KAPPA_PARAM_TABLE(X) \
+    X(PREDICTION_TIME, 0) \
+    X(OBSERVER_EPS, 0) \
+    X(TORQUE_LIMIT, 0) \
+    X(CONTROL_WEIGHT, 0) \
+    X(SAMPLE_TIME, 0) \
+    X(REFERENCE_MODE, 1) \
+    X(REFERENCE_AMPLITUDE, 0) \
+    X(REFERENCE_FREQUENCY, 0)
+
 #define KAPPA_DERIVED_COUNT 11
+
+/* the TELEMETRY record, in the wire order of the manifest's `telemetry` fields (little-endian) */
+#include <stdint.h>
+typedef struct __attribute__((packed)) {
+    uint32_t t_ms;   /* time since the controller started [ms] */
+    float y;   /* measured position [rad] */
+    float r;   /* reference position [rad] */
+    float u;   /* applied torque (eq. 21, always inside the bounds) [N m] */
+    float u_unc;   /* unconstrained torque (eq. 12) [N m] */
+    float kappa;   /* reduction factor u / u_unc (eq. 22) [-] */
+    float xh1;   /* ESO estimate of the position [rad] */
+    float xh2;   /* ESO estimate of the velocity [rad/s] */
+    float xh3;   /* ESO estimate of the lumped perturbation eta [rad/s^2] */
+    uint16_t step_cycles;   /* CPU cycles of the last kappa_step (16 MHz) [cycles] */
+    uint16_t overruns;   /* control periods missed since start [-] */
+} kappa_telemetry_record_t;
+#define KAPPA_TELEMETRY_FIELD_COUNT 11
 
 #endif /* KAPPA_CONFIG_H */
