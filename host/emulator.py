@@ -95,10 +95,10 @@ def missing_tools(avr_gcc: bool = True) -> list[str]:
 
 
 @contextlib.contextmanager
-def _build_lock(directory: Path) -> Iterator[None]:
-    """Serialise builds of one directory across processes (pytest-xdist workers)."""
+def directory_lock(directory: Path, name: str = ".build.lock") -> Iterator[None]:
+    """Serialise work on one directory across processes (pytest-xdist workers)."""
     directory.mkdir(parents=True, exist_ok=True)
-    with open(directory / ".build.lock", "w") as lock:
+    with open(directory / name, "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             yield
@@ -110,7 +110,7 @@ def run_make(directory: Path, *targets: str, build_dir: Path | None = None) -> N
     """Run ``make -C directory [BUILD=build_dir] targets`` under a cross-process lock."""
     build_dir = Path(build_dir) if build_dir else Path(directory) / "build"
     cmd = ["make", "-s", "-C", str(directory), f"BUILD={build_dir}", *targets]
-    with _build_lock(build_dir):
+    with directory_lock(build_dir):
         proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise EmulatorError(f"{' '.join(cmd)} failed:\n{proc.stdout}{proc.stderr}\n"

@@ -9,8 +9,6 @@ missing `firmware/generated/`) is generated first into `<build>/generated` by
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import re
 import shutil
 import subprocess
@@ -62,22 +60,12 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None) -> P
         return GENERATED_DIR
     from codegen.generate import generate
 
+    from host.emulator import directory_lock
+
     out = Path(build_dir) / "generated"
-    with _lock(out):
+    with directory_lock(out, ".generate.lock"):
         generate(load_spec(name), options, out)
     return out
-
-
-@contextlib.contextmanager
-def _lock(directory: Path):
-    """Serialise generation into one directory across processes (pytest-xdist workers)."""
-    directory.mkdir(parents=True, exist_ok=True)
-    with open(directory / ".generate.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def default_build_dir(spec: str | None = None, options=None, baud: int = 115200) -> Path:
