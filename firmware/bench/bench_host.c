@@ -26,6 +26,27 @@ uint32_t kappa_sil_spec_hash(void)
     return (uint32_t)KAPPA_SPEC_HASH;
 }
 
+/* one step from state s on input[5] (y, gyro, r, rd, rdd), written as o[9] */
+static void step_into(kappa_state_t *s, const float *input, const kappa_derived_t *d, float *o)
+{
+    kappa_input_t in;
+    kappa_output_t out;
+    in.y = input[0];
+    in.gyro = input[1];
+    in.r = input[2];
+    in.rd = input[3];
+    in.rdd = input[4];
+    o[0] = kappa_step(s, d, &in, &out);
+    o[1] = out.u_unc;
+    o[2] = kappa_reduction_factor(out.u, out.u_unc, d);
+    o[3] = out.xh[0];
+    o[4] = out.xh[1];
+    o[5] = out.xh[2];
+    o[6] = s->xh[0];
+    o[7] = s->xh[1];
+    o[8] = s->xh[2];
+}
+
 /* n independent steps: states[3n], inputs[5n] (y, gyro, r, rd, rdd) -> outputs[9n] */
 void kappa_sil_batch(int n, const float *states, const float *inputs, const kappa_derived_t *d,
                      float *outputs)
@@ -33,26 +54,10 @@ void kappa_sil_batch(int n, const float *states, const float *inputs, const kapp
     int k;
     for (k = 0; k < n; k++) {
         kappa_state_t s;
-        kappa_input_t in;
-        kappa_output_t out;
-        float *o = outputs + BENCH_HOST_OUTPUTS * k;
         s.xh[0] = states[3 * k];
         s.xh[1] = states[3 * k + 1];
         s.xh[2] = states[3 * k + 2];
-        in.y = inputs[5 * k];
-        in.gyro = inputs[5 * k + 1];
-        in.r = inputs[5 * k + 2];
-        in.rd = inputs[5 * k + 3];
-        in.rdd = inputs[5 * k + 4];
-        o[0] = kappa_step(&s, d, &in, &out);
-        o[1] = out.u_unc;
-        o[2] = kappa_reduction_factor(out.u, out.u_unc, d);
-        o[3] = out.xh[0];
-        o[4] = out.xh[1];
-        o[5] = out.xh[2];
-        o[6] = s.xh[0];
-        o[7] = s.xh[1];
-        o[8] = s.xh[2];
+        step_into(&s, inputs + 5 * k, d, outputs + BENCH_HOST_OUTPUTS * k);
     }
 }
 
@@ -63,23 +68,7 @@ void kappa_sil_sequence(int n, float y0, const float *inputs, const kappa_derive
     int k;
     kappa_state_init(&s, y0);
     for (k = 0; k < n; k++) {
-        kappa_input_t in;
-        kappa_output_t out;
-        float *o = outputs + BENCH_HOST_OUTPUTS * k;
-        in.y = inputs[5 * k];
-        in.gyro = inputs[5 * k + 1];
-        in.r = inputs[5 * k + 2];
-        in.rd = inputs[5 * k + 3];
-        in.rdd = inputs[5 * k + 4];
-        o[0] = kappa_step(&s, d, &in, &out);
-        o[1] = out.u_unc;
-        o[2] = kappa_reduction_factor(out.u, out.u_unc, d);
-        o[3] = out.xh[0];
-        o[4] = out.xh[1];
-        o[5] = out.xh[2];
-        o[6] = s.xh[0];
-        o[7] = s.xh[1];
-        o[8] = s.xh[2];
+        step_into(&s, inputs + 5 * k, d, outputs + BENCH_HOST_OUTPUTS * k);
     }
 }
 
