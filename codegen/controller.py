@@ -2,12 +2,13 @@
 
 One control step, from one measurement, is
 
-    estimate = ESO estimate from the stored prior and y            (eq. 41, per discretisation)
-    eta      = xh3 (+ f_nom(y, v) when model-assisted)
-    u_unc    = eq. 12 with e = y - r, x2 = gyro or xh2
+    estimate = ESO estimate (x1, x2, d) from the stored prior and y (eq. 41, per discretisation)
+    eta / b  = d (+ f_nom(y, v) / b when model-assisted)           (d = xh3 / b, in N m)
+    u_unc    = eq. 12 with e = y - r, x2 = gyro or xh2:
+               -(k_e e + k_v (x2 - r') + eta / b - k_a r'')
     u        = clamp(kappa_w u_unc, u_lo, u_hi)                    (eq. 10-11, 21)
     kappa    = u / u_unc                                           (eq. 22)
-    prior'   = ESO update with v = b u (+ f_nom)
+    prior'   = ESO update with the torque u (+ f_nom / b)
 
 Everything that depends only on tunables (gains of h, eps, Ts, w and the limit) is a separate
 `derived` Function, evaluated when a parameter changes, never inside `step`.
@@ -85,7 +86,7 @@ class Controller:
         limit = self._tunable("torque_limit")
         lo, hi = self.spec.input_bounds
         derived = {
-            # eq. 12 as u_unc = -(k_e e + k_v (x2 - r') + k_a (eta - r''))
+            # eq. 12 as u_unc = -(k_e e + k_v (x2 - r') + eta / b - k_a r'')
             "law_k_e": 2.0 / (self.b * h**2),
             "law_k_v": 2.0 / (self.b * h),
             "law_k_a": ca.SX(1.0 / self.b),
@@ -95,7 +96,8 @@ class Controller:
         }
         derived.update(
             observer.constants(
-                self.options.discretisation, self._tunable("observer_eps"), self._tunable("sample_time")
+                self.options.discretisation, self._tunable("observer_eps"), self._tunable("sample_time"),
+                self.b,
             )
         )
         return derived
@@ -174,13 +176,14 @@ class Controller:
 
         xh = observer.estimate(form, state, y, c)
         velocity = gyro if self.options.velocity_source == "gyro" else xh[1]
-        f_nom = self.spec.nominal_drift(y, velocity) if self.options.model_assisted else 0.0
-        eta = xh[2] + f_nom
-        u_unc = -(c["law_k_e"] * (y - r) + c["law_k_v"] * (velocity - rd) + c["law_k_a"] * (eta - rdd))
+        # f_nom / b: casadi folds the division into f_nom's constant factor (no product in the step)
+        drift_torque = self.spec.nominal_drift(y, velocity) / self.b if self.options.model_assisted else 0.0
+        eta_torque = xh[2] + drift_torque  # eta / b [N m]
+        u_unc = -(c["law_k_e"] * (y - r) + c["law_k_v"] * (velocity - rd) + eta_torque
+                  - c["law_k_a"] * rdd)
         u = control_law.constrained_torque(c["law_kappa_w"] * u_unc, c["u_lo"], c["u_hi"])
         kappa = control_law.reduction_factor(u, u_unc, c["law_kappa_w"])
-        v = self.b * u + f_nom
-        state_next = observer.update(form, state, xh, y, v, c)
+        state_next = observer.update(form, state, xh, y, u + drift_torque, c)
         return ca.Function(
             "kappa_step",
             [state, y, gyro, r, rd, rdd, derived],
@@ -188,6 +191,10 @@ class Controller:
             list(STEP_INPUTS),
             list(STEP_OUTPUTS),
         )
+
+    def eta_estimate(self, estimate_or_state) -> float:
+        """xh3 [acceleration units] from the step's (x1, x2, d): d is kept as eta / b [N m]."""
+        return float(estimate_or_state[2]) * self.b
 
     def initial_state(self, y0: float = 0.0) -> np.ndarray:
         """ESO prior at start-up: at the first measurement, at rest, no perturbation."""

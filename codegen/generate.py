@@ -54,22 +54,23 @@ STEP_INPUT_C = {
 STEP_OUTPUT_C = {"u": "u", "state_next": "xn[{e}]", "u_unc": "out->u_unc", "estimate": "out->xh[{e}]"}
 STEP_COMMENTS = {
     "u": "eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi)",
-    "state_next": "ESO update for the next sample (eq. 41, discretised), v = b u held over Ts",
+    "state_next": "ESO update for the next sample (eq. 41, discretised), torque u held over Ts; xh[2] = eta / b",
     "u_unc": "eq. 12: unconstrained torque",
-    "estimate": "ESO estimate the law used at this sample (eq. 41-45)",
+    "estimate": "ESO estimate the law used at this sample (eq. 41-45); xh[2] = eta / b [N m]",
 }
 #: what the derived constants are, by name prefix or name (comments only)
 DERIVED_DOCS = {
     "law_k_e": "2 / (b h^2): gain on e = y - r (eq. 12)",
     "law_k_v": "2 / (b h): gain on x2 - r' (eq. 12)",
-    "law_k_a": "1 / b: gain on eta - r'' (eq. 12)",
+    "law_k_a": "1 / b: gain on r'' (eq. 12; eta / b is the ESO's third state)",
     "law_kappa_w": "1 / (1 + 4 w / (h^4 b^2)) (eq. 11)",
     "u_lo": "lower torque bound max(U_min, -limit) (eq. 21)",
     "u_hi": "upper torque bound min(U_max, limit) (eq. 21)",
     "obs_": "ESO discretisation constant (eq. 41-45)",
 }
 DERIVED_UNITS = {"law_k_e": "N m/rad", "law_k_v": "N m s/rad", "law_k_a": "N m s^2/rad",
-                 "u_lo": "N m", "u_hi": "N m", "obs_ts": "s"}
+                 "u_lo": "N m", "u_hi": "N m", "obs_ts": "s",
+                 "obs_half_ts": "s"}
 
 
 @dataclass(frozen=True)

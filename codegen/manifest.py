@@ -35,11 +35,14 @@ def telemetry_fields(spec: PlantSpec) -> list[dict]:
         ("kappa", "float32", "", "reduction factor u / u_unc (eq. 22)"),
         ("xh1", "float32", pos, "ESO estimate of the position"),
         ("xh2", "float32", vel, "ESO estimate of the velocity"),
-        ("xh3", "float32", accel, "ESO estimate of the lumped perturbation eta"),
+        ("xh3", "float32", accel, "ESO estimate of the lumped perturbation eta (sent as eta / b in "
+         f"{torque}; scale b)"),
         ("step_cycles", "uint16", "cycles", "CPU cycles of the last kappa_step (16 MHz)"),
         ("overruns", "uint16", "", "control periods missed since start"),
     ]
-    return [{"id": i, "name": n, "type": t, "unit": u, "scale": 1.0, "doc": d}
+    # the controller keeps the third ESO state as eta / b (codegen.observer); scale restores eta
+    scales = {"xh3": spec.b_nominal}
+    return [{"id": i, "name": n, "type": t, "unit": u, "scale": scales.get(n, 1.0), "doc": d}
             for i, (n, t, u, d) in enumerate(rows)]
 
 

@@ -8,7 +8,14 @@ Continuous ESO (eq. 41 with the "+ b u" term the printed equation omits):
 
 so the error dynamics have the matrix Ac = A - L C with a triple eigenvalue at -1/eps.
 
-Discretisations (all hold v constant over the sample, as the ZOH on the torque does):
+The discrete forms keep the third state in torque units, d = xh3 / b [N m]: the perturbation as
+the input torque that would cause it. Then the ESO's input is the torque itself (u, plus f_nom / b
+when model-assisted), the law uses d directly (k_a eta = eta / b = d), and the product b u that
+an acceleration-unit state needs every step is folded into the constant Ts b. The similarity
+diag(1, 1, 1/b) changes neither the poles nor the estimate; `discrete_matrices` is in
+acceleration units and the tests scale it.
+
+Discretisations (all hold the torque constant over the sample, as the ZOH on the motor does):
 
 - ``euler``: forward Euler of the continuous ESO; stable only while |1 - Ts/eps| < 1.
 - ``zoh``: the predictive discrete ESO on the exact ZOH model of the triple integrator
@@ -58,24 +65,28 @@ def continuous_derivative(xh, y, v, eps):
 
 
 # --------------------------------------------------------------------------- derived constants
-def constants(form: str, eps, ts) -> dict[str, ca.SX]:
-    """The derived constants of `form` as SX expressions in eps [s] and Ts [s]."""
+def constants(form: str, eps, ts, b: float) -> dict[str, ca.SX]:
+    """The derived constants of `form` as SX expressions in eps [s] and Ts [s], for input gain b.
+
+    Gains into the third state are divided by b (it is in torque units); ``obs_ts_b`` = Ts b
+    turns a torque held over the sample into the velocity it adds.
+    """
     _check_form(form)
     if form == "euler":
         o1, o2, o3 = observer_gains(eps)
-        return {"obs_ts": ts, "obs_ts_o1": ts * o1, "obs_ts_o2": ts * o2, "obs_ts_o3": ts * o3}
-    if form == "current":
-        lc = current_gains(eps, ts)
-        return {"obs_ts": ts, "obs_half_ts": 0.5 * ts,
-                "obs_lc1": lc[0], "obs_lc2": lc[1], "obs_lc3": lc[2]}
+        return {"obs_ts": ts, "obs_ts_b": ts * b, "obs_ts_o1": ts * o1, "obs_ts_o2": ts * o2,
+                "obs_ts_o3_over_b": ts * o3 / b}
     lc = current_gains(eps, ts)
+    if form == "current":
+        return {"obs_ts_b": ts * b, "obs_half_ts": 0.5 * ts,
+                "obs_lc1": lc[0], "obs_lc2": lc[1], "obs_lc3_over_b": lc[2] / b}
     half_ts2 = 0.5 * ts**2
     return {  # Lp = Phi Lc: the predictive gain with the current estimator's error poles
-        "obs_ts": ts,
+        "obs_ts_b": ts * b,
         "obs_half_ts": 0.5 * ts,
         "obs_lp1": lc[0] + ts * lc[1] + half_ts2 * lc[2],
         "obs_lp2": lc[1] + ts * lc[2],
-        "obs_lp3": lc[2],
+        "obs_lp3_over_b": lc[2] / b,
     }
 
 
@@ -116,42 +127,45 @@ def discrete_matrices(kind: str, eps: float, ts: float) -> tuple[np.ndarray, np.
 def estimate(form: str, prior, y, c: dict):
     """The state estimate the law uses at sample k, from the stored prior and y[k]."""
     if form == "current":
-        innovation = y - prior[0]
-        return prior + ca.vertcat(c["obs_lc1"], c["obs_lc2"], c["obs_lc3"]) * innovation
+        e = y - prior[0]  # the innovation
+        return prior + ca.vertcat(c["obs_lc1"], c["obs_lc2"], c["obs_lc3_over_b"]) * e
     return prior
 
 
-def update(form: str, prior, current_estimate, y, v, c: dict):
-    """The stored observer state for sample k+1, with v = b u (+ f_nom) held over the sample."""
-    x1, x2, x3 = prior[0], prior[1], prior[2]
+def update(form: str, prior, current_estimate, y, torque, c: dict):
+    """The stored observer state (x1, x2, d) for sample k+1.
+
+    torque [N m] is u (+ f_nom / b when model-assisted), held over the sample; d = eta / b.
+    """
+    x1, x2, d = prior[0], prior[1], prior[2]
     if form == "euler":
         e = x1 - y
         return ca.vertcat(
             x1 + c["obs_ts"] * x2 - c["obs_ts_o1"] * e,
-            x2 + c["obs_ts"] * (x3 + v) - c["obs_ts_o2"] * e,
-            x3 - c["obs_ts_o3"] * e,
+            x2 + c["obs_ts_b"] * (d + torque) - c["obs_ts_o2"] * e,
+            d - c["obs_ts_o3_over_b"] * e,
         )
     if form == "zoh":
-        innovation = y - x1
-        x1_pred, x2_pred = _triple_integrator(x1, x2, x3 + v, c)
+        e = y - x1  # the innovation
+        x1_pred, x2_pred = _triple_integrator(x1, x2, d + torque, c)
         return ca.vertcat(
-            x1_pred + c["obs_lp1"] * innovation,
-            x2_pred + c["obs_lp2"] * innovation,
-            x3 + c["obs_lp3"] * innovation,
+            x1_pred + c["obs_lp1"] * e,
+            x2_pred + c["obs_lp2"] * e,
+            d + c["obs_lp3_over_b"] * e,
         )
-    x1, x2, x3 = current_estimate[0], current_estimate[1], current_estimate[2]
-    x1_pred, x2_pred = _triple_integrator(x1, x2, x3 + v, c)
-    return ca.vertcat(x1_pred, x2_pred, x3)
+    x1, x2, d = current_estimate[0], current_estimate[1], current_estimate[2]
+    x1_pred, x2_pred = _triple_integrator(x1, x2, d + torque, c)
+    return ca.vertcat(x1_pred, x2_pred, d)
 
 
-def _triple_integrator(x1, x2, accel, c: dict):
-    """Exact ZOH prediction of (x1, x2) over Ts with accel = x3 + v held.
+def _triple_integrator(x1, x2, total_torque, c: dict):
+    """Exact ZOH prediction of (x1, x2) over Ts with the acceleration b (d + torque) held.
 
-    x2' = x2 + Ts accel and x1' = x1 + Ts x2 + Ts^2/2 accel, the latter written as
-    x1 + Ts/2 (x2 + x2'): the same number, one product fewer (a soft-float multiply is ~150 AVR
+    x2' = x2 + Ts b (d + torque) and x1' = x1 + Ts x2 + Ts^2/2 b (d + torque), the latter written
+    as x1 + Ts/2 (x2 + x2'): the same number, one product fewer (a soft-float multiply is ~150 AVR
     cycles).
     """
-    x2_next = x2 + c["obs_ts"] * accel
+    x2_next = x2 + c["obs_ts_b"] * total_torque
     return x1 + c["obs_half_ts"] * (x2 + x2_next), x2_next
 
 

@@ -26,7 +26,7 @@ from codegen.controller import ControllerOptions
 from codegen.errors import KappaError
 from codegen.spec import PlantSpec
 from host.board import Board, BoardMismatch
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 __all__ = ["PilBackend", "PilController", "PilError", "pil_session", "spec_manifest"]
 
@@ -97,12 +97,9 @@ class PilController:
                                   reset=self._reset)
         self._reset = False
         self.cycles.append(res["cycles"])
-        xh = res["xh"]
-        return ControlOutput(
-            torque=res["u"], kappa=res["kappa"],
-            extras={"u_unc": res["u_unc"], "xh1": xh[0], "xh2": xh[1], "xh3": xh[2],
-                    "cycles": float(res["cycles"]), "fault": float(bool(res["state"] & 0x02))},
-        )
+        extras = kappa_extras(res["u_unc"], res["xh"], self.spec.b_nominal)
+        extras.update(cycles=float(res["cycles"]), fault=float(bool(res["state"] & 0x02)))
+        return ControlOutput(torque=res["u"], kappa=res["kappa"], extras=extras)
 
 
 class PilBackend:

@@ -30,7 +30,7 @@ from codegen import generate as gen
 from codegen.controller import ControllerOptions
 from codegen.errors import KappaError, ParameterError
 from codegen.spec import PlantSpec
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil"
@@ -185,7 +185,7 @@ class SilController:
         return ControlOutput(
             torque=float(u),
             kappa=float(kappa),
-            extras={"u_unc": float(out[1]), "xh1": float(out[2]), "xh2": float(out[3]), "xh3": float(out[4])},
+            extras=kappa_extras(out[1], out[2:5], self.spec.b_nominal),
         )
 
     # ----------------------------------------------------------------- batch helpers (tests, bench)

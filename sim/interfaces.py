@@ -38,6 +38,17 @@ class ControlOutput:
     extras: dict[str, float] = field(default_factory=dict)  # e.g. ESO estimates, u_unc
 
 
+def kappa_extras(u_unc: float, estimate, input_gain: float) -> dict[str, float]:
+    """The extras every kappa back end reports: u_unc [N m] and the ESO estimate xh1..xh3.
+
+    The controller keeps the third ESO state as eta / b [N m] (codegen.observer); xh3 is
+    reported in acceleration units, eta = b * that state, so traces and plots compare it with
+    the plant's eta directly.
+    """
+    return {"u_unc": float(u_unc), "xh1": float(estimate[0]), "xh2": float(estimate[1]),
+            "xh3": float(estimate[2]) * input_gain}
+
+
 class SampledController(Protocol):
     label: str
     sample_time: float  # [s]

@@ -11,7 +11,7 @@ import numpy as np
 
 from codegen.controller import Controller, ControllerOptions
 from codegen.spec import PlantSpec
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 
 class KappaController:
@@ -57,10 +57,8 @@ class KappaController:
         r[0], rd[0], rdd[0] = reference.r, reference.rd, reference.rdd
         self._trigger()
         self._state[:] = self._next
-        xh = self._estimate
         return ControlOutput(
             torque=float(self._u[0]),
             kappa=float(self._kappa[0]),
-            extras={"u_unc": float(self._u_unc[0]), "xh1": float(xh[0]), "xh2": float(xh[1]),
-                    "xh3": float(xh[2])},
+            extras=kappa_extras(self._u_unc[0], self._estimate, self.controller.b),
         )

@@ -73,9 +73,9 @@ def test_default_step_budget_regression(default_runs):
     assert max(runs["kappa"].kappa_cycles) <= 1000  # eq. 22, outside the step
 
 
-@pytest.mark.xfail(strict=True, reason="default (current ESO): 23 soft-float ops, measured 3796 cycles > 3500; "
-                                       "the euler form meets it (see test_euler_step_meets_3500)")
 def test_default_step_meets_3500(default_runs):
+    """On the bench's recorded inputs (measured 3470). In closed loop with the quantised encoder
+    the same step peaks higher: tests/test_pil.py::test_closed_loop_step_cycles_meet_3500."""
     runs, _ = default_runs
     assert runs["kappa"].max_cycles <= bench_avr.TARGET_STEP_CYCLES
 

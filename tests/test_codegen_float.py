@@ -254,7 +254,8 @@ def _random_cases(spec, n, seed):
     def u(name):
         return rng.uniform(r[name].min, r[name].max, n)
 
-    states = np.stack([u("position"), u("velocity"), u("eta")], 1).astype(np.float32)
+    # the ESO's third state is eta / b [N m] (codegen.observer)
+    states = np.stack([u("position"), u("velocity"), u("eta") / spec.b_nominal], 1).astype(np.float32)
     inputs = np.stack([u("position"), u("velocity"), u("position"), u("velocity"), u("acceleration")], 1)
     return states, inputs.astype(np.float32)
 

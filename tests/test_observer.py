@@ -8,6 +8,14 @@ from codegen import observer
 from codegen.controller import Controller, ControllerOptions
 
 TS = 0.002  # the default control period [s]
+B = 42.918  # an input gain [1/(kg m^2)] (the lever arm's); the third state is eta / B
+
+
+def to_torque_units(phi: np.ndarray, g_accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, G) of the acceleration-unit model in the module's state (x1, x2, eta / b) and with
+    the torque as input: the similarity S = diag(1, 1, 1/b), and v = b * torque."""
+    s = np.diag([1.0, 1.0, 1.0 / B])
+    return s @ phi @ np.linalg.inv(s), s @ g_accel * B
 
 
 def char_poly_of(matrix: np.ndarray) -> np.ndarray:
@@ -17,7 +25,7 @@ def char_poly_of(matrix: np.ndarray) -> np.ndarray:
 def update_matrix(form: str, eps: float, ts: float) -> np.ndarray:
     """d(prior_next)/d(prior) with y = v = 0 from the SX update itself (not from our matrices)."""
     prior = ca.SX.sym("prior", 3)
-    c = {k: ca.DM(ca.evalf(v)) for k, v in observer.constants(form, eps, ts).items()}
+    c = {k: ca.DM(ca.evalf(v)) for k, v in observer.constants(form, eps, ts, B).items()}
     xh = observer.estimate(form, prior, 0.0, c)
     nxt = observer.update(form, prior, xh, 0.0, 0.0, c)
     return np.array(ca.evalf(ca.jacobian(nxt, prior)))
@@ -44,21 +52,22 @@ def test_eso_has_the_b_u_term(controller, spec):
 
 @pytest.mark.parametrize("form", ["zoh", "current"])
 def test_prediction_is_the_exact_zoh_model_from_scipy_expm(form):
-    """With the correction gains zeroed, the update is expm of the triple integrator (held v)."""
+    """With the correction gains zeroed, the update is expm of the triple integrator (held torque)."""
     eps = 0.02
     prior, v = ca.SX.sym("prior", 3), ca.SX.sym("v")
-    c = {k: ca.DM(ca.evalf(val)) for k, val in observer.constants(form, eps, TS).items()}
+    c = {k: ca.DM(ca.evalf(val)) for k, val in observer.constants(form, eps, TS, B).items()}
     for k in c:
         if k.startswith(("obs_lc", "obs_lp")):
             c[k] = ca.DM(0.0)
     nxt = observer.update(form, prior, prior, 0.0, v, c)
     phi = np.array(ca.evalf(ca.jacobian(nxt, prior)))
     gv = np.array(ca.evalf(ca.jacobian(nxt, v))).ravel()
-    phi_ref, gv_ref, gy_ref = observer.discrete_matrices("model", eps, TS)
+    phi_accel, gv_accel, gy_ref = observer.discrete_matrices("model", eps, TS)
+    phi_ref, gv_ref = to_torque_units(phi_accel, gv_accel)
     np.testing.assert_allclose(phi, phi_ref, rtol=1e-12, atol=1e-16)
     np.testing.assert_allclose(gv, gv_ref, rtol=1e-12, atol=1e-16)
     assert np.all(gy_ref == 0)
-    np.testing.assert_allclose(phi_ref, [[1, TS, TS**2 / 2], [0, 1, TS], [0, 0, 1]], rtol=1e-13)
+    np.testing.assert_allclose(phi_accel, [[1, TS, TS**2 / 2], [0, 1, TS], [0, 0, 1]], rtol=1e-13)
 
 
 def test_exact_zoh_of_the_continuous_eso_is_biased_under_motion():
@@ -76,10 +85,10 @@ def test_exact_zoh_of_the_continuous_eso_is_biased_under_motion():
     bias_per_velocity = (x[2] - a) / velocity
     assert bias_per_velocity < -1.0  # about -2.6 (rad/s^2)/(rad/s): far from usable
     # the same measurements through the `zoh` form of this module: unbiased
-    prior, c = np.zeros(3), {k: float(ca.evalf(v)) for k, v in observer.constants("zoh", eps, TS).items()}
+    prior, c = np.zeros(3), {k: float(ca.evalf(v)) for k, v in observer.constants("zoh", eps, TS, B).items()}
     for k in range(500):
         prior = np.array(ca.evalf(observer.update("zoh", ca.DM(prior), None, 0.5 * a * (k * TS) ** 2, 0.0, c))).ravel()
-    assert prior[2] == pytest.approx(a, rel=1e-9)
+    assert prior[2] * B == pytest.approx(a, rel=1e-9)  # the third state is eta / b
 
 
 @pytest.mark.parametrize("eps", [0.1, 0.02, 0.005, 0.0011, 0.0009, 0.0005])
@@ -127,9 +136,9 @@ def test_discrete_eso_recovers_a_constant_perturbation(spec, form):
         u, _, state, _, xh = ctl.step(state, x[0], 0.0, 0.0, 0.0, 0.0, derived)
         assert float(u) == 0.0
         x = np.array([x[0] + ts * x[1] + ts**2 / 2 * eta, x[1] + ts * eta])
-    xh = np.array(xh).ravel()
+    eta_estimate = ctl.eta_estimate(np.array(xh).ravel())
     if form == "euler":
         # Euler is not exact for a ramp in velocity: a bias of order Ts/eps remains (stated: 5 %)
-        assert xh[2] == pytest.approx(eta, rel=0.05)
+        assert eta_estimate == pytest.approx(eta, rel=0.05)
     else:
-        assert xh[2] == pytest.approx(eta, rel=1e-6)
+        assert eta_estimate == pytest.approx(eta, rel=1e-6)

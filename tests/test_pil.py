@@ -24,10 +24,16 @@ def fw():
     return build_default()
 
 
-def test_fig12_pil_matches_sil(fw):
+@pytest.fixture(scope="module")
+def fig12_pil(fw):
     with pil_session("sim", elf=fw.elf) as backend:
         pil = run_scenario("fig12", kappa_backend=backend)
         (controller,) = backend.controllers
+    return pil, controller
+
+
+def test_fig12_pil_matches_sil(fig12_pil):
+    pil, controller = fig12_pil
     sil = run_scenario("fig12", kappa_backend=lambda s, t, o, label: SilController(s, t, o, label))
     a, b = pil.run("with ESO").trace, sil.run("with ESO").trace
     assert len(a.t) == len(b.t) == 10001
@@ -38,6 +44,17 @@ def test_fig12_pil_matches_sil(fw):
     assert not np.any(a.extras["fault"])
     cycles = np.array(controller.cycles)
     assert len(cycles) == 10001 and 2000 < cycles.min() and cycles.max() < 6000
+
+
+@pytest.mark.xfail(strict=True, reason="issue #3's 3500-cycle target holds on the bench's recorded inputs "
+                   "(3470) but not in closed loop: fig12 on the board peaks at 3718 cycles (mean 3463, 26 % "
+                   "of the steps above 3500); soft-float add/sub cost depends on the operands' alignment")
+def test_closed_loop_step_cycles_meet_3500(fig12_pil):
+    from host import bench_avr
+
+    _, controller = fig12_pil
+    # PIL counts the call site too (the bench's figure + 6 cycles, test_firmware_loop.py)
+    assert max(controller.cycles) - 6 <= bench_avr.TARGET_STEP_CYCLES
 
 
 def test_pil_refuses_a_board_for_another_spec(fw):

@@ -20,8 +20,8 @@
 5. the rounding-error bound and the overflow proof over every box (`codegen.fixed.error_bound`).
 
 The ESO state box is declared here, from the spec's ranges widened by `state_margin`: x1 in the
-position range, x2 in the velocity range, x3 in the eta range (x3 is eta - f_nom when
-model-assisted, so its box is widened by |f_nom|). One step from inside that box can leave it
+position range, x2 in the velocity range, x3 = eta / b in the eta range divided by |b| (x3 is
+(eta - f_nom) / b when model-assisted, so its box is widened by |f_nom| / |b|). One step from inside that box can leave it
 (an innovation of a whole position range times the observer gains); the generated code then
 saturates the stored state to the box, and the report says by how much the real next state can
 exceed it, so the bound states both the arithmetic error and the saturation part.
@@ -265,6 +265,8 @@ class FixedDesign:
             c, half = 0.5 * (r.min + r.max), 0.5 * (r.max - r.min)
             if e == 2 and self.options.model_assisted:
                 half += self.nominal_drift_bound
+            if e == 2:  # the third state is kept in torque units, eta / b
+                c, half = c / self.spec.b_nominal, half / abs(self.spec.b_nominal)
             half *= 1.0 + self.fixed.state_margin
             out.append((c - half, c + half))
         return tuple(out)
@@ -498,7 +500,7 @@ class FixedDesign:
 
         Stored-state errors d_k of the fixed ESO against the real one on the same measurements
         and torques obey d_{k+1} = A d_k + delta_k with A the observer's error dynamics (the
-        update's Jacobian in the prior with y and v = b u held: linear, eigenvalues inside the
+        update's Jacobian in the prior with y and the torque held: linear, eigenvalues inside the
         unit circle), and the torque (before the clamp, which does not increase differences)
         moves by g E d_k, g E the Jacobian of kappa_w u_unc in the prior. So
         |du_k| <= sum_m |g E A^m| |delta| for every sequence |delta_k| <= |delta|: this catches

@@ -32,7 +32,7 @@ from codegen.errors import KappaError, ParameterError
 from codegen.fixed.backend import FixedBuild, cached_build, render_fixed  # noqa: F401 (re-exported)
 from codegen.fixed.design import FixedOptions
 from codegen.spec import PlantSpec
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil_fixed"
@@ -192,8 +192,7 @@ class FixedSilController:
         u = self._lib.kappa_step(self.state, self.derived, i, out)
         kappa = self._lib.kappa_reduction_factor(out[0], out[1], self.derived)
         return ControlOutput(torque=float(u), kappa=float(kappa),
-                             extras={"u_unc": float(out[1]), "xh1": float(out[2]), "xh2": float(out[3]),
-                                     "xh3": float(out[4])})
+                             extras=kappa_extras(out[1], out[2:5], self.spec.b_nominal))
 
 
 def fixed_backend(spec, tunables, options, label):

@@ -103,7 +103,7 @@ typedef struct __attribute__((packed)) {
     float kappa;   /* reduction factor u / u_unc (eq. 22) [-] */
     float xh1;   /* ESO estimate of the position [rad] */
     float xh2;   /* ESO estimate of the velocity [rad/s] */
-    float xh3;   /* ESO estimate of the lumped perturbation eta [rad/s^2] */
+    float xh3;   /* ESO estimate of the lumped perturbation eta (sent as eta / b in N m; scale b) [rad/s^2] */
     uint16_t step_cycles;   /* CPU cycles of the last kappa_step (16 MHz) [cycles] */
     uint16_t overruns;   /* control periods missed since start [-] */
 } kappa_telemetry_record_t;

@@ -50,16 +50,16 @@ static inline bool kappa_is_one(float x)
 /* the derived constants of the parameters: gains of h, eps, Ts, w and the limit */
 static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
 {
-    const float t1 = p->values[KAPPA_PARAM_PREDICTION_TIME] * p->values[KAPPA_PARAM_PREDICTION_TIME];
-    const float t3 = 42.918453f * t1;
-    const float t5 = 2.0f / t3;
     /* derived constants (recomputed here, never in kappa_step) */
-    d->law_k_e = t5;
-    const float t7 = 42.918453f * p->values[KAPPA_PARAM_PREDICTION_TIME];
-    const float t8 = 2.0f / t7;
-    d->law_k_v = t8;
     d->law_k_a = 0.0233f;
-    const float t12 = t1 * t1;
+    const float t3 = p->values[KAPPA_PARAM_PREDICTION_TIME] * p->values[KAPPA_PARAM_PREDICTION_TIME];
+    const float t5 = 42.918453f * t3;
+    const float t7 = 2.0f / t5;
+    d->law_k_e = t7;
+    const float t9 = 42.918453f * p->values[KAPPA_PARAM_PREDICTION_TIME];
+    const float t10 = 2.0f / t9;
+    d->law_k_v = t10;
+    const float t12 = t3 * t3;
     const float t14 = 1841.9938f * t12;
     const float t17 = 4.0f * p->values[KAPPA_PARAM_CONTROL_WEIGHT];
     const float t18 = t17 / t14;
@@ -71,27 +71,29 @@ static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
     d->u_lo = t26;
     const float t29 = kappa_fminf(0.98f, p->values[KAPPA_PARAM_TORQUE_LIMIT]);
     d->u_hi = t29;
-    d->obs_ts = p->values[KAPPA_PARAM_SAMPLE_TIME];
-    const float t34 = 0.5f * p->values[KAPPA_PARAM_SAMPLE_TIME];
-    d->obs_half_ts = t34;
-    const float t37 = p->values[KAPPA_PARAM_SAMPLE_TIME] / p->values[KAPPA_PARAM_OBSERVER_EPS];
-    const float t38 = -t37;
-    const float t39 = expf(t38);
-    const float t40 = t39 * t39;
-    const float t41 = t39 * t40;
-    const float t42 = 1.0f - t41;
-    d->obs_lc1 = t42;
-    const float t44 = 1.0f - t39;
-    const float t45 = t44 * t44;
-    const float t47 = 1.5f / p->values[KAPPA_PARAM_SAMPLE_TIME];
-    const float t48 = t47 * t45;
-    const float t49 = 1.0f + t39;
-    const float t50 = t48 * t49;
-    d->obs_lc2 = t50;
-    const float t52 = t44 * t45;
-    const float t53 = p->values[KAPPA_PARAM_SAMPLE_TIME] * p->values[KAPPA_PARAM_SAMPLE_TIME];
-    const float t54 = t52 / t53;
-    d->obs_lc3 = t54;
+    const float t32 = 42.918453f * p->values[KAPPA_PARAM_SAMPLE_TIME];
+    d->obs_ts_b = t32;
+    const float t35 = 0.5f * p->values[KAPPA_PARAM_SAMPLE_TIME];
+    d->obs_half_ts = t35;
+    const float t38 = p->values[KAPPA_PARAM_SAMPLE_TIME] / p->values[KAPPA_PARAM_OBSERVER_EPS];
+    const float t39 = -t38;
+    const float t40 = expf(t39);
+    const float t41 = t40 * t40;
+    const float t42 = t40 * t41;
+    const float t43 = 1.0f - t42;
+    d->obs_lc1 = t43;
+    const float t45 = 1.0f - t40;
+    const float t46 = t45 * t45;
+    const float t48 = 1.5f / p->values[KAPPA_PARAM_SAMPLE_TIME];
+    const float t49 = t48 * t46;
+    const float t50 = 1.0f + t40;
+    const float t51 = t49 * t50;
+    d->obs_lc2 = t51;
+    const float t53 = t45 * t46;
+    const float t54 = p->values[KAPPA_PARAM_SAMPLE_TIME] * p->values[KAPPA_PARAM_SAMPLE_TIME];
+    const float t55 = t53 / t54;
+    const float t56 = t55 * 0.0233f;
+    d->obs_lc3_over_b = t56;
     /* eq. 3: the clamp of eq. 21 stays inside [U_min, U_max] also after rounding to float32 */
     if (d->u_lo < KAPPA_U_MIN) {
         d->u_lo = KAPPA_U_MIN;
@@ -179,11 +181,11 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     const float t2 = in->y - s->xh[0];
     const float t4 = d->obs_lc2 * t2;
     const float t6 = s->xh[1] + t4;
-    /* ESO estimate the law used at this sample (eq. 41-45) */
+    /* ESO estimate the law used at this sample (eq. 41-45); xh[2] = eta / b [N m] */
     out->xh[1] = t6;
-    const float t9 = d->obs_lc3 * t2;
+    const float t9 = d->obs_lc3_over_b * t2;
     const float t11 = s->xh[2] + t9;
-    /* ESO update for the next sample (eq. 41, discretised), v = b u held over Ts */
+    /* ESO update for the next sample (eq. 41, discretised), torque u held over Ts; xh[2] = eta / b */
     xn[2] = t11;
     out->xh[2] = t11;
     const float t15 = t6 - in->rd;
@@ -191,9 +193,9 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     const float t19 = in->y - in->r;
     const float t21 = d->law_k_e * t19;
     const float t22 = t21 + t17;
-    const float t24 = t11 - in->rdd;
-    const float t26 = d->law_k_a * t24;
-    const float t27 = t22 + t26;
+    const float t23 = t22 + t11;
+    const float t26 = d->law_k_a * in->rdd;
+    const float t27 = t23 - t26;
     const float t29 = kappa_is_one(d->law_kappa_w) ? t27 : d->law_kappa_w * t27;
     const float t30 = -t29;
     const float t32 = kappa_fmaxf(t30, d->u_lo);
@@ -203,18 +205,17 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     const float t37 = d->obs_lc1 * t2;
     const float t38 = s->xh[0] + t37;
     out->xh[0] = t38;
-    const float t41 = 42.918453f * t34;
-    const float t42 = t11 + t41;
-    const float t44 = d->obs_ts * t42;
-    const float t45 = t6 + t44;
-    xn[1] = t45;
-    const float t47 = t6 + t45;
-    const float t49 = d->obs_half_ts * t47;
-    const float t50 = t38 + t49;
-    xn[0] = t50;
-    const float t52 = -t27;
+    const float t40 = t11 + t34;
+    const float t42 = d->obs_ts_b * t40;
+    const float t43 = t6 + t42;
+    xn[1] = t43;
+    const float t45 = t6 + t43;
+    const float t47 = d->obs_half_ts * t45;
+    const float t48 = t38 + t47;
+    xn[0] = t48;
+    const float t50 = -t27;
     /* eq. 12: unconstrained torque */
-    out->u_unc = t52;
+    out->u_unc = t50;
     if (!kappa_finite(out->u_unc)) {
         /* a non-finite input (or an estimate that overflowed): no torque and no ESO update; an
          * estimate that is itself not finite restarts from the measurement */

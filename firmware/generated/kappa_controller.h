@@ -27,15 +27,15 @@ typedef struct {
 typedef struct {
     float law_k_e;   /* 2 / (b h^2): gain on e = y - r (eq. 12) [N m/rad] */
     float law_k_v;   /* 2 / (b h): gain on x2 - r' (eq. 12) [N m s/rad] */
-    float law_k_a;   /* 1 / b: gain on eta - r'' (eq. 12) [N m s^2/rad] */
+    float law_k_a;   /* 1 / b: gain on r'' (eq. 12; eta / b is the ESO's third state) [N m s^2/rad] */
     float law_kappa_w;   /* 1 / (1 + 4 w / (h^4 b^2)) (eq. 11) */
     float u_lo;   /* lower torque bound max(U_min, -limit) (eq. 21) [N m] */
     float u_hi;   /* upper torque bound min(U_max, limit) (eq. 21) [N m] */
-    float obs_ts;   /* ESO discretisation constant (eq. 41-45) [s] */
-    float obs_half_ts;   /* ESO discretisation constant (eq. 41-45) */
+    float obs_ts_b;   /* ESO discretisation constant (eq. 41-45) */
+    float obs_half_ts;   /* ESO discretisation constant (eq. 41-45) [s] */
     float obs_lc1;   /* ESO discretisation constant (eq. 41-45) */
     float obs_lc2;   /* ESO discretisation constant (eq. 41-45) */
-    float obs_lc3;   /* ESO discretisation constant (eq. 41-45) */
+    float obs_lc3_over_b;   /* ESO discretisation constant (eq. 41-45) */
 } kappa_derived_t;
 
 /* ESO state carried from one sample to the next (eq. 40-45) */
