@@ -116,3 +116,8 @@ def test_kappa_bench_json(capsys):
     assert out["host"]["float_step_ns"] > 0
     assert out["nmpc"] == {"skipped": "--no-nmpc"}
     assert out["avr"]["targets"]["float_to_casadi_met"]
+    # the firmware's own count over 10 s of closed loop at Ts = 2 ms: one figure per step
+    avr = out["avr"]
+    assert avr["float_step_cycles_closed_loop_steps"] == 5001
+    assert avr["float_step_cycles_min"] <= avr["float_step_cycles_closed_loop_mean"] <= \
+        avr["float_step_cycles_closed_loop"]

@@ -12,7 +12,8 @@
      "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason}}
 
 so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
-cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside):
+cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside;
+`float_step_cycles_closed_loop` is the firmware's own count over a 10 s closed loop on the board):
 "float" is the generated C, "casadi" casadi's CodeGenerator output of the same step with the
 derived constants computed inside it (what casadi gives for the controller as one Function),
 "casadi_split" casadi's output of the same split as ours (derived constants as an input).
@@ -48,6 +49,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     else:
         result["avr"] = bench_avr.benchmark(spec, variants=variants)
         result["avr"].update(_firmware_size(spec_name))
+        result["avr"].update(bench_avr.closed_loop_benchmark(spec))
         from codegen.fixed.avr_bench import bench_section
 
         result["avr"].update(bench_section(spec, float_cycles=result["avr"]["float_step_cycles"]))
@@ -88,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"AVR (simavr, ATmega328P 16 MHz, avr-gcc -Os), {result['spec']} {avr['options']}:")
         print(f"  float step        {avr['float_step_cycles']:6d} cycles max, {avr['float_step_cycles_mean']:.0f} mean"
               f"  (target <= {t['float_step_cycles_max']}: {'met' if t['float_step_cycles_met'] else 'NOT met'})")
+        print(f"  float step, loop  {avr['float_step_cycles_closed_loop']:6d} cycles max, "
+              f"{avr['float_step_cycles_closed_loop_mean']:.0f} mean in closed loop on the board (PIL, quantised "
+              f"encoder; {100 * avr['float_step_closed_loop_over_target']:.0f} % of steps above the target)")
         print(f"  casadi step       {avr['casadi_step_cycles']:6d} cycles max  (float / casadi = "
               f"{avr['float_to_casadi']:.2f}, target <= {t['float_to_casadi_max']:.2f}: "
               f"{'met' if t['float_to_casadi_met'] else 'NOT met'})")
