@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from codegen import generate as gen
+from codegen.c_step import GeneratedStep
 from codegen.controller import ControllerOptions
 from codegen.errors import KappaError, ParameterError
 from codegen.spec import PlantSpec
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil"
@@ -129,7 +129,7 @@ def _floats(n: int):
     return (ctypes.c_float * n)()
 
 
-class SilController:
+class SilController(GeneratedStep):
     """The generated C controller as a SampledController (see module docstring).
 
     Parameters
@@ -171,22 +171,6 @@ class SilController:
 
     def derived_values(self) -> np.ndarray:
         return np.array(self.derived[:], dtype=np.float64)
-
-    def reset(self, measurement: Measurement, reference: ReferenceSample) -> None:
-        self._lib.kappa_state_init(self.state, measurement.position)
-
-    def step(self, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
-        gyro = measurement.gyro if measurement.gyro is not None else 0.0
-        i = self._input
-        i[0], i[1], i[2], i[3], i[4] = measurement.position, gyro, reference.r, reference.rd, reference.rdd
-        out = self._output
-        u = self._lib.kappa_step(self.state, self.derived, i, out)
-        kappa = self._lib.kappa_reduction_factor(out[0], out[1], self.derived)
-        return ControlOutput(
-            torque=float(u),
-            kappa=float(kappa),
-            extras=kappa_extras(out[1], out[2:5], self.spec.b_nominal),
-        )
 
     # ----------------------------------------------------------------- batch helpers (tests, bench)
     def batch(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:

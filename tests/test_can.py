@@ -6,7 +6,6 @@ the data sheet; the AVR build with CAN=1; the DBC."""
 
 from __future__ import annotations
 
-import math
 import random
 import re
 import shutil
@@ -28,10 +27,10 @@ from host.can_transport import (CHUNK, DBC_PATH, ID_BASE, SEQ_MASK, SOF, ChunkDe
                                 can_ids, parse_url, render_dbc)
 from host.protocol import Codec, Decoder  # noqa: E402
 from host.transport import TransportError, open_transport  # noqa: E402
+from fw_support import check_param_table, check_set_refusals, f32  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc absent")
-f32 = lambda x: struct.unpack("<f", struct.pack("<f", x))[0]  # noqa: E731
 
 
 @pytest.fixture(scope="module")
@@ -246,35 +245,12 @@ def test_hello_spec_hash_and_refusal_of_another_spec(rig):
 
 def test_param_table_matches_manifest_and_protocol(rig):
     board, _ = rig
-    rows = board.param_list()
-    manifest = board.manifest["parameters"]
-    assert [r.id for r in rows] == [p["id"] for p in manifest] + [
-        spec.BOARD_PARAM_BASE + i for i in range(len(spec.BOARD_PARAMS))]
-    for row, p in zip(rows, manifest):
-        assert (row.name, row.kind) == (p["name"], p["kind"])
-        assert (row.min, row.max, row.default, row.value) == (f32(p["min"]), f32(p["max"]),
-                                                             f32(p["default"]), f32(p["default"]))
-    for row, p in zip(rows[len(manifest):], spec.BOARD_PARAMS):
-        assert (row.name, row.kind, row.default) == (p.name, p.kind, f32(p.default))
+    check_param_table(board, board.param_list())
 
 
 def test_set_answers_applied_value_or_error_and_kept_value(rig):
     board, _ = rig
-    assert board.param_set("prediction_time", 0.15) == pytest.approx(0.15)
-    assert board.param_get("prediction_time") == pytest.approx(0.15)
-    for value, status in ((5.0, "out_of_range"), (math.nan, "not_finite"), (math.inf, "not_finite")):
-        with pytest.raises(BoardRefused, match=status) as err:
-            board.param_set("prediction_time", value)
-        assert err.value.value == pytest.approx(0.15)             # the value kept
-    with pytest.raises(BoardRefused, match="out_of_range"):
-        board.param_set("reference_mode", 1.5)
-    assert board.param_set("reference_mode", 2) == 2.0
-    with pytest.raises(BoardRefused, match="out_of_range"):
-        board.param_set("encoder_ppr", 0)
-    with pytest.raises(BoardRefused, match="unknown_param"):
-        board.param_set(99, 1.0)
-    board.reset_params()
-    assert board.param_get("prediction_time") == pytest.approx(0.2)
+    check_set_refusals(board)
 
 
 def test_save_reset_load_and_reboot(rig):

@@ -6,14 +6,13 @@ the defaults when corrupt, with HELLO saying so."""
 from __future__ import annotations
 
 import binascii
-import math
 import struct
 
 import pytest
 
 from codegen import protocol as spec
 from host.board import BoardMismatch, BoardRefused, expected_param_hash
-from fw_support import build_default, needs_avr, open_board
+from fw_support import build_default, check_param_table, check_set_refusals, needs_avr, open_board
 
 pytestmark = needs_avr
 
@@ -29,36 +28,12 @@ def test_param_table_matches_manifest_and_protocol(fw):
     with open_board(fw) as b:
         h = b.check()
         assert h.param_hash == expected_param_hash(b.manifest)
-        rows = b.param_list()
-    manifest = b.manifest["parameters"]
-    assert [r.id for r in rows] == [p["id"] for p in manifest] + [
-        spec.BOARD_PARAM_BASE + i for i in range(len(spec.BOARD_PARAMS))]
-    f32 = lambda x: struct.unpack("<f", struct.pack("<f", x))[0]  # noqa: E731
-    for row, p in zip(rows, manifest):
-        assert (row.name, row.kind) == (p["name"], p["kind"])
-        assert (row.min, row.max, row.default, row.value) == (f32(p["min"]), f32(p["max"]),
-                                                             f32(p["default"]), f32(p["default"]))
-    for row, p in zip(rows[len(manifest):], spec.BOARD_PARAMS):
-        assert (row.name, row.kind, row.default) == (p.name, p.kind, f32(p.default))
+        check_param_table(b, b.param_list())
 
 
 def test_set_answers_applied_value_or_error_and_kept_value(fw):
     with open_board(fw) as b:
-        assert b.param_set("prediction_time", 0.15) == pytest.approx(0.15)
-        assert b.param_get("prediction_time") == pytest.approx(0.15)
-        for value, status in ((5.0, "out_of_range"), (math.nan, "not_finite"), (math.inf, "not_finite")):
-            with pytest.raises(BoardRefused, match=status) as err:
-                b.param_set("prediction_time", value)
-            assert err.value.value == pytest.approx(0.15)            # the value kept
-        with pytest.raises(BoardRefused, match="out_of_range"):
-            b.param_set("reference_mode", 1.5)                     # int kind: whole numbers only
-        assert b.param_set("reference_mode", 2) == 2.0
-        with pytest.raises(BoardRefused, match="out_of_range"):
-            b.param_set("encoder_ppr", 0)
-        with pytest.raises(BoardRefused, match="unknown_param"):
-            b.param_set(99, 1.0)
-        b.reset_params()
-        assert b.param_get("prediction_time") == pytest.approx(0.2)
+        check_set_refusals(b)
 
 
 def test_board_for_another_spec_is_refused_with_its_name(fw):

@@ -27,12 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from codegen import generate as gen
+from codegen.c_step import GeneratedStep
 from codegen.controller import ControllerOptions
 from codegen.errors import KappaError, ParameterError
 from codegen.fixed.backend import FixedBuild, cached_build, render_fixed  # noqa: F401 (re-exported)
 from codegen.fixed.design import FixedOptions
 from codegen.spec import PlantSpec
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil_fixed"
@@ -149,7 +149,7 @@ class FixedLibrary:
         return out
 
 
-class FixedSilController:
+class FixedSilController(GeneratedStep):
     """The generated fixed-point C as a SampledController (see the module docstring).
 
     Parameters
@@ -180,19 +180,6 @@ class FixedSilController:
         self._input = (ctypes.c_float * 5)()
         self._output = (ctypes.c_float * 5)()
         lib.kappa_state_init(self.state, 0.0)
-
-    def reset(self, measurement: Measurement, reference: ReferenceSample) -> None:
-        self._lib.kappa_state_init(self.state, measurement.position)
-
-    def step(self, measurement: Measurement, reference: ReferenceSample) -> ControlOutput:
-        gyro = measurement.gyro if measurement.gyro is not None else 0.0
-        i = self._input
-        i[0], i[1], i[2], i[3], i[4] = measurement.position, gyro, reference.r, reference.rd, reference.rdd
-        out = self._output
-        u = self._lib.kappa_step(self.state, self.derived, i, out)
-        kappa = self._lib.kappa_reduction_factor(out[0], out[1], self.derived)
-        return ControlOutput(torque=float(u), kappa=float(kappa),
-                             extras=kappa_extras(out[1], out[2:5], self.spec.b_nominal))
 
 
 def fixed_backend(spec, tunables, options, label):
