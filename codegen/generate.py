@@ -110,7 +110,8 @@ def check_spec_ops(spec: PlantSpec) -> None:
 
 
 # --------------------------------------------------------------------------- C fragments
-def _macro(name: str) -> str:
+def c_macro(name: str) -> str:
+    """A C macro name from a spec name (both back ends name their constants this way)."""
     return re.sub(r"[^A-Za-z0-9]+", "_", name).upper()
 
 
@@ -118,11 +119,13 @@ def _c_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def _comment(text: str) -> str:
+def c_comment(text: str) -> str:
+    """Text that is safe inside a C block comment."""
     return text.replace("*/", "* /")
 
 
-def _derived_doc(name: str) -> str:
+def derived_doc(name: str) -> str:
+    """What a derived constant is (DERIVED_DOCS, by name or name prefix), for comments."""
     if name in DERIVED_DOCS:
         return DERIVED_DOCS[name]
     for prefix, doc in DERIVED_DOCS.items():
@@ -162,7 +165,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     for needed in ("law_kappa_w", "u_lo", "u_hi"):  # the template's clamp guard and eq. 22 use them
         if needed not in derived_names:
             raise SpecError(f"spec {spec.name!r}: the controller has no derived constant {needed!r}")
-    param_macros = [f"KAPPA_PARAM_{_macro(t.name)}" for t in spec.tunables]
+    param_macros = [f"KAPPA_PARAM_{c_macro(t.name)}" for t in spec.tunables]
 
     derived_ops = sx_ops.from_function(fns.derived, f"spec {spec.name!r}: derived")
     derived_in = [f"p->values[{m}]" for m in param_macros]
@@ -198,24 +201,24 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
 
     params = []
     for t, macro in zip(spec.tunables, param_macros):
-        base = f"KAPPA_{_macro(t.name)}"
+        base = f"KAPPA_{c_macro(t.name)}"
         if t.kind == "int" and max(abs(t.min), abs(t.max)) > 2**31 - 1:
             raise SpecError(f"spec {spec.name!r}: int tunable {t.name} does not fit 32 bits")
         params.append({
-            "name": t.name, "id_macro": macro, "table_name": _macro(t.name), "min_macro": f"{base}_MIN", "max_macro": f"{base}_MAX",
+            "name": t.name, "id_macro": macro, "table_name": c_macro(t.name), "min_macro": f"{base}_MIN", "max_macro": f"{base}_MAX",
             "default_macro": f"{base}_DEFAULT", "min": float_c.c_float(t.min, f"{t.name} min"),
             "max": float_c.c_float(t.max, f"{t.name} max"),
             "default": float_c.c_float(t.default, f"{t.name} default"),
-            "unit": t.unit or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": _comment(t.doc),
+            "unit": t.unit or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": c_comment(t.doc),
         })
-    ranges = [{"macro": f"KAPPA_RANGE_{_macro(name)}", "min": float_c.c_float(r.min), "max": float_c.c_float(r.max),
-               "unit": r.unit, "doc": _comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
-    derived = [{"name": n, "doc": _comment(_derived_doc(n)), "unit": DERIVED_UNITS.get(n, "")}
+    ranges = [{"macro": f"KAPPA_RANGE_{c_macro(name)}", "min": float_c.c_float(r.min), "max": float_c.c_float(r.max),
+               "unit": r.unit, "doc": c_comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
+    derived = [{"name": n, "doc": c_comment(derived_doc(n)), "unit": DERIVED_UNITS.get(n, "")}
                for n in derived_names]
     c_types = {"uint32": "uint32_t", "uint16": "uint16_t", "float32": "float", "int16": "int16_t",
                "int32": "int32_t", "uint8": "uint8_t", "int8": "int8_t"}
     telemetry = [{"name": f["name"], "c_type": c_types[f["type"]], "unit": f["unit"] or "-",
-                  "doc": _comment(f["doc"])} for f in manifest.telemetry_fields(spec)]
+                  "doc": c_comment(f["doc"])} for f in manifest.telemetry_fields(spec)]
     lo, hi = spec.input_bounds
     return {
         "telemetry": telemetry,
@@ -223,7 +226,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "generator_version": GENERATOR_VERSION,
         "spec_name": spec.name,
         "spec_name_c": _c_string(spec.name),
-        "spec_doc": _comment(spec.doc),
+        "spec_doc": c_comment(spec.doc),
         "spec_hash": spec.hash,
         "spec_hash32": f"0x{spec.hash32:08X}UL",
         "numeric": numeric,

@@ -49,10 +49,6 @@ class FixedBuild:
     context: dict  # what the templates got (the host shim of codegen.fixed.sil reuses it)
 
 
-def _macro(name: str) -> str:
-    return gen._macro(name)
-
-
 def _q(fmt: Fmt) -> str:
     return fmt.describe()
 
@@ -117,7 +113,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         if (i, 0) not in program.input_formats:
             continue
         if saturate:
-            m = f"KAPPA_Q_{_macro(name)}"
+            m = f"KAPPA_Q_{gen.c_macro(name)}"
             pre_lines.append(f"const int16_t {name} = (in->{name} < {m}_MIN_Q) ? (int16_t){m}_MIN_Q :"
                              f" ((in->{name} > {m}_MAX_Q) ? (int16_t){m}_MAX_Q : in->{name});")
             inputs[(i, 0)] = name
@@ -146,7 +142,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
 
     # ----------------------------------------------------------------- the setter (float)
     derived_ops = from_function(controller.derived, design.context)
-    tunable_in = {(0, j): f"p->values[KAPPA_PARAM_{_macro(t.name)}]" for j, t in enumerate(spec.tunables)}
+    tunable_in = {(0, j): f"p->values[KAPPA_PARAM_{gen.c_macro(t.name)}]" for j, t in enumerate(spec.tunables)}
     derive = float_c.emit(derived_ops, tunable_in, {(0, e): f"c[{e}]" for e in range(len(names))})
     quantise = []
     lo_b, hi_b = spec.input_bounds
@@ -180,7 +176,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     convert_in = []
     for n in SIGNALS:
         if n in used:
-            m = f"KAPPA_Q_{_macro(n)}"
+            m = f"KAPPA_Q_{gen.c_macro(n)}"
             convert_in.append(f"q.{n} = kappa_input_q(in->{n}, {_scale(sfmt[n])}, {m}_MIN_Q, {m}_MAX_Q);")
         else:
             convert_in.append(f"q.{n} = 0;   /* not read by this controller */")
@@ -202,10 +198,10 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     report = build_report(design, analysis, dfmt, sfmt, out_fmt)
     formats = []
     for n in SIGNALS:
-        formats.append({"macro": f"KAPPA_Q_{_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
+        formats.append({"macro": f"KAPPA_Q_{gen.c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
                         "doc": f"input {n}", "unit": ""})
     for k, fmt in out_fmt.items():
-        formats.append({"macro": f"KAPPA_Q_{_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
+        formats.append({"macro": f"KAPPA_Q_{gen.c_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
                         "unit": ""})
     for e, fmt in enumerate(state_fmt):
         formats.append({"macro": f"KAPPA_Q_{STATE_FIELDS[e].upper()}", "frac": fmt.f, "q": _q(fmt),
@@ -214,9 +210,9 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     for n in SIGNALS:
         lo, hi = design.signal_range(n)
         f = sfmt[n]
-        signals.append({"name": n, "macro": f"KAPPA_Q_{_macro(n)}", "q": _q(f),
+        signals.append({"name": n, "macro": f"KAPPA_Q_{gen.c_macro(n)}", "q": _q(f),
                         "lo_q": max(math.ceil(lo * 2.0 ** f.f), -f.qmax), "hi_q": min(math.floor(hi * 2.0 ** f.f), f.qmax)})
-    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": gen._comment(gen._derived_doc(n))}
+    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": gen.c_comment(gen.derived_doc(n))}
                    for n, f in zip(names, dfmt)]
     state_ctx = [{"field": STATE_FIELDS[e], "ctype": f.ctype, "q": _q(f),
                   "lo": f"{design.state_ranges[e][0]:.6g}", "hi": f"{design.state_ranges[e][1]:.6g}",
@@ -234,12 +230,12 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     bounds = report["bounds"]
     params = []
     for t in spec.tunables:
-        base = f"KAPPA_{_macro(t.name)}"
-        params.append({"id_macro": f"KAPPA_PARAM_{_macro(t.name)}", "min_macro": f"{base}_MIN",
+        base = f"KAPPA_{gen.c_macro(t.name)}"
+        params.append({"id_macro": f"KAPPA_PARAM_{gen.c_macro(t.name)}", "min_macro": f"{base}_MIN",
                        "max_macro": f"{base}_MAX", "default_macro": f"{base}_DEFAULT", "is_int": t.kind == "int"})
     context = {
         "generator": gen.GENERATOR_NAME, "generator_version": gen.GENERATOR_VERSION,
-        "spec_name": spec.name, "spec_doc": gen._comment(spec.doc), "spec_hash": spec.hash,
+        "spec_name": spec.name, "spec_doc": gen.c_comment(spec.doc), "spec_hash": spec.hash,
         "spec_hash32": f"0x{spec.hash32:08X}UL", "options_label": design.options.label,
         "bound_u_all": f"{bounds['u']['all']:.3g}", "bound_u_default": f"{bounds['u']['default']:.3g}",
         "bound_u_float_all": f"{bounds['u_float_api']['all']:.3g}",
