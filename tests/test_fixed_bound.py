@@ -112,6 +112,31 @@ def test_the_bound_is_useful_at_the_lever_arm_defaults(setup):
     assert analysis.errors.bound(design.u_node(analysis.program))[design.default_box] <= 0.01 * limit
 
 
+def test_drift_follows_each_rounding_along_its_own_path(setup):
+    """The innovation y - x1 reaches the stored state through the current estimator's gains and
+    the prediction (closed form below), not as three independent state errors; so following
+    each rounding's path can only tighten the lumped bound (triangle inequality)."""
+    build, _, design, _ = setup
+    names = design.controller.derived_names
+    c = dict(zip(names, design.controller.derived_values()))
+    ops = design.step_ops
+    innovation = next(k for k, op in enumerate(ops.ops) if op.kind == "sub" and
+                      {ops.ops[a].kind for a in op.args} == {"input"} and
+                      any(ops.ops[a].port == (design.port["state"], 0) for a in op.args))
+    j3 = c["obs_lc3_over_b"]
+    j2 = c["obs_lc2"] + c["obs_ts_b"] * j3          # x2' = xh2 + Ts b (d + u), u held
+    j1 = c["obs_lc1"] + c["obs_half_ts"] * (c["obs_lc2"] + j2)
+    np.testing.assert_allclose(design.state_sensitivities[innovation], [j1, j2, j3], rtol=1e-6)
+    # the l1 gain of the torque to that injection, against the sum of its per-state gains
+    rows = design._drift_rows
+    path_gain = np.abs(rows @ np.array([j1, j2, j3])).sum()
+    assert path_gain <= design.accumulation_gains @ np.abs([j1, j2, j3])
+    program = build.design.chosen.program
+    lumped = design.accumulation_gains @ design.rounding_only_state_error(program) + \
+        design.rounding_only_u_error(program)
+    assert design.accumulated_u_error(design.chosen) <= lumped * (1 + 1e-9)
+
+
 def test_no_overflow_is_proved_over_the_whole_box(setup):
     build, _, design, _ = setup
     checks = design.chosen.checks

@@ -49,6 +49,15 @@ class FixedBuild:
     context: dict  # what the templates got (the host shim of codegen.fixed.sil reuses it)
 
 
+def _drift_by_node(design: FixedDesign, program) -> list[dict]:
+    """The largest terms of the drift bound: node, its rounding, its gain, their product."""
+    gains, local = design.drift_gains(program), design.local_rounding(program)
+    terms = sorted(((gains[i] * local[i], i) for i in range(len(gains)) if gains[i] * local[i] > 0), reverse=True)
+    return [{"node": i, "kind": program.nodes[i].kind, "format": program.nodes[i].fmt.describe(),
+             "rounding": _r(float(local[i])), "gain": _r(float(gains[i])), "term": _r(float(t))}
+            for t, i in terms[:8]]
+
+
 def _q(fmt: Fmt) -> str:
     return fmt.describe()
 
@@ -374,12 +383,13 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
                                                    / design.fixed.u_budget_fraction),
                 "gains_per_state_unit": [_r(float(g)) for g in design.accumulation_gains],
                 "per_step_rounding": [_r(float(x)) for x in design.rounding_only_state_error(program)],
+                "by_node": _drift_by_node(design, program),
                 "torque_rounding": _r(design.rounding_only_u_error(program)),
-                "meaning": ("bound of the persistent torque offset at the default tunables: the l1 gain of the "
-                            "ESO's error dynamics times the stored state's per-step rounding (the drift a "
-                            "rounded integrator builds up; inputs and applied torque the same for the fixed "
-                            "and the real controller), plus the torque's own rounding, which a slowly "
-                            "moving torque repeats like a bias"),
+                "meaning": ("bound of the persistent torque offset at the default tunables: every rounding, "
+                            "made at every step, followed along its own path into the stored state and "
+                            "through the ESO's error dynamics (l1 gain; inputs and applied torque the same "
+                            "for the fixed and the real controller), plus the torque's own rounding, which "
+                            "a slowly moving torque repeats like a bias"),
             },
             "u_unc": pair(errors.bound(unc)),
             "u_by_tunable": by_tunable,

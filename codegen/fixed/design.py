@@ -494,20 +494,10 @@ class FixedDesign:
         return [program.outputs[(o, e)] for e in range(self.step_ops.outputs[o].size)]
 
     @cached_property
-    def accumulation_gains(self) -> np.ndarray:
-        """Per stored-state element: how much torque a bounded rounding of that element, made
-        at every step, can add up to over time (ℓ1 gain), at the default tunables.
-
-        Stored-state errors d_k of the fixed ESO against the real one on the same measurements
-        and torques obey d_{k+1} = A d_k + delta_k with A the observer's error dynamics (the
-        update's Jacobian in the prior with y and the torque held: linear, eigenvalues inside the
-        unit circle), and the torque (before the clamp, which does not increase differences)
-        moves by g E d_k, g E the Jacobian of kappa_w u_unc in the prior. So
-        |du_k| <= sum_m |g E A^m| |delta| for every sequence |delta_k| <= |delta|: this catches
-        the slow drift of a rounded integrator (a biased x2 becomes a biased eta estimate),
-        which a one-step bound does not. (With a model-assisted law whose nominal model depends
-        on the estimated velocity, g and A are linearised at rest.)
-        """
+    def _linearised_eso(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(g, A, values) at rest at the default tunables: g the Jacobian of kappa_w u_unc in the
+        stored state, A the update's Jacobian in the prior (the ESO's error dynamics, y and the
+        torque held), values the derived constants."""
         import casadi as ca
 
         from codegen import observer
@@ -529,16 +519,97 @@ class FixedDesign:
         # estimated velocity, linearised at rest (an approximation, stated in the report)
         jac = ca.Function("g", [state], [ca.jacobian(u_unc, state)])
         g = kw * np.array(jac(ca.DM.zeros(3))).ravel()
-        total = np.zeros(3)
+        return g, a, values
+
+    @cached_property
+    def _drift_rows(self) -> np.ndarray:
+        """g A^m for m = 0, 1, ... until negligible, (M, 3): row m is how an error made in the
+        stored state m steps ago moves the torque now (inf if the series does not settle)."""
+        g, a, _ = self._linearised_eso
+        rows, total = [], np.zeros(3)
         row = g.copy()
         for _ in range(200_000):
+            rows.append(row)
             total += np.abs(row)
             row = row @ a
             if np.max(np.abs(row)) <= 1e-12 * max(np.max(total), 1e-300):
-                break
-        else:
-            return np.full(3, np.inf)
-        return total * (1 + 1e-9)
+                return np.array(rows)
+        return np.full((1, 3), np.inf)
+
+    @cached_property
+    def accumulation_gains(self) -> np.ndarray:
+        """Per stored-state element: how much torque a bounded rounding of that element, made
+        at every step, can add up to over time (ℓ1 gain), at the default tunables.
+
+        Stored-state errors d_k of the fixed ESO against the real one on the same measurements
+        and torques obey d_{k+1} = A d_k + delta_k with A the observer's error dynamics (the
+        update's Jacobian in the prior with y and the torque held: linear, eigenvalues inside the
+        unit circle), and the torque (before the clamp, which does not increase differences)
+        moves by g E d_k, g E the Jacobian of kappa_w u_unc in the prior. So
+        |du_k| <= sum_m |g E A^m| |delta| for every sequence |delta_k| <= |delta|: this catches
+        the slow drift of a rounded integrator (a biased x2 becomes a biased eta estimate),
+        which a one-step bound does not. (With a model-assisted law whose nominal model depends
+        on the estimated velocity, g and A are linearised at rest.)
+        """
+        return np.abs(self._drift_rows).sum(axis=0) * (1 + 1e-9)
+
+    @cached_property
+    def state_sensitivities(self) -> dict[int, np.ndarray]:
+        """op position -> d(state_next)/d(that op's value), at rest at the default tunables,
+        with the applied torque held (the plant and both observers see the same torque).
+
+        A rounding made at one op reaches the stored state along its own paths: an innovation
+        rounded once enters x1, x2 and x3 through the observer gains together, as a measurement
+        error would, which is far smaller over time than three independent state roundings.
+        Finite differences of the op list (exact here: the step is linear at rest, the clamp
+        inactive).
+        """
+        ops = self.step_ops
+        _, _, derived = self._linearised_eso
+        cases = [k for k, op in enumerate(ops.ops) if op.kind not in ("output", "const", "input")]
+        n = 1 + len(cases)
+        column = {k: j + 1 for j, k in enumerate(cases)}
+        h = 1e-7
+        inputs = []
+        for p in ops.inputs:
+            base = derived if p.name == "derived" else np.zeros(p.size)
+            inputs.append(np.tile(np.asarray(base, float)[:, None], (1, n)))
+        u_op = next(op.args[0] for op in ops.ops if op.kind == "output" and op.port == (self.out_port["u"], 0))
+        values: list = [None] * len(ops.ops)
+        nxt = np.zeros((3, n))
+        for k, op in enumerate(ops.ops):
+            if op.kind == "input":
+                i, e = op.port
+                v = inputs[i][e].copy()
+            elif op.kind == "const":
+                v = np.full(n, float(op.value))
+            elif op.kind == "output":
+                if op.port[0] == self.out_port["state_next"]:
+                    nxt[op.port[1]] = values[op.args[0]]
+                continue
+            else:
+                from codegen.sx_ops import KIND_BY_NAME
+
+                v = np.asarray(KIND_BY_NAME[op.kind].numpy(*[values[a] for a in op.args]), float).copy()
+                v[column[k]] += h
+            if k == u_op:
+                v = np.full(n, v[0])  # the applied torque is the same for both observers
+            values[k] = v
+        return {k: (nxt[:, column[k]] - nxt[:, 0]) / h for k in cases}
+
+    def drift_gains(self, program: prog.FixedProgram) -> np.ndarray:
+        """Per program node: the ℓ1 gain from a rounding made there at every step to the torque
+        over time (0 for nodes that do not reach the stored state but through the torque)."""
+        rows = self._drift_rows
+        sens = self.state_sensitivities
+        gains = np.zeros(len(program.nodes))
+        state_nodes = self.state_nodes(program)
+        for i, node in enumerate(program.nodes):
+            if i in state_nodes and node.kind == "sat":
+                gains[i] = self.accumulation_gains[state_nodes.index(i)]
+            elif node.kind not in ("const", "in", "state") and node.op in sens:
+                gains[i] = float(np.abs(rows @ sens[node.op]).sum()) * (1 + 1e-9)
+        return gains
 
     def rounding_only_state_error(self, program: prog.FixedProgram) -> np.ndarray:
         """Per stored-state element: its one-step arithmetic error at the default tunables with
@@ -563,12 +634,21 @@ class FixedDesign:
         errors = error_bound.propagate(program, self.intervals_of(d), {}, consts)
         return float(errors.bound(self.u_node(program))[0])
 
+    def local_rounding(self, program: prog.FixedProgram) -> np.ndarray:
+        """Per program node: |what its own rounding adds| at the default tunables (operands,
+        derived constants and literals exact; a stored state's saturation is not rounding)."""
+        d = np.array([self.default_box])
+        consts = {i for i, n in enumerate(program.nodes) if n.kind == "const"}
+        errors = error_bound.propagate(program, self.intervals_of(d), {}, consts, isolate=True)
+        return np.array([float(errors.arithmetic_bound(i)[0]) for i in range(len(program.nodes))])
+
     def accumulated_u_error(self, analysis: Analysis) -> float:
-        """Bound of the persistent torque offset the arithmetic can cause at the defaults: the
-        drift the stored state's rounding can build up (ℓ1 gain) plus the torque's own rounding."""
+        """Bound of the persistent torque offset the arithmetic can cause at the defaults: each
+        rounding followed along its own path into the stored state and through the ESO's error
+        dynamics (ℓ1 gain, `drift_gains`), plus the torque's own rounding."""
         program = analysis.program
-        return float(self.accumulation_gains @ self.rounding_only_state_error(program)) + \
-            self.rounding_only_u_error(program)
+        drift = float(self.drift_gains(program) @ self.local_rounding(program))
+        return drift + self.rounding_only_u_error(program)
 
     def scope(self) -> np.ndarray:
         if self.fixed.budget_scope == "all" or self.fixed.range_budget_fraction is not None:

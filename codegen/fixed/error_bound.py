@@ -190,6 +190,7 @@ def propagate(
     op_intervals: list[Interval | None],
     input_errors: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] | None = None,
     exact_nodes: frozenset[int] | set = frozenset(),
+    isolate: bool = False,
 ) -> NodeErrors:
     """Error interval of every node of `program` over the boxes of `op_intervals`.
 
@@ -198,6 +199,8 @@ def propagate(
         constants: float32 + quantisation; float API inputs: the conversion). Missing: exact.
     exact_nodes : nodes whose value is taken as exact for their consumers (the applied torque
         when bounding what the ESO update alone adds).
+    isolate : each node's own rounding only (its operands taken as exact): what one node adds,
+        for the drift analysis that follows each rounding through its own path.
     """
     real = node_real_ranges(program, op_intervals)
     shape = real[0].lo.shape
@@ -206,6 +209,10 @@ def propagate(
     lo: list[np.ndarray] = []
     hi: list[np.ndarray] = []
     saturation: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def err(j: int) -> tuple[np.ndarray, np.ndarray]:
+        return (zero, zero) if isolate else (lo[j], hi[j])
+
     for i, n in enumerate(program.nodes):
         kind = n.kind
         if kind in ("state", "in"):
@@ -220,11 +227,11 @@ def propagate(
             continue
         a = n.args[0]
         A = program.nodes[a]
-        ea = (lo[a], hi[a])
+        ea = err(a)
         if len(n.args) > 1:
             b = n.args[1]
             B = program.nodes[b]
-            eb = (lo[b], hi[b])
+            eb = err(b)
         if kind in ("add", "sub", "fmin", "fmax"):
             sa = _shift_error(A.fmt.f, n.work_f, "floor", i)
             sb = _shift_error(B.fmt.f, n.work_f, "floor", i)
@@ -253,10 +260,11 @@ def propagate(
                 j = n.unit[0]
                 o, c = n.args[1 - j], n.args[j]
                 ro = real[o]
-                pc = _imul(ro.lo, ro.hi, lo[c], hi[c])
+                (eo_lo, eo_hi), (ec_lo, ec_hi) = err(o), err(c)
+                pc = _imul(ro.lo, ro.hi, ec_lo, ec_hi)
                 sb = _shift_error(program.nodes[o].fmt.f, n.fmt.f, n.rounding, i)
                 s = _shift_error(n.work_f, n.fmt.f, n.rounding, i)
-                e = (np.minimum(e[0] + s[0], lo[o] + pc[0] + sb[0]), np.maximum(e[1] + s[1], hi[o] + pc[1] + sb[1]))
+                e = (np.minimum(e[0] + s[0], eo_lo + pc[0] + sb[0]), np.maximum(e[1] + s[1], eo_hi + pc[1] + sb[1]))
                 lo.append(_down(np.broadcast_to(e[0], shape).astype(float)))
                 hi.append(_up(np.broadcast_to(e[1], shape).astype(float)))
                 continue
