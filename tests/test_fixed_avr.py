@@ -47,9 +47,20 @@ def test_fixed_step_cycles_are_reported_and_below_the_float_step(section):
     assert section["fixed_float_api_step_cycles"] > section["fixed_step_cycles"]
 
 
+def test_step_profile_accounts_for_the_step(section):
+    """The per-section cycles (markers after the entry and after each store) add up to the
+    step's mean: each marker pins the code order around it, allowed 3 %."""
+    sections = section["fixed_step_sections"]
+    assert sections[0]["section"] == "call and entry" and sections[-1]["section"] == "return"
+    assert {"until out->u", "until s->x1"} <= {r["section"] for r in sections}
+    total = sum(r["cycles"] for r in sections)
+    assert section["fixed_step_cycles_mean"] <= total <= 1.03 * section["fixed_step_cycles_mean"]
+
+
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
-                   "<= 5 % over every tunable, bounded drift of the rounded ESO) needs about 1500 cycles with "
-                   "int16/int32 containers on the AVR (9 products of 20+ bits); see kappa_fixed.json")
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 1376 cycles with "
+                   "int16/int32 containers on the AVR; with every budget relaxed the emitted code still takes "
+                   "884, so the code's shape (entry/exit, state saturation, shifts, spills) limits it too")
 def test_fixed_step_meets_the_issue_cycle_target(section):
     assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES
     assert section["fixed_to_float"] <= TARGET_FRACTION_OF_FLOAT

@@ -7,6 +7,7 @@ generated kappa_controller_fixed.c, runs it in simavr (`host.emulator.run_cycles
   recorded sample, marker to marker minus the empty-interval overhead; `float_api_cycles`: the
   same for kappa_step (float inputs converted once, outputs converted back);
 - `set_cycles`: one kappa_param_set (derived constants in float + quantisation);
+- `step_profile`: where the step's cycles go (markers after its entry and each store);
 - `derived`: the constants the AVR's own float setter quantised, and `mismatches`: the number of
   integer results (8 per case) of the AVR that differ from codegen.fixed.int_model run on the
   same integer inputs and the AVR's derived constants: recorded samples in sequence, then
@@ -169,18 +170,8 @@ def model_sequence(build, y0_state: np.ndarray, inputs_q: np.ndarray, derived: n
     return np.array(rows)
 
 
-def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
-                    checks: int = CHECKS, build_dir: Path | None = None) -> dict:
-    """Build, run in simavr, check against the model; see the module docstring."""
-    from host import emulator
-    from host.bench_avr import recorded_inputs
-
-    build = cached_build(spec, options, fixed)
-    inputs_f = recorded_inputs(spec, build.design.options)
-    states, inputs_q_check = check_cases(build, checks)
-    header, q_rows = data_header(build, np.asarray(inputs_f, dtype=np.float32), states, inputs_q_check)
-    files = {k: v for k, v in host_sources(build).items() if k != "kappa_fixed_host.c"}
-    files["bench_fixed_data.h"] = header
+def _built_elf(spec: PlantSpec, files: dict[str, str], build_dir: Path | None) -> Path:
+    """bench_fixed.elf for these generated files, built once per content."""
     h = hashlib.sha256()
     for name in sorted(files):
         h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
@@ -194,6 +185,80 @@ def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, f
         for name, text in files.items():
             (work / "gen" / name).write_text(text)
         _make(work)
+    return elf
+
+
+#: first GPIOR0 value of the section markers `step_profile` adds (bench_fixed.c uses 1-9)
+PROFILE_MARK_BASE = 20
+
+
+def instrument_step(source: str) -> tuple[str, list[str]]:
+    """kappa_step_q with a GPIOR0 marker after its entry and after every store to an output or
+    to the stored state; returns the source and each section's label."""
+    start = source.index("int16_t kappa_step_q(")
+    open_brace = source.index("{\n", start) + 2
+    end = source.index("\n}\n", open_brace)
+    lines = source[open_brace:end].split("\n")
+    labels = ["call and entry"]
+    body = [f"    GPIOR0 = {PROFILE_MARK_BASE};"]
+    for line in lines:
+        body.append(line)
+        text = line.strip()
+        if text.startswith(("out->", "s->")) and "=" in text:
+            body.append(f"    GPIOR0 = {PROFILE_MARK_BASE + len(labels)};")
+            labels.append(f"until {text.split('=')[0].strip()}")
+    labels.append("return")
+    out = source[:open_brace] + "\n".join(body) + source[end:]
+    return out.replace('#include "kappa_controller_fixed.h"', '#include "kappa_controller_fixed.h"\n#include <avr/io.h>', 1), labels
+
+
+def step_profile(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
+                 build_dir: Path | None = None) -> list[dict]:
+    """Where kappa_step_q's cycles go: mean cycles per section over the recorded samples.
+
+    A diagnostic: each marker is one OUT instruction (subtracted) but also pins the order of the
+    code around it, so the sections add up to a little more than `fixed_step_cycles`.
+    """
+    from host import emulator
+    from host.bench_avr import recorded_inputs
+
+    build = cached_build(spec, options, fixed)
+    inputs_f = recorded_inputs(spec, build.design.options)
+    states, inputs_q_check = check_cases(build, 8)
+    header, q_rows = data_header(build, np.asarray(inputs_f, dtype=np.float32), states, inputs_q_check)
+    files = {k: v for k, v in host_sources(build).items() if k != "kappa_fixed_host.c"}
+    files["bench_fixed_data.h"] = header
+    files["kappa_controller_fixed.c"], labels = instrument_step(files["kappa_controller_fixed.c"])
+    elf = _built_elf(spec, files, build_dir)
+    run = emulator.run_cycles(elf, max_cycles=200_000_000, timeout_s=120.0, exit_on_marker=9)
+    sections = np.zeros(len(labels))
+    samples, previous = 0, None
+    for cycle, value in run.markers:
+        if value == 3:
+            previous = cycle
+        elif previous is not None and (value == 4 or value >= PROFILE_MARK_BASE):
+            index = len(labels) - 1 if value == 4 else value - PROFILE_MARK_BASE
+            sections[index] += cycle - previous - 1
+            previous = None if value == 4 else cycle
+            samples += value == 4
+            if samples >= len(q_rows):
+                break
+    return [{"section": label, "cycles": round(float(c) / max(samples, 1), 1)} for label, c in zip(labels, sections)]
+
+
+def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
+                    checks: int = CHECKS, build_dir: Path | None = None) -> dict:
+    """Build, run in simavr, check against the model; see the module docstring."""
+    from host import emulator
+    from host.bench_avr import recorded_inputs
+
+    build = cached_build(spec, options, fixed)
+    inputs_f = recorded_inputs(spec, build.design.options)
+    states, inputs_q_check = check_cases(build, checks)
+    header, q_rows = data_header(build, np.asarray(inputs_f, dtype=np.float32), states, inputs_q_check)
+    files = {k: v for k, v in host_sources(build).items() if k != "kappa_fixed_host.c"}
+    files["bench_fixed_data.h"] = header
+    elf = _built_elf(spec, files, build_dir)
     run = emulator.run_cycles(elf, max_cycles=200_000_000, timeout_s=120.0, exit_on_marker=9)
     cal = run.delta(1, 2)
     step, float_api = [], []
@@ -293,6 +358,7 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
         "fixed_u_bound_default": bounds["u"]["default"],
         "fixed_u_bound_float_api": bounds["u_float_api"]["all"],
         "fixed_u_drift_bound_default": bounds["u_drift_from_state_rounding"]["default"],
+        "fixed_step_sections": step_profile(spec, options, fixed),
         "fixed_targets": {
             "fixed_step_cycles_max": TARGET_STEP_CYCLES,
             "fixed_step_cycles_stretch": TARGET_STRETCH_CYCLES,

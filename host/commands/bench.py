@@ -102,6 +102,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  fixed step        {avr['fixed_step_cycles']:6d} cycles max (fixed / float = "
               f"{avr['fixed_to_float']:.2f}), |u - u_real| <= {avr['fixed_u_bound_default']:.3g} N m at the"
               f" defaults, {avr['fixed_u_bound']:.3g} N m over the whole tunable range")
+        sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
+                             for r in avr["fixed_step_sections"])
+        print(f"    by section: {sections}")
         print(f"  firmware          {avr['firmware_flash_bytes']:6d} B flash of {avr['firmware_flash_total']},"
               f" {avr['firmware_sram_bytes']} B static SRAM of {avr['firmware_sram_total']}")
         for label, row in avr.get("variants", {}).items():
