@@ -38,7 +38,7 @@ from codegen.errors import KappaError, SpecError
 from codegen.spec import PlantSpec
 
 GENERATOR_NAME = "kappa-codegen"
-GENERATOR_VERSION = "0.1.0"
+GENERATOR_VERSION = "0.2.0"  # 0.2: the ESO's third state is eta / b [N m]
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "firmware" / "generated"
