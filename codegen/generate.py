@@ -222,6 +222,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     lo, hi = spec.input_bounds
     return {
         "telemetry": telemetry,
+        "telemetry_hash": f"0x{manifest.telemetry_hash(manifest.telemetry_fields(spec)):04X}u",
         "generator": GENERATOR_NAME,
         "generator_version": GENERATOR_VERSION,
         "spec_name": spec.name,

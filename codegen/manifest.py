@@ -9,6 +9,7 @@ generated C file. `dumps` is deterministic (fixed key order, repr floats, traili
 
 from __future__ import annotations
 
+import binascii
 import hashlib
 import json
 from typing import Mapping
@@ -46,6 +47,14 @@ def telemetry_fields(spec: PlantSpec) -> list[dict]:
             for i, (n, t, u, d) in enumerate(rows)]
 
 
+def telemetry_hash(fields: list[dict]) -> int:
+    """CRC-16 (CCITT, as binascii.crc_hqx) of the telemetry layout: names, wire types, units and
+    scales in wire order. HELLO carries the firmware's copy, so a host reading the record with
+    another layout or other units (a board built by another generator) refuses it."""
+    text = ";".join(f"{f['name']}:{f['type']}:{f['unit']}:{float(f['scale'])!r}" for f in fields)
+    return binascii.crc_hqx(text.encode(), 0xFFFF)
+
+
 def parameter_table(spec: PlantSpec) -> list[dict]:
     """The tunables in id order, as `kappa_param_set` numbers them."""
     return [
@@ -73,6 +82,7 @@ def build_manifest(spec: PlantSpec, options: ControllerOptions, controller: Cont
         "parameters": parameter_table(spec),
         "derived": list(controller.derived_names),
         "telemetry": telemetry_fields(spec),
+        "telemetry_hash": telemetry_hash(telemetry_fields(spec)),
         "files": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(files.items())},
     }
 

@@ -309,6 +309,7 @@ MESSAGES: tuple[Message, ...] = (
         _F("firmware_version", "u16", doc="major << 8 | minor"),
         _F("param_count", "u8", doc="entries in the parameter table"),
         _F("telemetry_count", "u8", doc="fields in the TELEMETRY record"),
+        _F("telemetry_hash", "u16", doc="KAPPA_TELEMETRY_HASH: CRC-16 of the record's layout, units and scales"),
         _F("state", "u8", doc="STATE_* bits"),
         _F("eeprom", "u8", doc="EEPROM_* result of the boot-time load"),
         _F("reset_cause", "u8", doc="RESET_* bits (MCUSR at boot)"),

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from codegen import protocol as spec
+from codegen import manifest as manifest_module, protocol as spec
 from codegen.errors import KappaError
 from host.protocol import Codec, Decoder, Frame
 from host.transport import Transport, open_transport
@@ -80,6 +80,7 @@ class Hello:
     firmware_version: int
     param_count: int
     telemetry_count: int
+    telemetry_hash: int
     state: int
     eeprom: str
     reset_cause: int
@@ -303,6 +304,11 @@ class Board:
                 raise BoardMismatch(
                     f"the board's parameter table (hash 0x{h.param_hash:04X}) differs from the manifest's"
                     f" (0x{expected:04X}) although the spec {h.spec_name!r} matches: rebuild the firmware")
+            layout = manifest_module.telemetry_hash(manifest["telemetry"])
+            if h.telemetry_hash != layout:
+                raise BoardMismatch(
+                    f"the board's telemetry layout (hash 0x{h.telemetry_hash:04X}) differs from the manifest's"
+                    f" (0x{layout:04X}): its firmware comes from another generator version; rebuild it")
         return h
 
     # ------------------------------------------------------------------ parameters

@@ -44,6 +44,20 @@ def test_board_for_another_spec_is_refused_with_its_name(fw):
             b.check(other)
 
 
+def test_board_with_another_telemetry_layout_is_refused(fw):
+    """HELLO carries the CRC-16 of the telemetry layout the firmware was generated with: a
+    manifest whose record differs only in one field's scale (the ESO's third state sent as eta
+    before generator 0.2, as eta / b since) does not match the board."""
+    from codegen.manifest import telemetry_hash
+
+    with open_board(fw) as b:
+        h = b.check()
+        assert h.telemetry_hash == telemetry_hash(b.manifest["telemetry"]) == b.manifest["telemetry_hash"]
+        old = [dict(f, scale=1.0) if f["name"] == "xh3" else f for f in b.manifest["telemetry"]]
+        with pytest.raises(BoardMismatch, match=r"telemetry layout \(hash 0x[0-9A-F]{4}\) differs"):
+            b.check({**b.manifest, "telemetry": old})
+
+
 def test_save_survives_reboot(fw, tmp_path):
     ee = tmp_path / "eeprom.bin"
     with open_board(fw, eeprom=ee) as b:

@@ -108,5 +108,6 @@ typedef struct __attribute__((packed)) {
     uint16_t overruns;   /* control periods missed since start [-] */
 } kappa_telemetry_record_t;
 #define KAPPA_TELEMETRY_FIELD_COUNT 11
+#define KAPPA_TELEMETRY_HASH 0x4C38u   /* CRC-16 of the layout, units and scales (HELLO) */
 
 #endif /* KAPPA_CONFIG_H */

@@ -71,6 +71,7 @@ static void send_hello(uint16_t request_seq)
     h.firmware_version = KAPPA_FIRMWARE_VERSION;
     h.param_count = PARAMS_COUNT;
     h.telemetry_count = TELEMETRY_FIELD_COUNT;
+    h.telemetry_hash = KAPPA_TELEMETRY_HASH;
     h.state = control_state();
     h.eeprom = eeprom_status;
     h.reset_cause = reset_cause;

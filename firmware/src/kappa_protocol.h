@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0x11BE0EBB).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0x97E2FA0A).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0x11BE0EBBUL
+#define KAPPA_PROTOCOL_HASH    0x97E2FA0AUL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
@@ -133,7 +133,7 @@ enum {
 
 /* Board -> host messages: X(MACRO, id, min_len, max_len, crc_extra) */
 #define KAPPA_BOARD_MESSAGES(X) \
-    X(HELLO, 0x81, 45, 45, 0x6E) \
+    X(HELLO, 0x81, 47, 47, 0x70) \
     X(PARAM_INFO, 0x82, 20, 20, 0xED) \
     X(PARAM_VALUE, 0x83, 6, 6, 0x95) \
     X(ACK, 0x84, 3, 3, 0x4B) \
@@ -170,8 +170,8 @@ enum {
 #define KAPPA_MSG_COUNTERS_REQUEST_CRC_EXTRA 0xBE
 #define KAPPA_MSG_DEBUG_LEN 3
 #define KAPPA_MSG_DEBUG_CRC_EXTRA 0xEF
-#define KAPPA_MSG_HELLO_LEN 45
-#define KAPPA_MSG_HELLO_CRC_EXTRA 0x6E
+#define KAPPA_MSG_HELLO_LEN 47
+#define KAPPA_MSG_HELLO_CRC_EXTRA 0x70
 #define KAPPA_MSG_PARAM_INFO_LEN 20
 #define KAPPA_MSG_PARAM_INFO_CRC_EXTRA 0xED
 #define KAPPA_MSG_PARAM_VALUE_LEN 6
@@ -236,6 +236,7 @@ typedef struct __attribute__((packed)) {
     uint16_t firmware_version;   /* major << 8 | minor */
     uint8_t param_count;   /* entries in the parameter table */
     uint8_t telemetry_count;   /* fields in the TELEMETRY record */
+    uint16_t telemetry_hash;   /* KAPPA_TELEMETRY_HASH: CRC-16 of the record's layout, units and scales */
     uint8_t state;   /* STATE_* bits */
     uint8_t eeprom;   /* EEPROM_* result of the boot-time load */
     uint8_t reset_cause;   /* RESET_* bits (MCUSR at boot) */
