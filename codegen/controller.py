@@ -192,10 +192,6 @@ class Controller:
             list(STEP_OUTPUTS),
         )
 
-    def eta_estimate(self, estimate_or_state) -> float:
-        """xh3 [acceleration units] from the step's (x1, x2, d): d is kept as eta / b [N m]."""
-        return float(estimate_or_state[2]) * self.b
-
     def initial_state(self, y0: float = 0.0) -> np.ndarray:
         """ESO prior at start-up: at the first measurement, at rest, no perturbation."""
         return np.array([y0, 0.0, 0.0])

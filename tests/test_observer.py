@@ -136,7 +136,7 @@ def test_discrete_eso_recovers_a_constant_perturbation(spec, form):
         u, _, state, _, xh = ctl.step(state, x[0], 0.0, 0.0, 0.0, 0.0, derived)
         assert float(u) == 0.0
         x = np.array([x[0] + ts * x[1] + ts**2 / 2 * eta, x[1] + ts * eta])
-    eta_estimate = ctl.eta_estimate(np.array(xh).ravel())
+    eta_estimate = float(np.array(xh).ravel()[2]) * b  # the third state is eta / b
     if form == "euler":
         # Euler is not exact for a ramp in velocity: a bias of order Ts/eps remains (stated: 5 %)
         assert eta_estimate == pytest.approx(eta, rel=0.05)
