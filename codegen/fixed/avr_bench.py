@@ -216,8 +216,9 @@ def step_profile(spec: PlantSpec, options: ControllerOptions | None = None, fixe
                  build_dir: Path | None = None) -> list[dict]:
     """Where kappa_step_q's cycles go: mean cycles per section over the recorded samples.
 
-    A diagnostic: each marker is one OUT instruction (subtracted) but also pins the order of the
-    code around it, so the sections add up to a little more than `fixed_step_cycles`.
+    A diagnostic: a marker is an LDI and an OUT (one cycle of it subtracted per section) and
+    pins the order of the code around it, so the sections add up to a little more than the
+    step's mean (about 2.5 % for the lever arm).
     """
     from host import emulator
     from host.bench_avr import recorded_inputs
