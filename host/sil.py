@@ -2,24 +2,14 @@
 
 `SilController` has the constructor and interface of `sim.kappa_controller.KappaController`,
 so any scenario can run it in place of the Python reference. Behind it is the very C that goes
-on the UNO (`codegen.generate.render` for the spec and options) compiled with
-
-    gcc -std=c99 -O2 -shared -fPIC -ffp-contract=off ... kappa_controller.c bench_host.c
-
-into build/sil/<content hash>/libkappa_sil.so and loaded with ctypes. The hash covers the
-generated sources, the host shim (firmware/bench/bench_host.c) and the compiler command, so an
-unchanged controller is never rebuilt; builds are atomic, so parallel test workers may share it.
-`-ffp-contract=off` keeps every float operation rounded on its own, as on the AVR (no fused
-multiply-add), which is what the equivalence bound of the tests assumes.
+on the UNO (`codegen.generate.render` for the spec and options) with the host shim
+firmware/bench/bench_host.c, compiled by `codegen.host_library.shared_library` into
+build/sil/<spec>-<content hash>/libkappa_sil.so and loaded with ctypes.
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
-import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -29,62 +19,26 @@ import numpy as np
 from codegen import generate as gen
 from codegen.c_step import GeneratedStep
 from codegen.controller import ControllerOptions
-from codegen.errors import KappaError, ParameterError
+from codegen.errors import ParameterError
+from codegen.host_library import shared_library
 from codegen.spec import PlantSpec
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil"
 HOST_SHIM = REPO_ROOT / "firmware" / "bench" / "bench_host.c"
-CC = os.environ.get("KAPPA_HOST_CC", "gcc")
-CFLAGS = ("-std=c99", "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
-          "-pedantic", "-Wl,-Bsymbolic")
 LIB_NAME = "libkappa_sil.so"
 #: columns of kappa_sil_batch / kappa_sil_sequence outputs
 OUTPUT_COLUMNS = ("u", "u_unc", "kappa", "xh1", "xh2", "xh3", "next1", "next2", "next3")
 STATUS_TEXT = {1: "unknown parameter", 2: "out of range", 3: "not finite"}
 
 
-class SilBuildError(KappaError):
-    """The generated C did not compile for the host."""
-
-
-@lru_cache(maxsize=None)
-def _compiler_id() -> str:
-    try:
-        return subprocess.run([CC, "--version"], capture_output=True, text=True, check=True).stdout.splitlines()[0]
-    except (OSError, subprocess.CalledProcessError) as exc:
-        raise SilBuildError(f"host C compiler {CC!r} not usable: {exc}") from exc
-
-
 def build_library(spec: PlantSpec, options: ControllerOptions | None = None, numeric: str = "float",
                   build_dir: Path | str | None = None) -> Path:
     """Generate, compile (unless cached) and return the path of the SIL shared library."""
-    files = gen.render(spec, options, numeric)
-    shim = HOST_SHIM.read_text()
-    command = [CC, *CFLAGS]
-    key = gen.content_hash(files, [shim, " ".join(command), _compiler_id()])[:16]
+    files = dict(gen.render(spec, options, numeric))
+    files["bench_host.c"] = HOST_SHIM.read_text()
     root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
-    target = root / f"{spec.name}-{key}"
-    lib = target / LIB_NAME
-    if lib.exists():
-        return lib
-    root.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{spec.name}-", dir=root))
-    for name, text in files.items():
-        (work / name).write_text(text)
-    (work / "bench_host.c").write_text(shim)
-    cmd = command + ["-I", str(work), str(work / "kappa_controller.c"), str(work / "bench_host.c"),
-                     "-lm", "-o", str(work / LIB_NAME)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise SilBuildError(f"{' '.join(cmd)} failed:\n{proc.stderr[-4000:]}")
-    try:
-        work.rename(target)  # atomic; another process may have won the race
-    except OSError:
-        shutil.rmtree(work, ignore_errors=True)
-        if not lib.exists():
-            raise
-    return lib
+    return shared_library(files, ["kappa_controller.c", "bench_host.c"], root, spec.name, LIB_NAME)
 
 
 @dataclass

@@ -14,7 +14,8 @@ from codegen.controller import ControllerOptions
 from codegen.fixed import int_model
 from codegen.fixed.avr_bench import to_q
 from codegen.fixed.design import FixedOptions
-from codegen.fixed.sil import CFLAGS, FixedLibrary, cached_build
+from codegen.fixed.sil import FixedLibrary, cached_build
+from codegen.host_library import CFLAGS
 from test_fixed_support import model_outputs, random_cases, random_tunables, signal_scales
 
 N_CASES = 100_000

@@ -3,12 +3,8 @@
 `FixedSilController` has the constructor of `sim.kappa_controller.KappaController` (and of
 `host.sil.SilController`), so `sim.scenarios.run_scenario(name, kappa_backend=fixed_backend)`
 runs any scenario with the fixed-point C in the loop. Behind it is `kappa_controller_fixed.c`
-as `render_fixed` writes it, plus a small host shim (template fixed_host.j2), compiled with
-
-    gcc -std=c99 -O2 -shared -fPIC -Wall -Wextra -Werror -pedantic
-
-into build/sil_fixed/<spec>-<content hash>/libkappa_fixed.so (cached: an unchanged controller is
-never rebuilt; the build is atomic, parallel test workers may share it). The controller calls
+as `render_fixed` writes it, plus a small host shim (template fixed_host.j2), compiled by
+`codegen.host_library.shared_library` into build/sil_fixed/<spec>-<content hash>/libkappa_fixed.so. The controller calls
 the float API (`kappa_step`), as the firmware's control loop does; `FixedLibrary.batch` calls
 `kappa_step_q` on integer inputs, for the bit-exact comparison with codegen.fixed.int_model.
 """
@@ -16,11 +12,6 @@ the float API (`kappa_step`), as the firmware's control loop does; `FixedLibrary
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 from functools import lru_cache
 from pathlib import Path
 
@@ -29,22 +20,16 @@ import numpy as np
 from codegen import generate as gen
 from codegen.c_step import GeneratedStep
 from codegen.controller import ControllerOptions
-from codegen.errors import KappaError, ParameterError
+from codegen.errors import ParameterError
+from codegen.host_library import shared_library
 from codegen.fixed.backend import FixedBuild, cached_build, render_fixed  # noqa: F401 (re-exported)
 from codegen.fixed.design import FixedOptions
 from codegen.spec import PlantSpec
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil_fixed"
-CC = os.environ.get("KAPPA_HOST_CC", "gcc")
-CFLAGS = ("-std=c99", "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
-          "-pedantic")
 LIB_NAME = "libkappa_fixed.so"
 OUT_COLUMNS = ("u", "u_unc", "xh1", "xh2", "xh3", "x1", "x2", "x3")
-
-
-class FixedBuildError(KappaError):
-    """The generated fixed-point C did not compile for the host."""
 
 
 def host_sources(build: FixedBuild) -> dict[str, str]:
@@ -60,33 +45,9 @@ def host_sources(build: FixedBuild) -> dict[str, str]:
 
 def build_library(build: FixedBuild, build_dir: Path | str | None = None) -> Path:
     """Compile (unless cached) the host library of `build`; return its path."""
-    files = host_sources(build)
-    command = [CC, *CFLAGS]
-    h = hashlib.sha256(" ".join(command).encode())
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
     root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
-    target = root / f"{build.design.spec.name}-{h.hexdigest()[:16]}"
-    lib = target / LIB_NAME
-    if lib.exists():
-        return lib
-    root.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=".fixed-", dir=root))
-    for name, text in files.items():
-        (work / name).write_text(text)
-    cmd = command + ["-I", str(work), str(work / "kappa_controller_fixed.c"), str(work / "kappa_fixed_host.c"),
-                     "-lm", "-o", str(work / LIB_NAME)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        shutil.rmtree(work, ignore_errors=True)
-        raise FixedBuildError(f"{' '.join(cmd)} failed:\n{proc.stderr[-4000:]}")
-    try:
-        work.rename(target)
-    except OSError:
-        shutil.rmtree(work, ignore_errors=True)
-        if not lib.exists():
-            raise
-    return lib
+    return shared_library(host_sources(build), ["kappa_controller_fixed.c", "kappa_fixed_host.c"], root,
+                          build.design.spec.name, LIB_NAME)
 
 
 @lru_cache(maxsize=None)
