@@ -19,13 +19,13 @@ the Q formats exactly as kappa_step does. Builds are cached by content under bui
 
 from __future__ import annotations
 
-import hashlib
 import math
 import struct
 from pathlib import Path
 
 import numpy as np
 
+from codegen import generate as gen
 from codegen.controller import ControllerOptions
 from codegen.fixed import int_model
 from codegen.fixed.backend import SIGNALS, STATE_FIELDS, signal_formats
@@ -172,13 +172,9 @@ def model_sequence(build, y0_state: np.ndarray, inputs_q: np.ndarray, derived: n
 
 def _built_elf(spec: PlantSpec, files: dict[str, str], build_dir: Path | None) -> Path:
     """bench_fixed.elf for these generated files, built once per content."""
-    h = hashlib.sha256()
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    for src in ("bench_fixed.c", "Makefile"):
-        h.update((BENCH_DIR / src).read_bytes())
+    key = gen.content_hash(files, [(BENCH_DIR / src).read_text() for src in ("bench_fixed.c", "Makefile")])
     root = Path(build_dir) if build_dir else DEFAULT_BUILD_DIR
-    work = root / f"{spec.name}-{h.hexdigest()[:16]}"
+    work = root / f"{spec.name}-{key[:16]}"
     elf = work / "bench_fixed.elf"
     if not elf.exists():
         (work / "gen").mkdir(parents=True, exist_ok=True)
