@@ -257,7 +257,8 @@ def flash_usage(elf: Path, implementation: str) -> dict[str, int]:
     }
 
 
-def _pairs(markers: list[tuple[int, int]], begin: int, end: int) -> list[int]:
+def marker_intervals(markers: list[tuple[int, int]], begin: int, end: int) -> list[int]:
+    """Cycles from each `begin` GPIOR0 marker to the next `end` one, in order."""
     out, start = [], None
     for cycle, value in markers:
         if value == begin:
@@ -274,9 +275,9 @@ def run_elf(elf: Path, implementation: str, options: ControllerOptions) -> Bench
     run = emulator.run_cycles(elf, max_cycles=50_000_000, timeout_s=60.0, exit_on_marker=MARK_DONE)
     if run.state not in ("done",):
         raise emulator.EmulatorError(f"bench {elf.name} ended in state {run.state}")
-    (cal,) = _pairs(run.markers, *MARK_CAL)
-    steps = [c - cal for c in _pairs(run.markers, *MARK_STEP)]
-    kappas = [c - cal for c in _pairs(run.markers, *MARK_KAPPA)]
+    (cal,) = marker_intervals(run.markers, *MARK_CAL)
+    steps = [c - cal for c in marker_intervals(run.markers, *MARK_STEP)]
+    kappas = [c - cal for c in marker_intervals(run.markers, *MARK_KAPPA)]
     timer_bytes = [v for _, v, reg in run.data if reg == 2]
     timer = [timer_bytes[i] | (timer_bytes[i + 1] << 8) for i in range(0, len(timer_bytes) - 1, 2)]
     timer = [t - timer[0] for t in timer[1:]]  # Timer1 count of each step minus Timer1's empty interval

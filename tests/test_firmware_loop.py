@@ -54,13 +54,7 @@ def test_no_overrun_at_500_hz_with_telemetry_at_100_hz(fw):
     assert counters["tx_dropped"] == 0 and counters["uart_errors"] == 0
     assert b.decoder.bad_frames == 0 and b.decoder.counters["seq_gaps"] == 0
     # the firmware's own count of each step is simavr's exact count between the step markers
-    steps, start = set(), None
-    for cycle, value in markers:
-        if value == MARK_STEP_BEGIN:
-            start = cycle
-        elif value == MARK_STEP_END and start is not None:
-            steps.add(cycle - start)
-            start = None
+    steps = set(bench_avr.marker_intervals(markers, MARK_STEP_BEGIN, MARK_STEP_END))
     assert all(r["step_cycles"] in steps for r in armed)
     assert max(r["step_cycles"] for r in armed) < 0.25 * 32000    # well inside the 2 ms period
 

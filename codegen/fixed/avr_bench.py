@@ -170,6 +170,19 @@ def model_sequence(build, y0_state: np.ndarray, inputs_q: np.ndarray, derived: n
     return np.array(rows)
 
 
+def _bench_files(build, checks: int) -> tuple[dict[str, str], dict]:
+    """The bench firmware's generated files (the step, config and recorded data) and the data:
+    the float bench's recorded inputs and `checks` random cases over the whole box."""
+    from host.bench_avr import recorded_inputs
+
+    inputs_f = recorded_inputs(build.design.spec, build.design.options)
+    states, inputs_q_check = check_cases(build, checks)
+    header, q_rows = data_header(build, np.asarray(inputs_f, dtype=np.float32), states, inputs_q_check)
+    files = {k: v for k, v in host_sources(build).items() if k != "kappa_fixed_host.c"}
+    files["bench_fixed_data.h"] = header
+    return files, {"inputs_f": inputs_f, "states": states, "inputs_q_check": inputs_q_check, "q_rows": q_rows}
+
+
 def _built_elf(spec: PlantSpec, files: dict[str, str], build_dir: Path | None) -> Path:
     """bench_fixed.elf for these generated files, built once per content."""
     key = gen.content_hash(files, [(BENCH_DIR / src).read_text() for src in ("bench_fixed.c", "Makefile")])
@@ -217,14 +230,10 @@ def step_profile(spec: PlantSpec, options: ControllerOptions | None = None, fixe
     step's mean (about 2.5 % for the lever arm).
     """
     from host import emulator
-    from host.bench_avr import recorded_inputs
 
     build = cached_build(spec, options, fixed)
-    inputs_f = recorded_inputs(spec, build.design.options)
-    states, inputs_q_check = check_cases(build, 8)
-    header, q_rows = data_header(build, np.asarray(inputs_f, dtype=np.float32), states, inputs_q_check)
-    files = {k: v for k, v in host_sources(build).items() if k != "kappa_fixed_host.c"}
-    files["bench_fixed_data.h"] = header
+    files, bench = _bench_files(build, 8)
+    q_rows = bench["q_rows"]
     files["kappa_controller_fixed.c"], labels = instrument_step(files["kappa_controller_fixed.c"])
     elf = _built_elf(spec, files, build_dir)
     run = emulator.run_cycles(elf, max_cycles=200_000_000, timeout_s=120.0, exit_on_marker=9)
@@ -247,14 +256,10 @@ def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, f
                     checks: int = CHECKS, build_dir: Path | None = None) -> dict:
     """Build, run in simavr, check against the model; see the module docstring."""
     from host import emulator
-    from host.bench_avr import recorded_inputs
 
     build = cached_build(spec, options, fixed)
-    inputs_f = recorded_inputs(spec, build.design.options)
-    states, inputs_q_check = check_cases(build, checks)
-    header, q_rows = data_header(build, np.asarray(inputs_f, dtype=np.float32), states, inputs_q_check)
-    files = {k: v for k, v in host_sources(build).items() if k != "kappa_fixed_host.c"}
-    files["bench_fixed_data.h"] = header
+    files, bench = _bench_files(build, checks)
+    inputs_f, states, inputs_q_check, q_rows = (bench[k] for k in ("inputs_f", "states", "inputs_q_check", "q_rows"))
     elf = _built_elf(spec, files, build_dir)
     run = emulator.run_cycles(elf, max_cycles=200_000_000, timeout_s=120.0, exit_on_marker=9)
     cal = run.delta(1, 2)
