@@ -23,15 +23,16 @@ COLUMNS = ("u", "u_unc", "xh1", "xh2", "xh3", "x1", "x2", "x3")
 @pytest.fixture(scope="module")
 def setup(spec):
     build = cached_build(spec)
-    lib = FixedLibrary(build)
-    design = build.design
-    analysis = design.chosen
-    program = analysis.program
+    return build, FixedLibrary(build), build.design, output_bounds(build.design)
+
+
+def output_bounds(design) -> np.ndarray:
+    """The proven bound of each COLUMNS output, per tunable box: (boxes, 8)."""
+    program = design.chosen.program
     ou = design.out_port
     nodes = [program.outputs[(ou["u"], 0)], program.outputs[(ou["u_unc"], 0)]] + \
         [program.outputs[(ou["estimate"], e)] for e in range(3)] + design.state_nodes(program)
-    bounds = np.stack([analysis.errors.bound(n) for n in nodes], axis=1)  # (boxes, 8)
-    return build, lib, design, bounds
+    return np.stack([design.chosen.errors.bound(n) for n in nodes], axis=1)
 
 
 def _check(setup, tunables: np.ndarray, states: np.ndarray, inputs: np.ndarray) -> float:
@@ -190,13 +191,8 @@ def test_tables_of_model_assisted_laws_stay_inside_the_bound(spec_name):
     build = cached_build(spec, ControllerOptions(model_assisted=True), fixed)
     lib = FixedLibrary(build)
     design = build.design
-    analysis = design.chosen
-    program = analysis.program
-    ou = design.out_port
-    nodes = [program.outputs[(ou["u"], 0)], program.outputs[(ou["u_unc"], 0)]] + \
-        [program.outputs[(ou["estimate"], e)] for e in range(3)] + design.state_nodes(program)
-    assert {"cos", "sin", "tanh"} & {n.kind for n in program.nodes}
-    bounds = np.stack([analysis.errors.bound(n) for n in nodes], axis=1)
+    assert {"cos", "sin", "tanh"} & {n.kind for n in design.chosen.program.nodes}
+    bounds = output_bounds(design)
     rng = np.random.default_rng(13)
     tunables = random_tunables(design, 24, rng)
     states, inputs = random_cases(build, 24 * 200, rng, corner_fraction=0.3)
