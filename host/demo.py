@@ -166,8 +166,8 @@ def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
         "",
         *_metrics_rows(board, twins, limit),
         "",
-        f"Capture files: [telemetry.mcap](telemetry.mcap) (Foxglove, PlotJuggler), "
-        f"[telemetry.csv](telemetry.csv).",
+        "Capture files: [telemetry.mcap](telemetry.mcap) (Foxglove, PlotJuggler), "
+        "[telemetry.csv](telemetry.csv).",
         "",
         "## The paper's experiments in simulation",
         "",

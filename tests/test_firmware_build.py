@@ -5,7 +5,6 @@ compiled with avr-gcc since PlatformIO cannot fetch its platform offline), size 
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import time
 from pathlib import Path
