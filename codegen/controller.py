@@ -16,6 +16,7 @@ Everything that depends only on tunables (gains of h, eps, Ts, w and the limit) 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -28,6 +29,10 @@ from codegen.spec import PlantSpec
 
 VELOCITY_SOURCES = ("observer", "gyro")
 
+#: default clamp of the ESO innovation [rad] (codegen.observer.limited_innovation): about ten
+#: counts of the lever arm's 0.3 deg encoder, above any innovation of the paper's scenarios
+DEFAULT_INNOVATION_LIMIT = 0.05
+
 STEP_INPUTS = ("state", "y", "gyro", "r", "rd", "rdd", "derived")
 STEP_OUTPUTS = ("u", "kappa", "state_next", "u_unc", "estimate")
 
@@ -39,11 +44,14 @@ class ControllerOptions:
     discretisation : "euler", "zoh" or "current" (see codegen.observer).
     model_assisted : keep f_nom in the law so the ESO estimates only eta - f_nom.
     velocity_source : "observer" uses xh2 in the law; "gyro" uses the measured rate.
+    innovation_limit : the ESO's innovation y - xh1 is clamped to [-limit, limit] [rad];
+        None: not clamped (the paper's ESO). See codegen.observer.
     """
 
     discretisation: str = "current"
     model_assisted: bool = False
     velocity_source: str = "observer"
+    innovation_limit: float | None = DEFAULT_INNOVATION_LIMIT
 
     def validate(self) -> "ControllerOptions":
         if self.discretisation not in observer.DISCRETISATIONS:
@@ -52,11 +60,24 @@ class ControllerOptions:
             )
         if self.velocity_source not in VELOCITY_SOURCES:
             raise SpecError(f"velocity_source {self.velocity_source!r}: choose from {VELOCITY_SOURCES}")
+        limit = self.innovation_limit
+        if limit is not None and not (isinstance(limit, (int, float)) and math.isfinite(limit) and limit > 0):
+            raise SpecError(f"innovation_limit {limit!r}: a positive number of rad, or None for no limit")
         return self
+
+    def to_json(self) -> dict:
+        """The options as the manifest and the PIL check record them."""
+        return {"discretisation": self.discretisation, "model_assisted": self.model_assisted,
+                "velocity_source": self.velocity_source, "innovation_limit": self.innovation_limit,
+                "label": self.label}
 
     @property
     def label(self) -> str:
+        """e.g. current-plain-observer; a limit other than the default is appended (-innov0.1,
+        -innovnone)."""
         parts = [self.discretisation, "model" if self.model_assisted else "plain", self.velocity_source]
+        if self.innovation_limit != DEFAULT_INNOVATION_LIMIT:
+            parts.append("innovnone" if self.innovation_limit is None else f"innov{self.innovation_limit:g}")
         return "-".join(parts)
 
 
@@ -174,7 +195,8 @@ class Controller:
         c = {name: derived[i] for i, name in enumerate(self.derived_names)}
         form = self.options.discretisation
 
-        xh = observer.estimate(form, state, y, c)
+        limit = self.options.innovation_limit
+        xh = observer.estimate(form, state, y, c, limit)
         velocity = gyro if self.options.velocity_source == "gyro" else xh[1]
         # f_nom / b: casadi folds the division into f_nom's constant factor (no product in the step)
         drift_torque = self.spec.nominal_drift(y, velocity) / self.b if self.options.model_assisted else 0.0
@@ -183,7 +205,7 @@ class Controller:
                   - c["law_k_a"] * rdd)
         u = control_law.constrained_torque(c["law_kappa_w"] * u_unc, c["u_lo"], c["u_hi"])
         kappa = control_law.reduction_factor(u, u_unc, c["law_kappa_w"])
-        state_next = observer.update(form, state, xh, y, u + drift_torque, c)
+        state_next = observer.update(form, state, xh, y, u + drift_torque, c, limit)
         return ca.Function(
             "kappa_step",
             [state, y, gyro, r, rd, rdd, derived],

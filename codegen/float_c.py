@@ -12,7 +12,9 @@ sub-expressions (casadi repeats `fabs(u_unc)` in eq. 22, for instance) are compu
 of constants are folded in float64. Truth values (comparisons, logic) are `bool`. fmin/fmax call
 the inline helpers `kappa_fminf`/`kappa_fmaxf` of kappa_controller.c.j2, which compare the IEEE
 754 bit patterns as integers: exact for every non-NaN value, a few cycles instead of a soft-float
-compare, and a NaN never comes out of a clamp between two numbers (it lands on a bound). A product
+compare, and a NaN never comes out of a clamp between two numbers (it lands on a bound). (A
+dedicated symmetric clamp, |x| against c as unsigned integers, measured 33 cycles slower in the
+lever arm's step on the AVR than this pair.) A product
 with an input listed in `unit_inputs` (a derived constant that is exactly 1 at the spec defaults,
 such as kappa_w of eq. 11 when w = 0) is bypassed at run time when that input is exactly 1,
 which is exact (x * 1 = x). Only the transcendental functions the op list uses are reported in
@@ -114,6 +116,7 @@ class Emitted:
 
     lines: tuple[str, ...]
     libm: frozenset[str]
+    finite_flags: tuple[str, ...] = ()  # C expressions, true while the values clamp_guard names are finite
 
 
 def emit(
@@ -123,6 +126,7 @@ def emit(
     comments: Mapping[int, str] | None = None,
     prefix: str = "t",
     unit_inputs: frozenset[tuple[int, int]] | set = frozenset(),
+    clamp_guard: str | None = None,
 ) -> Emitted:
     """C statements computing `ops`.
 
@@ -133,6 +137,10 @@ def emit(
         locals and commit them after the last read.
     comments : output index -> comment placed before that output's first assignment.
     unit_inputs : inputs that may be exactly 1 at run time; products with them get a bypass.
+    clamp_guard : an output name: each value a clamp hides from it (`OpList.clamped_operands`)
+        gets a bool `<name>_finite` right where it is computed, so the caller can check it
+        without keeping the value alive to the end of the step (`Emitted.finite_flags`: C
+        expressions true while finite; a clamped input is checked where it is read).
     """
     ops = prepare(ops)
     comments = dict(comments or {})
@@ -148,6 +156,8 @@ def emit(
             commented.add(o)
         lines.append(line)
 
+    guarded = set(ops.clamped_operands(clamp_guard)) if clamp_guard else set()
+    flags: list[str] = []
     for k, op in enumerate(ops.ops):
         if op.kind == "input":
             if op.port not in inputs:
@@ -189,12 +199,16 @@ def emit(
                 text = f"kappa_is_one({one}) ? {other} : {text}"
         lines.append(f"const {ctype} {name} = {text};")
         expr[k], is_bool[k] = name, op.logical
+        if k in guarded:
+            lines.append(f"const bool {name}_finite = kappa_finite({name});")
+            flags.append(f"{name}_finite")
     for o, e in sorted(ops.zeros):
         assign(o, f"{outputs[(o, e)]} = 0.0f;")
     missing = [key for key in outputs if key not in {op.port for op in ops.ops if op.kind == "output"} | ops.zeros]
     if missing:
         raise KeyError(f"{ops.name}: outputs {missing} mapped but not computed")
-    return Emitted(tuple(lines), frozenset(libm))
+    flags += [f"kappa_finite({expr[k]})" for k in sorted(guarded) if ops.ops[k].kind == "input"]
+    return Emitted(tuple(lines), frozenset(libm), tuple(flags))
 
 
 def prepare(ops: OpList) -> OpList:

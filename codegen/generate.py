@@ -38,7 +38,7 @@ from codegen.errors import KappaError, SpecError
 from codegen.spec import PlantSpec
 
 GENERATOR_NAME = "kappa-codegen"
-GENERATOR_VERSION = "0.2.0"  # 0.2: the ESO's third state is eta / b [N m]
+GENERATOR_VERSION = "0.3.0"  # 0.2: the ESO's third state is eta / b [N m]; 0.3: innovation limit
 TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "firmware" / "generated"
@@ -181,7 +181,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     step_code = float_c.emit(
         step_ops, _inputs_map(step_ops, STEP_INPUT_C, derived_names), _outputs_map(step_ops, STEP_OUTPUT_C),
         comments={o: STEP_COMMENTS[p.name] for o, p in enumerate(step_ops.outputs)},
-        unit_inputs=unit_inputs,
+        unit_inputs=unit_inputs, clamp_guard="u_unc",
     )
     kappa_ops = sx_ops.from_function(fns.kappa, f"spec {spec.name!r}: kappa")
     kappa_code = float_c.emit(
@@ -194,6 +194,9 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     in_law = {step_ops.inputs[i].name for i, _ in cone}
     guard_inputs = [STEP_INPUT_C[n] for n in used_inputs(step_ops)
                     if n not in ("state", "derived") and n not in in_law]
+    # a clamp (the ESO innovation's) turns an infinite estimate into a finite bound: the value
+    # entering it is checked itself, where it is computed (float_c.emit's clamp_guard)
+    guard_flags = list(step_code.finite_flags)
     # the next ESO state is stored only while finite: an update can overflow (a state far outside
     # its declared range) even where u_unc did not
     guard_state = [STEP_OUTPUT_C["state_next"].format(e=e) for e in range(3)]
@@ -225,6 +228,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "telemetry_hash": f"0x{manifest.telemetry_hash(manifest.telemetry_fields(spec)):04X}u",
         "generator": GENERATOR_NAME,
         "generator_version": GENERATOR_VERSION,
+        "generator_version_code": f"0x{manifest.version_code(GENERATOR_VERSION):04X}u",
         "spec_name": spec.name,
         "spec_name_c": _c_string(spec.name),
         "spec_doc": c_comment(spec.doc),
@@ -236,6 +240,8 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "discretisation_c": _c_string(options.discretisation),
         "model_assisted": int(options.model_assisted),
         "velocity_gyro": int(options.velocity_source == "gyro"),
+        "innovation_limit_c": float_c.c_float(options.innovation_limit or 0.0, "innovation_limit"),
+        "innovation_limit_doc": "none" if options.innovation_limit is None else f"{options.innovation_limit:g} rad",
         "b_nominal": float_c.c_float(spec.b_nominal, "b"),
         "units": spec.units,
         "u_min": float_c.c_float_toward_zero(lo, "U_min"),
@@ -249,6 +255,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "step_lines": step_code.lines,
         "kappa_lines": kappa_code.lines,
         "guard_inputs": guard_inputs,
+        "guard_flags": guard_flags,
         "guard_state": guard_state,
         "libm": libm,
         "needs_math_h": bool(libm),

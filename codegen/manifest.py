@@ -64,6 +64,12 @@ def parameter_table(spec: PlantSpec) -> list[dict]:
     ]
 
 
+def version_code(version: str) -> int:
+    """major << 8 | minor of "major.minor.patch": the generator version as HELLO carries it."""
+    major, minor = (int(part) for part in version.split(".")[:2])
+    return major << 8 | minor
+
+
 def build_manifest(spec: PlantSpec, options: ControllerOptions, controller: Controller, *, numeric: str,
                    generator: str, generator_version: str, files: Mapping[str, str]) -> dict:
     lo, hi = spec.input_bounds
@@ -73,8 +79,7 @@ def build_manifest(spec: PlantSpec, options: ControllerOptions, controller: Cont
         "spec": {"name": spec.name, "doc": spec.doc, "hash": spec.hash, "hash32": spec.hash32,
                  "hash32_hex": f"0x{spec.hash32:08X}"},
         "numeric": numeric,
-        "options": {"discretisation": options.discretisation, "model_assisted": options.model_assisted,
-                    "velocity_source": options.velocity_source, "label": options.label},
+        "options": options.to_json(),
         "units": dict(spec.units),
         "input_bounds": {"min": float(lo), "max": float(hi), "unit": spec.units["torque"]},
         "ranges": {name: {"min": float(r.min), "max": float(r.max), "unit": r.unit}

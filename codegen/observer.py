@@ -35,6 +35,14 @@ eps 0.005, Ts 2 ms). Discretising the model and placing the poles in z avoids th
 Each form is described by its derived constants (functions of eps and Ts only, computed at
 parameter-set time, never in the step), an `estimate` (what the law uses at sample k) and an
 `update` (the stored state for sample k+1).
+
+Innovation limit (not in the paper): every form can clamp its innovation y - xh1 to
+[-limit, limit] before the gains act on it, as high-gain observers saturate to stop peaking
+(Khalil). The ESO's gains are large (at eps = 0.02 s, Ts = 2 ms one radian of innovation moves d
+by about 100 N m, a hundred torque limits), so one corrupt encoder sample would otherwise throw
+the perturbation estimate far off for many samples. With the default limit of 0.05 rad the clamp
+never acts in the paper's scenarios (tests/test_observer.py), and it makes the innovation's range
+provable: the fixed-point step then needs 16-bit products only (codegen.fixed).
 """
 
 from __future__ import annotations
@@ -124,29 +132,38 @@ def discrete_matrices(kind: str, eps: float, ts: float) -> tuple[np.ndarray, np.
 
 
 # --------------------------------------------------------------------------- step pieces
-def estimate(form: str, prior, y, c: dict):
+def limited_innovation(innovation, limit: float | None):
+    """The innovation clamped to [-limit, limit] [rad] (None: as is, the paper's ESO); an
+    integer-order clamp on the AVR, two comparisons."""
+    if limit is None:
+        return innovation
+    return ca.fmin(ca.fmax(innovation, -limit), limit)
+
+
+def estimate(form: str, prior, y, c: dict, limit: float | None = None):
     """The state estimate the law uses at sample k, from the stored prior and y[k]."""
     if form == "current":
-        e = y - prior[0]  # the innovation
+        e = limited_innovation(y - prior[0], limit)
         return prior + ca.vertcat(c["obs_lc1"], c["obs_lc2"], c["obs_lc3_over_b"]) * e
     return prior
 
 
-def update(form: str, prior, current_estimate, y, torque, c: dict):
+def update(form: str, prior, current_estimate, y, torque, c: dict, limit: float | None = None):
     """The stored observer state (x1, x2, d) for sample k+1.
 
-    torque [N m] is u (+ f_nom / b when model-assisted), held over the sample; d = eta / b.
+    torque [N m] is u (+ f_nom / b when model-assisted), held over the sample; d = eta / b;
+    limit as for `limited_innovation`.
     """
     x1, x2, d = prior[0], prior[1], prior[2]
     if form == "euler":
-        e = x1 - y
+        e = limited_innovation(x1 - y, limit)  # minus the innovation (the clamp is symmetric)
         return ca.vertcat(
             x1 + c["obs_ts"] * x2 - c["obs_ts_o1"] * e,
             x2 + c["obs_ts_b"] * (d + torque) - c["obs_ts_o2"] * e,
             d - c["obs_ts_o3_over_b"] * e,
         )
     if form == "zoh":
-        e = y - x1  # the innovation
+        e = limited_innovation(y - x1, limit)
         x1_pred, x2_pred = _triple_integrator(x1, x2, d + torque, c)
         return ca.vertcat(
             x1_pred + c["obs_lp1"] * e,

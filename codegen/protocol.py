@@ -28,7 +28,7 @@ import hashlib
 import json
 import struct
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
@@ -317,6 +317,8 @@ MESSAGES: tuple[Message, ...] = (
         _F("eso", "u8", doc="ESO discretisation the controller was generated with, NUL padded", count=8),
         _F("model_assisted", "u8", doc="1: generated with the nominal model in the law"),
         _F("velocity_gyro", "u8", doc="1: generated to use the gyro rate in the law"),
+        _F("innovation_limit", "f32", doc="clamp of the ESO innovation the controller was generated with [rad]; 0: none"),
+        _F("generator_version", "u16", doc="kappa-codegen version of the generated controller, major << 8 | minor"),
     )),
     Message("param_info", 0x82, "board", "One entry of the parameter table.", (
         _F("index", "u8"), _F("count", "u8", doc="entries in the table"),

@@ -106,6 +106,9 @@ KINDS: dict[int, OpKind] = {
 }
 KIND_BY_NAME: dict[str, OpKind] = {k.name: k for k in KINDS.values()}
 
+#: the ops that can turn a NaN or an infinity into a finite value
+CLAMPS = ("fmin", "fmax")
+
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
@@ -161,18 +164,56 @@ class OpList:
         """Sorted names of the operations (not inputs/outputs/constants) the list contains."""
         return sorted({op.kind for op in self.ops} - {"input", "output", "const"})
 
-    def inputs_reaching(self, output: str) -> set[tuple[int, int]]:
-        """(input index, element) of every input some element of `output` depends on."""
+    def _cone(self, output: str, through_clamps: bool = True) -> list[bool]:
+        """need[k]: op k is in the cone of `output` (not past a min/max when through_clamps is
+        False)."""
         o = self.output_index(output)
         need = [False] * len(self.ops)
         for k in range(len(self.ops) - 1, -1, -1):
             op = self.ops[k]
             if op.kind == "output" and op.port[0] == o:
                 need[k] = True
-            if need[k]:
+            if need[k] and (through_clamps or op.kind not in CLAMPS):
                 for a in op.args:
                     need[a] = True
+        return need
+
+    def inputs_reaching(self, output: str, through_clamps: bool = True) -> set[tuple[int, int]]:
+        """(input index, element) of every input some element of `output` depends on; with
+        through_clamps False only along paths without fmin/fmax, which can turn a NaN or an
+        infinity into a finite bound, so only those paths carry a non-finite input through."""
+        need = self._cone(output, through_clamps)
         return {op.port for k, op in enumerate(self.ops) if need[k] and op.kind == "input"}
+
+    def clamped_operands(self, output: str) -> list[int]:
+        """The ops entering an fmin/fmax in `output`'s cone that depend on an input no unclamped
+        path carries to `output`: where a step must check finiteness itself (a clamped ESO
+        innovation hides an infinite estimate from the torque)."""
+        need = self._cone(output)
+        unclamped = self.inputs_reaching(output, through_clamps=False)
+        found = []
+        for k, op in enumerate(self.ops):
+            if not (need[k] and op.kind in CLAMPS):
+                continue
+            for a in op.args:
+                if self.ops[a].kind == "const" or self.ops[a].kind in CLAMPS or a in found:
+                    continue  # a clamp's own operands are looked at as such
+                if self._inputs_of(a) - unclamped:
+                    found.append(a)
+        return found
+
+    def _inputs_of(self, k: int) -> set[tuple[int, int]]:
+        seen, stack, ports = set(), [k], set()
+        while stack:
+            j = stack.pop()
+            if j in seen:
+                continue
+            seen.add(j)
+            op = self.ops[j]
+            if op.kind == "input":
+                ports.add(op.port)
+            stack.extend(op.args)
+        return ports
 
     def count(self, kind: str) -> int:
         return sum(op.kind == kind for op in self.ops)

@@ -21,7 +21,7 @@ from typing import Iterator
 
 import numpy as np
 
-from codegen import manifest as manifest_module
+from codegen import generate as gen, manifest as manifest_module
 from codegen.controller import ControllerOptions
 from codegen.errors import KappaError
 from codegen.spec import PlantSpec
@@ -42,8 +42,8 @@ def spec_manifest(spec: PlantSpec, options: ControllerOptions | None = None) -> 
         "spec": {"name": spec.name, "hash32": spec.hash32},
         "parameters": manifest_module.parameter_table(spec),
         "telemetry": manifest_module.telemetry_fields(spec),
-        "options": {"discretisation": options.discretisation, "model_assisted": options.model_assisted,
-                    "velocity_source": options.velocity_source, "label": options.label},
+        "options": options.to_json(),
+        "generator": {"name": gen.GENERATOR_NAME, "version": gen.GENERATOR_VERSION},
     }
 
 

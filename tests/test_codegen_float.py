@@ -95,6 +95,20 @@ def test_inputs_reaching():
     assert names == {"state", "y", "r", "rd", "rdd", "derived"}  # gyro unused with the observer's velocity
 
 
+def test_clamped_operands_name_what_a_clamp_can_hide():
+    """The default step clamps the innovation y - xh1, and xh1 reaches u_unc only through that
+    clamp: the innovation is the value the step checks for finiteness itself. Without the
+    limit nothing is clamped on the way to u_unc."""
+    ops = sx_ops.from_function(gen.emitted_functions(load_spec()).step).simplify()
+    unclamped = {(ops.inputs[i].name, e) for i, e in ops.inputs_reaching("u_unc", through_clamps=False)}
+    assert ("state", 0) not in unclamped and ("state", 1) in unclamped and ("y", 0) in unclamped
+    (k,) = ops.clamped_operands("u_unc")
+    assert ops.ops[k].kind == "sub"
+    assert {ops.inputs[ops.ops[a].port[0]].name for a in ops.ops[k].args} == {"y", "state"}
+    paper = sx_ops.from_function(gen.emitted_functions(load_spec(), ControllerOptions(innovation_limit=None)).step)
+    assert paper.simplify().clamped_operands("u_unc") == []
+
+
 @pytest.mark.parametrize(
     "value, text",
     [(42.918454935622314, "42.918453f"), (-0.98, "(-0.98f)"), (1e-9, "1e-09f"), (2.0, "2.0f"), (0.0, "0.0f")],

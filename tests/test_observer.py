@@ -142,3 +142,52 @@ def test_discrete_eso_recovers_a_constant_perturbation(spec, form):
         assert eta_estimate == pytest.approx(eta, rel=0.05)
     else:
         assert eta_estimate == pytest.approx(eta, rel=1e-6)
+
+
+# --------------------------------------------------------------------------- innovation limit
+def _estimate_and_update(form: str, prior: np.ndarray, y: float, limit: float | None) -> np.ndarray:
+    c = {k: ca.DM(ca.evalf(v)) for k, v in observer.constants(form, 0.02, TS, B).items()}
+    est = observer.estimate(form, ca.DM(prior), y, c, limit)
+    nxt = observer.update(form, ca.DM(prior), est, y, 0.2, c, limit)
+    return np.concatenate([np.array(ca.evalf(est)).ravel(), np.array(ca.evalf(nxt)).ravel()])
+
+
+@pytest.mark.parametrize("form", observer.DISCRETISATIONS)
+def test_innovation_limit_clamps_what_the_gains_see(form):
+    """y enters every form only through the innovation y - x1: past the limit the ESO moves
+    exactly as for a measurement at x1 +- limit without a limit, inside it exactly as without."""
+    limit, prior = 0.05, np.array([0.3, -1.2, 0.04])
+    for innovation in (0.5, -2.0, 0.0501, -7.0):
+        clamped = _estimate_and_update(form, prior, prior[0] + innovation, limit)
+        at_limit = _estimate_and_update(form, prior, prior[0] + np.sign(innovation) * limit, None)
+        np.testing.assert_allclose(clamped, at_limit, rtol=1e-15, atol=1e-15)
+        assert not np.allclose(clamped, _estimate_and_update(form, prior, prior[0] + innovation, None))
+    for innovation in (0.0, 0.049, -0.05, 1e-4):
+        y = prior[0] + innovation
+        assert np.array_equal(_estimate_and_update(form, prior, y, limit), _estimate_and_update(form, prior, y, None))
+
+
+def test_innovation_limit_never_acts_in_the_papers_scenarios():
+    """Every kappa run of every scenario is the same, sample for sample, with the default limit
+    (0.05 rad) and without one: the clamp is inactive wherever the paper's ESO is reproduced.
+    (At 0.02 rad it would act in fig. 10's eps = 0.1 run: the slow observer's innovation peaks
+    between the two.)"""
+    from dataclasses import replace
+
+    from codegen.controller import DEFAULT_INNOVATION_LIMIT
+    from sim.kappa_controller import KappaController
+    from sim.scenarios import SCENARIOS, run_scenario
+
+    def unlimited(spec, tunables, options, label):
+        options = options or ControllerOptions()
+        assert options.innovation_limit == DEFAULT_INNOVATION_LIMIT
+        return KappaController(spec, tunables, replace(options, innovation_limit=None), label)
+
+    compared = set()
+    for name in SCENARIOS:
+        limited, paper = run_scenario(name), run_scenario(name, kappa_backend=unlimited)
+        for a, b in zip(limited.runs, paper.runs):
+            if a.controller_kind == "kappa":
+                assert np.array_equal(a.trace.x1, b.trace.x1) and np.array_equal(a.trace.u, b.trace.u), (name, a.label)
+                compared.add(name)
+    assert compared == set(SCENARIOS) - {"fig3"}  # fig. 3 is the unconstrained law without an ESO

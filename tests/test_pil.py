@@ -47,7 +47,7 @@ def test_fig12_pil_matches_sil(fig12_pil):
 
 
 @pytest.mark.xfail(strict=True, reason="issue #3's 3500-cycle target holds on the bench's recorded inputs "
-                   "(3470) but not in closed loop: fig12 on the board peaks at 3718 cycles (mean 3463, 26 % "
+                   "(3481) but not in closed loop: fig12 on the board peaks at 3777 cycles (mean 3515, 59 % "
                    "of the steps above 3500); soft-float add/sub cost depends on the operands' alignment")
 def test_closed_loop_step_cycles_meet_3500(fig12_pil):
     from host import bench_avr
@@ -67,6 +67,8 @@ def test_pil_refuses_other_controller_options(fw):
     with open_board(fw) as board:
         with pytest.raises(PilError, match="generated for current-plain-observer"):
             PilController(load_spec(), options=EXACT_MODEL, board=board)
+        with pytest.raises(PilError, match="needs controller options current-plain-observer-innovnone"):
+            PilController(load_spec(), options=ControllerOptions(innovation_limit=None), board=board)
         PilController(load_spec(), options=ControllerOptions(), board=board)   # the firmware's own
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -329,6 +330,18 @@ TARGET_STRETCH_CYCLES = 400
 TARGET_FRACTION_OF_FLOAT = 0.25
 
 
+def _without_innovation_limit(spec: PlantSpec, options: ControllerOptions, fixed: FixedOptions | None) -> dict:
+    """The same design for the paper's ESO (no innovation limit): its innovation spans the whole
+    position box (+-2 pi rad for the lever arm), which is what costs the 32-bit products."""
+    if options.innovation_limit is None:
+        return {}
+    paper = replace(options, innovation_limit=None)
+    r = fixed_benchmark(spec, paper, fixed, checks=8)
+    bounds = cached_build(spec, paper, fixed).report["bounds"]
+    return {"fixed_step_cycles_without_innovation_limit": max(r["step_cycles"]),
+            "fixed_u_bound_default_without_innovation_limit": bounds["u"]["default"]}
+
+
 def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
                   float_cycles: int | None = None) -> dict:
     """The fixed-point entries of `kappa bench`'s "avr" section (keys prefixed fixed_).
@@ -361,6 +374,7 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
         "fixed_u_bound_float_api": bounds["u_float_api"]["all"],
         "fixed_u_drift_bound_default": bounds["u_drift_from_state_rounding"]["default"],
         "fixed_step_sections": step_profile(spec, options, fixed),
+        **_without_innovation_limit(spec, options, fixed),
         "fixed_targets": {
             "fixed_step_cycles_max": TARGET_STEP_CYCLES,
             "fixed_step_cycles_stretch": TARGET_STRETCH_CYCLES,

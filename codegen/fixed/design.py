@@ -21,10 +21,15 @@
 
 The ESO state box is declared here, from the spec's ranges widened by `state_margin`: x1 in the
 position range, x2 in the velocity range, x3 = eta / b in the eta range divided by |b| (x3 is
-(eta - f_nom) / b when model-assisted, so its box is widened by |f_nom| / |b|). One step from inside that box can leave it
-(an innovation of a whole position range times the observer gains); the generated code then
-saturates the stored state to the box, and the report says by how much the real next state can
-exceed it, so the bound states both the arithmetic error and the saturation part.
+(eta - f_nom) / b when model-assisted, so its box is widened by |f_nom| / |b|). One step from
+inside that box can leave it (the innovation limit times the observer gains, or without a limit
+a whole position range times them); the generated code then saturates the stored state to the
+box, and the report says by how much the real next state can exceed it, so the bound states both
+the arithmetic error and the saturation part.
+
+The ESO's innovation limit (ControllerOptions.innovation_limit) is part of the spec's step, so
+the analysis proves the innovation's range from it: +-0.05 rad instead of the +-7 rad two position
+boxes allow, which lets the observer's products be 16 x 16 bits.
 """
 
 from __future__ import annotations
@@ -76,11 +81,13 @@ class FixedOptions:
     drift_budget_fraction : target of the persistent torque offset (`accumulated_u_error`:
         what the stored state's rounding can build up over time, plus the torque's own
         rounding, at the defaults), as a fraction of the largest torque limit; None: not a
-        target. It is five times tighter than the one-step budget because a steady offset du
+        target. It is ten times tighter than the one-step budget because a steady offset du
         moves the tracking error by about b du h^2 / 2 (eq. 14): 0.86 mrad per mN m for the
         lever arm at h = 0.2 s, while a one-step error is not repeated. (With the torque
         rounding left out of this budget, a design with a Q7.8 torque met the one-step budget
-        and tracked fig. 12 25 % worse than float.)
+        and tracked fig. 12 25 % worse than float; with the innovation limit, a budget of 0.002
+        let a Q5.10 d + u through, 1 mN m of rounding every step, and fig. 12 moved 6.4 % of its
+        tracking error from float, against 2.4 % at 0.001.)
     range_budget_fraction : target of the torque bound over the whole tunable box (every
         sub-box), as a fraction of the largest torque limit; None: only reported.
     """
@@ -96,7 +103,7 @@ class FixedOptions:
     align: bool = True
     saturate_inputs: bool = False
     avr_asm: bool = True
-    drift_budget_fraction: float | None = 0.002
+    drift_budget_fraction: float | None = 0.001
     range_budget_fraction: float | None = 0.05
 
 
@@ -497,7 +504,8 @@ class FixedDesign:
     def _linearised_eso(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(g, A, values) at rest at the default tunables: g the Jacobian of kappa_w u_unc in the
         stored state, A the update's Jacobian in the prior (the ESO's error dynamics, y and the
-        torque held), values the derived constants."""
+        torque held), values the derived constants. At rest the innovation is 0, inside any
+        innovation limit, so the unclamped ESO is the linearisation."""
         import casadi as ca
 
         from codegen import observer
@@ -786,7 +794,6 @@ class FixedDesign:
         current = self.analyse(words, state_words, scope, drops=drops)
         if not self.meets_budget(current)[0]:
             return drops
-        mags = self.magnitudes()
         keys = [k for k, op in enumerate(self.step_ops.ops)
                 if op.kind not in ("output",) and not (op.kind == "input" and op.port[0] == self.port["state"])
                 and not (op.kind == "input" and op.port[0] != self.port["derived"])]

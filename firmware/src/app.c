@@ -79,6 +79,8 @@ static void send_hello(uint16_t request_seq)
     strncpy((char *)h.eso, KAPPA_DISCRETISATION, sizeof h.eso);
     h.model_assisted = KAPPA_MODEL_ASSISTED;
     h.velocity_gyro = KAPPA_VELOCITY_FROM_GYRO;
+    h.innovation_limit = KAPPA_INNOVATION_LIMIT;
+    h.generator_version = KAPPA_GENERATOR_VERSION_CODE;
     send(KAPPA_MSG_HELLO, &h, sizeof h, 1);
 }
 

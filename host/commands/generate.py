@@ -29,12 +29,28 @@ def add_option_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keep the nominal model f_nom in the law (the ESO estimates the rest)")
     parser.add_argument("--velocity-source", choices=VELOCITY_SOURCES, default=defaults.velocity_source,
                         help=f"velocity in the law (default {defaults.velocity_source})")
+    parser.add_argument("--innovation-limit", type=_limit, default=defaults.innovation_limit, metavar="RAD|none",
+                        help=f"clamp of the ESO innovation y - xh1 (default {defaults.innovation_limit:g} rad;"
+                             " none: the paper's unclamped ESO)")
+
+
+def _limit(text: str) -> float | None:
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a number of rad, or none") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: the limit must be a positive number of rad")
+    return value
 
 
 def options_from(args: argparse.Namespace):
     from codegen.controller import ControllerOptions
 
-    return ControllerOptions(args.discretisation, args.model_assisted, args.velocity_source).validate()
+    return ControllerOptions(args.discretisation, args.model_assisted, args.velocity_source,
+                             args.innovation_limit).validate()
 
 
 def register(sub) -> None:
