@@ -146,7 +146,8 @@ class Hello:
         return {"spec_name": self.spec_name, "spec_hash": f"0x{self.spec_hash:08X}",
                 "protocol_hash": f"0x{self.protocol_hash:08X}", "param_hash": f"0x{self.param_hash:04X}",
                 "firmware_version": f"{self.firmware_version >> 8}.{self.firmware_version & 0xFF}",
-                "options": self.options.label, "generator_version": self.generator_text,
+                "options": self.options.label, "innovation_limit_rad": self.options.innovation_limit,
+                "generator_version": self.generator_text,
                 "param_count": self.param_count, "state": self.state_names, "eeprom": self.eeprom,
                 "reset_cause": spec.RESET_CAUSE.names_of(self.reset_cause)}
 

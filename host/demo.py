@@ -152,7 +152,8 @@ def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
         "",
         f"- firmware: {board.build.flash_bytes} B flash of 32768, {board.build.sram_bytes} B static SRAM of 2048",
         f"- HELLO: spec {board.hello['spec_name']} ({board.hello['spec_hash']}), firmware "
-        f"{board.hello['firmware_version']}, options {board.hello['options']}",
+        f"{board.hello['firmware_version']}, controller by kappa-codegen {board.hello['generator_version']},"
+        f" options {board.hello['options']} (ESO innovation limit {board.hello['innovation_limit_rad']} rad)",
         f"- control step on the AVR: {int(cycles.min())}-{int(cycles.max())} cycles "
         f"(mean {cycles.mean():.0f}) of the 32000 in a 2 ms period",
         f"- loop overruns: {board.counters.get('overruns', 'n/a')}; telemetry: {board.summary['frames']} frames, "

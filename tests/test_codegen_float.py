@@ -255,6 +255,36 @@ def test_cli_generate_and_check(tmp_path, capsys):
     assert "kappa_controller.c" in capsys.readouterr().err
 
 
+def test_cli_innovation_limit(tmp_path, capsys):
+    """--innovation-limit reaches the C, the config header and the manifest; none is the paper's
+    ESO; a limit that is not a positive number is refused by argparse (exit 2) with the reason."""
+    from host.cli import main
+
+    for flag, label, literal in (("0.1", "current-plain-observer-innov0.1", "0.1f"), ("none", "current-plain-observer-innovnone", None)):
+        out = tmp_path / flag
+        assert main(["generate", "--innovation-limit", flag, "--out", str(out), "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["options"] == label
+        manifest = json.loads((out / "kappa_manifest.json").read_text())
+        assert manifest["options"]["innovation_limit"] == (None if literal is None else 0.1)
+        source = (out / "kappa_controller.c").read_text()
+        config = (out / "kappa_config.h").read_text()
+        if literal is None:
+            assert "kappa_fmaxf(t2" not in source and "#define KAPPA_INNOVATION_LIMIT 0.0f" in config
+        else:
+            assert f"kappa_fminf(t4, {literal})" in source and f"#define KAPPA_INNOVATION_LIMIT {literal}" in config
+    for bad in ("-1", "0", "inf", "lots"):
+        with pytest.raises(SystemExit) as stop:
+            main(["generate", "--innovation-limit", bad, "--out", str(tmp_path / "bad")])
+        assert stop.value.code == 2
+        assert "--innovation-limit" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
+    from codegen.errors import SpecError
+
+    for bad in (0.0, -0.05, float("nan"), float("inf"), "0.05"):
+        with pytest.raises(SpecError, match="innovation_limit"):
+            ControllerOptions(innovation_limit=bad).validate()
+
+
 def test_unknown_numeric_back_end_is_refused():
     with pytest.raises(Exception, match="numeric back end 'fixed' is not available"):
         gen.render(load_spec(), numeric="fixed")
