@@ -47,6 +47,20 @@ def test_fixed_step_cycles_are_reported_and_below_the_float_step(section):
     assert section["fixed_float_api_step_cycles"] > section["fixed_step_cycles"]
 
 
+def test_innovation_limit_buys_16_bit_observer_products(section, spec):
+    """The default ESO's innovation is proven in +-0.05 rad, so its three gains act through
+    16 x 16 products; the paper's unclamped ESO (innovation over two position boxes) needs
+    wider ones and more cycles, at a similar bound at the defaults."""
+    from codegen.controller import ControllerOptions
+    from codegen.fixed.sil import cached_build
+
+    limited = cached_build(spec).report["products"]
+    paper = cached_build(spec, ControllerOptions(innovation_limit=None)).report["products"]
+    assert limited["m16"] >= 6 and paper["m16"] <= 2, (limited, paper)
+    assert section["fixed_step_cycles"] < 0.85 * section["fixed_step_cycles_without_innovation_limit"]
+    assert section["fixed_u_bound_default_without_innovation_limit"] <= 0.01 * spec.input_bounds[1]
+
+
 def test_step_profile_accounts_for_the_step(section):
     """The per-section cycles (markers after the entry and after each store) add up to the
     step's mean: each marker pins the code order around it, allowed 3 %."""

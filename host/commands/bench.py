@@ -102,6 +102,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"  fixed step        {avr['fixed_step_cycles']:6d} cycles max (fixed / float = "
               f"{avr['fixed_to_float']:.2f}), |u - u_real| <= {avr['fixed_u_bound_default']:.3g} N m at the"
               f" defaults, {avr['fixed_u_bound']:.3g} N m over the whole tunable range")
+        if "fixed_step_cycles_without_innovation_limit" in avr:
+            print(f"    without the ESO innovation limit (the paper's ESO: the innovation spans the position box)"
+                  f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
+                  f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
         sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
                              for r in avr["fixed_step_sections"])
         print(f"    by section: {sections}")
