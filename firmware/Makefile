@@ -37,7 +37,9 @@ CFLAGS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DKAPPA_BAUD=$(BAUD)UL -Os -std=gnu99 \
            -Wall -Wextra -Wshadow -ffunction-sections -fdata-sections \
            -I$(HERE)src -I$(GENERATED) $(CAN_CFLAGS) $(EXTRA_CFLAGS)
 LTO     := -flto
-LDFLAGS := -mmcu=$(MCU) -Os $(LTO) -Wl,--gc-sections -Wl,-Map=$(BUILD)/kappa.map $(EXTRA_CFLAGS)
+# -mrelax: the linker turns CALL/JMP into RCALL/RJMP where the target is near, one cycle per
+# call in the soft-float library (about 85 cycles of the float step)
+LDFLAGS := -mmcu=$(MCU) -Os $(LTO) -mrelax -Wl,--gc-sections -Wl,-Map=$(BUILD)/kappa.map $(EXTRA_CFLAGS)
 LDLIBS  := -lm
 
 SRCS := $(sort $(wildcard $(HERE)src/*.c))

@@ -15,7 +15,7 @@ MCU    ?= atmega328p
 OPT    ?= -Os
 CFLAGS := -mmcu=$(MCU) $(OPT) -std=gnu99 -DF_CPU=16000000UL -Wall -Wextra \
           -ffunction-sections -fdata-sections
-LDFLAGS := -Wl,--gc-sections
+LDFLAGS := -Wl,--gc-sections -mrelax   # as firmware/Makefile (both implementations)
 LDLIBS  := -lm
 COMMON  := $(HERE)bench_main.c $(HERE)bench.h $(DATA)/bench_inputs.h $(HERE)Makefile
 

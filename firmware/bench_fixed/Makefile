@@ -11,7 +11,7 @@ MCU    ?= atmega328p
 OPT    ?= -Os
 CFLAGS := -mmcu=$(MCU) $(OPT) -std=gnu99 -DF_CPU=16000000UL -Wall -Wextra -Werror \
           -ffunction-sections -fdata-sections
-LDFLAGS := -Wl,--gc-sections
+LDFLAGS := -Wl,--gc-sections -mrelax   # as firmware/Makefile
 LDLIBS  := -lm
 
 .PHONY: all clean

@@ -64,7 +64,14 @@ float hal_control_timer_start(float period_s)
     return host_period_s;
 }
 void hal_control_irq_mask(uint8_t masked) { host_timer_masked = masked; }
-hal_stamp_t hal_stamp(void) { return ++stamp; }
+hal_stamp_t hal_stamp_then_mark(uint8_t mark) { (void)mark; return ++stamp; }
+hal_stamp_t hal_mark_then_stamp(uint8_t mark) { (void)mark; return ++stamp; }
+void hal_stamp_calibrate(uint8_t mark, hal_stamp_t *from, hal_stamp_t *to)
+{
+    (void)mark;
+    *from = ++stamp;
+    *to = ++stamp;
+}
 uint16_t hal_stamp_cycles(hal_stamp_t from, hal_stamp_t to) { return (uint16_t)(to - from); }
 
 /* hal_pwm, hal_encoder, hal_twi */

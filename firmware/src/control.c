@@ -33,32 +33,21 @@ static telemetry_record_t snap;
  * both intervals (stamps and simavr markers) or outside both. */
 static inline hal_stamp_t stamp_begin(void)
 {
-    uint8_t s = hal_irq_save();
-    hal_stamp_t t = hal_stamp();
-    hal_mark(HAL_MARK_STEP_BEGIN);
-    hal_irq_restore(s);
-    return t;
+    return hal_stamp_then_mark(HAL_MARK_STEP_BEGIN);
 }
 
 static inline hal_stamp_t stamp_end(void)
 {
-    uint8_t s = hal_irq_save();
-    hal_mark(HAL_MARK_STEP_END);
-    hal_stamp_t t = hal_stamp();
-    hal_irq_restore(s);
-    return t;
+    return hal_mark_then_stamp(HAL_MARK_STEP_END);
 }
 
-/* Cycles of an empty begin/end pair: subtracted, so a step reports the cycles between its two
- * markers (calibrated against simavr's marker log by tests/test_firmware_loop.py). */
+/* Cycles the two stamps add to the cycles between their markers: subtracted, so a step reports
+ * the cycles between its two markers (checked against simavr's marker log by
+ * tests/test_firmware_loop.py). The calibration's markers are 1 cycle apart. */
 static void calibrate(void)
 {
-    uint8_t s = hal_irq_save();
-    hal_stamp_t a = hal_stamp();
-    hal_mark(HAL_MARK_CALIBRATE);
-    hal_mark(HAL_MARK_CALIBRATE);
-    hal_stamp_t b = hal_stamp();
-    hal_irq_restore(s);
+    hal_stamp_t a, b;
+    hal_stamp_calibrate(HAL_MARK_CALIBRATE, &a, &b);
     stamp_overhead = (uint16_t)(hal_stamp_cycles(a, b) - 1u);
 }
 

@@ -57,16 +57,6 @@ ISR(TIMER2_COMPA_vect)
     control_on_tick();
 }
 
-hal_stamp_t hal_stamp(void)
-{
-    uint8_t s = SREG;
-    cli();
-    uint8_t coarse = TCNT0;
-    uint16_t fine = TCNT1;
-    SREG = s;
-    return ((hal_stamp_t)coarse << 16) | fine;
-}
-
 uint16_t hal_stamp_cycles(hal_stamp_t from, hal_stamp_t to)
 {
     /* coarse: within 64 cycles of the truth; fine: the truth modulo the PWM period */
