@@ -69,12 +69,12 @@ def test_generated_step_is_at_most_60_percent_of_casadi(default_runs):
 
 def test_default_step_budget_regression(default_runs):
     runs, _ = default_runs
-    assert runs["kappa"].max_cycles <= 3850  # measured 3796
+    assert runs["kappa"].max_cycles <= 3450  # measured 3396 (simavr counts are exact: a guard of 54 cycles)
     assert max(runs["kappa"].kappa_cycles) <= 1000  # eq. 22, outside the step
 
 
 def test_default_step_meets_3500(default_runs):
-    """On the bench's recorded inputs (measured 3470). In closed loop with the quantised encoder
+    """On the bench's recorded inputs (measured 3396). In closed loop with the quantised encoder
     the same step peaks higher: tests/test_pil.py::test_closed_loop_step_cycles_meet_3500."""
     runs, _ = default_runs
     assert runs["kappa"].max_cycles <= bench_avr.TARGET_STEP_CYCLES

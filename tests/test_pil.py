@@ -47,7 +47,7 @@ def test_fig12_pil_matches_sil(fig12_pil):
 
 
 @pytest.mark.xfail(strict=True, reason="issue #3's 3500-cycle target holds on the bench's recorded inputs "
-                   "(3481) but not in closed loop: fig12 on the board peaks at 3777 cycles (mean 3515, 59 % "
+                   "(3396) but not in closed loop: fig12 on the board peaks at 3691 cycles (mean 3429, 11 % "
                    "of the steps above 3500); soft-float add/sub cost depends on the operands' alignment")
 def test_closed_loop_step_cycles_meet_3500(fig12_pil):
     from host import bench_avr
