@@ -164,14 +164,16 @@ class OpList:
         """Sorted names of the operations (not inputs/outputs/constants) the list contains."""
         return sorted({op.kind for op in self.ops} - {"input", "output", "const"})
 
-    def _cone(self, output: str, through_clamps: bool = True) -> list[bool]:
-        """need[k]: op k is in the cone of `output` (not past a min/max when through_clamps is
-        False)."""
-        o = self.output_index(output)
+    def _cone(self, output: str | None = None, through_clamps: bool = True, seed: int | None = None) -> list[bool]:
+        """need[k]: op k is in the cone of `output` (or of op `seed`), not past a min/max when
+        through_clamps is False."""
+        o = self.output_index(output) if output is not None else None
         need = [False] * len(self.ops)
+        if seed is not None:
+            need[seed] = True
         for k in range(len(self.ops) - 1, -1, -1):
             op = self.ops[k]
-            if op.kind == "output" and op.port[0] == o:
+            if o is not None and op.kind == "output" and op.port[0] == o:
                 need[k] = True
             if need[k] and (through_clamps or op.kind not in CLAMPS):
                 for a in op.args:
@@ -203,17 +205,8 @@ class OpList:
         return found
 
     def _inputs_of(self, k: int) -> set[tuple[int, int]]:
-        seen, stack, ports = set(), [k], set()
-        while stack:
-            j = stack.pop()
-            if j in seen:
-                continue
-            seen.add(j)
-            op = self.ops[j]
-            if op.kind == "input":
-                ports.add(op.port)
-            stack.extend(op.args)
-        return ports
+        need = self._cone(seed=k)
+        return {op.port for j, op in enumerate(self.ops) if need[j] and op.kind == "input"}
 
     def count(self, kind: str) -> int:
         return sum(op.kind == kind for op in self.ops)
