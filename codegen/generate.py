@@ -32,14 +32,13 @@ from typing import Iterable
 import casadi as ca
 import jinja2
 
-from codegen import control_law, float_c, manifest, sx_ops
+from codegen import control_law, float_c, manifest, sx_ops, templating
 from codegen.controller import Controller, ControllerOptions
 from codegen.errors import KappaError, SpecError
 from codegen.spec import PlantSpec
 
 GENERATOR_NAME = "kappa-codegen"
 GENERATOR_VERSION = "0.3.0"  # 0.2: the ESO's third state is eta / b [N m]; 0.3: innovation limit
-TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "firmware" / "generated"
 NUMERIC_BACKENDS = ("float",)
@@ -264,15 +263,8 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
 
 # --------------------------------------------------------------------------- rendering
 def template_environment() -> jinja2.Environment:
-    """Jinja2 with [[ ]] / [% %] / [# #] delimiters (C braces never clash) and StrictUndefined."""
-    return jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-        undefined=jinja2.StrictUndefined,
-        variable_start_string="[[", variable_end_string="]]",
-        block_start_string="[%", block_end_string="%]",
-        comment_start_string="[#", comment_end_string="#]",
-        trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True, autoescape=False,
-    )
+    """The project's Jinja2 environment (codegen.templating)."""
+    return templating.environment()
 
 
 C_TEMPLATES = {

@@ -35,7 +35,6 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parent.parent
 HEADER_PATH = REPO_ROOT / "firmware" / "src" / "kappa_protocol.h"
 DOC_PATH = REPO_ROOT / "firmware" / "PROTOCOL.md"
-TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
 
 PROTOCOL_VERSION = 1
 #: Firmware version reported in HELLO (major << 8 | minor).
@@ -441,16 +440,9 @@ def _c_float(x: float) -> str:
 
 
 def _environment():
-    import jinja2
+    from codegen import templating
 
-    return jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-        undefined=jinja2.StrictUndefined,
-        block_start_string="[%", block_end_string="%]",
-        variable_start_string="[[", variable_end_string="]]",
-        comment_start_string="[#", comment_end_string="#]",
-        keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True,
-    )
+    return templating.environment()
 
 
 def _context() -> dict:
