@@ -61,7 +61,8 @@ class ControllerOptions:
         if self.velocity_source not in VELOCITY_SOURCES:
             raise SpecError(f"velocity_source {self.velocity_source!r}: choose from {VELOCITY_SOURCES}")
         limit = self.innovation_limit
-        if limit is not None and not (isinstance(limit, (int, float)) and math.isfinite(limit) and limit > 0):
+        number = isinstance(limit, (int, float)) and not isinstance(limit, bool)
+        if limit is not None and not (number and math.isfinite(limit) and limit > 0):
             raise SpecError(f"innovation_limit {limit!r}: a positive number of rad, or None for no limit")
         return self
 

@@ -280,7 +280,7 @@ def test_cli_innovation_limit(tmp_path, capsys):
     assert not (tmp_path / "bad").exists()
     from codegen.errors import SpecError
 
-    for bad in (0.0, -0.05, float("nan"), float("inf"), "0.05"):
+    for bad in (0.0, -0.05, float("nan"), float("inf"), "0.05", True):
         with pytest.raises(SpecError, match="innovation_limit"):
             ControllerOptions(innovation_limit=bad).validate()
 
