@@ -86,7 +86,11 @@ class _Emitter:
         src_w = self.width(i)
         if w == 32 and src_w == 16:
             x = f"(int32_t){x}"
-        return self.shift(x, s, w)
+        node = self.p.nodes[i]
+        spare = self.headroom(node, node.fmt.f, w)
+        if w == 32 and src_w == 16:
+            spare = max(spare, 16)  # any int16 times 2^16 is an int32
+        return self.shift(x, s, w, max(spare - s, 0) if s > 0 else 0)  # spare bits of the result
 
     def round_shift(self, x: str, s: int, rounding: str, w: int, headroom: int = 0) -> str:
         """x (w-bit working value) shifted by s (left > 0, right < 0), rounded as asked."""

@@ -128,10 +128,12 @@ def shift_source(kind: str, w: int, s: int, avr_asm: bool = True, headroom: int 
     of the bits unrolled in inline assembly (4 cycles per bit, 2 for 16-bit values). A right
     shift by 8 k + b with b >= 5 is done as a left shift by 8 - b and a right shift by 8 (k + 1)
     when the value has that many bits of headroom (proven by the range analysis): the same
-    floor, fewer bit steps.
+    floor, fewer bit steps. A left shift by 8 k + b, b >= 5, is likewise a left shift by
+    8 (k + 1) and a right shift by 8 - b when the result has 8 - b bits of headroom (the low bits
+    the right shift drops are zeros: exact).
     """
     whole, bits = 8 * (s // 8), s % 8
-    trick = kind == "asr" and avr_asm and bits >= 5 and headroom >= 8 - bits
+    trick = avr_asm and bits >= 5 and headroom >= 8 - bits
     name = f"kappa_{kind}{w}_{s}" + ("h" if trick else "")
     ctype = f"int{w}_t"
     utype = f"uint{w}_t"
@@ -147,8 +149,12 @@ def shift_source(kind: str, w: int, s: int, avr_asm: bool = True, headroom: int 
                 [f"__asm__ (\".rept {bits}\\n\\t{asr}\\n\\t.endr\" : \"+r\" (x));"]
     else:
         c_expr = f"({ctype})(({utype})x << {s})"
-        steps = ([f"x = ({ctype})(({utype})x << {whole});"] if whole else []) + \
-            [f"__asm__ (\".rept {bits}\\n\\t{lsl}\\n\\t.endr\" : \"+r\" (x));"]
+        if trick:
+            steps = [f"x = ({ctype})(({utype})x << {whole + 8});",
+                     f"__asm__ (\".rept {8 - bits}\\n\\t{asr}\\n\\t.endr\" : \"+r\" (x));"]
+        else:
+            steps = ([f"x = ({ctype})(({utype})x << {whole});"] if whole else []) + \
+                [f"__asm__ (\".rept {bits}\\n\\t{lsl}\\n\\t.endr\" : \"+r\" (x));"]
     if not avr_asm or bits == 0:
         body = f"    return {c_expr};"
     else:
