@@ -72,8 +72,8 @@ def test_step_profile_accounts_for_the_step(section):
 
 
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
-                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 1076 cycles on the AVR "
-                   "(1357 without the innovation limit); with every budget relaxed (all nine products 16 x 16) "
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 1050 cycles on the AVR "
+                   "(1356 without the innovation limit); with every budget relaxed (all nine products 16 x 16) "
                    "the emitted code still takes 925, so the code's shape (entry/exit, state saturation, "
                    "shifts, spills) limits it too")
 def test_fixed_step_meets_the_issue_cycle_target(section):
