@@ -83,12 +83,10 @@ class _Emitter:
     def shifted(self, i: int, s: int, w: int) -> str:
         """Node i's value in a w-bit expression, shifted left by s (s < 0: floor shift right)."""
         x = self.expr[i]
-        src_w = self.width(i)
-        if w == 32 and src_w == 16:
-            x = f"(int32_t){x}"
         node = self.p.nodes[i]
         spare = self.headroom(node, node.fmt.f, w)
-        if w == 32 and src_w == 16:
+        if w == 32 and self.width(i) == 16:
+            x = f"(int32_t){x}"
             spare = max(spare, 16)  # any int16 times 2^16 is an int32
         return self.shift(x, s, w, max(spare - s, 0) if s > 0 else 0)  # spare bits of the result
 

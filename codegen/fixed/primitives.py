@@ -139,22 +139,21 @@ def shift_source(kind: str, w: int, s: int, avr_asm: bool = True, headroom: int 
     utype = f"uint{w}_t"
     asr = "asr %B0\\n\\tror %A0" if w == 16 else "asr %D0\\n\\tror %C0\\n\\tror %B0\\n\\tror %A0"
     lsl = "lsl %A0\\n\\trol %B0" if w == 16 else "lsl %A0\\n\\trol %B0\\n\\trol %C0\\n\\trol %D0"
-    if kind == "asr":
-        c_expr = f"x >> {s}"
-        if trick:
-            steps = [f"__asm__ (\".rept {8 - bits}\\n\\t{lsl}\\n\\t.endr\" : \"+r\" (x));",
-                     f"x = x >> {whole + 8};"]
-        else:
-            steps = ([f"x = x >> {whole};"] if whole else []) + \
-                [f"__asm__ (\".rept {bits}\\n\\t{asr}\\n\\t.endr\" : \"+r\" (x));"]
+
+    def unrolled(n: int, step: str) -> str:
+        return f"__asm__ (\".rept {n}\\n\\t{step}\\n\\t.endr\" : \"+r\" (x));"
+
+    def bytes_moved(k: int) -> str:
+        return f"x = x >> {k};" if kind == "asr" else f"x = ({ctype})(({utype})x << {k});"
+
+    c_expr = f"x >> {s}" if kind == "asr" else f"({ctype})(({utype})x << {s})"
+    forward, back = (asr, lsl) if kind == "asr" else (lsl, asr)
+    if trick:   # one byte too far, then 8 - bits steps back (done first for asr: no low bit lost)
+        steps = [bytes_moved(whole + 8), unrolled(8 - bits, back)]
+        if kind == "asr":
+            steps.reverse()
     else:
-        c_expr = f"({ctype})(({utype})x << {s})"
-        if trick:
-            steps = [f"x = ({ctype})(({utype})x << {whole + 8});",
-                     f"__asm__ (\".rept {8 - bits}\\n\\t{asr}\\n\\t.endr\" : \"+r\" (x));"]
-        else:
-            steps = ([f"x = ({ctype})(({utype})x << {whole});"] if whole else []) + \
-                [f"__asm__ (\".rept {bits}\\n\\t{lsl}\\n\\t.endr\" : \"+r\" (x));"]
+        steps = ([bytes_moved(whole)] if whole else []) + [unrolled(bits, forward)]
     if not avr_asm or bits == 0:
         body = f"    return {c_expr};"
     else:

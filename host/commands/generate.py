@@ -35,14 +35,17 @@ def add_option_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _limit(text: str) -> float | None:
+    """--innovation-limit: a number of rad or none, checked by ControllerOptions itself."""
+    from codegen.controller import ControllerOptions
+    from codegen.errors import SpecError
+
     if text.strip().lower() == "none":
         return None
     try:
         value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: a number of rad, or none") from None
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"{text!r}: the limit must be a positive number of rad")
+        ControllerOptions(innovation_limit=value).validate()
+    except (ValueError, SpecError):
+        raise argparse.ArgumentTypeError(f"{text!r}: a positive number of rad, or none") from None
     return value
 
 
