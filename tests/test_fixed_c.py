@@ -16,7 +16,7 @@ from codegen.fixed.avr_bench import to_q
 from codegen.fixed.design import FixedOptions
 from codegen.fixed.sil import FixedLibrary, cached_build
 from codegen.host_library import CFLAGS
-from test_fixed_support import model_outputs, random_cases, random_tunables, signal_scales
+from test_fixed_support import build_and_library, model_outputs, random_cases, random_tunables, scales, signal_scales
 
 N_CASES = 100_000
 
@@ -57,6 +57,29 @@ def test_every_container_holds_at_the_corners(built):
     for d in derived:
         outs = model_outputs(build, states, inputs, d)  # the model raises if a container overflows
         assert np.array_equal(outs, lib.batch(states, inputs, d))
+
+
+@pytest.mark.parametrize("options", [ControllerOptions(), ControllerOptions(innovation_limit=None)],
+                         ids=lambda o: o.label)
+def test_torque_limit_holds_for_every_limit_in_range(spec, options):
+    """|u| <= torque_limit for limits across [0, max] (the setter rounds u_lo and u_hi toward
+    zero, to whole LSBs of the torque output), and the clamp still reaches within one output LSB
+    of the limit: it is not bought by a looser bound."""
+    build, lib = build_and_library(spec, options)
+    design = build.design
+    names = design.controller.tunable_names
+    rng = np.random.default_rng(21)
+    limit = spec.tunable("torque_limit")
+    limits = np.concatenate([[limit.min, limit.max, 0.1, 0.3, 1e-4], rng.uniform(limit.min, limit.max, 59)])
+    tunables = np.array([[spec.tunable(t).default for t in names]] * len(limits))  # the law's defaults
+    tunables[:, names.index("torque_limit")] = limits.astype(np.float32)
+    derived = lib.derived_of(tunables)
+    states, inputs = random_cases(build, 2000, rng, corner_fraction=0.5)
+    lsb_u = scales(build)[0]
+    for lim, d in zip(tunables[:, names.index("torque_limit")], derived):
+        u = lib.batch(states, inputs, d)[:, 0] * lsb_u  # exact: integers times a power of two
+        assert np.max(np.abs(u)) <= lim, f"torque_limit {lim!r}: |u| reaches {np.max(np.abs(u))!r}"
+        assert np.max(u) > lim - lsb_u and np.min(u) < -lim + lsb_u, lim
 
 
 def test_overflow_found_is_raised_outside_the_box(built):

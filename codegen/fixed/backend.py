@@ -156,13 +156,21 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     quantise = []
     lo_b, hi_b = spec.input_bounds
     for e, (n, fmt) in enumerate(zip(names, dfmt)):
-        quantise.append(f"d->{n} = ({fmt.ctype})kappa_quantise(c[{e}], {_scale(fmt)}, {fmt.qmax}L);"
-                        f"   /* {_q(fmt)} */")
+        if n not in ("u_lo", "u_hi"):
+            quantise.append(f"d->{n} = ({fmt.ctype})kappa_quantise(c[{e}], {_scale(fmt)}, {fmt.qmax}L);"
+                            f"   /* {_q(fmt)} */")
+            continue
+        # toward zero, in whole steps of the torque output: |u| never passes the limit (eq. 21)
+        bound_step = design.torque_bound_step(program, fmt)
+        coarse = Fmt(fmt.w, fmt.f - bound_step.bit_length() + 1)
+        times = f" * {bound_step}L" if bound_step > 1 else ""
+        quantise.append(f"d->{n} = ({fmt.ctype})(kappa_quantise_inward(c[{e}], {_scale(coarse)}, {fmt.qmax // bound_step}L){times});"
+                        f"   /* {_q(fmt)}, a multiple of {bound_step} */")
         if n == "u_hi":
-            q = math.floor(hi_b * 2.0 ** fmt.f)
+            q = math.floor(hi_b * 2.0 ** coarse.f) * bound_step
             quantise.append(f"if (d->u_hi > {q}L) {{ d->u_hi = ({fmt.ctype}){q}L; }}   /* eq. 3: never above U_max */")
-        if n == "u_lo":
-            q = math.ceil(lo_b * 2.0 ** fmt.f)
+        else:
+            q = math.ceil(lo_b * 2.0 ** coarse.f) * bound_step
             quantise.append(f"if (d->u_lo < {q}L) {{ d->u_lo = ({fmt.ctype})({q}L); }}   /* eq. 3: never below U_min */")
 
     # ----------------------------------------------------------------- float API and eq. 22

@@ -384,8 +384,11 @@ class FixedDesign:
         for port, fmt in program.input_formats.items():
             i, e = port
             if i == d:
-                # rounded to nearest; the torque bounds are then moved inside [U_min, U_max]
-                lsb = fmt.lsb if self.controller.derived_names[e] in ("u_lo", "u_hi") else 0.5 * fmt.lsb
+                # rounded to nearest; the torque bounds toward zero, by one step of the torque
+                # output (torque_bound_step), and inside [U_min, U_max]
+                lsb = 0.5 * fmt.lsb
+                if self.controller.derived_names[e] in ("u_lo", "u_hi"):
+                    lsb = self.torque_bound_step(program, fmt) * fmt.lsb
                 m = derr[e] + lsb
                 lo, hi = -m, m
                 # a point box (the defaults): when every float32 value within the setter's error
@@ -495,6 +498,12 @@ class FixedDesign:
 
     def u_node(self, program: prog.FixedProgram) -> int:
         return program.outputs[(self.out_port["u"], 0)]
+
+    def torque_bound_step(self, program: prog.FixedProgram, bound_fmt) -> int:
+        """The integer step (a power of two) to which the setter rounds u_lo and u_hi, toward
+        zero: one LSB of the torque output. A clamped torque rounded to its output format can
+        then reach a bound but never pass it, and the bound never passes the torque limit."""
+        return 2 ** max(0, bound_fmt.f - program.nodes[self.u_node(program)].fmt.f)
 
     def state_nodes(self, program: prog.FixedProgram) -> list[int]:
         o = self.out_port["state_next"]
