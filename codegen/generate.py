@@ -38,7 +38,9 @@ from codegen.errors import KappaError, SpecError
 from codegen.spec import PlantSpec
 
 GENERATOR_NAME = "kappa-codegen"
-GENERATOR_VERSION = "0.3.0"  # 0.2: the ESO's third state is eta / b [N m]; 0.3: innovation limit
+# 0.2: the ESO's third state is eta / b [N m]; 0.3: innovation limit; 0.4: fixed point rounds the
+# torque bounds inward and has kappa_input_to_q / kappa_output_from_q
+GENERATOR_VERSION = "0.4.0"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "firmware" / "generated"
 NUMERIC_BACKENDS = ("float",)

@@ -235,6 +235,11 @@ PIL_FLAGS = Enum("pil", "PIL_STEP.flags bits.", (
     Code("reset", 0x01, "initialise the observer at y (kappa_state_init) before the step"),
 ), flags=True)
 
+NUMERIC = Enum("numeric", "Arithmetic of the board's generated controller (HELLO.numeric).", (
+    Code("float", 0, "float32 (kappa_controller.c, the default build)"),
+    Code("fixed", 1, "fixed point with a proven error bound (kappa_controller_fixed.c, make NUMERIC=fixed)"),
+))
+
 DEBUG_ACTIONS = Enum("debug", "DEBUG.action values (each needs DEBUG_MAGIC).", (
     Code("hang", 1, "disable interrupts and spin: the watchdog must reset the board"),
     Code("poison", 2, "make the next measurement NaN: exercises the NaN failsafe"),
@@ -318,6 +323,7 @@ MESSAGES: tuple[Message, ...] = (
         _F("velocity_gyro", "u8", doc="1: generated to use the gyro rate in the law"),
         _F("innovation_limit", "f32", doc="clamp of the ESO innovation the controller was generated with [rad]; 0: none"),
         _F("generator_version", "u16", doc="kappa-codegen version of the generated controller, major << 8 | minor"),
+        _F("numeric", "u8", doc="NUMERIC_*: float32 or fixed-point controller"),
     )),
     Message("param_info", 0x82, "board", "One entry of the parameter table.", (
         _F("index", "u8"), _F("count", "u8", doc="entries in the table"),
@@ -367,7 +373,7 @@ MESSAGES: tuple[Message, ...] = (
     )),
 )
 
-ENUMS = (STATUS, STATE, EEPROM_STATUS, RESET_CAUSE, PIL_FLAGS, DEBUG_ACTIONS)
+ENUMS = (STATUS, STATE, EEPROM_STATUS, RESET_CAUSE, PIL_FLAGS, NUMERIC, DEBUG_ACTIONS)
 BAD_FRAME_COUNTERS = ("rx_bad_cobs", "rx_too_short", "rx_too_long", "rx_unknown", "rx_bad_crc",
                       "rx_bad_length")
 

@@ -4,6 +4,9 @@
 #   make GENERATED=dir BUILD=dir -> with generated controller code from another directory
 #   make BAUD=1000000            -> 1 Mbaud UART (default 115200)
 #   make size                    -> flash and static RAM use (avr-size)
+#   make NUMERIC=fixed           -> the fixed-point controller (GENERATED must hold
+#                                   kappa_controller_fixed.{c,h}: kappa generate --numeric fixed),
+#                                   into build/firmware-fixed
 #   make CAN=1 [CAN_NODE=1] [CAN_OSC=16000000] [CAN_BITRATE=500000]
 #                                -> the protocol over CAN (MCP2515 on SPI) instead of the UART,
 #                                   into build/firmware-can (PROTOCOL_CAN.md)
@@ -12,7 +15,8 @@
 HERE      := $(dir $(abspath $(lastword $(MAKEFILE_LIST))))
 ROOT      := $(abspath $(HERE)..)
 CAN       ?= 0
-BUILD     ?= $(ROOT)/build/firmware$(if $(filter 1,$(CAN)),-can)
+NUMERIC   ?= float
+BUILD     ?= $(ROOT)/build/firmware$(if $(filter fixed,$(NUMERIC)),-fixed)$(if $(filter 1,$(CAN)),-can)
 GENERATED ?= $(HERE)generated
 BAUD      ?= 115200
 MCU       := atmega328p
@@ -27,6 +31,16 @@ CAN_CFLAGS := -DKAPPA_CAN=1 -DKAPPA_CAN_NODE=$(CAN_NODE) -DKAPPA_CAN_OSC_HZ=$(CA
               -DKAPPA_CAN_BITRATE=$(CAN_BITRATE)UL
 endif
 
+# float: kappa_controller.c; fixed: kappa_controller_fixed.c (firmware/src/controller.h picks the header)
+ifeq ($(NUMERIC),fixed)
+CONTROLLER := kappa_controller_fixed
+NUMERIC_CFLAGS := -DKAPPA_USE_FIXED=1
+else ifeq ($(NUMERIC),float)
+CONTROLLER := kappa_controller
+else
+$(error NUMERIC must be float or fixed, not $(NUMERIC))
+endif
+
 CC      := avr-gcc
 OBJCOPY := avr-objcopy
 SIZE    := avr-size
@@ -35,7 +49,7 @@ SIZE    := avr-size
 # under 16 KB of the UNO's 32 KB flash.
 CFLAGS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DKAPPA_BAUD=$(BAUD)UL -Os -std=gnu99 \
            -Wall -Wextra -Wshadow -ffunction-sections -fdata-sections \
-           -I$(HERE)src -I$(GENERATED) $(CAN_CFLAGS) $(EXTRA_CFLAGS)
+           -I$(HERE)src -I$(GENERATED) $(NUMERIC_CFLAGS) $(CAN_CFLAGS) $(EXTRA_CFLAGS)
 LTO     := -flto
 # -mrelax: the linker turns CALL/JMP into RCALL/RJMP where the target is near, one cycle per
 # call in the soft-float library (about 85 cycles of the float step)
@@ -43,7 +57,7 @@ LDFLAGS := -mmcu=$(MCU) -Os $(LTO) -mrelax -Wl,--gc-sections -Wl,-Map=$(BUILD)/k
 LDLIBS  := -lm
 
 SRCS := $(sort $(wildcard $(HERE)src/*.c))
-OBJS := $(patsubst $(HERE)src/%.c,$(BUILD)/obj/%.o,$(SRCS)) $(BUILD)/obj/kappa_controller.o
+OBJS := $(patsubst $(HERE)src/%.c,$(BUILD)/obj/%.o,$(SRCS)) $(BUILD)/obj/$(CONTROLLER).o
 
 .PHONY: all size clean
 all: $(BUILD)/kappa.hex size
@@ -52,7 +66,7 @@ $(BUILD)/obj/%.o: $(HERE)src/%.c $(HERE)Makefile
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) $(LTO) -MMD -MP -c $< -o $@
 
-$(BUILD)/obj/kappa_controller.o: $(GENERATED)/kappa_controller.c $(HERE)Makefile
+$(BUILD)/obj/$(CONTROLLER).o: $(GENERATED)/$(CONTROLLER).c $(HERE)Makefile
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
 

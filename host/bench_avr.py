@@ -360,15 +360,17 @@ def benchmark(spec: PlantSpec, options: ControllerOptions | None = None, variant
     return out
 
 
-def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0) -> dict:
-    """Cycles of the float step inside the firmware, in closed loop (PIL on the emulated board).
+def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0, numeric: str = "float") -> dict:
+    """Cycles of the step inside the firmware, in closed loop (PIL on the emulated board).
 
     The recorded inputs above come from a loop with exact sensors; here the plant is read
     through the default sensors (0.3 deg encoder, 50 Hz gyro), tracking the same reference.
     Soft-float add/sub spends about 9 cycles per bit of cancellation when it normalises, so a
     loop that tracks well (tiny innovations and errors) costs more per step than the recorded
     transient: this is the figure to budget a control period with. The firmware counts its
-    call site too (the bench's figure + 6 cycles, tests/test_firmware_loop.py).
+    call site too (the bench's figure + 6 cycles, tests/test_firmware_loop.py). With numeric
+    "fixed" the firmware runs the fixed-point controller and times kappa_step_q (keys
+    fixed_step_*; + 9 cycles of call site, tests/test_firmware_fixed.py).
     """
     from host.pil import pil_session
     from sim.plant import PlantModel
@@ -376,16 +378,18 @@ def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0) -> dict:
     from sim.sensors import SensorSuite
     from sim.simulate import simulate
 
-    with pil_session("sim", spec_name=spec.name) as backend:
+    with pil_session("sim", spec_name=spec.name, numeric=numeric) as backend:
         controller = backend(spec, None, None, "bench-closed-loop")
         simulate(controller, PlantModel(spec), Harmonic(0.8, 0.5, 0.3), duration_s, SensorSuite())
     cycles = np.array(controller.cycles)
-    return {
-        "float_step_cycles_closed_loop": int(cycles.max()),
-        "float_step_cycles_closed_loop_mean": round(float(cycles.mean()), 1),
-        "float_step_cycles_closed_loop_steps": int(cycles.size),
-        "float_step_closed_loop_over_target": round(float(np.mean(cycles > TARGET_STEP_CYCLES)), 4),
+    out = {
+        f"{numeric}_step_cycles_closed_loop": int(cycles.max()),
+        f"{numeric}_step_cycles_closed_loop_mean": round(float(cycles.mean()), 1),
+        f"{numeric}_step_cycles_closed_loop_steps": int(cycles.size),
     }
+    if numeric == "float":
+        out["float_step_closed_loop_over_target"] = round(float(np.mean(cycles > TARGET_STEP_CYCLES)), 4)
+    return out
 
 
 def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, steps: int = 200_000) -> dict:

@@ -97,11 +97,13 @@ class Hello:
     velocity_gyro: int
     innovation_limit: float
     generator_version: int
+    numeric: str
 
     @classmethod
     def from_frame(cls, f: Frame) -> "Hello":
         d = dict(f.fields)
         d["eeprom"] = spec.EEPROM_STATUS.name_of(d["eeprom"])
+        d["numeric"] = spec.NUMERIC.name_of(d["numeric"])
         for key in ("spec_name", "eso"):
             d[key] = d[key].rstrip(b"\0").decode(errors="replace")
         return cls(**d)
@@ -147,7 +149,7 @@ class Hello:
                 "protocol_hash": f"0x{self.protocol_hash:08X}", "param_hash": f"0x{self.param_hash:04X}",
                 "firmware_version": f"{self.firmware_version >> 8}.{self.firmware_version & 0xFF}",
                 "options": self.options.label, "innovation_limit_rad": self.options.innovation_limit,
-                "generator_version": self.generator_text,
+                "generator_version": self.generator_text, "numeric": self.numeric,
                 "param_count": self.param_count, "state": self.state_names, "eeprom": self.eeprom,
                 "reset_cause": spec.RESET_CAUSE.names_of(self.reset_cause)}
 

@@ -60,11 +60,11 @@ def _say(text: str) -> None:
     print(f"demo: {text}", file=sys.stderr, flush=True)
 
 
-def run_board_experiment(out: Path, duration_s: float = DURATION_S) -> BoardRun:
+def run_board_experiment(out: Path, duration_s: float = DURATION_S, numeric: str = "float") -> BoardRun:
     spec = load_spec()
     manifest = load_manifest()
-    build = firmware.build()
-    _say(f"firmware built: {build.flash_bytes} B flash, {build.sram_bytes} B static SRAM")
+    build = firmware.build(numeric=numeric)
+    _say(f"firmware built ({numeric} controller): {build.flash_bytes} B flash, {build.sram_bytes} B static SRAM")
     plant = PlantModel(spec, arm_length_error(spec, UNCERTAINTY))
     with PinPlant(spec, plant=plant, disturbance=Sinusoid()) as pins:
         with Board.open("sim", manifest, elf=build.elf, extra_args=pins.harness_args) as board:
@@ -100,12 +100,18 @@ def _pin_trace(tr: dict, duration_s: float):
                            wall_time_s=float("nan"))
 
 
-def run_host_twins(duration_s: float = DURATION_S) -> list:
-    """The same experiment with the generated C (SIL) and the Python reference, same quantisation."""
+def run_host_twins(duration_s: float = DURATION_S, numeric: str = "float") -> list:
+    """The same experiment with the board's generated C on the host (SIL) and with the Python
+    reference, same quantisation."""
     spec = load_spec()
+    if numeric == "fixed":
+        from codegen.fixed.sil import FixedSilController
+
+        sil = FixedSilController(spec, label="SIL (generated fixed-point C)")
+    else:
+        sil = SilController(spec, label="SIL (generated C)")
     runs = []
-    for label, controller in (("SIL (generated C)", SilController(spec, label="SIL (generated C)")),
-                              ("Python reference", KappaController(spec, label="Python reference"))):
+    for label, controller in ((sil.label, sil), ("Python reference", KappaController(spec, label="Python reference"))):
         plant = PlantModel(spec, arm_length_error(spec, UNCERTAINTY))
         runs.append(simulate(controller, plant, make_reference("periodic"), duration_s,
                              SensorSuite(Encoder(2 * math.pi / COUNTS_PER_REV)), Sinusoid(), label=label))
@@ -153,7 +159,8 @@ def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
         f"- firmware: {board.build.flash_bytes} B flash of 32768, {board.build.sram_bytes} B static SRAM of 2048",
         f"- HELLO: spec {board.hello['spec_name']} ({board.hello['spec_hash']}), firmware "
         f"{board.hello['firmware_version']}, controller by kappa-codegen {board.hello['generator_version']},"
-        f" options {board.hello['options']} (ESO innovation limit {board.hello['innovation_limit_rad']} rad)",
+        f" options {board.hello['options']} (ESO innovation limit {board.hello['innovation_limit_rad']} rad),"
+        f" {board.hello['numeric']} arithmetic",
         f"- control step on the AVR: {int(cycles.min())}-{int(cycles.max())} cycles "
         f"(mean {cycles.mean():.0f}) of the 32000 in a 2 ms period",
         f"- loop overruns: {board.counters.get('overruns', 'n/a')}; telemetry: {board.summary['frames']} frames, "
@@ -194,11 +201,12 @@ def _mcap_to_csv(mcap_path: Path, csv_path: Path) -> None:
     writer.close(cap.summary)
 
 
-def run_demo(out: Path, duration_s: float = DURATION_S) -> Path:
+def run_demo(out: Path, duration_s: float = DURATION_S, numeric: str = "float") -> Path:
+    """The demo; numeric "fixed" runs the fixed-point controller on the board and in SIL."""
     out.mkdir(parents=True, exist_ok=True)
-    board = run_board_experiment(out, duration_s)
+    board = run_board_experiment(out, duration_s, numeric)
     _say("running the same experiment in SIL and in the Python reference")
-    twins = run_host_twins(duration_s)
+    twins = run_host_twins(duration_s, numeric)
     _say("simulating the paper's scenarios")
     paper = [run_scenario(name, progress=True) for name in SCENARIOS]
     return write_report(out, board, twins, paper)

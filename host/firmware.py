@@ -25,7 +25,7 @@ APT_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr"
 FLASH_BYTES = 32768
 SRAM_BYTES = 2048
 
-__all__ = ["BuildResult", "FirmwareError", "build", "default_build_dir", "default_elf", "sizes",
+__all__ = ["BuildResult", "FirmwareError", "NUMERICS", "build", "default_build_dir", "default_elf", "sizes",
            "generated_dir_for"]
 
 
@@ -41,22 +41,28 @@ class BuildResult:
     flash_bytes: int  # .text + .data (what avrdude writes)
     sram_bytes: int  # .data + .bss + .noinit (static RAM, before the stack)
     baud: int
+    numeric: str = "float"  # the controller's arithmetic: "float" or "fixed"
 
     def to_json(self) -> dict:
         return {"elf": str(self.elf), "hex": str(self.hex), "generated": str(self.generated),
                 "flash_bytes": self.flash_bytes, "sram_bytes": self.sram_bytes,
-                "flash_total": FLASH_BYTES, "sram_total": SRAM_BYTES, "baud": self.baud}
+                "flash_total": FLASH_BYTES, "sram_total": SRAM_BYTES, "baud": self.baud,
+                "numeric": self.numeric}
 
 
-def generated_dir_for(spec_name: str | None, build_dir: Path, options=None) -> Path:
-    """Where the generated C for `spec_name` and `options` comes from (generating it if needed):
-    the committed firmware/generated for the default spec and options, else build_dir/generated."""
+def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, numeric: str = "float") -> Path:
+    """Where the generated C for `spec_name`, `options` and `numeric` comes from (generating it
+    if needed): the committed firmware/generated for the default spec and options in float, else
+    build_dir/generated (for fixed point: the float files, which hold kappa_config.h and the
+    manifest, and kappa_controller_fixed.{c,h} beside them)."""
     from codegen.controller import ControllerOptions
     from codegen.specs import DEFAULT_SPEC, load_spec
 
     name = spec_name or DEFAULT_SPEC
     options = (options or ControllerOptions()).validate()
-    if name == DEFAULT_SPEC and options == ControllerOptions() and (GENERATED_DIR / "kappa_controller.c").exists():
+    _check_numeric(numeric)
+    if (numeric == "float" and name == DEFAULT_SPEC and options == ControllerOptions()
+            and (GENERATED_DIR / "kappa_controller.c").exists()):
         return GENERATED_DIR
     from codegen.generate import generate
 
@@ -64,12 +70,25 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None) -> P
 
     out = Path(build_dir) / "generated"
     with directory_lock(out, ".generate.lock"):
-        generate(load_spec(name), options, out)
+        spec = load_spec(name)
+        generate(spec, options, out)
+        if numeric == "fixed":
+            from codegen.fixed.backend import generate_fixed
+
+            generate_fixed(spec, options, out)
     return out
 
 
-def default_build_dir(spec: str | None = None, options=None, baud: int = 115200) -> Path:
-    """build/firmware for the default spec, options and baud; build/firmware-<variant> else."""
+NUMERICS = ("float", "fixed")
+
+
+def _check_numeric(numeric: str) -> None:
+    if numeric not in NUMERICS:
+        raise FirmwareError(f"numeric must be one of {', '.join(NUMERICS)}, not {numeric!r}")
+
+
+def default_build_dir(spec: str | None = None, options=None, baud: int = 115200, numeric: str = "float") -> Path:
+    """build/firmware for the default spec, options, baud and float; build/firmware-<variant> else."""
     from codegen.controller import ControllerOptions
     from codegen.specs import DEFAULT_SPEC
 
@@ -78,27 +97,31 @@ def default_build_dir(spec: str | None = None, options=None, baud: int = 115200)
         parts.append(Path(spec).stem)
     if options is not None and options.validate() != ControllerOptions():
         parts.append(options.label)
+    if numeric != "float":
+        parts.append(numeric)
     if baud != 115200:
         parts.append(str(baud))
     return DEFAULT_BUILD_DIR.with_name("-".join(["firmware", *parts])) if parts else DEFAULT_BUILD_DIR
 
 
 def build(build_dir: Path | str | None = None, *, spec: str | None = None, options=None,
-          baud: int = 115200, generated: Path | str | None = None) -> BuildResult:
-    """make -C firmware into build_dir (default: `default_build_dir(spec, options, baud)`)."""
+          baud: int = 115200, generated: Path | str | None = None, numeric: str = "float") -> BuildResult:
+    """make -C firmware into build_dir (default: `default_build_dir(spec, options, baud, numeric)`);
+    numeric "fixed" runs the fixed-point controller (make NUMERIC=fixed)."""
     from host.emulator import EmulatorError, run_make
 
+    _check_numeric(numeric)
     if shutil.which("avr-gcc") is None:
         raise FirmwareError(f"avr-gcc not found; install the AVR toolchain: {APT_HINT}")
-    build_dir = Path(build_dir or default_build_dir(spec, options, baud)).resolve()
-    gen = Path(generated).resolve() if generated else generated_dir_for(spec, build_dir, options)
+    build_dir = Path(build_dir or default_build_dir(spec, options, baud, numeric)).resolve()
+    gen = Path(generated).resolve() if generated else generated_dir_for(spec, build_dir, options, numeric)
     try:
-        run_make(FIRMWARE_DIR, "all", f"GENERATED={gen}", f"BAUD={baud}", build_dir=build_dir)
+        run_make(FIRMWARE_DIR, "all", f"GENERATED={gen}", f"BAUD={baud}", f"NUMERIC={numeric}", build_dir=build_dir)
     except EmulatorError as exc:
         raise FirmwareError(str(exc).splitlines()[0] + "\n" + str(exc)) from None
     elf = build_dir / "kappa.elf"
     flash, sram = sizes(elf)
-    return BuildResult(elf, build_dir / "kappa.hex", gen, flash, sram, baud)
+    return BuildResult(elf, build_dir / "kappa.hex", gen, flash, sram, baud, numeric)
 
 
 def default_elf() -> Path:

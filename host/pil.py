@@ -55,13 +55,16 @@ class PilController:
     spec, tunables, options, label : as for KappaController. The board's firmware must have been
         generated for this spec and these options (HELLO reports both); else PilError.
     board : an open `host.board.Board` (may be shared between controllers; not closed here).
+    numeric : "float" (the float32 controller) or "fixed" (the fixed-point one); the board's
+        firmware must run that one (HELLO numeric); else PilError.
     """
 
     def __init__(self, spec: PlantSpec, tunables: dict[str, float] | None = None,
                  options: ControllerOptions | None = None, label: str = "kappa-pil", *,
-                 board: Board) -> None:
+                 board: Board, numeric: str = "float") -> None:
         self.spec = spec
         self.options = (options or ControllerOptions()).validate()
+        self.numeric = numeric
         self.board = board
         self.label = label
         self.tunables = spec.tunable_values(tunables)
@@ -77,6 +80,9 @@ class PilController:
             raise PilError(f"{label}: the run needs controller options {self.options.label}; the board's"
                            f" firmware was generated for {self.hello.options.label}: build firmware for them"
                            " or run the scenario in SIL")
+        if self.hello.numeric != numeric:
+            raise PilError(f"{label}: the run needs the {numeric} controller; the board's firmware runs the"
+                           f" {self.hello.numeric} one: build it with kappa build --numeric {numeric}")
         if board.manifest is None or board.manifest.get("spec", {}).get("hash32") != spec.hash32:
             board.use_manifest(wanted)
         board.disarm()
@@ -106,16 +112,18 @@ class PilBackend:
     """A kappa_backend for sim.scenarios.run_scenario that runs every kappa law on a board.
 
     With url "sim" each distinct option set gets its own emulated board running firmware
-    generated and built for the spec and those options (host.firmware.build); with a real port
+    generated and built for the spec, those options and `numeric` (host.firmware.build: "float"
+    or "fixed"); with a real port
     (or any other URL) all runs share that one board, which must hold firmware for the options
     the scenario asks for. Close it (or use it as a context manager) to stop the boards.
     """
 
     def __init__(self, url: str = "sim", *, spec_name: str | None = None, baud: int = 115200,
-                 **transport_kwargs) -> None:
+                 numeric: str = "float", **transport_kwargs) -> None:
         self.url = url
         self.spec_name = spec_name
         self.baud = baud
+        self.numeric = numeric
         self.transport_kwargs = transport_kwargs
         self.boards: dict[str, Board] = {}
         self.controllers: list[PilController] = []
@@ -127,13 +135,15 @@ class PilBackend:
             if self.url == "sim" and "elf" not in kwargs:
                 from host import firmware
 
-                kwargs["elf"] = firmware.build(spec=self.spec_name, options=options, baud=self.baud).elf
+                kwargs["elf"] = firmware.build(spec=self.spec_name, options=options, baud=self.baud,
+                                              numeric=self.numeric).elf
             self.boards[key] = Board.open(self.url, baudrate=self.baud, **kwargs)
         return self.boards[key]
 
     def __call__(self, spec, tunables, options, label) -> PilController:
         options = (options or ControllerOptions()).validate()
-        controller = PilController(spec, tunables, options, label, board=self.board_for(options))
+        controller = PilController(spec, tunables, options, label, board=self.board_for(options),
+                                   numeric=self.numeric)
         self.controllers.append(controller)
         return controller
 

@@ -121,3 +121,9 @@ def test_kappa_bench_json(capsys):
     assert avr["float_step_cycles_closed_loop_steps"] == 5001
     assert avr["float_step_cycles_min"] <= avr["float_step_cycles_closed_loop_mean"] <= \
         avr["float_step_cycles_closed_loop"]
+    # the same loop in the fixed-point firmware: kappa_step_q's count is the fixed bench's plus
+    # its call site (tests/test_firmware_fixed.py), whatever the operands
+    assert avr["fixed_step_cycles_closed_loop_steps"] == 5001
+    assert avr["fixed_step_cycles_min"] <= avr["fixed_step_cycles_closed_loop"] <= avr["fixed_step_cycles"] + 12
+    assert avr["fixed_to_float_closed_loop"] == round(avr["fixed_step_cycles_closed_loop"]
+                                                      / avr["float_step_cycles_closed_loop"], 4)

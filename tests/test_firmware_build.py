@@ -5,6 +5,8 @@ compiled with avr-gcc since PlatformIO cannot fetch its platform offline), size 
 from __future__ import annotations
 
 import json
+import re
+import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -59,20 +61,34 @@ def test_platformio_ini_lints_clean():
 
 @pytest.mark.avr
 @avr_only
-def test_platformio_flags_build_the_sources_it_selects(tmp_path):
-    """What `pio run -e uno` would compile (src_dir + build_src_filter) with its build_flags."""
+@pytest.mark.parametrize("env", ["uno", "uno_fixed"])
+def test_platformio_flags_build_the_sources_it_selects(tmp_path, env):
+    """What `pio run -e ENV` would compile (src_dir + build_src_filter) with its build_flags; for
+    uno_fixed after `kappa generate --numeric fixed` (here into a copy of firmware/generated)."""
     from platformio.project.config import ProjectConfig
 
     config = ProjectConfig(str(REPO / "platformio.ini"))
-    flags = config.get("env:uno", "build_flags")
+    flags = config.get(f"env:{env}", "build_flags")
     src = Path(config.get("platformio", "src_dir"))
-    sources = sorted(src.glob("*.c")) + [src / "../generated/kappa_controller.c"]
-    assert "+<../generated/kappa_controller.c>" in " ".join(config.get("env:uno", "build_src_filter"))
+    selected = re.findall(r"\+<\.\./generated/(\w+\.c)>", " ".join(config.get(f"env:{env}", "build_src_filter")))
+    assert selected == ["kappa_controller_fixed.c" if env == "uno_fixed" else "kappa_controller.c"]
+    generated = REPO / "firmware" / "generated"
+    if env == "uno_fixed":
+        from codegen.fixed.backend import generate_fixed
+        from codegen.specs import load_spec
+
+        generated = shutil.copytree(generated, tmp_path / "generated")
+        generate_fixed(load_spec(), None, generated)
+        flags = [f"-I{generated}" if f == "-Ifirmware/generated" else f for f in flags]
+        assert "-DKAPPA_USE_FIXED=1" in flags
+    sources = sorted(src.glob("*.c")) + [generated / name for name in selected]
     cmd = ["avr-gcc", "-mmcu=atmega328p", "-DF_CPU=16000000L", *flags, *map(str, sources), "-o",
            str(tmp_path / "pio.elf")]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
-    assert firmware.sizes(tmp_path / "pio.elf")[0] <= 16 * 1024
+    # the float build keeps to 16 KB; the fixed one (its float setter needs expf) to the UNO's flash
+    # less its 512-byte bootloader
+    assert firmware.sizes(tmp_path / "pio.elf")[0] <= (16 * 1024 if env == "uno" else 32 * 1024 - 512)
 
 
 def test_flash_needs_an_existing_port(capsys):

@@ -1,5 +1,5 @@
 """Failsafes of the real firmware on the emulated board: heartbeat loss, a hung loop (watchdog),
-NaN in the step; output is zero unless armed."""
+NaN in the step; output is zero unless armed. Each on the float32 and on the fixed-point build."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from host import firmware
 from host.board import BoardRefused
 from host.emulator import F_CPU_HZ
 from fw_support import build_default, needs_avr, open_board
@@ -18,9 +19,10 @@ MARK_BOOT, MARK_FRAME, MARK_DISARM, MARK_HB_LOST, MARK_NAN, MARK_ARM = 1, 4, 5, 
 TS = 0.002
 
 
-@pytest.fixture(scope="module")
-def fw():
-    return build_default()
+@pytest.fixture(scope="module", params=["float", "fixed"])
+def fw(request):
+    """Each failsafe on both builds: the float32 and the fixed-point controller."""
+    return build_default() if request.param == "float" else firmware.build(numeric="fixed")
 
 
 def wait_for(predicate, timeout_s=10.0):

@@ -54,12 +54,14 @@ def test_header_has_the_float_api_and_the_integer_entry_point(report_and_dir):
     _, out, _ = report_and_dir
     h = (out / "kappa_controller_fixed.h").read_text()
     for name in ("kappa_params_init", "kappa_param_set", "kappa_state_init", "kappa_step(",
-                 "kappa_step_q(", "kappa_reduction_factor", "KAPPA_FIXED_U_BOUND", "KAPPA_Q_Y_FRAC",
-                 "KAPPA_Q_U_FRAC", '#include "kappa_config.h"', "DO NOT EDIT"):
+                 "kappa_step_q(", "kappa_input_to_q(", "kappa_output_from_q(", "kappa_reduction_factor",
+                 "KAPPA_FIXED_U_BOUND", "KAPPA_Q_Y_FRAC", "KAPPA_Q_U_FRAC", '#include "kappa_config.h"',
+                 "DO NOT EDIT"):
         assert name in h
     c = (out / "kappa_controller_fixed.c").read_text()
     assert "int64_t" not in c and "long long" not in c
-    step = c[c.index("kappa_step_q(kappa_state_t"):c.index("float kappa_step(")]
+    start = c.index("kappa_step_q(kappa_state_t")
+    step = c[start:c.index("\n}\n", start)]
     assert "float" not in step  # no float in the integer step
 
 

@@ -194,12 +194,12 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     for n in SIGNALS:
         if n in used:
             m = f"KAPPA_Q_{gen.c_macro(n)}"
-            convert_in.append(f"q.{n} = kappa_input_q(in->{n}, {_scale(sfmt[n])}, {m}_MIN_Q, {m}_MAX_Q);")
+            convert_in.append(f"q->{n} = kappa_input_q(in->{n}, {_scale(sfmt[n])}, {m}_MIN_Q, {m}_MAX_Q);")
         else:
-            convert_in.append(f"q.{n} = 0;   /* not read by this controller */")
-    convert_out = [f"out->u = (float)o.u * {_lsb(out_fmt['u'])};",
-                   f"out->u_unc = (float)o.u_unc * {_lsb(out_fmt['u_unc'])};"]
-    convert_out += [f"out->xh[{e}] = (float)o.xh{e + 1} * {_lsb(out_fmt[f'xh{e + 1}'])};" for e in range(3)]
+            convert_in.append(f"q->{n} = 0;   /* not read by this controller */")
+    convert_out = [f"out->u = (float)o->u * {_lsb(out_fmt['u'])};",
+                   f"out->u_unc = (float)o->u_unc * {_lsb(out_fmt['u_unc'])};"]
+    convert_out += [f"out->xh[{e}] = (float)o->xh{e + 1} * {_lsb(out_fmt[f'xh{e + 1}'])};" for e in range(3)]
     hold = [f"out->xh[{e}] = (float)s->{STATE_FIELDS[e]} * {_lsb(state_fmt[e])};" for e in range(3)]
     fns = gen.emitted_functions(spec, options)
     kappa_ops = from_function(fns.kappa, design.context)

@@ -8,6 +8,7 @@
 #include "frame.h"
 #include "hal_system.h"
 #include "hal_uart.h"
+#include "controller.h"
 #include "kappa_config.h"
 #include "params.h"
 #include "telemetry.h"
@@ -81,6 +82,7 @@ static void send_hello(uint16_t request_seq)
     h.velocity_gyro = KAPPA_VELOCITY_FROM_GYRO;
     h.innovation_limit = KAPPA_INNOVATION_LIMIT;
     h.generator_version = KAPPA_GENERATOR_VERSION_CODE;
+    h.numeric = KAPPA_NUMERIC_CODE;
     send(KAPPA_MSG_HELLO, &h, sizeof h, 1);
 }
 

@@ -10,7 +10,7 @@
 #include "hal_system.h"
 #include "hal_timer.h"
 #include "hal_uart.h"
-#include "kappa_controller.h"
+#include "controller.h"
 #include "motor.h"
 #include "params.h"
 #include "reference.h"
@@ -51,6 +51,36 @@ static void calibrate(void)
     stamp_overhead = (uint16_t)(hal_stamp_cycles(a, b) - 1u);
 }
 
+static void record_cycles(hal_stamp_t a, hal_stamp_t b)
+{
+    uint16_t c = (uint16_t)(hal_stamp_cycles(a, b) - stamp_overhead);
+    cycles_last = c;
+    if (c > cycles_max)
+        cycles_max = c;
+}
+
+#if defined(KAPPA_USE_FIXED) && KAPPA_USE_FIXED
+/* The timed step of the fixed-point build: kappa_step_q alone, as `kappa bench` times it. The
+ * inputs are rounded to their Q formats before the first stamp and the outputs scaled back to
+ * float after the second. A non-finite input goes through kappa_step untimed (u = 0, no ESO
+ * update) and reports 0 cycles. */
+static float timed_step(const kappa_input_t *in, kappa_output_t *out)
+{
+    kappa_input_q_t q;
+    kappa_output_q_t o;
+    if (!kappa_input_to_q(in, &q)) {
+        cycles_last = 0;
+        return kappa_step(&state, &params.derived, in, out);
+    }
+    hal_uart_tx_hold(1);
+    hal_stamp_t a = stamp_begin();
+    kappa_step_q(&state, &params.derived, &q, &o);
+    hal_stamp_t b = stamp_end();
+    hal_uart_tx_hold(0);
+    record_cycles(a, b);
+    return kappa_output_from_q(&o, out);
+}
+#else
 /* The timed step; interrupts stay on, transmission waits. Returns the clamped torque. */
 static float timed_step(const kappa_input_t *in, kappa_output_t *out)
 {
@@ -59,12 +89,10 @@ static float timed_step(const kappa_input_t *in, kappa_output_t *out)
     float u = kappa_step(&state, &params.derived, in, out);
     hal_stamp_t b = stamp_end();
     hal_uart_tx_hold(0);
-    uint16_t c = (uint16_t)(hal_stamp_cycles(a, b) - stamp_overhead);
-    cycles_last = c;
-    if (c > cycles_max)
-        cycles_max = c;
+    record_cycles(a, b);
     return u;
 }
+#endif
 
 static uint8_t all_finite(const kappa_input_t *in, const kappa_output_t *out, float u)
 {

@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0x0360FB4E).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0x9F216BBF).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0x0360FB4EUL
+#define KAPPA_PROTOCOL_HASH    0x9F216BBFUL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
@@ -58,6 +58,10 @@
 
 /* PIL_STEP.flags bits. */
 #define KAPPA_PIL_RESET 0x01   /* initialise the observer at y (kappa_state_init) before the step */
+
+/* Arithmetic of the board's generated controller (HELLO.numeric). */
+#define KAPPA_NUMERIC_FLOAT 0   /* float32 (kappa_controller.c, the default build) */
+#define KAPPA_NUMERIC_FIXED 1   /* fixed point with a proven error bound (kappa_controller_fixed.c, make NUMERIC=fixed) */
 
 /* DEBUG.action values (each needs DEBUG_MAGIC). */
 #define KAPPA_DEBUG_HANG 1   /* disable interrupts and spin: the watchdog must reset the board */
@@ -133,7 +137,7 @@ enum {
 
 /* Board -> host messages: X(MACRO, id, min_len, max_len, crc_extra) */
 #define KAPPA_BOARD_MESSAGES(X) \
-    X(HELLO, 0x81, 53, 53, 0x41) \
+    X(HELLO, 0x81, 54, 54, 0xC1) \
     X(PARAM_INFO, 0x82, 20, 20, 0xED) \
     X(PARAM_VALUE, 0x83, 6, 6, 0x95) \
     X(ACK, 0x84, 3, 3, 0x4B) \
@@ -170,8 +174,8 @@ enum {
 #define KAPPA_MSG_COUNTERS_REQUEST_CRC_EXTRA 0xBE
 #define KAPPA_MSG_DEBUG_LEN 3
 #define KAPPA_MSG_DEBUG_CRC_EXTRA 0xEF
-#define KAPPA_MSG_HELLO_LEN 53
-#define KAPPA_MSG_HELLO_CRC_EXTRA 0x41
+#define KAPPA_MSG_HELLO_LEN 54
+#define KAPPA_MSG_HELLO_CRC_EXTRA 0xC1
 #define KAPPA_MSG_PARAM_INFO_LEN 20
 #define KAPPA_MSG_PARAM_INFO_CRC_EXTRA 0xED
 #define KAPPA_MSG_PARAM_VALUE_LEN 6
@@ -246,6 +250,7 @@ typedef struct __attribute__((packed)) {
     uint8_t velocity_gyro;   /* 1: generated to use the gyro rate in the law */
     float innovation_limit;   /* clamp of the ESO innovation the controller was generated with [rad]; 0: none */
     uint16_t generator_version;   /* kappa-codegen version of the generated controller, major << 8 | minor */
+    uint8_t numeric;   /* NUMERIC_*: float32 or fixed-point controller */
 } kappa_msg_hello_t;
 
 /* PARAM_INFO (board): One entry of the parameter table. */

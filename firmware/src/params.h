@@ -8,7 +8,7 @@
 
 #include <stdint.h>
 
-#include "kappa_controller.h"
+#include "controller.h"
 #include "kappa_protocol.h"
 
 #define PARAMS_COUNT (KAPPA_PARAM_COUNT + KAPPA_BOARD_PARAM_COUNT)

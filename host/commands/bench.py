@@ -13,7 +13,8 @@
 
 so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
 cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside;
-`float_step_cycles_closed_loop` is the firmware's own count over a 10 s closed loop on the board):
+`float_step_cycles_closed_loop` is the firmware's own count over a 10 s closed loop on the board,
+`fixed_step_cycles_closed_loop` the same with the fixed-point firmware):
 "float" is the generated C, "casadi" casadi's CodeGenerator output of the same step with the
 derived constants computed inside it (what casadi gives for the controller as one Function),
 "casadi_split" casadi's output of the same split as ours (derived constants as an input).
@@ -53,6 +54,10 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
         from codegen.fixed.avr_bench import bench_section
 
         result["avr"].update(bench_section(spec, float_cycles=result["avr"]["float_step_cycles"]))
+        avr = result["avr"]
+        avr.update(bench_avr.closed_loop_benchmark(spec, numeric="fixed"))
+        avr["fixed_to_float_closed_loop"] = round(avr["fixed_step_cycles_closed_loop"]
+                                                  / avr["float_step_cycles_closed_loop"], 4)
     result["host"] = bench_avr.host_benchmark(spec)
     if nmpc:
         try:
@@ -106,6 +111,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"    without the ESO innovation limit (the paper's ESO: the innovation spans the position box)"
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
+        print(f"  fixed step, loop  {avr['fixed_step_cycles_closed_loop']:6d} cycles max, "
+              f"{avr['fixed_step_cycles_closed_loop_mean']:.0f} mean in the fixed-point firmware, same loop"
+              f" (fixed / float = {avr['fixed_to_float_closed_loop']:.2f} of the maxima)")
         sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
                              for r in avr["fixed_step_sections"])
         print(f"    by section: {sections}")

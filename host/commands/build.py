@@ -1,8 +1,8 @@
 """`kappa build`: build the UNO firmware (firmware/Makefile: avr-gcc, avr-objcopy, avr-size).
 
 The default spec builds against the committed firmware/generated; `--spec` (or non-default
-controller options) generates the controller C first. Prints the ELF/HEX paths and the flash
-and static RAM use (`--json`: one object).
+controller options, or `--numeric fixed`) generates the controller C first. Prints the ELF/HEX
+paths and the flash and static RAM use (`--json`: one object).
 """
 
 from __future__ import annotations
@@ -19,6 +19,9 @@ def register(sub) -> None:
     add_spec_argument(parser)
     parser.add_argument("--baud", type=int, default=115200, choices=(115200, 1000000),
                         help="UART baud rate of the firmware (default 115200)")
+    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
+                        help="the float32 controller (default) or the fixed-point one, generated"
+                             " with its proven error bound (make NUMERIC=fixed)")
     parser.add_argument("--out", type=Path, help="build directory (default build/firmware[-variant])")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.set_defaults(func=run)
@@ -29,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from host import firmware
 
     spec = None if args.spec == DEFAULT_SPEC else args.spec
-    result = firmware.build(args.out, spec=spec, baud=args.baud)
+    result = firmware.build(args.out, spec=spec, baud=args.baud, numeric=args.numeric)
     if args.json:
         print_json(result.to_json())
         return 0
@@ -37,5 +40,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"  elf {result.elf}\n  generated code from {result.generated}")
     print(f"  flash {result.flash_bytes} B of {firmware.FLASH_BYTES} "
           f"({100 * result.flash_bytes / firmware.FLASH_BYTES:.1f} %), static RAM {result.sram_bytes} B "
-          f"of {firmware.SRAM_BYTES} ({100 * result.sram_bytes / firmware.SRAM_BYTES:.1f} %), {result.baud} baud")
+          f"of {firmware.SRAM_BYTES} ({100 * result.sram_bytes / firmware.SRAM_BYTES:.1f} %), {result.baud} baud,"
+          f" {result.numeric} controller")
     return 0

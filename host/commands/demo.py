@@ -10,6 +10,8 @@ def register(sub) -> None:
     parser = sub.add_parser("demo", help="the lever arm on the emulated UNO, end to end, into report/")
     parser.add_argument("--out", type=Path, default=Path("report"), help="report directory")
     parser.add_argument("--duration", type=float, default=20.0, help="plant time of the board run [s]")
+    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
+                        help="the float32 controller (default), or the fixed-point one on the board and in SIL")
     parser.set_defaults(func=run)
 
 
@@ -19,6 +21,6 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0.0 < args.duration <= 600.0:
         raise KappaError(f"--duration {args.duration:g} s: allowed 0 < duration <= 600")
-    path = run_demo(args.out, args.duration)
+    path = run_demo(args.out, args.duration, args.numeric)
     print(f"demo: report written to {path.resolve()}")
     return 0

@@ -31,6 +31,8 @@ def register(sub) -> None:
     parser.add_argument("--port", required=True, help="serial port of the UNO, e.g. /dev/ttyACM0")
     parser.add_argument("--hex", type=Path, help="Intel HEX to write (default: build it)")
     add_spec_argument(parser)
+    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
+                        help="with no --hex: build the float32 (default) or the fixed-point controller")
     parser.add_argument("--dry-run", action="store_true", help="print the avrdude command only")
     parser.set_defaults(func=run)
 
@@ -46,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     if args.hex is None:
         from host import firmware
 
-        hex_path = firmware.build(spec=None if args.spec == DEFAULT_SPEC else args.spec).hex
+        hex_path = firmware.build(spec=None if args.spec == DEFAULT_SPEC else args.spec, numeric=args.numeric).hex
     else:
         hex_path = args.hex
         if not hex_path.is_file():

@@ -21,6 +21,9 @@ def register(sub) -> None:
     parser.add_argument("--port", default="sim",
                         help="'sim' (emulated board, default), a serial device or a pyserial URL")
     parser.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
+    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
+                        help="the float32 controller, or the fixed-point one (firmware built with"
+                             " kappa build --numeric fixed)")
     parser.set_defaults(func=run)
 
 
@@ -28,5 +31,6 @@ def run(args: argparse.Namespace) -> int:
     from host.commands import sim
     from host.pil import PilBackend
 
-    with PilBackend(args.port, spec_name=args.spec, baud=args.baud) as backend:
-        return sim.run(args, kappa_backend=backend, what="processor in the loop")
+    what = "processor in the loop" + (", fixed point" if args.numeric == "fixed" else "")
+    with PilBackend(args.port, spec_name=args.spec, baud=args.baud, numeric=args.numeric) as backend:
+        return sim.run(args, kappa_backend=backend, what=what)
