@@ -17,7 +17,11 @@ dedicated symmetric clamp, |x| against c as unsigned integers, measured 33 cycle
 lever arm's step on the AVR than this pair.) A product
 with an input listed in `unit_inputs` (a derived constant that is exactly 1 at the spec defaults,
 such as kappa_w of eq. 11 when w = 0) is bypassed at run time when that input is exactly 1,
-which is exact (x * 1 = x). Only the transcendental functions the op list uses are reported in
+which is exact (x * 1 = x). In the step, additions and subtractions call `kappa_add` /
+`kappa_sub` (`exact_sums`): on the AVR a same-sign, same-exponent difference (the cancellation
+a tracking loop has in y - xh1, y - r, d + u) is exact by Sterbenz's lemma and is normalised
+a byte and a nibble at a time instead of avr-libc's bit at a time; bit-identical results, and
+on the host plain `a + b`, `a - b`. Only the transcendental functions the op list uses are reported in
 `Emitted.libm`, so a header includes <math.h> only when the spec needs it.
 
 `rounding_error_bound` is the matching error model: a running (forward) bound on how far the
@@ -81,6 +85,8 @@ _FORMATS: dict[str, tuple[str, str | None]] = {
     "or": ("{0} || {1}", None),
     "if_else_zero": ("{0} ? {1} : 0.0f", None),
 }
+#: add and sub in a step emitted with exact_sums
+_EXACT_SUMS = {"add": "kappa_add({0}, {1})", "sub": "kappa_sub({0}, {1})"}
 #: kinds whose arguments are truth values (all arguments, or just the first for if_else_zero)
 _BOOL_ARGS = {"not": (0,), "and": (0, 1), "or": (0, 1), "if_else_zero": (0,)}
 
@@ -117,6 +123,7 @@ class Emitted:
     lines: tuple[str, ...]
     libm: frozenset[str]
     finite_flags: tuple[str, ...] = ()  # C expressions, true while the values clamp_guard names are finite
+    exact_sums: bool = False  # calls kappa_add / kappa_sub (template exact_sums.c.j2)
 
 
 def emit(
@@ -127,6 +134,7 @@ def emit(
     prefix: str = "t",
     unit_inputs: frozenset[tuple[int, int]] | set = frozenset(),
     clamp_guard: str | None = None,
+    exact_sums: bool = False,
 ) -> Emitted:
     """C statements computing `ops`.
 
@@ -141,6 +149,9 @@ def emit(
         gets a bool `<name>_finite` right where it is computed, so the caller can check it
         without keeping the value alive to the end of the step (`Emitted.finite_flags`: C
         expressions true while finite; a clamped input is checked where it is read).
+    exact_sums : additions and subtractions call kappa_add / kappa_sub (exact_sums.c.j2), which
+        are a + b and a - b, correctly rounded like the library's, but on the AVR take a fast path
+        where the result is exact: the time-critical step uses them, the setter need not.
     """
     ops = prepare(ops)
     comments = dict(comments or {})
@@ -158,6 +169,7 @@ def emit(
 
     guarded = set(ops.clamped_operands(clamp_guard)) if clamp_guard else set()
     flags: list[str] = []
+    used_sums = False
     for k, op in enumerate(ops.ops):
         if op.kind == "input":
             if op.port not in inputs:
@@ -175,6 +187,9 @@ def emit(
             assign(op.port[0], f"{target} = {value};")
             continue
         fmt, fn = _FORMATS[op.kind]
+        if exact_sums and op.kind in _EXACT_SUMS:
+            fmt = _EXACT_SUMS[op.kind]
+            used_sums = True
         if op.kind == "constpow":
             fmt, fn = _constpow_format(ops.ops[op.args[1]].value if ops.ops[op.args[1]].kind == "const" else None)
         if fn:
@@ -208,7 +223,7 @@ def emit(
     if missing:
         raise KeyError(f"{ops.name}: outputs {missing} mapped but not computed")
     flags += [f"kappa_finite({expr[k]})" for k in sorted(guarded) if ops.ops[k].kind == "input"]
-    return Emitted(tuple(lines), frozenset(libm), tuple(flags))
+    return Emitted(tuple(lines), frozenset(libm), tuple(flags), used_sums)
 
 
 def prepare(ops: OpList) -> OpList:

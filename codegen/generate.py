@@ -39,8 +39,9 @@ from codegen.spec import PlantSpec
 
 GENERATOR_NAME = "kappa-codegen"
 # 0.2: the ESO's third state is eta / b [N m]; 0.3: innovation limit; 0.4: fixed point rounds the
-# torque bounds inward and has kappa_input_to_q / kappa_output_from_q
-GENERATOR_VERSION = "0.4.0"
+# torque bounds inward and has kappa_input_to_q / kappa_output_from_q; 0.5: the float step's sums
+# and differences go through kappa_add / kappa_sub (exact_sums.c.j2)
+GENERATOR_VERSION = "0.5.0"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT_DIR = REPO_ROOT / "firmware" / "generated"
 NUMERIC_BACKENDS = ("float",)
@@ -182,7 +183,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     step_code = float_c.emit(
         step_ops, _inputs_map(step_ops, STEP_INPUT_C, derived_names), _outputs_map(step_ops, STEP_OUTPUT_C),
         comments={o: STEP_COMMENTS[p.name] for o, p in enumerate(step_ops.outputs)},
-        unit_inputs=unit_inputs, clamp_guard="u_unc",
+        unit_inputs=unit_inputs, clamp_guard="u_unc", exact_sums=True,
     )
     kappa_ops = sx_ops.from_function(fns.kappa, f"spec {spec.name!r}: kappa")
     kappa_code = float_c.emit(
@@ -257,6 +258,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "kappa_lines": kappa_code.lines,
         "guard_inputs": guard_inputs,
         "guard_flags": guard_flags,
+        "exact_sums": step_code.exact_sums,
         "guard_state": guard_state,
         "libm": libm,
         "needs_math_h": bool(libm),

@@ -365,9 +365,10 @@ def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0, numeric: st
 
     The recorded inputs above come from a loop with exact sensors; here the plant is read
     through the default sensors (0.3 deg encoder, 50 Hz gyro), tracking the same reference.
-    Soft-float add/sub spends about 9 cycles per bit of cancellation when it normalises, so a
-    loop that tracks well (tiny innovations and errors) costs more per step than the recorded
-    transient: this is the figure to budget a control period with. The firmware counts its
+    A soft-float sum costs more when it cancels bits (avr-libc normalises at 9 cycles a bit;
+    the step's kappa_add / kappa_sub do it a byte and a nibble at a time where the result is
+    exact), so a loop that tracks well (tiny innovations and errors) costs more per step than
+    the recorded transient: this is the figure to budget a control period with. The firmware counts its
     call site too (the bench's figure + 6 cycles, tests/test_firmware_loop.py). With numeric
     "fixed" the firmware runs the fixed-point controller and times kappa_step_q (keys
     fixed_step_*; + 9 cycles of call site, tests/test_firmware_fixed.py).

@@ -1,9 +1,9 @@
 """Exact cycle counts of the generated step on the emulated ATmega328P (simavr, avr-gcc -Os).
 
 Numbers measured with avr-gcc 5.4.0 / avr-libc 2.0 / simavr 1.6 (max over the 48 recorded
-samples, lever arm): default (current ESO) 3796, euler 3422, zoh 3799; model-assisted
-5594-5964; casadi's CodeGenerator output of the same step with the derived constants inside it
-7942-14883; of the same split as ours (derived precomputed) about 7 % slower than ours.
+samples, lever arm): default (current ESO) 3366, euler 3179, zoh 3287; model-assisted
+5348-5494; casadi's CodeGenerator output of the same step with the derived constants inside it
+8404-14558; of the same split as ours (derived precomputed) 3708, 10 % slower than ours.
 """
 
 from __future__ import annotations
@@ -69,13 +69,13 @@ def test_generated_step_is_at_most_60_percent_of_casadi(default_runs):
 
 def test_default_step_budget_regression(default_runs):
     runs, _ = default_runs
-    assert runs["kappa"].max_cycles <= 3450  # measured 3396 (simavr counts are exact: a guard of 54 cycles)
+    assert runs["kappa"].max_cycles <= 3420  # measured 3366 (simavr counts are exact: a guard of 54 cycles)
     assert max(runs["kappa"].kappa_cycles) <= 1000  # eq. 22, outside the step
 
 
 def test_default_step_meets_3500(default_runs):
-    """On the bench's recorded inputs (measured 3396). In closed loop with the quantised encoder
-    the same step peaks higher: tests/test_pil.py::test_closed_loop_step_cycles_meet_3500."""
+    """On the bench's recorded inputs (measured 3366). In closed loop with the quantised encoder
+    the same step peaks higher (3445 in fig12): tests/test_pil.py::test_closed_loop_step_cycles_meet_3500."""
     runs, _ = default_runs
     assert runs["kappa"].max_cycles <= bench_avr.TARGET_STEP_CYCLES
 

@@ -46,10 +46,10 @@ def test_fig12_pil_matches_sil(fig12_pil):
     assert len(cycles) == 10001 and 2000 < cycles.min() and cycles.max() < 6000
 
 
-@pytest.mark.xfail(strict=True, reason="issue #3's 3500-cycle target holds on the bench's recorded inputs "
-                   "(3396) but not in closed loop: fig12 on the board peaks at 3691 cycles (mean 3429, 11 % "
-                   "of the steps above 3500); soft-float add/sub cost depends on the operands' alignment")
 def test_closed_loop_step_cycles_meet_3500(fig12_pil):
+    """Issue #3's 3500 cycles, in closed loop: fig12 on the board (10001 steps of a loop that
+    tracks well, so the sums cancel bits; measured max 3445, mean 3168). With avr-libc's own
+    add/sub (before exact_sums.c.j2) the same run peaked at 3691."""
     from host import bench_avr
 
     _, controller = fig12_pil
