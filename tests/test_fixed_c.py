@@ -94,7 +94,8 @@ def test_overflow_found_is_raised_outside_the_box(built):
 
 
 def test_float_api_rounds_inputs_as_documented(built):
-    """kappa_step (float) = kappa_step_q on the inputs rounded to nearest and clamped."""
+    """kappa_step (float) = kappa_step_q on the inputs rounded half away from zero (exactly, as
+    the model's to_q, also just below a tie) and clamped."""
     import ctypes
 
     build, lib = built
@@ -107,9 +108,13 @@ def test_float_api_rounds_inputs_as_documented(built):
     lib.lib.kappa_params_init(params, derived)
     d = np.zeros(lib.n_derived, dtype=np.int32)
     lib.lib.kappa_fx_derived_get(derived, d.ctypes.data)
-    for _ in range(50):
+    # ties and the float32 just below a tie (0.5 - 2^-25 LSB: v + 0.5f would round it up to 1)
+    edges = [np.float32(0.5) - np.float32(2.0**-25), 0.5, 1.5, -0.5, -(np.float32(0.5) - np.float32(2.0**-25)), 2.5]
+    for k in range(50 + len(edges)):
         x = np.array([rng.uniform(1.2 * sig[n]["lo_q"], 1.2 * sig[n]["hi_q"]) * scale[j] for j, n in enumerate(names)],
                      dtype=np.float32)
+        if k >= 50:
+            x[:] = np.float32(edges[k - 50]) * scale.astype(np.float32)  # every input at that many LSBs
         q = np.array([to_q(x[j:j + 1], int(round(-np.log2(scale[j]))), sig[n]["lo_q"], sig[n]["hi_q"])[0]
                       for j, n in enumerate(names)])
         state = lib.new(2)

@@ -194,13 +194,14 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     for n in SIGNALS:
         if n in used:
             m = f"KAPPA_Q_{gen.c_macro(n)}"
-            convert_in.append(f"q->{n} = kappa_input_q(in->{n}, {_scale(sfmt[n])}, {m}_MIN_Q, {m}_MAX_Q);")
+            convert_in.append(f"q->{n} = kappa_input_q(in->{n}, {m}_FRAC, {m}_MIN_Q, {m}_MAX_Q);")
         else:
             convert_in.append(f"q->{n} = 0;   /* not read by this controller */")
-    convert_out = [f"out->u = (float)o->u * {_lsb(out_fmt['u'])};",
-                   f"out->u_unc = (float)o->u_unc * {_lsb(out_fmt['u_unc'])};"]
-    convert_out += [f"out->xh[{e}] = (float)o->xh{e + 1} * {_lsb(out_fmt[f'xh{e + 1}'])};" for e in range(3)]
-    hold = [f"out->xh[{e}] = (float)s->{STATE_FIELDS[e]} * {_lsb(state_fmt[e])};" for e in range(3)]
+    # outputs: the integer to float (rounded to nearest), then an exact scaling by 2^-frac
+    convert_out = [f"out->u = ldexpf((float)o->u, {-out_fmt['u'].f});",
+                   f"out->u_unc = ldexpf((float)o->u_unc, {-out_fmt['u_unc'].f});"]
+    convert_out += [f"out->xh[{e}] = ldexpf((float)o->xh{e + 1}, {-out_fmt[f'xh{e + 1}'].f});" for e in range(3)]
+    hold = [f"out->xh[{e}] = ldexpf((float)s->{STATE_FIELDS[e]}, {-state_fmt[e].f});" for e in range(3)]
     fns = gen.emitted_functions(spec, options)
     kappa_ops = from_function(fns.kappa, design.context)
     kd = kappa_ops.input_index("derived")
@@ -209,7 +210,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         kin[(kd, e)] = f"((float)d->{n} * {_lsb(fmt)})"
     kappa = float_c.emit(kappa_ops, kin, {(0, 0): "kappa"},
                          comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"})
-    libm = sorted(derive.libm | kappa.libm)
+    libm = sorted(derive.libm | kappa.libm | {"ldexpf", "lroundf"})  # the float API's conversions
 
     # ----------------------------------------------------------------- report and context
     report = build_report(design, analysis, dfmt, sfmt, out_fmt)
