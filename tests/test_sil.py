@@ -166,8 +166,9 @@ def test_closed_loop_sil_matches_python(spec_name, options):
 #: C and the float64 reference. The issue asks 1e-4; that is the floor of these closed loops:
 #: once one encoder count flips between two runs they follow different quantisation noise, and
 #: a perturbation of the Python reference's own torque by 6e-8 relative (float32 rounding) gives
-#: 9.6e-5 rad in fig13 (test_quantised_loops_amplify_float32_rounding). Exact sensors: 1e-4 holds
-#: with orders of magnitude to spare (test_sil_matches_python_with_exact_sensors).
+#: 9.6e-5 rad in fig13 (test_quantised_loops_amplify_float32_rounding), and so does rounding only
+#: its inputs to float32 (test_float32_inputs_alone_reach_the_quantised_floor). Exact sensors:
+#: 1e-4 holds with orders of magnitude to spare (test_sil_matches_python_with_exact_sensors).
 QUANTISED_FLOOR_RAD = 2.5e-4
 
 
@@ -227,6 +228,29 @@ def test_quantised_loops_amplify_float32_rounding():
     rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
     assert 3e-5 < rms < QUANTISED_FLOOR_RAD
     assert np.count_nonzero(a.y != b.y) > 0  # through encoder counts that flipped
+
+
+def test_float32_inputs_alone_reach_the_quantised_floor():
+    """Any float32 controller gets the measurement and the reference in float32: the float64
+    reference fed them rounded so, and computing in float64, moves fig13 by about as much as
+    the C (measured 9.6e-5 rad against the C's 1.02e-4)."""
+    from dataclasses import replace
+
+    from sim.scenarios import run_scenario
+
+    def f32(v):
+        return None if v is None else float(np.float32(v))
+
+    class Float32Inputs(KappaController):
+        def step(self, m, r):
+            return super().step(replace(m, position=f32(m.position), gyro=f32(m.gyro)),
+                                replace(r, r=f32(r.r), rd=f32(r.rd), rdd=f32(r.rdd)))
+
+    a = run_scenario("fig13").run("ESO law").trace
+    b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: Float32Inputs(s, t, o, l)).run("ESO law").trace
+    rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
+    assert 5e-5 < rms < QUANTISED_FLOOR_RAD, rms
+    assert np.count_nonzero(a.y != b.y) > 0
 
 
 def test_cli_sil_prints_the_sim_json_shape(capsys):
