@@ -1,14 +1,17 @@
 """Building the firmware ELF (firmware/Makefile) and reading its size, for `kappa build`,
 the "sim" transport and the tests.
 
-The default spec builds against the committed `firmware/generated/`; another spec (or a
-missing `firmware/generated/`) is generated first into `<build>/generated` by
-`codegen.generate.generate`. Builds are serialised across processes (pytest-xdist) by
-`host.emulator.run_make`'s lock, and make only rebuilds what changed.
+The default spec builds against the committed `firmware/generated/`; another spec, other
+options, the fixed-point controller (or a missing `firmware/generated/`) are generated first
+into `<build>/generated` by `codegen.generate.generate` (and `codegen.fixed.backend.
+generate_fixed`), once: `.generated-by` there holds `generator_fingerprint`. Builds are
+serialised across processes (pytest-xdist) by `host.emulator.run_make`'s lock, and make only
+rebuilds what changed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import re
 import shutil
 import subprocess
@@ -20,6 +23,7 @@ from codegen.errors import KappaError
 REPO_ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_DIR = REPO_ROOT / "firmware"
 GENERATED_DIR = FIRMWARE_DIR / "generated"
+CODEGEN_DIR = REPO_ROOT / "codegen"
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "firmware"
 APT_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr"
 FLASH_BYTES = 32768
@@ -71,12 +75,28 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, nume
     out = Path(build_dir) / "generated"
     with directory_lock(out, ".generate.lock"):
         spec = load_spec(name)
+        stamp = out / ".generated-by"
+        key = generator_fingerprint(spec, options, numeric)
+        wanted = ["kappa_controller.c"] + (["kappa_controller_fixed.c"] if numeric == "fixed" else [])
+        if stamp.exists() and stamp.read_text() == key and all((out / f).exists() for f in wanted):
+            return out  # the fixed-point design search takes about 30 s: not again for the same inputs
         generate(spec, options, out)
         if numeric == "fixed":
             from codegen.fixed.backend import generate_fixed
 
             generate_fixed(spec, options, out)
+        stamp.write_text(key)
     return out
+
+
+def generator_fingerprint(spec, options, numeric: str) -> str:
+    """SHA-256 of what the generated files depend on: the spec, the options, the arithmetic and
+    the generator's own sources (codegen/**/*.py and templates)."""
+    h = hashlib.sha256(f"{spec.hash}|{options.label}|{numeric}".encode())
+    for path in sorted(CODEGEN_DIR.rglob("*")):
+        if path.suffix in (".py", ".j2"):
+            h.update(path.relative_to(CODEGEN_DIR).as_posix().encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
 
 
 NUMERICS = ("float", "fixed")

@@ -118,3 +118,18 @@ def test_build_and_flash_commands_take_the_numeric(fw_fixed, capsys):
     assert out["numeric"] == "fixed" and out["hex"] == str(fw_fixed.hex)
     assert main(["flash", "--port", "/dev/ttyACM7", "--numeric", "fixed", "--dry-run"]) == 0
     assert capsys.readouterr().out.split()[-1] == f"flash:w:{fw_fixed.hex}:i"
+
+
+def test_a_second_build_reuses_the_generated_fixed_point_c(fw_fixed):
+    """The generated sources carry a fingerprint of the spec, options, arithmetic and generator
+    sources: an unchanged build does not run the fixed-point design search again."""
+    from codegen.controller import ControllerOptions
+
+    source = fw_fixed.generated / "kappa_controller_fixed.c"
+    before = source.stat().st_mtime_ns
+    assert firmware.build(numeric="fixed").elf == fw_fixed.elf
+    assert source.stat().st_mtime_ns == before
+    spec = load_spec()
+    keys = {firmware.generator_fingerprint(spec, o, n)
+            for o in (ControllerOptions(), ControllerOptions(innovation_limit=None)) for n in firmware.NUMERICS}
+    assert len(keys) == 4
