@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.commands.common import add_spec_argument, print_json
+from host.commands.common import add_numeric_argument, add_spec_argument, print_json
 
 
 def register(sub) -> None:
@@ -19,9 +19,8 @@ def register(sub) -> None:
     add_spec_argument(parser)
     parser.add_argument("--baud", type=int, default=115200, choices=(115200, 1000000),
                         help="UART baud rate of the firmware (default 115200)")
-    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
-                        help="the float32 controller (default) or the fixed-point one, generated"
-                             " with its proven error bound (make NUMERIC=fixed)")
+    add_numeric_argument(parser, "the float32 controller (default) or the fixed-point one, generated"
+                                 " with its proven error bound (make NUMERIC=fixed)")
     parser.add_argument("--out", type=Path, help="build directory (default build/firmware[-variant])")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.set_defaults(func=run)

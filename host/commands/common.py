@@ -13,6 +13,11 @@ def add_spec_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spec", default=DEFAULT_SPEC, help="built-in spec name or path to a spec .py file")
 
 
+def add_numeric_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """--numeric float|fixed: the float32 controller (default) or the fixed-point one."""
+    parser.add_argument("--numeric", default="float", choices=("float", "fixed"), help=help_text)
+
+
 def print_json(obj: object) -> None:
     """Exactly one JSON object on stdout."""
     json.dump(obj, sys.stdout, indent=None, sort_keys=False)

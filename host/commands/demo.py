@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from host.commands.common import add_numeric_argument
+
 
 def register(sub) -> None:
     parser = sub.add_parser("demo", help="the lever arm on the emulated UNO, end to end, into report/")
     parser.add_argument("--out", type=Path, default=Path("report"), help="report directory")
     parser.add_argument("--duration", type=float, default=20.0, help="plant time of the board run [s]")
-    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
-                        help="the float32 controller (default), or the fixed-point one on the board and in SIL")
+    add_numeric_argument(parser, "the float32 controller (default), or the fixed-point one on the board and in"
+                                 " SIL")
     parser.set_defaults(func=run)
 
 

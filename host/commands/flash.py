@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from codegen.errors import KappaError
-from host.commands.common import add_spec_argument
+from host.commands.common import add_numeric_argument, add_spec_argument
 
 BOOTLOADER_BAUD = 115200   # the UNO's optiboot
 
@@ -31,8 +31,7 @@ def register(sub) -> None:
     parser.add_argument("--port", required=True, help="serial port of the UNO, e.g. /dev/ttyACM0")
     parser.add_argument("--hex", type=Path, help="Intel HEX to write (default: build it)")
     add_spec_argument(parser)
-    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
-                        help="with no --hex: build the float32 (default) or the fixed-point controller")
+    add_numeric_argument(parser, "with no --hex: build the float32 (default) or the fixed-point controller")
     parser.add_argument("--dry-run", action="store_true", help="print the avrdude command only")
     parser.set_defaults(func=run)
 

@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.commands.common import add_spec_argument, print_json
+from host.commands.common import add_numeric_argument, add_spec_argument, print_json
 
 
 def add_option_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,9 +59,8 @@ def options_from(args: argparse.Namespace):
 def register(sub) -> None:
     parser = sub.add_parser("generate", help="generate the controller C and manifest from a spec")
     add_spec_argument(parser)
-    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
-                        help="float32 C, or fixed point with a proven error bound (written beside the float"
-                             " files as kappa_controller_fixed.{h,c} and kappa_fixed.json)")
+    add_numeric_argument(parser, "float32 C, or fixed point with a proven error bound (written beside the float"
+                                 " files as kappa_controller_fixed.{h,c} and kappa_fixed.json)")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default firmware/generated)")
     add_option_arguments(parser)
     parser.add_argument("--check", action="store_true", help="only compare DIR with a fresh generation")

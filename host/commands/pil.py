@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+from host.commands.common import add_numeric_argument
 from host.commands.sim import add_scenario_arguments
 
 
@@ -21,9 +22,8 @@ def register(sub) -> None:
     parser.add_argument("--port", default="sim",
                         help="'sim' (emulated board, default), a serial device or a pyserial URL")
     parser.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
-    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
-                        help="the float32 controller, or the fixed-point one (firmware built with"
-                             " kappa build --numeric fixed)")
+    add_numeric_argument(parser, "the float32 controller, or the fixed-point one (firmware built with"
+                                 " kappa build --numeric fixed)")
     parser.set_defaults(func=run)
 
 

@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import argparse
 
+from host.commands.common import add_numeric_argument
 from host.commands.sim import add_scenario_arguments
 
 
 def register(sub) -> None:
     parser = sub.add_parser("sil", help="run a paper scenario with the generated C (software in the loop)")
     add_scenario_arguments(parser)
-    parser.add_argument("--numeric", default="float", choices=("float", "fixed"),
-                        help="the float32 C, or the fixed-point C (through its float API, as the firmware)")
+    add_numeric_argument(parser, "the float32 C, or the fixed-point C (through its float API, as the"
+                                 " firmware)")
     parser.set_defaults(func=run)
 
 
