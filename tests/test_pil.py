@@ -4,6 +4,7 @@ scenario over the real protocol (PIL_STEP) and matches the SIL run of the same g
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -83,7 +84,11 @@ def test_pil_applies_every_tunable_and_reports_it(fw):
 
 def test_kappa_pil_json_has_the_shape_of_kappa_sim(fw, capsys):
     assert main(["pil", "fig12", "--duration", "1", "--json"]) == 0
-    pil = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    pil = json.loads(captured.out)
+    # the board's own step counts go to stderr: one line per kappa run, 501 steps at Ts = 2 ms
+    assert re.search(r"board step, with ESO: \d{4}-\d{4} cycles \(mean \d{4}\) over 501 steps",
+                     captured.err), captured.err
     assert main(["sim", "fig12", "--duration", "1", "--json"]) == 0
     sim = json.loads(capsys.readouterr().out)
     assert pil.keys() == sim.keys()

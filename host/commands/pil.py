@@ -5,12 +5,16 @@ kappa-law run of the scenario is a `host.pil.PilController`, i.e. the firmware o
 computing each step from the measurements the host sends over the serial protocol (PIL_STEP),
 while the plant, sensors and baselines run on the host. `--port sim` (the default) starts the
 emulated board (simavr) with firmware built for the spec and each run's controller options;
-a real port needs a board flashed with firmware for the options the scenario uses.
+a real port needs a board flashed with firmware for the options the scenario uses. After the
+runs, stderr gets each kappa run's step cycles as the firmware counted them.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+
+import numpy as np
 
 from host.commands.common import add_numeric_argument
 from host.commands.sim import add_scenario_arguments
@@ -33,4 +37,18 @@ def run(args: argparse.Namespace) -> int:
 
     what = "processor in the loop" + (", fixed point" if args.numeric == "fixed" else "")
     with PilBackend(args.port, spec_name=args.spec, baud=args.baud, numeric=args.numeric) as backend:
-        return sim.run(args, kappa_backend=backend, what=what)
+        status = sim.run(args, kappa_backend=backend, what=what)
+        for line in step_cycle_lines(backend.controllers):
+            print(line, file=sys.stderr)
+        return status
+
+
+def step_cycle_lines(controllers) -> list[str]:
+    """What each run's step cost on the board, as the firmware counted it (PIL_RESULT.cycles)."""
+    lines = []
+    for c in controllers:
+        if c.cycles:
+            cycles = np.array(c.cycles)
+            lines.append(f"  board step, {c.label}: {int(cycles.min())}-{int(cycles.max())} cycles"
+                         f" (mean {cycles.mean():.0f}) over {cycles.size} steps")
+    return lines
