@@ -75,7 +75,8 @@ def test_step_profile_accounts_for_the_step(section):
                    "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 1050 cycles on the AVR "
                    "(1356 without the innovation limit); with every budget relaxed (all nine products 16 x 16) "
                    "the emitted code still takes 925, so the code's shape (entry/exit, state saturation, "
-                   "shifts, spills) limits it too")
+                   "shifts, spills) limits it too; 1050 is 0.31 of the float step (3366 since its sums are "
+                   "exact_sums.c.j2's), against 1/4")
 def test_fixed_step_meets_the_issue_cycle_target(section):
     assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES
     assert section["fixed_to_float"] <= TARGET_FRACTION_OF_FLOAT
