@@ -111,12 +111,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"    without the ESO innovation limit (the paper's ESO: the innovation spans the position box)"
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
-        print(f"  fixed step, loop  {avr['fixed_step_cycles_closed_loop']:6d} cycles max, "
-              f"{avr['fixed_step_cycles_closed_loop_mean']:.0f} mean in the fixed-point firmware, same loop"
-              f" (fixed / float = {avr['fixed_to_float_closed_loop']:.2f} of the maxima)")
         sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
                              for r in avr["fixed_step_sections"])
         print(f"    by section: {sections}")
+        print(f"  fixed step, loop  {avr['fixed_step_cycles_closed_loop']:6d} cycles max, "
+              f"{avr['fixed_step_cycles_closed_loop_mean']:.0f} mean in the fixed-point firmware, same loop"
+              f" (fixed / float = {avr['fixed_to_float_closed_loop']:.2f} of the maxima)")
         print(f"  firmware          {avr['firmware_flash_bytes']:6d} B flash of {avr['firmware_flash_total']},"
               f" {avr['firmware_sram_bytes']} B static SRAM of {avr['firmware_sram_total']}")
         for label, row in avr.get("variants", {}).items():
