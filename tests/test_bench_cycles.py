@@ -127,3 +127,11 @@ def test_kappa_bench_json(capsys):
     assert avr["fixed_step_cycles_min"] <= avr["fixed_step_cycles_closed_loop"] <= avr["fixed_step_cycles"] + 12
     assert avr["fixed_to_float_closed_loop"] == round(avr["fixed_step_cycles_closed_loop"]
                                                       / avr["float_step_cycles_closed_loop"], 4)
+    # the human-readable form of the same result (kappa bench without --json)
+    from host.commands.bench import print_summary
+
+    print_summary(out)
+    text = capsys.readouterr().out
+    assert f"float step, loop    {avr['float_step_cycles_closed_loop']} cycles max" in text
+    assert f"fixed step, loop    {avr['fixed_step_cycles_closed_loop']} cycles max" in text
+    assert "nmpc: skipped: --no-nmpc" in text

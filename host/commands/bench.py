@@ -87,6 +87,12 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(result)
         return 0
+    print_summary(result)
+    return 0
+
+
+def print_summary(result: dict) -> None:
+    """The human-readable form of `collect`'s result (what `kappa bench` prints without --json)."""
     avr = result["avr"]
     if "skipped" in avr:
         print(f"avr: skipped: {avr['skipped']}", file=sys.stderr)
@@ -132,4 +138,3 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {solver:9s} per step {nmpc[f'{solver}_per_step_ratio']:7.0f}x slower,"
                   f" whole scenario {nmpc[f'{solver}_scenario_ratio']:7.0f}x slower")
         print(f"  (paper: {nmpc['paper_scenario_ratio']:.0f}x for the whole simulation)")
-    return 0
