@@ -21,8 +21,8 @@ which is exact (x * 1 = x). In the step, additions and subtractions call `kappa_
 `kappa_sub` (`exact_sums`): on the AVR a same-sign, same-exponent difference (the cancellation
 a tracking loop has in y - xh1, y - r, d + u) is exact by Sterbenz's lemma and is normalised
 a byte and a nibble at a time instead of avr-libc's bit at a time; bit-identical results, and
-on the host plain `a + b`, `a - b`. Only the transcendental functions the op list uses are reported in
-`Emitted.libm`, so a header includes <math.h> only when the spec needs it.
+on the host plain `a + b`, `a - b`. Only the transcendental functions the op list uses are
+reported in `Emitted.libm`, so a header includes <math.h> only when the spec needs it.
 
 `rounding_error_bound` is the matching error model: a running (forward) bound on how far the
 float32 evaluation of the same op list can be from the exact value, used by the tests to state and

@@ -161,11 +161,11 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                             f"   /* {_q(fmt)} */")
             continue
         # toward zero, in whole steps of the torque output: |u| never passes the limit (eq. 21)
-        bound_step = design.torque_bound_step(program, fmt)
-        coarse = Fmt(fmt.w, fmt.f - bound_step.bit_length() + 1)
+        bound_step = design.torque_bound_step(program, fmt)  # 2^shift
+        coarse = Fmt(fmt.w, fmt.f - (bound_step.bit_length() - 1))  # the torque output's resolution
         times = f" * {bound_step}L" if bound_step > 1 else ""
-        quantise.append(f"d->{n} = ({fmt.ctype})(kappa_quantise_inward(c[{e}], {_scale(coarse)}, {fmt.qmax // bound_step}L){times});"
-                        f"   /* {_q(fmt)}, a multiple of {bound_step} */")
+        quantise.append(f"d->{n} = ({fmt.ctype})(kappa_quantise_inward(c[{e}], {_scale(coarse)},"
+                        f" {fmt.qmax // bound_step}L){times});   /* {_q(fmt)}, a multiple of {bound_step} */")
         if n == "u_hi":
             q = math.floor(hi_b * 2.0 ** coarse.f) * bound_step
             quantise.append(f"if (d->u_hi > {q}L) {{ d->u_hi = ({fmt.ctype}){q}L; }}   /* eq. 3: never above U_max */")
