@@ -28,6 +28,7 @@ DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "firmware"
 APT_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr"
 FLASH_BYTES = 32768
 SRAM_BYTES = 2048
+NUMERICS = ("float", "fixed")  # the controller's arithmetic (make NUMERIC=...)
 
 __all__ = ["BuildResult", "FirmwareError", "NUMERICS", "build", "default_build_dir", "default_elf", "sizes",
            "generated_dir_for"]
@@ -97,9 +98,6 @@ def generator_fingerprint(spec, options, numeric: str) -> str:
         if path.suffix in (".py", ".j2"):
             h.update(path.relative_to(CODEGEN_DIR).as_posix().encode() + b"\0" + path.read_bytes())
     return h.hexdigest()
-
-
-NUMERICS = ("float", "fixed")
 
 
 def _check_numeric(numeric: str) -> None:
