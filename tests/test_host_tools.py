@@ -68,11 +68,23 @@ def test_out_of_range_is_refused_and_the_old_value_kept(tmp_path, fw):
     (["telemetry", "plot", "/nonexistent/cap.mcap"], "no such capture file"),
     (["telemetry", "capture", "--port", "/dev/ttyKAPPA0", "--out", "x.txt"], "must end in .csv or .mcap"),
     (["param", "list", "--port", "sim", "--manifest", "/nonexistent.json"], "cannot read the manifest"),
+    (["param", "list", "--port", "/dev/ttyKAPPA0", "--numeric", "fixed"], "it takes --port sim"),
 ])
 def test_bad_input_is_one_line_and_nonzero(tmp_path, fw, args, message):
     out = kappa(*args)
     assert out.returncode != 0 and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
+
+
+def test_the_emulated_board_runs_the_fixed_point_firmware_on_request(tmp_path, fw):
+    """--numeric fixed with --port sim: the capture's metadata (from HELLO) names the arithmetic."""
+    out_file = tmp_path / "cap.csv"
+    kappa("telemetry", "capture", "--port", "sim", "--numeric", "fixed", "--eeprom", str(tmp_path / "e.bin"),
+          "--duration", "1", "--out", str(out_file), check=True)
+    assert read_capture(out_file).metadata["board.numeric"] == "fixed"
+    kappa("telemetry", "capture", "--port", "sim", "--eeprom", str(tmp_path / "e.bin"),
+          "--duration", "1", "--out", str(out_file), check=True)
+    assert read_capture(out_file).metadata["board.numeric"] == "float"
 
 
 def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):

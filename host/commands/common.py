@@ -37,6 +37,8 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baud", type=int, default=115200, help="serial baud rate")
     parser.add_argument("--manifest", help="kappa_manifest.json of the firmware (default: firmware/generated)")
     parser.add_argument("--eeprom", default=SIM_EEPROM, help="with --port sim: the emulated EEPROM file")
+    add_numeric_argument(parser, "with --port sim: the emulated board runs the float32 (default) or the"
+                                 " fixed-point firmware (kappa build --numeric fixed)")
 
 
 def open_board(args: argparse.Namespace, realtime: bool = False):
@@ -51,9 +53,17 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     except (OSError, ValueError) as exc:
         raise KappaError(f"cannot read the manifest {args.manifest}: {exc}") from None
     kwargs = {}
+    numeric = getattr(args, "numeric", "float")
+    if numeric != "float" and args.port != "sim":
+        raise KappaError(f"--numeric {numeric} chooses the emulated board's firmware: it takes --port sim"
+                         " (a real board runs what was flashed: kappa flash --numeric fixed)")
     if args.port == "sim":
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom, "realtime": realtime}
+        if numeric != "float":
+            from host import firmware
+
+            kwargs["elf"] = firmware.build(numeric=numeric).elf
     elif args.port.startswith("can:sim"):
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom}
