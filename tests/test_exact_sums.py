@@ -1,6 +1,6 @@
 """kappa_add / kappa_sub, the additions and subtractions of the generated float step
 (codegen/templates/exact_sums.c.j2), on the emulated ATmega328P: bit for bit avr-libc's a + b and
-a - b over 30000 cases of every kind (firmware/bench/exact_sums_check.c), and cheaper where a
+a - b over 200000 cases of every kind (firmware/bench/exact_sums_check.c), and cheaper where a
 tracking loop cancels bits. Cycle counts are exact simavr counts."""
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ def test_equal_to_avr_libc_bit_for_bit(run):
     *bad, mismatches, fast, cases = words
     examples = [tuple(f"0x{w:08X}" for w in bad[i:i + 4]) for i in range(0, len(bad), 4)]
     assert mismatches == 0, f"(a, b, ours, avr-libc): {examples}"
-    assert cases == 30000
+    assert cases == 200000
     assert 0.3 * cases <= fast <= 0.5 * cases  # the fast path and the library's both exercised
 
 

@@ -4,11 +4,11 @@
  *
  *   avr-gcc -mmcu=atmega328p -Os -I GEN exact_sums_check.c -lm   (GEN: the generated sources)
  *
- * Cases come from a xorshift32 generator: random bit patterns (NaN, inf, zero and subnormals
+ * 200000 cases from a xorshift32 generator: random bit patterns (NaN, inf, zero and subnormals
  * included), pairs with the same sign and exponent (the fast path), nearly equal and equal pairs,
  * the exponent's edges (24, 25, 254, 255), and opposite signs for the sum's fast path.
- * Output (GPIOR1, little-endian uint32): mismatches, fast-path cases, cases, then up to four
- * mismatching (a, b, ours, library) quadruples. Markers (GPIOR0): 1/2 empty interval, 3/4 our
+ * Output (GPIOR1, little-endian uint32): up to four mismatching (a, b, ours, library)
+ * quadruples as they occur, then mismatches, fast-path cases, cases. Markers (GPIOR0): 1/2 empty interval, 3/4 our
  * difference of a 12-bit cancellation, 5/6 the library's, 7/8 ours and 10/11 the library's for
  * operands of different exponents, 9 done.
  */
@@ -19,7 +19,7 @@
 
 #include "kappa_controller.c"
 
-#define CASES 30000UL
+#define CASES 200000UL
 #define MARK(v) (GPIOR0 = (v))
 
 static uint32_t rng = 2463534242UL;
