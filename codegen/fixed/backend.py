@@ -427,7 +427,9 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
                    if n.kind in ("sin", "cos", "tanh")},
         "cost_model_cycles": round(analysis.cost, 1),
         "assumptions": [
-            "derived constants: float32 setter, libm within 4 ulps (as codegen.float_c), rounded to nearest",
+            "derived constants: float32 setter, libm within 4 ulps (as codegen.float_c), rounded to nearest"
+            " (half away from zero); u_lo and u_hi toward zero, in whole LSBs of the torque output",
+            "float API inputs: x 2^frac rounded half away from zero (lroundf), saturated to the declared range",
             "C: arithmetic right shift of negative values; unsigned-to-signed conversion wraps",
             "kappa = u / u_unc (eq. 22) is computed in float outside the step and is not bounded here",
         ],
