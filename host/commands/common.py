@@ -53,7 +53,7 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     except (OSError, ValueError) as exc:
         raise KappaError(f"cannot read the manifest {args.manifest}: {exc}") from None
     kwargs = {}
-    numeric = getattr(args, "numeric", "float")
+    numeric = args.numeric  # add_port_arguments gives every board command --numeric
     if numeric != "float" and args.port != "sim":
         raise KappaError(f"--numeric {numeric} chooses the emulated board's firmware: it takes --port sim"
                          " (a real board runs what was flashed: kappa flash --numeric fixed)")
