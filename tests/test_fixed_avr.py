@@ -21,7 +21,7 @@ def section(spec):
 
 
 def test_avr_results_equal_the_integer_model(section):
-    assert section["fixed_avr_values_compared"] >= 8 * 300
+    assert section["fixed_avr_values_compared"] >= 8 * (300 + 3 * 1500)   # + the random cases
     assert section["fixed_avr_vs_model_mismatches"] == 0
 
 
@@ -67,16 +67,22 @@ def test_step_profile_accounts_for_the_step(section):
     sections = section["fixed_step_sections"]
     assert sections[0]["section"] == "call and entry" and sections[-1]["section"] == "return"
     assert {"until out->u", "until s->x1"} <= {r["section"] for r in sections}
+    assert all(r["cycles"] > 0 for r in sections), sections   # every marker is in the code that runs
     total = sum(r["cycles"] for r in sections)
     assert section["fixed_step_cycles_mean"] <= total <= 1.03 * section["fixed_step_cycles_mean"]
 
 
+def test_fixed_step_is_at_most_a_quarter_of_the_float_step(section):
+    """The issue's ratio, maxima over the same recorded inputs (exact cycles)."""
+    assert section["fixed_to_float"] <= TARGET_FRACTION_OF_FLOAT
+
+
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
-                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 1050 cycles on the AVR "
-                   "(1356 without the innovation limit); with every budget relaxed (all nine products 16 x 16) "
-                   "the emitted code still takes 925, so the code's shape (entry/exit, state saturation, "
-                   "shifts, spills) limits it too; 1050 is 0.31 of the float step (3366 since its sums are "
-                   "exact_sums.c.j2's), against 1/4")
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 839 cycles on the AVR as "
+                   "generated assembly (1050 as avr-gcc's code for the C step). Its path at the defaults: 10 "
+                   "products (40 MUL instructions), 98 bytes loaded or stored (196 cycles, 16 bytes of them "
+                   "reading back 4 values dropped from the registers), 32 multi-byte shift steps, 5 clamps "
+                   "and 18 saved registers (72 cycles of PUSH/POP) for the 10 register pairs live at the "
+                   "peak; codegen/fixed/avr_asm.py")
 def test_fixed_step_meets_the_issue_cycle_target(section):
     assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES
-    assert section["fixed_to_float"] <= TARGET_FRACTION_OF_FLOAT

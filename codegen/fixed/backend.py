@@ -24,7 +24,7 @@ import numpy as np
 
 from codegen import float_c, generate as gen
 from codegen.controller import ControllerOptions
-from codegen.fixed import fixed_c
+from codegen.fixed import avr_asm, fixed_c
 from codegen.fixed.design import FixedDesign, FixedOptions
 from codegen.fixed.formats import Fmt, frac_bits
 from codegen.fixed.primitives import primitive_sources
@@ -47,6 +47,47 @@ class FixedBuild:
     report: dict
     design: FixedDesign
     context: dict  # what the templates got (the host shim of codegen.fixed.sil reuses it)
+
+
+def assembly_step(design: FixedDesign, dfmt: list[Fmt], marker: int | None = None
+                  ) -> tuple[avr_asm.AsmStep | None, str]:
+    """kappa_step_q as AVR assembly (None if off or not possible) and what the report says."""
+    if not (design.fixed.step_asm and design.fixed.avr_asm):
+        return None, "the C step (FixedOptions.step_asm off)"
+    if design.fixed.saturate_inputs:
+        return None, "the C step (the assembly does not clamp inputs: FixedOptions.saturate_inputs)"
+    program = design.chosen.program
+    ou, sp = design.out_port, design.port["state"]
+    aliases = {(ou["state_next"], e): (sp, e) for e in range(3)}
+    try:
+        step = avr_asm.emit_step(program, step_layout(design, program, dfmt), aliases, marker=marker)
+    except avr_asm.AsmUnsupported as e:
+        return None, f"the C step on the AVR too: {e}"
+    return step, "AVR assembly generated from the same program (codegen.fixed.avr_asm)"
+
+
+def step_layout(design: FixedDesign, program, dfmt: list[Fmt]) -> avr_asm.Layout:
+    """Where kappa_step_q's assembly finds each field (the structs of kappa_controller_fixed.h)."""
+    names = design.controller.derived_names
+    ou = design.out_port
+    out_ports = {"u": (ou["u"], 0), "u_unc": (ou["u_unc"], 0),
+                 **{f"xh{e + 1}": (ou["estimate"], e) for e in range(3)}}
+    structs = {
+        "s": ("kappa_state_t", [(f, fmt.w // 8) for f, fmt in zip(STATE_FIELDS, program.state_formats)]),
+        "d": ("kappa_derived_t", [(n, fmt.w // 8) for n, fmt in zip(names, dfmt)]),
+        "in": ("kappa_input_q_t", [(n, 2) for n in SIGNALS]),   # int16_t each
+        "out": ("kappa_output_q_t", [(f, program.nodes[program.outputs[p]].fmt.w // 8) for f, p in out_ports.items()]),
+    }
+    at = {base: avr_asm.struct_offsets(fields) for base, (_, fields) in structs.items()}
+    sp, dp = design.port["state"], design.port["derived"]
+    inputs = {(sp, e): ("s", *at["s"][f]) for e, f in enumerate(STATE_FIELDS)}
+    inputs.update({(dp, e): ("d", *at["d"][n]) for e, n in enumerate(names)})
+    inputs.update({(design.port[n], 0): ("in", *at["in"][n]) for n in SIGNALS})
+    outputs = {port: ("out", *at["out"][f]) for f, port in out_ports.items()}
+    outputs.update({(ou["state_next"], e): ("s", *at["s"][f]) for e, f in enumerate(STATE_FIELDS)})
+    fields = tuple((structs[base][0], name, off) for base in structs for name, (off, _) in at[base].items())
+    names = {(base, off): f"{base}->{name}" for base in ("s", "out") for name, (off, _) in at[base].items()}
+    return avr_asm.Layout(inputs, outputs, at["out"]["u"], fields, names)
 
 
 def _drift_by_node(design: FixedDesign, program) -> list[dict]:
@@ -143,6 +184,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                 ou["estimate"]: "ESO estimate the law used at this sample (eq. 41-45)"}
     aliases = {(ou["state_next"], e): (sp, e) for e in range(3)}
     step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm, aliases=aliases)
+    step_asm, step_asm_note = assembly_step(design, dfmt)
     out_nodes = {
         "u": program.outputs[(ou["u"], 0)], "u_unc": program.outputs[(ou["u_unc"], 0)],
         **{f"xh{e + 1}": program.outputs[(ou["estimate"], e)] for e in range(3)},
@@ -214,6 +256,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
 
     # ----------------------------------------------------------------- report and context
     report = build_report(design, analysis, dfmt, sfmt, out_fmt)
+    report["avr_step"] = step_asm_note
     formats = []
     for n in SIGNALS:
         formats.append({"macro": f"KAPPA_Q_{gen.c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
@@ -266,6 +309,8 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "state_init_lines": state_init, "step_lines": pre_lines + list(step.lines),
         "finite_check": finite_check, "hold_lines": hold, "convert_in_lines": convert_in,
         "convert_out_lines": convert_out, "kappa_lines": kappa.lines,
+        "step_asm": step_asm.c_strings() if step_asm else [],
+        "offset_checks": step_layout(design, program, dfmt).fields if step_asm else [],
     }
     env = gen.template_environment()
     files = {
@@ -468,4 +513,5 @@ def format_report(report: dict) -> str:
                  f" least headroom {o['least_headroom_bits']} bits")
     if not report["ranges_consistent"]:
         lines.append("  the declared ESO box is not invariant over one step: the stored state is saturated")
+    lines.append(f"  kappa_step_q on the AVR: {report['avr_step']}")
     return "\n".join(lines)

@@ -78,6 +78,10 @@ class FixedOptions:
         the proof holds by construction instead of by contract; about 20 cycles per input). The
         float API kappa_step always clamps when it converts.
     avr_asm : inline MULS/MULSU products on the AVR (else avr-gcc's library calls).
+    step_asm : on the AVR, kappa_step_q is the AVR assembly codegen.fixed.avr_asm generates from
+        the same program (about half the cycles of avr-gcc's code for the C step); the C step
+        is kept for every other target, for programs the assembly does not cover, and with
+        -DKAPPA_STEP_C.
     drift_budget_fraction : target of the persistent torque offset (`accumulated_u_error`:
         what the stored state's rounding can build up over time, plus the torque's own
         rounding, at the defaults), as a fraction of the largest torque limit; None: not a
@@ -103,6 +107,7 @@ class FixedOptions:
     align: bool = True
     saturate_inputs: bool = False
     avr_asm: bool = True
+    step_asm: bool = True
     drift_budget_fraction: float | None = 0.001
     range_budget_fraction: float | None = 0.05
 

@@ -288,30 +288,7 @@ def emit(program: FixedProgram, inputs: Mapping[tuple[int, int], str],
     comments : output index -> comment placed before that output's first assignment.
     """
     e = _Emitter(program, inputs, prefix, avr_asm)
-    aliases = dict(aliases or {})
-    nodes = program.nodes
-    # which input ports each node's C expression reads (inline through nodes without a local)
-    reads: list[set] = []
-    for n in nodes:
-        r = {n.port} if n.kind in ("state", "in") else set()
-        reads.append(r)
-    inline = {i for i, n in enumerate(nodes) if n.kind in ("state", "in", "const")
-              or (n.kind == "scale" and n.sign > 0)}
-    for i, n in enumerate(nodes):
-        if i in inline:
-            for a in n.args:
-                reads[i] |= reads[a]
-    last_read: dict[tuple[int, int], int] = {}
-    for i, n in enumerate(nodes):
-        if i in inline:
-            continue
-        for a in n.args:
-            for port in reads[a]:
-                last_read[port] = max(last_read.get(port, -1), i)
-    ready = {}
-    for port, node in program.outputs.items():
-        after = last_read.get(aliases[port], -1) if port in aliases else -1
-        ready[port] = max(node, after)
+    ready = store_ready(program, aliases)
     comments = dict(comments or {})
     done: set[int] = set()
     pending = sorted(outputs, key=lambda p: (ready[p], p))
@@ -323,7 +300,7 @@ def emit(program: FixedProgram, inputs: Mapping[tuple[int, int], str],
         done.add(o)
         e.lines.append(f"{outputs[port]} = {e.expr[program.outputs[port]]};")
 
-    for i, n in enumerate(nodes):
+    for i, n in enumerate(program.nodes):
         getattr(e, f"_{n.kind}")(i, n)
         while pending and ready[pending[0]] <= i:
             store(pending.pop(0))
@@ -332,3 +309,37 @@ def emit(program: FixedProgram, inputs: Mapping[tuple[int, int], str],
     tables = tuple((name, values) for values, name in e.tables.items())
     shifts = tuple(e.shift_helpers[k] for k in sorted(e.shift_helpers))
     return Emitted(tuple(e.lines), frozenset(e.prims), tables, shifts)
+
+
+def store_ready(program: FixedProgram,
+                aliases: Mapping[tuple[int, int], tuple[int, int]] | None = None) -> dict[tuple[int, int], int]:
+    """Output port -> the node after which it may be stored.
+
+    As soon as its value exists (fewer live values), but not before the last read of the input
+    it overwrites: aliases maps such an output (the next ESO state) to that input (the state).
+    Inputs, constants and products with +1 are read where used, so a read through them counts
+    at the node that uses them.
+    """
+    aliases = dict(aliases or {})
+    nodes = program.nodes
+    inline = {i for i, n in enumerate(nodes) if n.kind in ("state", "in", "const")
+              or (n.kind == "scale" and n.sign > 0)}
+    reads: list[set] = []
+    for i, n in enumerate(nodes):
+        r = {n.port} if n.kind in ("state", "in") else set()
+        if i in inline:
+            for a in n.args:
+                r |= reads[a]
+        reads.append(r)
+    last_read: dict[tuple[int, int], int] = {}
+    for i, n in enumerate(nodes):
+        if i in inline:
+            continue
+        for a in n.args:
+            for port in reads[a]:
+                last_read[port] = max(last_read.get(port, -1), i)
+    ready = {}
+    for port, node in program.outputs.items():
+        after = last_read.get(aliases[port], -1) if port in aliases else -1
+        ready[port] = max(node, after)
+    return ready

@@ -8,7 +8,10 @@
  *   9    done
  * Data (GPIOR1, one byte per write, little-endian): the quantised derived constants (int32
  * each), then per recorded sample the q outputs and the next state (8 x int32), then per check
- * case (state + q inputs from bench_fixed_data.h) the same 8 x int32.
+ * case (state + q inputs from bench_fixed_data.h) the same 8 x int32; then for each parameter
+ * set of bench_fixed_data.h the derived constants again and BENCH_RANDOM random cases (state
+ * and q inputs drawn uniformly from their boxes by bench_draw, which the host repeats) with
+ * the same 8 x int32 each.
  * Timer1 (prescaler 1) brackets each step too; its counts leave through GPIOR2 (uint16, LE).
  */
 #include <avr/interrupt.h>
@@ -61,6 +64,59 @@ static void put_results(void)
     }
 }
 
+/* xorshift32 (Marsaglia), the generator codegen/fixed/avr_bench.py repeats */
+static uint32_t bench_seed = 2463534242UL;
+
+static uint32_t bench_next(void)
+{
+    bench_seed ^= bench_seed << 13;
+    bench_seed ^= bench_seed >> 17;
+    bench_seed ^= bench_seed << 5;
+    return bench_seed;
+}
+
+/* uniform in [lo, hi], by rejection: the low bits of the generator under the smallest mask */
+static int32_t bench_draw(int32_t lo, int32_t hi)
+{
+    const uint32_t span = (uint32_t)hi - (uint32_t)lo;
+    uint32_t mask = span, r;
+    mask |= mask >> 1; mask |= mask >> 2; mask |= mask >> 4; mask |= mask >> 8; mask |= mask >> 16;
+    do {
+        r = bench_next() & mask;
+    } while (r > span);
+    return (int32_t)((uint32_t)lo + r);
+}
+
+static void random_cases(void)
+{
+    uint8_t k, j;
+    uint16_t i;
+    int32_t d[BENCH_DERIVED_COUNT];
+    for (k = 0; k < BENCH_RANDOM_SETS; k++) {
+        for (j = 0; j < BENCH_SET_SIZE; j++) {
+            kappa_param_set(&params, &derived, bench_sets[k][j].id, bench_sets[k][j].value);
+        }
+        BENCH_DERIVED_GET(d, derived);
+        for (j = 0; j < BENCH_DERIVED_COUNT; j++) {
+            put32(d[j]);
+        }
+        for (i = 0; i < BENCH_RANDOM; i++) {
+            int32_t s[3];
+            int16_t q[5];
+            for (j = 0; j < 3; j++) {
+                s[j] = bench_draw(bench_random_lo[j], bench_random_hi[j]);
+            }
+            for (j = 0; j < 5; j++) {
+                q[j] = (int16_t)bench_draw(bench_random_lo[3 + j], bench_random_hi[3 + j]);
+            }
+            BENCH_STATE_PUT(state, s);
+            memcpy(&in_q, q, sizeof in_q);
+            kappa_step_q(&state, &derived, &in_q, &out_q);
+            put_results();
+        }
+    }
+}
+
 int main(void)
 {
     uint16_t i;
@@ -101,6 +157,7 @@ int main(void)
         kappa_step_q(&state, &derived, &in_q, &out_q);
         put_results();
     }
+    random_cases();
     MARK(7);
     kappa_param_set(&params, &derived, BENCH_SET_ID, BENCH_SET_VALUE);
     MARK(8);

@@ -1,0 +1,996 @@
+"""The fixed-point step as AVR assembly: `kappa_step_q` for the ATmega328P, from the same program.
+
+avr-gcc compiles the generated C step (codegen.fixed.fixed_c) to about 1050 cycles: with four
+struct pointers and a dozen 32-bit values live it runs out of registers, spills to the stack and
+rebuilds addresses. `emit_step(program, layout, outputs, aliases)` lowers the same
+`FixedProgram` straight to AVR instructions, node by node, with the integer semantics of
+codegen.fixed.program (the C and this assembly compute the same integers; tests compare the
+AVR's results with codegen.fixed.int_model bit for bit). What it does differently from the
+compiler: byte shifts are register renaming (x >> 16 is the upper two registers of x, no code),
+every value stays in registers from its definition to its last use, and a value already stored
+in the output struct is dropped from the registers under pressure and read back when needed.
+
+It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
+fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat) and raises
+`AsmUnsupported` for anything else (tables, division, |x|, 64 registers' worth of live values);
+the generator then keeps the C step on the AVR too and says why.
+
+Registers (avr-gcc ABI: r18-r27, r30, r31 may be clobbered; r2-r17, r28, r29 are saved here;
+r1 is zero between instructions that use it):
+
+    Y (r28:29) = s (state)        Z (r30:31) = d (derived constants)
+    r20:21 = in, r24:25 = out     X (r26:27): the address of one load or store from in / out,
+                                  else the zero of a product (r1 holds its high byte) and the
+                                  scratch of immediates
+    r0, r1: products              values: register pairs r2:3 ... r18:19, r22:23
+                                  (MUL/MULS/MULSU need r16-r23: r16:17, r18:19, r22:23)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+from codegen.fixed.fixed_c import headroom, store_ready
+from codegen.fixed.program import FixedProgram, FNode
+
+IN_POINTER = 20  # r20:21 = in, free for values after the last read of an input
+ZERO = 1  # r1 reads as 0 outside the product sequences
+ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its high byte
+SCRATCH = 27  # r27: immediates (LDI needs r16-r31)
+MUL_PAIRS = (22, 18, 20, 16)  # r20:21 once the last input is read
+OTHER_PAIRS = (14, 12, 10, 8, 6, 4, 2)
+SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat")
+
+
+class AsmUnsupported(Exception):
+    """The program needs something this back end does not emit (the C step is used instead)."""
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Byte offset and width (bytes) of each field the step reads or writes.
+
+    inputs : (input index, element) -> (base, offset, bytes); base "s", "d" or "in".
+    outputs : (output index, element) -> (base, offset, bytes); base "s" or "out".
+    """
+
+    inputs: Mapping[tuple[int, int], tuple[str, int, int]]
+    outputs: Mapping[tuple[int, int], tuple[str, int, int]]
+    returns: tuple[int, int]  # (offset, bytes) of u in the output struct: the return value
+    fields: tuple[tuple[str, str, int], ...] = ()  # (C struct, field, offset): checked by the C
+    names: Mapping[tuple[str, int], str] = field(default_factory=dict)  # (base, offset) -> "out->u"
+
+
+@dataclass(frozen=True)
+class AsmStep:
+    """The assembly of a step and the fields it stores, in order."""
+
+    lines: tuple[str, ...]
+    stores: tuple[str, ...]
+
+    def c_strings(self) -> list[str]:
+        """The lines as C string literals for a top-level __asm__ statement."""
+        return [f'"    {line}\\n"' for line in self.lines]
+
+
+def struct_offsets(fields: list[tuple[str, int]]) -> dict[str, tuple[int, int]]:
+    """name -> (offset, bytes) of a C struct on the AVR (no padding: every alignment is 1)."""
+    out, at = {}, 0
+    for name, size in fields:
+        out[name] = (at, size)
+        at += size
+    return out
+
+
+@dataclass
+class _Value:
+    """A node's value: the register of each byte (ZERO for a zero byte) and what it owns."""
+
+    regs: list[int]
+    pairs: list[int] = field(default_factory=list)
+    home: tuple[str, int] | None = None  # where a stored copy lives (base, offset)
+
+
+@dataclass(frozen=True)
+class _Memory:
+    """A 32-bit product operand left in memory: each half is loaded when it is staged."""
+
+    base: str
+    offset: int
+
+    def __getitem__(self, k: slice) -> "_Memory":
+        return _Memory(self.base, self.offset + (k.start or 0))
+
+
+class _Registers:
+    """Register pairs: which are free, which saved registers the step used."""
+
+    def __init__(self) -> None:
+        self.free = (set(MUL_PAIRS) - {IN_POINTER}) | set(OTHER_PAIRS)
+        self.saved: set[int] = set()
+
+    def take(self, mul: bool = False) -> int | None:
+        """A free pair: MUL-capable if mul, else one that is not (r16-r23 stay for product
+        operands) if any; among those one already saved (or that needs no saving) before a new
+        one (each costs a PUSH and a POP)."""
+        order = MUL_PAIRS if mul else OTHER_PAIRS + MUL_PAIRS
+        free = [p for p in order if p in self.free]
+        if not free:
+            return None
+        p = min(free, key=lambda q: (q < 18 and q not in self.saved, not mul and q in MUL_PAIRS))
+        self.free.discard(p)
+        if p < 18:
+            self.saved |= {p, p + 1}
+        return p
+
+    def take_other(self) -> int | None:
+        """A free pair outside r16-r23 (where a value moves to make room for a product)."""
+        free = [p for p in OTHER_PAIRS if p in self.free]
+        if not free:
+            return None
+        p = min(free, key=lambda q: q not in self.saved)
+        self.free.discard(p)
+        self.saved |= {p, p + 1}
+        return p
+
+    def give(self, pairs) -> None:
+        for p in pairs:
+            assert p not in self.free
+            self.free.add(p)
+
+
+def _bytes(x: int, n: int) -> list[int]:
+    return [(x >> (8 * k)) & 0xFF for k in range(n)]
+
+
+class _Emitter:
+    def __init__(self, program: FixedProgram, layout: Layout, order: list[tuple[int, int]],
+                 ready: Mapping[tuple[int, int], int], marker: int | None = None,
+                 evacuating: bool = False) -> None:
+        self.p = program
+        self.evacuating = evacuating  # product operands leave r16-r23 before staging (pressure)
+        self.marker = marker
+        self.stores: list[str] = []
+        self.layout = layout
+        self.regs = _Registers()
+        self.lines: list[str] = []
+        self.vals: dict[int, _Value] = {}
+        self.label = 0
+        self.now = -1
+        self.branching = False  # inside the two paths of a product with 1: nothing may move
+        self.pinned: set[int] = set()  # registers the current node reads: never evicted or moved
+        self.staging: set[int] = set()  # pairs holding a copy of a product operand
+        self.temps: list[int] = []  # pairs to give back after the current node
+        self.halves: list[int] = []  # unused upper halves of single-byte temporaries
+        self.pending = sorted(order, key=lambda port: (ready[port], port))
+        self.ready = ready
+        self.alias = {}  # scale by +1: the node is its argument
+        for i, n in enumerate(program.nodes):
+            if n.kind not in SUPPORTED:
+                raise AsmUnsupported(f"node {i} ({n.kind}) has no AVR assembly here")
+            if n.kind == "scale" and n.sign > 0:
+                self.alias[i] = self.alias.get(n.args[0], n.args[0])
+        self.last_input_read = max((i for i, n in enumerate(program.nodes) for a in n.args
+                                    if program.nodes[self.root(a)].kind == "in"
+                                    and layout.inputs[program.nodes[self.root(a)].port][0] == "in"), default=-1)
+        self.uses: dict[int, list[int]] = {}  # node -> where it is read (as an argument or stored)
+        self.stored_at: dict[int, int] = {}  # node -> when its last store happens
+        for i, n in enumerate(program.nodes):
+            for a in n.args:
+                self.uses.setdefault(self.root(a), []).append(i)
+        for port, node in program.outputs.items():
+            self.uses.setdefault(self.root(node), []).append(ready[port])
+            self.stored_at[self.root(node)] = max(self.stored_at.get(self.root(node), -1), ready[port])
+
+    # ------------------------------------------------------------ helpers
+    def root(self, i: int) -> int:
+        return self.alias.get(i, i)
+
+    def op(self, text: str, comment: str = "") -> None:
+        self.lines.append(f"{text:<24}; {comment}" if comment else text)
+
+    def new_label(self) -> int:
+        self.label += 1
+        return self.label
+
+    def take(self, mul: bool = False, avoid_mul: bool = False) -> int:
+        """A free pair; under pressure a stored value leaves the registers, and for a product
+        operand a value in r16-r23 moves to another pair (after one leaves, if need be).
+        avoid_mul: rather a stored value leaves than a pair of r16-r23 is taken."""
+        if avoid_mul and not any(q in self.regs.free for q in OTHER_PAIRS) and self.evictable(False):
+            self.evict(False)
+        p = self.regs.take(mul)
+        while p is None:
+            if mul:
+                if not self.relocate():
+                    victim = self.evictable(True) or self.evictable(False)
+                    if victim is None:
+                        raise AsmUnsupported(f"node {self.now}: no room in r16-r23 for a product's operands")
+                    self.evict_node(victim[1])
+            else:
+                self.evict(False)
+            p = self.regs.take(mul)
+        return p
+
+    def relocate(self) -> bool:
+        """Move a value out of a MUL-capable pair into a free other pair (one MOVW)."""
+        spare = [q for q in OTHER_PAIRS if q in self.regs.free]
+        if not spare or self.branching:
+            return False
+        for i, v in self.vals.items():
+            for p in v.pairs:
+                if p in MUL_PAIRS and not {p, p + 1} & self.pinned:
+                    q = self.regs.take_other()
+                    self.op(f"movw r{q}, r{p}", f"t{i} makes room for a product")
+                    v.regs = [q + (r - p) if r in (p, p + 1) else r for r in v.regs]
+                    v.pairs = [q if x == p else x for x in v.pairs]
+                    self.regs.give([p])
+                    return True
+        return False
+
+    def temp(self, nbytes: int, mul: bool = False) -> list[int]:
+        """Fresh registers for nbytes, given back after the current node (a single byte may
+        be the unused half of an earlier one's pair)."""
+        if nbytes == 1 and not mul and self.halves:
+            return [self.halves.pop()]
+        out = []
+        for _ in range((nbytes + 1) // 2):
+            p = self.take(mul)
+            self.temps.append(p)
+            out += [p, p + 1]
+        if nbytes % 2:
+            self.halves.append(out[-1])
+        return out[:nbytes]
+
+    def owned(self, nbytes: int, avoid_mul: bool = False) -> tuple[list[int], list[int]]:
+        pairs = [self.take(avoid_mul=avoid_mul) for _ in range((nbytes + 1) // 2)]
+        regs = [r for p in pairs for r in (p, p + 1)][:nbytes]
+        return regs, pairs
+
+    def evictable(self, mul: bool) -> tuple[int, int] | None:
+        """(next read, node) of the live stored value needed last, if any."""
+        best = None
+        for i, v in self.vals.items():
+            if v.home is None or not v.pairs or (mul and not set(v.pairs) & set(MUL_PAIRS)):
+                continue
+            if {r for p in v.pairs for r in (p, p + 1)} & self.pinned:
+                continue
+            nxt = min((u for u in self.uses.get(i, []) if u > self.now), default=10**9)
+            if best is None or nxt > best[0]:
+                best = (nxt, i)
+        return best
+
+    def evict(self, mul: bool) -> None:
+        """Drop from the registers the live stored value needed last (read back from memory)."""
+        if self.branching:
+            raise AsmUnsupported(f"node {self.now}: out of registers inside a branch")
+        best = self.evictable(mul)
+        if best is None:
+            raise AsmUnsupported(f"node {self.now}: more values live than the AVR's registers hold")
+        self.evict_node(best[1])
+
+    def evict_node(self, i: int) -> None:
+        if self.branching:
+            raise AsmUnsupported(f"node {self.now}: out of registers inside a branch")
+        v = self.vals[i]
+        self.op("", f"t{i} leaves the registers (read back from its store)")
+        self.regs.give(v.pairs)
+        v.pairs, v.regs = [], []
+
+    def address(self, base: str, offset: int) -> str:
+        """The operand that reaches base + offset: Y+k / Z+k, or X (set here) for in / out."""
+        if base in ("s", "d"):
+            if offset > 63:
+                raise AsmUnsupported(f"field at offset {offset} is out of LDD/STD reach")
+            return f"{'Y' if base == 's' else 'Z'}+{offset}"
+        pointer = "r20" if base == "in" else "r24"
+        self.op(f"movw r26, {pointer}")
+        if offset:
+            self.op(f"adiw r26, {offset}")
+        return "X"
+
+    def load(self, base: str, offset: int, nbytes: int, mul: bool = False, into: list[int] | None = None) -> list[int]:
+        regs = into if into is not None else self.temp(nbytes, mul)
+        where = self.address(base, offset)
+        for k, r in enumerate(regs):
+            if where == "X":
+                self.op(f"ld r{r}, X+" if k < nbytes - 1 else f"ld r{r}, X")
+            else:
+                self.op(f"ldd r{r}, {where[0]}+{offset + k}")
+        return regs
+
+    def store(self, base: str, offset: int, regs: list[int]) -> None:
+        where = self.address(base, offset)
+        for k, r in enumerate(regs):
+            if where == "X":
+                self.op(f"st X+, r{r}" if k < len(regs) - 1 else f"st X, r{r}")
+            else:
+                self.op(f"std {where[0]}+{offset + k}, r{r}")
+
+    def value(self, i: int, mul: bool = False) -> list[int]:
+        """The registers of node i's value (loaded, or read back, as needed), pinned until the
+        node ends: no later allocation of this node evicts or moves them."""
+        regs = self._value(i, mul)
+        self.pinned |= set(regs) - {ZERO}
+        return regs
+
+    def _value(self, i: int, mul: bool) -> list[int]:
+        i = self.root(i)
+        n = self.p.nodes[i]
+        if n.kind in ("state", "in"):
+            base, offset, nbytes = self.layout.inputs[n.port]
+            if nbytes != n.fmt.w // 8:
+                raise AsmUnsupported(f"node {i}: field width differs from its format")
+            return self.load(base, offset, nbytes, mul and nbytes == 2)   # halves are staged
+        if n.kind == "const":
+            raise AsmUnsupported(f"node {i}: a constant used as a value")
+        v = self.vals[i]
+        if not v.regs:
+            if self.branching:
+                raise AsmUnsupported(f"node {self.now}: a value read back inside a branch")
+            v.regs, v.pairs = self.owned(n.fmt.w // 8)
+            self.load(v.home[0], v.home[1], n.fmt.w // 8, into=v.regs)
+        return v.regs
+
+    def sign_of(self, reg: int) -> int:
+        """A register holding 0x00 or 0xFF, the sign of reg's bit 7."""
+        if reg == ZERO:
+            return ZERO
+        s = self.temp(1)[0]
+        self.op(f"mov r{s}, r{reg}")
+        self.op(f"lsl r{s}")
+        self.op(f"sbc r{s}, r{s}", "0xFF if negative")
+        return s
+
+    def extended(self, regs: list[int], nbytes: int) -> list[int]:
+        if len(regs) >= nbytes:
+            return regs[:nbytes]
+        s = self.sign_of(regs[-1])
+        return regs + [s] * (nbytes - len(regs))
+
+    def copy(self, dst: list[int], src: list[int]) -> None:
+        k = 0
+        while k < len(dst):
+            if (k + 1 < len(dst) and dst[k] % 2 == 0 and dst[k + 1] == dst[k] + 1 and src[k] % 2 == 0
+                    and src[k + 1] == src[k] + 1 and src[k] != ZERO):
+                if dst[k] != src[k]:
+                    self.op(f"movw r{dst[k]}, r{src[k]}")
+                k += 2
+                continue
+            if src[k] == ZERO:
+                self.op(f"clr r{dst[k]}")
+            elif dst[k] != src[k]:
+                self.op(f"mov r{dst[k]}, r{src[k]}")
+            k += 1
+
+    def set_const(self, dst: list[int], q: int) -> None:
+        for r, b in zip(dst, _bytes(q, len(dst))):
+            if b == 0:
+                self.op(f"clr r{r}")
+            elif r >= 16:
+                self.op(f"ldi r{r}, {b}")
+            else:
+                self.op(f"ldi r{SCRATCH}, {b}")
+                self.op(f"mov r{r}, r{SCRATCH}")
+
+    def shift_bits(self, regs: list[int], bits: int, left: bool) -> None:
+        for _ in range(bits):
+            if left:
+                self.op(f"lsl r{regs[0]}")
+                for r in regs[1:]:
+                    self.op(f"rol r{r}")
+            else:
+                self.op(f"asr r{regs[-1]}")
+                for r in reversed(regs[:-1]):
+                    self.op(f"ror r{r}")
+
+    def fresh(self, regs: list[int]) -> bool:
+        """regs are distinct registers of this node's temporaries (may be changed in place)."""
+        return (len(set(regs)) == len(regs) and ZERO not in regs
+                and all(r - r % 2 in self.temps for r in regs))
+
+    def writable(self, regs: list[int]) -> list[int]:
+        """regs, or a copy of them, that the caller may change in place."""
+        if self.fresh(regs):
+            return regs
+        out = self.temp(len(regs))
+        self.copy(out, regs)
+        return out
+
+    def shifted(self, regs: list[int], s: int, nbytes: int, spare: int = 0) -> list[int]:
+        """regs (a signed value) times 2^s (s < 0: floor of the division), as nbytes.
+
+        Whole bytes are renaming; the remaining bits are shifted in a fresh copy. spare: proven
+        spare high bits of the result (left) or of the value (right), which lets a shift by
+        8 k + b with b >= 5 be 8 (k + 1) bytes and 8 - b bits the other way (exact).
+        A right shift reads the bytes of regs above nbytes; a left shift does not need them."""
+        if s == 0:
+            return self.extended(regs, nbytes)
+        k, b = divmod(abs(s), 8)
+        trick = b >= 5 and spare >= 8 - b
+        if s > 0:
+            x = self.extended(regs, nbytes)
+            if k >= nbytes:
+                return [ZERO] * nbytes
+            if b == 0:
+                return [ZERO] * k + x[:nbytes - k]
+            if trick:   # (x << 8 (k + 1)) >> (8 - b): the byte below starts at zero
+                w = self.temp(nbytes - k)
+                self.op(f"clr r{w[0]}")
+                self.copy(w[1:], x[:nbytes - k - 1])
+                self.shift_bits(w, 8 - b, left=False)
+            else:
+                w = self.writable(x[:nbytes - k])
+                self.shift_bits(w, b, left=True)
+            return [ZERO] * k + w
+        x = self.extended(regs, max(len(regs), nbytes))
+        if k >= len(x):
+            return self.extended([self.sign_of(x[-1])], nbytes)
+        if b == 0:
+            return self.extended(x[k:], nbytes)
+        # the result's bytes come from x[k : k + nbytes + 1]: one byte above gives the bits in
+        if trick:   # (x << (8 - b)) >> 8 (k + 1): x has 8 - b spare bits
+            w = self.writable(x[k:k + nbytes + 1])
+            self.shift_bits(w, 8 - b, left=True)
+            return self.extended(w[1:], nbytes)
+        w = self.writable(x[k:k + nbytes + 1])
+        self.shift_bits(w, b, left=False)
+        return self.extended(w, nbytes)
+
+    def operand(self, i: int, s: int, nbytes: int, mul: bool = False) -> list[int] | int:
+        """Node i aligned by s in nbytes: registers, or the integer if node i is a constant."""
+        n = self.p.nodes[self.root(i)]
+        if n.kind == "const":
+            return n.q << s if s >= 0 else n.q >> -s
+        spare = headroom(n, n.fmt.f, n.fmt.w)
+        if nbytes * 8 > n.fmt.w:
+            spare += nbytes * 8 - n.fmt.w
+        return self.shifted(self.consumed(i, mul), s, nbytes, max(spare - s, 0) if s > 0 else spare)
+
+    def consumed(self, i: int, mul: bool = False) -> list[int]:
+        """Node i's registers; at its last read they become this node's temporaries."""
+        root = self.root(i)
+        args = [self.root(a) for a in self.p.nodes[self.now].args]
+        v = self.vals.get(root)
+        if (v is None or args.count(root) != 1 or max(self.uses[root]) != self.now
+                or self.stored_at.get(root, -1) >= self.now or self.branching):
+            return self.value(i, mul)
+        regs = self.value(i, mul)
+        self.temps += v.pairs
+        del self.vals[root]
+        return regs
+
+    # ------------------------------------------------------------ results
+    def result(self, i: int, n: FNode, work: list[int], pairs: list[int]) -> None:
+        """Node i from its working value (owned registers): post shift, rounding, narrowing."""
+        regs = work
+        self.temps += pairs   # shifted in place; `define` keeps the pairs the result lies in
+        pairs = []
+        if n.post < 0 and n.rounding == "nearest":   # only the bytes the shift below reads
+            self.add_const(regs[: (-n.post) // 8 + n.fmt.w // 8 + 1], 1 << (-n.post - 1))
+        if n.post != 0:
+            spare = headroom(n, n.work_f, n.work)
+            if n.post < 0 and n.rounding == "nearest":
+                spare = max(spare - 1, 0)
+            regs = self.shifted(regs, n.post, n.fmt.w // 8, max(spare - n.post, 0) if n.post > 0 else spare)
+        self.define(i, regs[: n.fmt.w // 8], pairs)
+
+    def define(self, i: int, regs: list[int], pairs: list[int]) -> None:
+        """Node i's value is regs; it keeps the pairs regs lie in (from `pairs` or temps).
+
+        A 16-bit value split over two pairs (after a byte shift) is first moved into one."""
+        need = {r - r % 2 for r in regs if r != ZERO}
+        if len(regs) == 2 and len(need) == 2 and ZERO not in regs:
+            q = self.temp(2)
+            self.copy(q, regs)
+            regs, need = q, {q[0]}
+        self.halves = [h for h in self.halves if h - h % 2 not in need]
+        keep = [p for p in need if p in pairs or p in self.temps]
+        for p in keep:
+            if p in self.temps:
+                self.temps.remove(p)
+        for p in pairs:
+            if p not in keep:
+                self.regs.give([p])
+        self.vals[i] = _Value(list(regs), keep)
+
+    def add_const(self, regs: list[int], q: int, subtract: bool = False) -> None:
+        for k, (r, b) in enumerate(zip(regs, _bytes(q, len(regs)))):
+            src = ZERO
+            if b or k == 0:
+                self.op(f"ldi r{SCRATCH}, {b}")
+                src = SCRATCH
+            self.op(f"{('sub' if k == 0 else 'sbc') if subtract else ('add' if k == 0 else 'adc')} r{r}, r{src}")
+
+    def work_copy(self, x: list[int] | int, nbytes: int) -> tuple[list[int], list[int]]:
+        """Registers the node owns holding x: x's own if they are temporaries, else a copy."""
+        if not isinstance(x, int) and len(x) == nbytes and self.fresh(x):
+            pairs = sorted({r - r % 2 for r in x})
+            for p in pairs:
+                self.temps.remove(p)
+            return list(x), pairs
+        regs, pairs = self.owned(nbytes)
+        if isinstance(x, int):
+            self.set_const(regs, x)
+        else:
+            self.copy(regs, x)
+        return regs, pairs
+
+    def compare(self, regs: list[int], y: list[int] | int) -> None:
+        """cp / cpc of regs with y (registers or an integer): then brlt / brge are signed."""
+        for k, r in enumerate(regs):
+            ins = "cp" if k == 0 else "cpc"
+            if isinstance(y, int):
+                b = _bytes(y, len(regs))[k]
+                if b == 0:
+                    self.op(f"{ins} r{r}, r{ZERO}")
+                elif k == 0 and r >= 16:
+                    self.op(f"cpi r{r}, {b}")
+                else:
+                    self.op(f"ldi r{SCRATCH}, {b}")
+                    self.op(f"{ins} r{r}, r{SCRATCH}")
+            else:
+                self.op(f"{ins} r{r}, r{y[k]}")
+
+    def byte_compare(self, top: int, v: int, branch: str, label: int, comment: str) -> None:
+        """Compare the signed byte in top with v (-128..127) and `branch` (brlt / brge) to label."""
+        if top >= 16:
+            self.op(f"cpi r{top}, {v & 0xFF}")
+        else:
+            self.op(f"ldi r{SCRATCH}, {v & 0xFF}")
+            self.op(f"cp r{top}, r{SCRATCH}")
+        self.op(f"{branch} {label}f", comment)
+
+    def top_byte_test(self, top: int, c: int, nbytes: int, branch: str, label: int) -> None:
+        """Branch to label on the top byte alone: "above" if top > the top byte of c (then the
+        value is above c), "below" if top < it (the value is below c)."""
+        c_top = c >> (8 * (nbytes - 1))   # signed
+        if branch == "below":
+            self.byte_compare(top, c_top, "brlt", label, f"below {c} by the top byte")
+        elif c_top < 127:
+            self.byte_compare(top, c_top + 1, "brge", label, f"above {c} by the top byte")
+
+    def clamp(self, regs: list[int], lo: int, hi: int) -> None:
+        """regs = min(max(regs, lo), hi) in place (lo <= hi). Inside, where the top byte lies
+        strictly between those of lo and hi, two byte compares decide it (the usual case)."""
+        n = len(regs)
+        low, done = self.new_label(), self.new_label()
+        if (hi >> (8 * (n - 1))) - (lo >> (8 * (n - 1))) >= 2:
+            full = self.new_label()
+            self.byte_compare(regs[-1], (lo >> (8 * (n - 1))) + 1, "brlt", full, "the top byte is not above lo's")
+            self.top_byte_test(regs[-1], hi, n, "below", done)
+            self.op(f"{full}:")
+        self.compare(regs, lo)
+        self.op(f"brge {low}f", f">= {lo}")
+        self.set_const(regs, lo)
+        self.op(f"rjmp {done}f")
+        self.op(f"{low}:")
+        self.compare(regs, hi + 1)
+        self.op(f"brlt {done}f", f"<= {hi}")
+        self.set_const(regs, hi)
+        self.op(f"{done}:")
+
+    # ------------------------------------------------------------ nodes
+    def _state(self, i, n):
+        pass  # read where used
+
+    _in = _state
+    _const = _state
+
+    def _additive(self, i, n):
+        w = n.work // 8
+        x = self.operand(n.args[0], n.align[0], w)
+        y = self.operand(n.args[1], n.align[1], w)
+        regs, pairs = self.work_copy(x, w)
+        if isinstance(y, int):
+            self.add_const(regs, y, subtract=n.kind == "sub")
+        else:
+            carry = False   # adding the zero low bytes of a left-shifted y changes nothing
+            for k in range(w):
+                if y[k] == ZERO and not carry:
+                    continue
+                ins = ("add", "adc", "sub", "sbc")[carry + 2 * (n.kind == "sub")]
+                self.op(f"{ins} r{regs[k]}, r{y[k]}")
+                carry = True
+        self.result(i, n, regs, pairs)
+
+    _add = _additive
+    _sub = _additive
+
+    def _extremum(self, i, n):
+        w = n.work // 8
+        x = self.operand(n.args[0], n.align[0], w)
+        y = self.operand(n.args[1], n.align[1], w)
+        regs, pairs = self.work_copy(x, w)
+        keep = self.new_label()
+        if isinstance(y, int):   # most values are far from the bound: the top byte decides
+            self.top_byte_test(regs[-1], y, w, "below" if n.kind == "fmin" else "above", keep)
+        self.compare(regs, y)
+        self.op(f"{'brlt' if n.kind == 'fmin' else 'brge'} {keep}f")
+        if isinstance(y, int):
+            self.set_const(regs, y)
+        else:
+            self.copy(regs, y)
+        self.op(f"{keep}:")
+        self.result(i, n, regs, pairs)
+
+    _fmin = _extremum
+    _fmax = _extremum
+
+    def free_mul(self) -> int:
+        return sum(p in self.regs.free for p in MUL_PAIRS)
+
+    def evacuate(self, views: list[list[int]]) -> None:
+        """Move the product operands that sit in r16-r23 to other pairs (rewriting the views
+        and their values), so that the partial products' operands can be staged there."""
+        for p in MUL_PAIRS:
+            if self.free_mul() >= 2:
+                return
+            if not any(r in (p, p + 1) for x in views for r in x):
+                continue
+            owner = next((v for v in self.vals.values() if p in v.pairs), None)
+            if owner is None and p not in self.temps:
+                continue   # not ours to move (a pointer)
+            if not any(q in self.regs.free for q in OTHER_PAIRS) and self.evictable(False):
+                self.evict(False)
+            q = self.regs.take_other()
+            if q is None:
+                return
+            self.op(f"movw r{q}, r{p}", "an operand leaves r16-r23 for the partial products")
+            move = {p: q, p + 1: q + 1}
+            for x in views:
+                x[:] = [move.get(r, r) for r in x]
+            self.pinned = {move.get(r, r) for r in self.pinned}
+            self.halves = [move.get(h, h) for h in self.halves]
+            if owner is not None:
+                owner.regs = [move.get(r, r) for r in owner.regs]
+                owner.pairs = [q if x == p else x for x in owner.pairs]
+            else:
+                self.temps[self.temps.index(p)] = q
+            self.regs.give([p])
+
+    def staged(self, regs) -> list[int]:
+        """regs (two bytes, or a _Memory half) in r16-r23, where MULS and MULSU read them."""
+        if isinstance(regs, _Memory):
+            out = self.load(regs.base, regs.offset, 2, mul=True)
+            self.pinned |= set(out)
+            self.staging.add(out[0])
+            return out
+        if all(16 <= r <= 23 for r in regs):
+            self.pinned |= set(regs)
+            return regs
+        out = self.temp(2, mul=True)
+        self.copy(out, regs)
+        self.pinned |= set(out)
+        self.staging.add(out[0])
+        return out
+
+    def release(self, regs: list[int]) -> None:
+        """Give back this node's temporaries among regs early: the next step may use them."""
+        for p in sorted({r - r % 2 for r in regs if r != ZERO}):
+            if p in self.temps:
+                self.temps.remove(p)
+                self.halves = [h for h in self.halves if h - h % 2 != p]
+                self.regs.give([p])
+        self.pinned -= set(regs)
+
+    def unstage(self, regs: list[int]) -> None:
+        """Give back a staging copy (`staged`) once its product is done."""
+        p = regs[0] - regs[0] % 2
+        if p in self.staging:
+            self.staging.discard(p)
+            self.release(regs)
+
+    def product(self, a: list[int], b: list[int], out: list[int], unsigned_a: bool = False) -> None:
+        """out (4 fresh registers) = a b, 16 x 16 -> 32 exact; a unsigned if unsigned_a."""
+        z = ZERO_OF_PRODUCT
+        a0, a1, b0, b1 = a[0], a[1], b[0], b[1]
+        o0, o1, o2, o3 = out
+        self.op(f"clr r{z}")
+        self.op(f"mul r{a0}, r{b0}")
+        self.op(f"movw r{o0}, r0")
+        if unsigned_a:
+            self.op(f"mulsu r{b1}, r{a1}")
+            self.op(f"movw r{o2}, r0")
+            self.op(f"mul r{a1}, r{b0}")
+        else:
+            self.op(f"muls r{a1}, r{b1}")
+            self.op(f"movw r{o2}, r0")
+            self.op(f"mulsu r{a1}, r{b0}")
+            self.op(f"sbc r{o3}, r{z}")
+        self.op(f"add r{o1}, r0")
+        self.op(f"adc r{o2}, r1")
+        self.op(f"adc r{o3}, r{z}")
+        self.op(f"mulsu r{b1}, r{a0}")
+        self.op(f"sbc r{o3}, r{z}")
+        self.op(f"add r{o1}, r0")
+        self.op(f"adc r{o2}, r1")
+        self.op(f"adc r{o3}, r{z}")
+        self.op(f"clr r{ZERO}")
+
+    def add_high_half(self, acc: list[int], a: list[int], b: list[int]) -> None:
+        """acc += floor(a b / 2^16) for unsigned a, signed b (16 bits each).
+
+        The product sequence of `product` (unsigned a) without its low byte, which only the
+        carry needs: byte 1 goes to r27, bytes 2-3 to one pair; then the sign of byte 3 in r27."""
+        z, t1 = ZERO_OF_PRODUCT, SCRATCH
+        h = self.temp(2)
+        a0, a1, b0, b1 = a[0], a[1], b[0], b[1]
+        self.op(f"clr r{z}")
+        self.op(f"mul r{a0}, r{b0}")
+        self.op(f"mov r{t1}, r1")
+        self.op(f"mulsu r{b1}, r{a1}")
+        self.op(f"movw r{h[0]}, r0")
+        self.op(f"mul r{a1}, r{b0}")
+        self.op(f"add r{t1}, r0")
+        self.op(f"adc r{h[0]}, r1")
+        self.op(f"adc r{h[1]}, r{z}")
+        self.op(f"mulsu r{b1}, r{a0}")
+        self.op(f"sbc r{h[1]}, r{z}")
+        self.op(f"add r{t1}, r0")
+        self.op(f"adc r{h[0]}, r1")
+        self.op(f"adc r{h[1]}, r{z}")
+        self.op(f"clr r{ZERO}")
+        self.op(f"mov r{t1}, r{h[1]}")
+        self.op(f"lsl r{t1}")
+        self.op(f"sbc r{t1}, r{t1}", "0xFF if negative")
+        self.op(f"add r{acc[0]}, r{h[0]}")
+        self.op(f"adc r{acc[1]}, r{h[1]}")
+        self.op(f"adc r{acc[2]}, r{t1}")
+        self.op(f"adc r{acc[3]}, r{t1}")
+        self.release(h)
+
+    def multiply(self, n: FNode, out: list[int] | None = None) -> tuple[list[int], list[int]]:
+        """The working value of product node n, in out or (None) in registers taken once the
+        first operands sit in r16-r23; returns (registers, pairs taken)."""
+        ops = []
+        for j, arg in enumerate(n.args):
+            w = 2 if (n.narrow[j] or self.p.nodes[self.root(arg)].fmt.w == 16) else 4
+            src = self.p.nodes[self.root(arg)]
+            if src.kind in ("state", "in") and w == 4 and n.align[j] == 0:
+                ops.append(_Memory(*self.layout.inputs[src.port][:2]))   # halves loaded when staged
+                continue
+            x = self.operand(arg, 0, self.p.nodes[self.root(arg)].fmt.w // 8, mul=True)
+            if isinstance(x, int):
+                raise AsmUnsupported("a product with a literal constant")
+            x = x[:w] if n.narrow[j] else x
+            if n.align[j] > 0:
+                x = self.shifted(x, n.align[j], w)
+            ops.append(x)
+        a, b = ops
+        pairs: list[int] = []
+        if out is None:   # r16-r23 must keep two pairs for the operands (a third is spare)
+            out, pairs = self.owned(4, avoid_mul=self.free_mul() < 4)
+        if self.evacuating:
+            self.evacuate([x for x in (a, b) if isinstance(x, list)])
+        first = self.product
+        if n.prim == "m16":
+            first(self.staged(a), self.staged(b), out)
+        elif n.prim == "m32x16":
+            bs, ah = self.staged(b), self.staged(a[2:])
+            first(ah, bs, out)
+            self.unstage(ah)
+            self.add_high_half(out, self.staged(a[:2]), bs)
+        elif n.prim == "m32x32":   # at most two operands in r16-r23 at a time
+            ah, bh = self.staged(a[2:]), self.staged(b[2:])
+            first(ah, bh, out)
+            self.unstage(bh)
+            bl = self.staged(b[:2])
+            self.add_high_half(out, bl, ah)
+            self.unstage(bl)
+            self.unstage(ah)
+            self.add_high_half(out, self.staged(a[:2]), self.staged(b[2:]))
+        else:
+            raise AsmUnsupported(f"product {n.prim}")
+        return out, pairs
+
+    def _mul(self, i, n):
+        if n.unit is None:
+            self.result(i, n, *self.multiply(n))
+            return
+        j, one = n.unit
+        w = n.fmt.w // 8
+        for a in n.args:   # in registers before the branch: no value moves inside it
+            if self.p.nodes[self.root(a)].kind not in ("state", "in", "const"):
+                self.value(a)
+        while len(self.regs.free) < 8 and self.evictable(False):
+            self.evict(False)   # the two paths need room, and nothing may move inside them
+        while not set(MUL_PAIRS) <= self.regs.free and self.relocate():
+            pass
+        final, final_pairs = self.owned(w)
+        self.branching = True
+        test = self.value(n.args[j])
+        product, done = self.new_label(), self.new_label()
+        self.compare(test, one)
+        self.op(f"brne {product}f", "the factor is not exactly 1")
+        other = self.root(n.args[1 - j])
+        o = self.p.nodes[other]
+        shift = n.fmt.f - o.fmt.f
+        x = self.value(other)
+        nb = max(w, o.fmt.w // 8)
+        if shift < 0 and n.rounding == "nearest":
+            x = self.writable(self.extended(x, nb))
+            self.add_const(x, 1 << (-shift - 1))
+        self.copy(final, self.shifted(x, shift, nb)[:w])
+        self.op(f"rjmp {done}f")
+        self.op(f"{product}:")
+        self.end_node()   # the paths exclude each other: the product reuses the registers
+        if n.post == 0 and w == 4:
+            self.multiply(n, final)
+        else:
+            self.result(-1, n, *self.multiply(n))
+            v = self.vals.pop(-1)
+            self.copy(final, v.regs)
+            self.regs.give(v.pairs)
+        self.op(f"{done}:")
+        self.branching = False
+        self.vals[i] = _Value(final, final_pairs)
+
+    def _negate(self, i, n):
+        w = n.fmt.w // 8
+        x = self.operand(n.args[0], 0, w)
+        regs, pairs = self.owned(w)
+        for r in regs:
+            self.op(f"clr r{r}")
+        for k, r in enumerate(regs):
+            self.op(f"{'sub' if k == 0 else 'sbc'} r{r}, r{x[k]}")
+        self.result(i, n, regs, pairs)
+
+    _neg = _negate
+
+    def _scale(self, i, n):
+        if n.sign < 0:
+            self._negate(i, n)
+
+    def _sat(self, i, n):
+        x = self.operand(n.args[0], 0, 4)
+        regs, pairs = self.work_copy(x, 4)
+        if n.post > 0:   # clamp first, in the source's units, so the left shift cannot overflow
+            self.clamp(regs, n.lo_q >> n.post, -((-n.hi_q) >> n.post))
+        if n.post < 0 and n.rounding == "nearest":
+            self.add_const(regs, 1 << (-n.post - 1))
+        if n.post:
+            moved, moved_pairs = self.work_copy(self.shifted(regs, n.post, 4), 4)
+            self.regs.give(pairs)
+            regs, pairs = moved, moved_pairs
+        self.clamp(regs, n.lo_q, n.hi_q)
+        self.define(i, regs[: n.fmt.w // 8], pairs)
+
+    # ------------------------------------------------------------ the step
+    def flush_stores(self, upto: int) -> None:
+        while self.pending and self.ready[self.pending[0]] <= upto:
+            port = self.pending.pop(0)
+            node = self.root(self.p.outputs[port])
+            base, offset, nbytes = self.layout.outputs[port]
+            if nbytes != self.p.nodes[node].fmt.w // 8:
+                raise AsmUnsupported(f"output {port}: field width differs from its format")
+            regs = self.value(node)
+            self.store(base, offset, regs)
+            self.stores.append(self.layout.names.get((base, offset), f"{base}+{offset}"))
+            if self.marker is not None:   # a profile: GPIOR0 (I/O 0x1E) after each store
+                self.op(f"ldi r{SCRATCH}, {self.marker + len(self.stores)}")
+                self.op(f"out 0x1e, r{SCRATCH}", f"marker: until {self.stores[-1]}")
+            v = self.vals.get(node)
+            if v is not None and base == "out":
+                v.home = (base, offset)
+
+    def end_node(self) -> None:
+        self.regs.give(self.temps)
+        self.temps, self.halves, self.pinned, self.staging = [], [], set(), set()
+
+    def free_dead(self, t: int) -> None:
+        for i in list(self.vals):
+            if max(self.uses.get(i, [-1])) <= t:
+                self.regs.give(self.vals.pop(i).pairs)
+
+    def body(self) -> list[str]:
+        for i, n in enumerate(self.p.nodes):
+            self.now = i
+            if n.kind not in ("state", "in", "const") and not (n.kind == "scale" and n.sign > 0):
+                self.op("", f"t{i} = {n.kind} {n.prim} {n.fmt.describe()}".replace("  ", " "))
+            getattr(self, f"_{n.kind}")(i, n)
+            self.end_node()
+            self.flush_stores(i)
+            self.end_node()
+            self.free_dead(i)
+            if i == self.last_input_read:
+                self.regs.give([IN_POINTER])
+        self.flush_stores(10**9)
+        return self.lines
+
+
+def _operands(line: str) -> tuple[str, list[str]]:
+    code = line.split(";")[0].strip()
+    if not code or code.endswith(":") or code.startswith("."):
+        return "", []
+    op, _, rest = code.partition(" ")
+    return op, [x.strip() for x in rest.split(",") if x.strip()]
+
+
+def _writes(op: str, args: list[str]) -> set[str]:
+    """Registers an instruction of this back end writes (X+ moves r26:27; products r0:1)."""
+    out = set()
+    if op in ("mul", "muls", "mulsu"):
+        out |= {"r0", "r1"}
+    if op in ("st", "ld") and any(a.startswith("X") for a in args):
+        out |= {"r26", "r27"}
+    if op in ("movw", "adiw", "sbiw") and args:
+        n = int(args[0][1:])
+        out |= {f"r{n}", f"r{n + 1}"}
+    elif args and op not in ("st", "std", "cp", "cpc", "cpi", "out", "push") and args[0].startswith("r"):
+        out.add(args[0])
+    return out
+
+
+def peephole(lines: list[str]) -> list[str]:
+    """Drop a `clr r26` that finds r26 still zero from the last product, and a `clr r1` whose r1
+    is next written by a product before anything reads it (straight-line code only)."""
+    out: list[str] = []
+    r26_zero = False
+    for line in lines:
+        op, args = _operands(line)
+        if not op:
+            if line.strip().endswith(":") or line.strip().startswith("."):
+                r26_zero = False
+            out.append(line)
+            continue
+        if op == "clr" and args == ["r26"] and r26_zero:
+            continue
+        if op.startswith("br") or op in ("rjmp", "ret"):
+            r26_zero = False
+        elif "r26" in _writes(op, args):
+            r26_zero = op == "clr" and args == ["r26"]
+        out.append(line)
+    kept: list[str] = []
+    for k, line in enumerate(out):
+        op, args = _operands(line)
+        if op == "clr" and args == ["r1"]:
+            for later in out[k + 1:]:
+                lop, largs = _operands(later)
+                if not lop:
+                    if later.strip().endswith(":") or later.strip().startswith("."):
+                        break
+                    continue
+                if lop.startswith("br") or lop in ("rjmp", "ret") or "r1" in largs:
+                    break
+                if lop in ("mul", "muls", "mulsu"):
+                    line = None
+                    break
+        if line is not None:
+            kept.append(line)
+    return kept
+
+
+def emit_step(program: FixedProgram, layout: Layout,
+              aliases: Mapping[tuple[int, int], tuple[int, int]] | None = None,
+              name: str = "kappa_step_q", marker: int | None = None) -> AsmStep:
+    """The assembly of `name` (avr-gcc ABI: s, d, in, out in r24, r22, r20, r18; u returned).
+
+    Every output in layout.outputs is stored as soon as it exists, but not before the last read
+    of the input it overwrites (aliases: output -> input, as codegen.fixed.fixed_c.emit).
+    marker: write marker, marker + 1, ... to GPIOR0 after the entry and after each store (a
+    profile of where the cycles go; codegen.fixed.avr_bench.step_profile).
+    Raises AsmUnsupported if the program needs what this back end does not emit.
+    """
+    ready = store_ready(program, aliases)
+    try:
+        e = _Emitter(program, layout, list(layout.outputs), ready, marker)
+        body = e.body()
+    except AsmUnsupported:   # a second try, with the operands of every product moved out first
+        e = _Emitter(program, layout, list(layout.outputs), ready, marker, evacuating=True)
+        body = e.body()
+    body = peephole(body)
+    if marker is not None:
+        body = [f"ldi r{SCRATCH}, {marker}", f"out 0x1e, r{SCRATCH}      ; marker: entry"] + body
+    saved = sorted(e.regs.saved | {28, 29})
+    offset, nbytes = layout.returns
+    ret = [24, 25] if nbytes == 2 else [22, 23, 24, 25]
+    lines = [f".global {name}", f".type {name}, @function", f"{name}:"]
+    lines += [f"push r{r}" for r in saved]
+    lines += ["movw r28, r24      ; Y = s", "movw r30, r22      ; Z = d", "movw r24, r18      ; out"]
+    lines += body
+    lines += ["", "movw r26, r24"] + ([f"adiw r26, {offset}"] if offset else [])
+    lines += [f"ld r{r}, X+" for r in ret[:-1]] + [f"ld r{ret[-1]}, X      ; return u"]
+    lines += [f"pop r{r}" for r in reversed(saved)] + ["ret", f".size {name}, .-{name}"]
+    return AsmStep(tuple(lines), tuple(e.stores))
