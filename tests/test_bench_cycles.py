@@ -132,6 +132,10 @@ def test_kappa_bench_json(capsys):
 
     print_summary(out)
     text = capsys.readouterr().out
-    assert f"float step, loop    {avr['float_step_cycles_closed_loop']} cycles max" in text
-    assert f"fixed step, loop    {avr['fixed_step_cycles_closed_loop']} cycles max" in text
+    assert f"float step, loop  {avr['float_step_cycles_closed_loop']:6d} cycles max" in text
+    assert f"fixed step, loop  {avr['fixed_step_cycles_closed_loop']:6d} cycles max" in text
     assert "nmpc: skipped: --no-nmpc" in text
+    # the generated assembly step, side by side with avr-gcc's code for the C step
+    assert avr["fixed_avr_step"].startswith("AVR assembly") and avr["fixed_c_step_vs_model_mismatches"] == 0
+    assert avr["fixed_asm_to_c_step"] == round(avr["fixed_step_cycles"] / avr["fixed_step_cycles_c_step"], 4) < 1
+    assert f"the C step compiled by avr-gcc takes {avr['fixed_step_cycles_c_step']} cycles max" in text

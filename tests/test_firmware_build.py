@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -63,8 +62,8 @@ def test_platformio_ini_lints_clean():
 @avr_only
 @pytest.mark.parametrize("env", ["uno", "uno_fixed"])
 def test_platformio_flags_build_the_sources_it_selects(tmp_path, env):
-    """What `pio run -e ENV` would compile (src_dir + build_src_filter) with its build_flags; for
-    uno_fixed after `kappa generate --numeric fixed` (here into a copy of firmware/generated)."""
+    """What `pio run -e ENV` would compile (src_dir + build_src_filter) with its build_flags, from
+    the committed firmware/generated (float and fixed point)."""
     from platformio.project.config import ProjectConfig
 
     config = ProjectConfig(str(REPO / "platformio.ini"))
@@ -73,14 +72,7 @@ def test_platformio_flags_build_the_sources_it_selects(tmp_path, env):
     selected = re.findall(r"\+<\.\./generated/(\w+\.c)>", " ".join(config.get(f"env:{env}", "build_src_filter")))
     assert selected == ["kappa_controller_fixed.c" if env == "uno_fixed" else "kappa_controller.c"]
     generated = REPO / "firmware" / "generated"
-    if env == "uno_fixed":
-        from codegen.fixed.backend import generate_fixed
-        from codegen.specs import load_spec
-
-        generated = shutil.copytree(generated, tmp_path / "generated")
-        generate_fixed(load_spec(), None, generated)
-        flags = [f"-I{generated}" if f == "-Ifirmware/generated" else f for f in flags]
-        assert "-DKAPPA_USE_FIXED=1" in flags
+    assert ("-DKAPPA_USE_FIXED=1" in flags) == (env == "uno_fixed")
     sources = sorted(src.glob("*.c")) + [generated / name for name in selected]
     cmd = ["avr-gcc", "-mmcu=atmega328p", "-DF_CPU=16000000L", *flags, *map(str, sources), "-o",
            str(tmp_path / "pio.elf")]

@@ -50,6 +50,15 @@ def test_generation_is_deterministic(spec):
     assert a == b
 
 
+def test_committed_fixed_sources_are_up_to_date(spec):
+    """firmware/generated holds the fixed-point files too, so PlatformIO's [env:uno_fixed] and
+    `make -C firmware NUMERIC=fixed` build without Python."""
+    for name, text in cached_build(spec).files.items():
+        path = gen.DEFAULT_OUT_DIR / name
+        assert path.is_file() and path.read_text() == text, \
+            f"{name}: run `kappa generate --numeric fixed` and commit firmware/generated"
+
+
 def test_header_has_the_float_api_and_the_integer_entry_point(report_and_dir):
     _, out, _ = report_and_dir
     h = (out / "kappa_controller_fixed.h").read_text()

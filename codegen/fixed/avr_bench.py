@@ -464,8 +464,13 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
     sizes = bench_avr.symbol_sizes(Path(r["elf"]))
     step = max(r["step_cycles"])
     bounds = build.report["bounds"]
+    c_step = fixed_benchmark(spec, options, fixed, c_step=True)   # avr-gcc's code, same inputs
     return {
         "fixed_step_cycles": step,
+        "fixed_avr_step": build.report["avr_step"],
+        "fixed_step_cycles_c_step": max(c_step["step_cycles"]),
+        "fixed_asm_to_c_step": round(step / max(c_step["step_cycles"]), 4),
+        "fixed_c_step_vs_model_mismatches": c_step["mismatches"],
         "fixed_step_cycles_mean": round(float(np.mean(r["step_cycles"])), 1),
         "fixed_step_cycles_min": min(r["step_cycles"]),
         "fixed_float_api_step_cycles": max(r["float_api_cycles"]),

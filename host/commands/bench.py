@@ -113,6 +113,8 @@ def print_summary(result: dict) -> None:
         print(f"  fixed step        {avr['fixed_step_cycles']:6d} cycles max (fixed / float = "
               f"{avr['fixed_to_float']:.2f}), |u - u_real| <= {avr['fixed_u_bound_default']:.3g} N m at the"
               f" defaults, {avr['fixed_u_bound']:.3g} N m over the whole tunable range")
+        print(f"    kappa_step_q on the AVR: {avr['fixed_avr_step']}; the C step compiled by avr-gcc takes"
+              f" {avr['fixed_step_cycles_c_step']} cycles max (generated / C = {avr['fixed_asm_to_c_step']:.2f})")
         if "fixed_step_cycles_without_innovation_limit" in avr:
             print(f"    without the ESO innovation limit (the paper's ESO: the innovation spans the position box)"
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
