@@ -1,0 +1,96 @@
+"""The fixed-point step as generated AVR assembly (codegen.fixed.avr_asm).
+
+On the AVR kappa_step_q is assembly generated from the same program as the C step; everywhere
+else (and with -DKAPPA_STEP_C) it is the C. The assembly must compute the integers of
+codegen.fixed.int_model bit for bit: the bench runs both builds on the emulated ATmega328P on
+the recorded samples, the box corners and 4500 random cases drawn on the target in three
+parameter sets (one with a control weight, where the law's product with kappa_w < 1 runs instead
+of the exactly-1 bypass the defaults take). Cycle counts are exact simavr cycles.
+"""
+
+import copy
+from dataclasses import replace
+
+import pytest
+
+from codegen.fixed import avr_asm
+from codegen.fixed.avr_bench import RANDOM_CASES, fixed_benchmark, parameter_sets
+from codegen.fixed.backend import assembly_step, cached_build, derived_formats, step_layout
+from codegen.fixed.program import FNode
+from codegen.specs import load_spec
+from host import emulator
+
+needs_avr = pytest.mark.skipif(bool(emulator.missing_tools()), reason="avr-gcc / simavr not installed")
+
+
+@pytest.fixture(scope="module")
+def build(spec):
+    return cached_build(spec)
+
+
+def test_default_step_is_assembly_on_the_avr_and_c_elsewhere(build):
+    source = build.files["kappa_controller_fixed.c"]
+    assert build.report["avr_step"].startswith("AVR assembly")
+    assert ".pushsection .text.kappa_step_q" in source
+    guard = source.index("#if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(KAPPA_STEP_C)")
+    c_step = source.index("int16_t kappa_step_q(kappa_state_t *s")
+    assert guard < source.index("#else", guard) < c_step < source.index("#endif", c_step)
+    # every struct offset the assembly relies on is checked by the compiler
+    for struct, field, offset in step_layout(build.design, build.design.chosen.program,
+                                             derived_formats(build.design, build.design.chosen.program)).fields:
+        assert f"(offsetof({struct}, {field}) == {offset})" in source
+
+
+def test_switched_off_or_unsupported_means_the_c_step(build):
+    design = copy.copy(build.design)
+    design.fixed = replace(design.fixed, step_asm=False)
+    step, note = assembly_step(design, derived_formats(design, design.chosen.program))
+    assert step is None and note.startswith("the C step")
+    program = build.design.chosen.program
+    odd = replace(program, nodes=program.nodes + (FNode(kind="fabs", fmt=program.nodes[2].fmt, args=(2,)),))
+    layout = step_layout(build.design, program, derived_formats(build.design, program))
+    with pytest.raises(avr_asm.AsmUnsupported, match=f"node {len(program.nodes)} \\(fabs\\)"):
+        avr_asm.emit_step(odd, layout)
+
+
+def test_peephole_drops_only_redundant_clears():
+    lines = ["clr r26", "mul r16, r18", "movw r2, r0", "clr r1", "ldd r18, Z+2",
+             "clr r26", "mul r16, r18", "movw r4, r0", "clr r1", "adc r5, r1",
+             "movw r26, r24", "clr r26", "mul r16, r18", "clr r1", "1:", "mul r16, r18", "clr r1"]
+    out = avr_asm.peephole(lines)
+    # r26 still zero: the second clear goes; after movw r26 it stays
+    assert [x for x in out if x == "clr r26"] == ["clr r26", "clr r26"]
+    # r1 next written by a product: dropped; read as zero (adc), or a label between: kept
+    assert out.count("clr r1") == 3
+    assert out[out.index("adc r5, r1") - 1] == "clr r1"
+    assert out[-1] == "clr r1" and out[out.index("1:") - 1] == "clr r1"
+
+
+@pytest.fixture(scope="module")
+def side_by_side(spec):
+    return {c: fixed_benchmark(spec, c_step=c) for c in (False, True)}
+
+
+@needs_avr
+def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
+    n_sets = len(parameter_sets(spec))
+    for c_step, r in side_by_side.items():
+        assert r["random_cases"] == n_sets * RANDOM_CASES
+        assert r["compared_values"] >= 8 * n_sets * RANDOM_CASES
+        assert r["mismatches"] == 0, f"{'C' if c_step else 'assembly'} step differs from the model"
+
+
+@needs_avr
+def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
+    """Exact cycles on the same inputs (1050 for avr-gcc's code, 841 for the assembly when this
+    was written)."""
+    asm, c = max(side_by_side[False]["step_cycles"]), max(side_by_side[True]["step_cycles"])
+    assert asm <= 0.85 * c, (asm, c)
+
+
+@needs_avr
+def test_second_plant_gets_the_assembly_step_and_equals_the_model():
+    pendulum = load_spec("damped_pendulum")
+    assert cached_build(pendulum).report["avr_step"].startswith("AVR assembly")
+    r = fixed_benchmark(pendulum)
+    assert r["mismatches"] == 0 and r["random_cases"] > 0
