@@ -14,6 +14,7 @@ from dataclasses import replace
 import pytest
 
 from codegen.fixed import avr_asm
+from codegen.fixed.avr_peephole import peephole
 from codegen.fixed.avr_bench import RANDOM_CASES, fixed_benchmark, parameter_sets
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, step_layout
 from codegen.fixed.program import FNode
@@ -57,7 +58,7 @@ def test_peephole_drops_only_redundant_clears():
     lines = ["clr r26", "mul r16, r18", "movw r2, r0", "clr r1", "ldd r18, Z+2",
              "clr r26", "mul r16, r18", "movw r4, r0", "clr r1", "adc r5, r1",
              "movw r26, r24", "clr r26", "mul r16, r18", "clr r1", "1:", "mul r16, r18", "clr r1"]
-    out = avr_asm.peephole(lines)
+    out = peephole(lines)
     # r26 still zero: the second clear goes; after movw r26 it stays
     assert [x for x in out if x == "clr r26"] == ["clr r26", "clr r26"]
     # r1 next written by a product: dropped; read as zero (adc), or a label between: kept

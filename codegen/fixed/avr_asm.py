@@ -2,28 +2,33 @@
 
 avr-gcc compiles the generated C step (codegen.fixed.fixed_c) to about 1050 cycles: with four
 struct pointers and a dozen 32-bit values live it runs out of registers, spills to the stack and
-rebuilds addresses. `emit_step(program, layout, outputs, aliases)` lowers the same
-`FixedProgram` straight to AVR instructions, node by node, with the integer semantics of
-codegen.fixed.program (the C and this assembly compute the same integers; tests compare the
-AVR's results with codegen.fixed.int_model bit for bit). What it does differently from the
-compiler: byte shifts are register renaming (x >> 16 is the upper two registers of x, no code),
-every value stays in registers from its definition to its last use, and a value already stored
-in the output struct is dropped from the registers under pressure and read back when needed.
+rebuilds addresses. `emit_step(program, layout, aliases)` lowers the same `FixedProgram`
+straight to AVR instructions, node by node, with the integer semantics of codegen.fixed.program
+(the C and this assembly compute the same integers; the bench compares the AVR's results with
+codegen.fixed.int_model bit for bit). What it does differently from the compiler:
+
+- byte shifts are register renaming (x >> 16 is the upper two registers of x, no code);
+- a value stays in registers from its definition to its last use, where its registers become
+  the node's scratch; a value already stored to the output struct leaves the registers under
+  pressure and is read back when needed;
+- a clamp first compares the top byte alone, which decides it for values far from the bounds;
+- the products are the MUL/MULS/MULSU sequences of codegen.fixed.primitives, with their
+  operands copied into r16-r23 only when they are not there.
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
 fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat) and raises
-`AsmUnsupported` for anything else (tables, division, |x|, 64 registers' worth of live values);
-the generator then keeps the C step on the AVR too and says why.
+`AsmUnsupported` for anything else (tables, division, |x|, more live values than the registers
+hold); the generator then keeps the C step on the AVR too and says why.
 
 Registers (avr-gcc ABI: r18-r27, r30, r31 may be clobbered; r2-r17, r28, r29 are saved here;
-r1 is zero between instructions that use it):
+r1 is zero where an instruction reads it):
 
     Y (r28:29) = s (state)        Z (r30:31) = d (derived constants)
     r20:21 = in, r24:25 = out     X (r26:27): the address of one load or store from in / out,
                                   else the zero of a product (r1 holds its high byte) and the
                                   scratch of immediates
-    r0, r1: products              values: register pairs r2:3 ... r18:19, r22:23
-                                  (MUL/MULS/MULSU need r16-r23: r16:17, r18:19, r22:23)
+    r0, r1: products              values: register pairs r2:3 ... r22:23 (r20:21 after the
+                                  last input is read); MUL/MULS/MULSU read r16-r23
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping
 
+from codegen.fixed.avr_peephole import peephole
 from codegen.fixed.fixed_c import headroom, store_ready
 from codegen.fixed.program import FixedProgram, FNode
 
@@ -111,9 +117,9 @@ class _Registers:
         self.saved: set[int] = set()
 
     def take(self, mul: bool = False) -> int | None:
-        """A free pair: MUL-capable if mul, else one that is not (r16-r23 stay for product
-        operands) if any; among those one already saved (or that needs no saving) before a new
-        one (each costs a PUSH and a POP)."""
+        """A free pair (in r16-r23 if mul): first one that costs no new PUSH and POP (already
+        saved, or call-clobbered), and for a value rather one outside r16-r23, which product
+        operands need."""
         order = MUL_PAIRS if mul else OTHER_PAIRS + MUL_PAIRS
         free = [p for p in order if p in self.free]
         if not free:
@@ -578,11 +584,17 @@ class _Emitter:
     _in = _state
     _const = _state
 
-    def _additive(self, i, n):
+    def two_operands(self, n: FNode):
+        """(registers the node owns holding its aligned first operand, their pairs, the aligned
+        second operand: registers or an integer) in the node's working width."""
         w = n.work // 8
         x = self.operand(n.args[0], n.align[0], w)
         y = self.operand(n.args[1], n.align[1], w)
-        regs, pairs = self.work_copy(x, w)
+        return (*self.work_copy(x, w), y)
+
+    def _additive(self, i, n):
+        regs, pairs, y = self.two_operands(n)
+        w = n.work // 8
         if isinstance(y, int):
             self.add_const(regs, y, subtract=n.kind == "sub")
         else:
@@ -599,10 +611,8 @@ class _Emitter:
     _sub = _additive
 
     def _extremum(self, i, n):
+        regs, pairs, y = self.two_operands(n)
         w = n.work // 8
-        x = self.operand(n.args[0], n.align[0], w)
-        y = self.operand(n.args[1], n.align[1], w)
-        regs, pairs = self.work_copy(x, w)
         keep = self.new_label()
         if isinstance(y, int):   # most values are far from the bound: the top byte decides
             self.top_byte_test(regs[-1], y, w, "below" if n.kind == "fmin" else "above", keep)
@@ -898,68 +908,6 @@ class _Emitter:
                 self.regs.give([IN_POINTER])
         self.flush_stores(10**9)
         return self.lines
-
-
-def _operands(line: str) -> tuple[str, list[str]]:
-    code = line.split(";")[0].strip()
-    if not code or code.endswith(":") or code.startswith("."):
-        return "", []
-    op, _, rest = code.partition(" ")
-    return op, [x.strip() for x in rest.split(",") if x.strip()]
-
-
-def _writes(op: str, args: list[str]) -> set[str]:
-    """Registers an instruction of this back end writes (X+ moves r26:27; products r0:1)."""
-    out = set()
-    if op in ("mul", "muls", "mulsu"):
-        out |= {"r0", "r1"}
-    if op in ("st", "ld") and any(a.startswith("X") for a in args):
-        out |= {"r26", "r27"}
-    if op in ("movw", "adiw", "sbiw") and args:
-        n = int(args[0][1:])
-        out |= {f"r{n}", f"r{n + 1}"}
-    elif args and op not in ("st", "std", "cp", "cpc", "cpi", "out", "push") and args[0].startswith("r"):
-        out.add(args[0])
-    return out
-
-
-def peephole(lines: list[str]) -> list[str]:
-    """Drop a `clr r26` that finds r26 still zero from the last product, and a `clr r1` whose r1
-    is next written by a product before anything reads it (straight-line code only)."""
-    out: list[str] = []
-    r26_zero = False
-    for line in lines:
-        op, args = _operands(line)
-        if not op:
-            if line.strip().endswith(":") or line.strip().startswith("."):
-                r26_zero = False
-            out.append(line)
-            continue
-        if op == "clr" and args == ["r26"] and r26_zero:
-            continue
-        if op.startswith("br") or op in ("rjmp", "ret"):
-            r26_zero = False
-        elif "r26" in _writes(op, args):
-            r26_zero = op == "clr" and args == ["r26"]
-        out.append(line)
-    kept: list[str] = []
-    for k, line in enumerate(out):
-        op, args = _operands(line)
-        if op == "clr" and args == ["r1"]:
-            for later in out[k + 1:]:
-                lop, largs = _operands(later)
-                if not lop:
-                    if later.strip().endswith(":") or later.strip().startswith("."):
-                        break
-                    continue
-                if lop.startswith("br") or lop in ("rjmp", "ret") or "r1" in largs:
-                    break
-                if lop in ("mul", "muls", "mulsu"):
-                    line = None
-                    break
-        if line is not None:
-            kept.append(line)
-    return kept
 
 
 def emit_step(program: FixedProgram, layout: Layout,
