@@ -45,7 +45,8 @@ def test_default_step_is_assembly_on_the_avr_and_c_elsewhere(build):
 def test_switched_off_or_unsupported_means_the_c_step(build):
     design = copy.copy(build.design)
     design.fixed = replace(design.fixed, step_asm=False)
-    step, note = assembly_step(design, derived_formats(design, design.chosen.program))
+    program = design.chosen.program
+    step, note = assembly_step(design, step_layout(design, program, derived_formats(design, program)))
     assert step is None and note.startswith("the C step")
     program = build.design.chosen.program
     odd = replace(program, nodes=program.nodes + (FNode(kind="fabs", fmt=program.nodes[2].fmt, args=(2,)),))

@@ -38,6 +38,7 @@ from typing import Mapping
 
 from codegen.fixed.avr_peephole import peephole
 from codegen.fixed.fixed_c import headroom, store_ready
+from codegen.fixed.primitives import M16_SEQUENCE, MUS_SEQUENCE, render_sequence
 from codegen.fixed.program import FixedProgram, FNode
 
 IN_POINTER = 20  # r20:21 = in, free for values after the last read of an input
@@ -694,54 +695,24 @@ class _Emitter:
 
     def product(self, a: list[int], b: list[int], out: list[int], unsigned_a: bool = False) -> None:
         """out (4 fresh registers) = a b, 16 x 16 -> 32 exact; a unsigned if unsigned_a."""
-        z = ZERO_OF_PRODUCT
-        a0, a1, b0, b1 = a[0], a[1], b[0], b[1]
-        o0, o1, o2, o3 = out
-        self.op(f"clr r{z}")
-        self.op(f"mul r{a0}, r{b0}")
-        self.op(f"movw r{o0}, r0")
-        if unsigned_a:
-            self.op(f"mulsu r{b1}, r{a1}")
-            self.op(f"movw r{o2}, r0")
-            self.op(f"mul r{a1}, r{b0}")
-        else:
-            self.op(f"muls r{a1}, r{b1}")
-            self.op(f"movw r{o2}, r0")
-            self.op(f"mulsu r{a1}, r{b0}")
-            self.op(f"sbc r{o3}, r{z}")
-        self.op(f"add r{o1}, r0")
-        self.op(f"adc r{o2}, r1")
-        self.op(f"adc r{o3}, r{z}")
-        self.op(f"mulsu r{b1}, r{a0}")
-        self.op(f"sbc r{o3}, r{z}")
-        self.op(f"add r{o1}, r0")
-        self.op(f"adc r{o2}, r1")
-        self.op(f"adc r{o3}, r{z}")
-        self.op(f"clr r{ZERO}")
+        sequence = MUS_SEQUENCE if unsigned_a else M16_SEQUENCE
+        names = {"a0": a[0], "a1": a[1], "b0": b[0], "b1": b[1], "z": ZERO_OF_PRODUCT,
+                 **{f"o{k}": r for k, r in enumerate(out)}}
+        for line in render_sequence(sequence, {k: f"r{v}" for k, v in names.items()}):
+            self.op(line)
 
     def add_high_half(self, acc: list[int], a: list[int], b: list[int]) -> None:
         """acc += floor(a b / 2^16) for unsigned a, signed b (16 bits each).
 
-        The product sequence of `product` (unsigned a) without its low byte, which only the
-        carry needs: byte 1 goes to r27, bytes 2-3 to one pair; then the sign of byte 3 in r27."""
-        z, t1 = ZERO_OF_PRODUCT, SCRATCH
+        The product sequence for unsigned a without its low byte, which only the carry needs:
+        byte 1 goes to r27 and bytes 2-3 to one pair; then the sign of byte 3 in r27."""
         h = self.temp(2)
-        a0, a1, b0, b1 = a[0], a[1], b[0], b[1]
-        self.op(f"clr r{z}")
-        self.op(f"mul r{a0}, r{b0}")
-        self.op(f"mov r{t1}, r1")
-        self.op(f"mulsu r{b1}, r{a1}")
-        self.op(f"movw r{h[0]}, r0")
-        self.op(f"mul r{a1}, r{b0}")
-        self.op(f"add r{t1}, r0")
-        self.op(f"adc r{h[0]}, r1")
-        self.op(f"adc r{h[1]}, r{z}")
-        self.op(f"mulsu r{b1}, r{a0}")
-        self.op(f"sbc r{h[1]}, r{z}")
-        self.op(f"add r{t1}, r0")
-        self.op(f"adc r{h[0]}, r1")
-        self.op(f"adc r{h[1]}, r{z}")
-        self.op(f"clr r{ZERO}")
+        sequence = ["mov o1, r1" if line == "movw o0, r0" else line for line in MUS_SEQUENCE]
+        names = {"a0": a[0], "a1": a[1], "b0": b[0], "b1": b[1], "z": ZERO_OF_PRODUCT,
+                 "o1": SCRATCH, "o2": h[0], "o3": h[1]}
+        for line in render_sequence(sequence, {k: f"r{v}" for k, v in names.items()}):
+            self.op(line)
+        t1 = SCRATCH
         self.op(f"mov r{t1}, r{h[1]}")
         self.op(f"lsl r{t1}")
         self.op(f"sbc r{t1}, r{t1}", "0xFF if negative")

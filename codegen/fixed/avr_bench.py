@@ -280,10 +280,12 @@ def instrument_step(source: str, build=None) -> tuple[str, list[str]]:
     the file has one) is generated again with its markers; otherwise the C step gets them."""
     head = '__asm__ (\n    "    .pushsection .text.kappa_step_q'
     if build is not None and head in source:
-        from codegen.fixed.backend import assembly_step, derived_formats
+        from codegen.fixed.backend import assembly_step, derived_formats, step_layout
 
         design = build.design
-        step, _ = assembly_step(design, derived_formats(design, design.chosen.program), marker=PROFILE_MARK_BASE)
+        program = design.chosen.program
+        step, _ = assembly_step(design, step_layout(design, program, derived_formats(design, program)),
+                                marker=PROFILE_MARK_BASE)
         start = source.index("\n", source.index(head) + len("__asm__ (\n")) + 1
         end = source.index('    "    .popsection', start)
         source = source[:start] + "".join(f"    {line}\n" for line in step.c_strings()) + source[end:]

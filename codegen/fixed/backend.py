@@ -49,9 +49,10 @@ class FixedBuild:
     context: dict  # what the templates got (the host shim of codegen.fixed.sil reuses it)
 
 
-def assembly_step(design: FixedDesign, dfmt: list[Fmt], marker: int | None = None
+def assembly_step(design: FixedDesign, layout: avr_asm.Layout, marker: int | None = None
                   ) -> tuple[avr_asm.AsmStep | None, str]:
-    """kappa_step_q as AVR assembly (None if off or not possible) and what the report says."""
+    """kappa_step_q as AVR assembly (None if off or not possible) and what the report says;
+    layout: `step_layout`."""
     if not (design.fixed.step_asm and design.fixed.avr_asm):
         return None, "the C step (FixedOptions.step_asm off)"
     if design.fixed.saturate_inputs:
@@ -60,7 +61,7 @@ def assembly_step(design: FixedDesign, dfmt: list[Fmt], marker: int | None = Non
     ou, sp = design.out_port, design.port["state"]
     aliases = {(ou["state_next"], e): (sp, e) for e in range(3)}
     try:
-        step = avr_asm.emit_step(program, step_layout(design, program, dfmt), aliases, marker=marker)
+        step = avr_asm.emit_step(program, layout, aliases, marker=marker)
     except avr_asm.AsmUnsupported as e:
         return None, f"the C step on the AVR too: {e}"
     return step, "AVR assembly generated from the same program (codegen.fixed.avr_asm)"
@@ -184,7 +185,8 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                 ou["estimate"]: "ESO estimate the law used at this sample (eq. 41-45)"}
     aliases = {(ou["state_next"], e): (sp, e) for e in range(3)}
     step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm, aliases=aliases)
-    step_asm, step_asm_note = assembly_step(design, dfmt)
+    layout = step_layout(design, program, dfmt)
+    step_asm, step_asm_note = assembly_step(design, layout)
     out_nodes = {
         "u": program.outputs[(ou["u"], 0)], "u_unc": program.outputs[(ou["u_unc"], 0)],
         **{f"xh{e + 1}": program.outputs[(ou["estimate"], e)] for e in range(3)},
@@ -310,7 +312,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "finite_check": finite_check, "hold_lines": hold, "convert_in_lines": convert_in,
         "convert_out_lines": convert_out, "kappa_lines": kappa.lines,
         "step_asm": step_asm.c_strings() if step_asm else [],
-        "offset_checks": step_layout(design, program, dfmt).fields if step_asm else [],
+        "offset_checks": layout.fields if step_asm else [],
     }
     env = gen.template_environment()
     files = {

@@ -24,68 +24,62 @@ KAPPA_INLINE int32_t kappa_mus(uint16_t a, int16_t b)
     return (int32_t)a * b;
 }"""
 
-_M16_AVR = """\
-/* a b, exact (16 x 16 -> 32); on the AVR one MULS, MUL and two MULSU (about 20 cycles) */
-KAPPA_INLINE int32_t kappa_m16(int16_t a, int16_t b)
-{
-#if defined(__AVR__) && defined(__AVR_HAVE_MUL__)
-    int32_t r;
-    __asm__ (
-        "clr  r26            \\n\\t"
-        "mul  %A1, %A2       \\n\\t"
-        "movw %A0, r0        \\n\\t"
-        "muls %B1, %B2       \\n\\t"
-        "movw %C0, r0        \\n\\t"
-        "mulsu %B1, %A2      \\n\\t"
-        "sbc  %D0, r26       \\n\\t"
-        "add  %B0, r0        \\n\\t"
-        "adc  %C0, r1        \\n\\t"
-        "adc  %D0, r26       \\n\\t"
-        "mulsu %B2, %A1      \\n\\t"
-        "sbc  %D0, r26       \\n\\t"
-        "add  %B0, r0        \\n\\t"
-        "adc  %C0, r1        \\n\\t"
-        "adc  %D0, r26       \\n\\t"
-        "clr  r1             \\n\\t"
-        : "=&r" (r)
-        : "a" (a), "a" (b)
-        : "r26");
-    return r;
-#else
-    return (int32_t)a * b;
-#endif
-}"""
+#: The 16 x 16 -> 32 products as AVR instructions on named operands: a0 a1 and b0 b1 the operand
+#: bytes (in r16-r23, which MULS and MULSU read), o0-o3 the result (two register pairs, apart
+#: from the operands), z a register holding zero while r1 holds a product's high byte. The
+#: inline assembly below and codegen.fixed.avr_asm print the same sequences.
+M16_SEQUENCE = (
+    "clr z", "mul a0, b0", "movw o0, r0", "muls a1, b1", "movw o2, r0",
+    "mulsu a1, b0", "sbc o3, z", "add o1, r0", "adc o2, r1", "adc o3, z",
+    "mulsu b1, a0", "sbc o3, z", "add o1, r0", "adc o2, r1", "adc o3, z", "clr r1",
+)
+#: a unsigned, b signed
+MUS_SEQUENCE = (
+    "clr z", "mul a0, b0", "movw o0, r0", "mulsu b1, a1", "movw o2, r0",
+    "mul a1, b0", "add o1, r0", "adc o2, r1", "adc o3, z",
+    "mulsu b1, a0", "sbc o3, z", "add o1, r0", "adc o2, r1", "adc o3, z", "clr r1",
+)
 
-_MUS_AVR = """\
-/* a b for unsigned a, exact (16 x 16 -> 32); on the AVR two MUL and two MULSU (about 20 cycles) */
-KAPPA_INLINE int32_t kappa_mus(uint16_t a, int16_t b)
-{
+
+def render_sequence(sequence, names) -> list[str]:
+    """The instructions of a sequence with each named operand replaced by names[operand]."""
+    out = []
+    for line in sequence:
+        op, _, rest = line.partition(" ")
+        args = [names.get(a.strip(), a.strip()) for a in rest.split(",")] if rest else []
+        out.append(f"{op} {', '.join(args)}".rstrip())
+    return out
+
+
+_INLINE_NAMES = {"a0": "%A1", "a1": "%B1", "b0": "%A2", "b1": "%B2",
+                 "o0": "%A0", "o1": "%B0", "o2": "%C0", "o3": "%D0", "z": "r26"}
+
+
+def _inline_avr(signature: str, doc: str, sequence) -> str:
+    body = "".join(f'        "{line:<20} \\n\\t"\n' for line in render_sequence(sequence, _INLINE_NAMES))
+    return f"""\
+/* {doc} */
+KAPPA_INLINE {signature}
+{{
 #if defined(__AVR__) && defined(__AVR_HAVE_MUL__)
     int32_t r;
     __asm__ (
-        "clr  r26            \\n\\t"
-        "mul  %A1, %A2       \\n\\t"
-        "movw %A0, r0        \\n\\t"
-        "mulsu %B2, %B1      \\n\\t"
-        "movw %C0, r0        \\n\\t"
-        "mul  %B1, %A2       \\n\\t"
-        "add  %B0, r0        \\n\\t"
-        "adc  %C0, r1        \\n\\t"
-        "adc  %D0, r26       \\n\\t"
-        "mulsu %B2, %A1      \\n\\t"
-        "sbc  %D0, r26       \\n\\t"
-        "add  %B0, r0        \\n\\t"
-        "adc  %C0, r1        \\n\\t"
-        "adc  %D0, r26       \\n\\t"
-        "clr  r1             \\n\\t"
-        : "=&r" (r)
+{body}        : "=&r" (r)
         : "a" (a), "a" (b)
         : "r26");
     return r;
 #else
     return (int32_t)a * b;
 #endif
-}"""
+}}"""
+
+
+_M16_AVR = _inline_avr("int32_t kappa_m16(int16_t a, int16_t b)",
+                       "a b, exact (16 x 16 -> 32); on the AVR one MULS, MUL and two MULSU (about 20 cycles)",
+                       M16_SEQUENCE)
+_MUS_AVR = _inline_avr("int32_t kappa_mus(uint16_t a, int16_t b)",
+                       "a b for unsigned a, exact (16 x 16 -> 32); on the AVR two MUL and two MULSU (about 20 cycles)",
+                       MUS_SEQUENCE)
 
 _M32X16 = """\
 /* floor(a b / 2^16), exact: hi(a) b + floor(lo(a) b / 2^16) */
