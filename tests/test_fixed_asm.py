@@ -13,6 +13,7 @@ from dataclasses import replace
 
 import pytest
 
+from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm
 from codegen.fixed.avr_peephole import peephole
 from codegen.fixed.avr_bench import RANDOM_CASES, fixed_benchmark, parameter_sets
@@ -96,3 +97,14 @@ def test_second_plant_gets_the_assembly_step_and_equals_the_model():
     assert cached_build(pendulum).report["avr_step"].startswith("AVR assembly")
     r = fixed_benchmark(pendulum)
     assert r["mismatches"] == 0 and r["random_cases"] > 0
+
+
+@needs_avr
+def test_model_assisted_law_reads_the_cos_table_in_assembly(spec):
+    """The law with the model's cos(theta) (a table in flash, linear interpolation): the
+    assembly equals the model on the target and beats avr-gcc's code for the C step."""
+    options = ControllerOptions(model_assisted=True)
+    assert cached_build(spec, options).report["avr_step"].startswith("AVR assembly")
+    asm, c = (fixed_benchmark(spec, options, c_step=c_step) for c_step in (False, True))
+    assert asm["mismatches"] == 0 and c["mismatches"] == 0 and asm["random_cases"] > 0
+    assert max(asm["step_cycles"]) <= 0.85 * max(c["step_cycles"])

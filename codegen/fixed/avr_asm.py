@@ -16,9 +16,10 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
   operands copied into r16-r23 only when they are not there.
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
-fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat) and raises
-`AsmUnsupported` for anything else (tables, division, |x|, more live values than the registers
-hold); the generator then keeps the C step on the AVR too and says why.
+fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat, and sin / cos by
+the table in flash) and raises `AsmUnsupported` for anything else (tanh, division, |x|, more
+live values than the registers hold); the generator then keeps the C step on the AVR too and
+says why.
 
 Registers (avr-gcc ABI: r18-r27, r30, r31 may be clobbered; r2-r17, r28, r29 are saved here;
 r1 is zero where an instruction reads it):
@@ -47,7 +48,7 @@ ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its
 SCRATCH = 27  # r27: immediates (LDI needs r16-r31)
 MUL_PAIRS = (22, 18, 20, 16)  # r20:21 once the last input is read
 OTHER_PAIRS = (14, 12, 10, 8, 6, 4, 2)
-SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat")
+SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat", "sin", "cos")
 
 
 class AsmUnsupported(Exception):
@@ -662,9 +663,14 @@ class _Emitter:
             self.regs.give([p])
 
     def staged(self, regs) -> list[int]:
-        """regs (two bytes, or a _Memory half) in r16-r23, where MULS and MULSU read them."""
-        if isinstance(regs, _Memory):
-            out = self.load(regs.base, regs.offset, 2, mul=True)
+        """regs (two bytes, a _Memory half or an integer) in r16-r23, where MULS and MULSU
+        read them."""
+        if isinstance(regs, (_Memory, int)):
+            if isinstance(regs, int):
+                out = self.temp(2, mul=True)
+                self.set_const(out, regs)
+            else:
+                out = self.load(regs.base, regs.offset, 2, mul=True)
             self.pinned |= set(out)
             self.staging.add(out[0])
             return out
@@ -732,28 +738,42 @@ class _Emitter:
             if src.kind in ("state", "in") and w == 4 and n.align[j] == 0:
                 ops.append(_Memory(*self.layout.inputs[src.port][:2]))   # halves loaded when staged
                 continue
-            x = self.operand(arg, 0, self.p.nodes[self.root(arg)].fmt.w // 8, mul=True)
-            if isinstance(x, int):
-                raise AsmUnsupported("a product with a literal constant")
+            x = self.operand(arg, n.align[j] if src.kind == "const" else 0, src.fmt.w // 8, mul=True)
+            if isinstance(x, int):   # a literal: loaded when staged
+                if w != 2:
+                    raise AsmUnsupported(f"node {self.now}: a 32-bit literal factor")
+                ops.append(x)
+                continue
             x = x[:w] if n.narrow[j] else x
             if n.align[j] > 0:
                 x = self.shifted(x, n.align[j], w)
             ops.append(x)
         a, b = ops
+        if isinstance(a, int) and n.prim == "m16":   # the product commutes: the literal second
+            a, b = b, a
+        if isinstance(a, int):
+            raise AsmUnsupported(f"node {self.now}: a literal as the 32-bit factor")
+        return self.product_of(n.prim, a, b, out)
+
+    def product_of(self, prim: str, a, b, out: list[int] | None = None) -> tuple[list[int], list[int]]:
+        """The working value of `prim` (codegen.fixed.program) of a and b (registers, a
+        _Memory or, for b, an integer), in out or in registers taken here: (registers, pairs)."""
         pairs: list[int] = []
         if out is None:   # r16-r23 must keep two pairs for the operands (a third is spare)
             out, pairs = self.owned(4, avoid_mul=self.free_mul() < 4)
         if self.evacuating:
             self.evacuate([x for x in (a, b) if isinstance(x, list)])
+        if isinstance(b, int):   # a literal factor: loaded where the product reads it
+            b = self.staged(b)
         first = self.product
-        if n.prim == "m16":
+        if prim == "m16":
             first(self.staged(a), self.staged(b), out)
-        elif n.prim == "m32x16":
+        elif prim == "m32x16":
             bs, ah = self.staged(b), self.staged(a[2:])
             first(ah, bs, out)
             self.unstage(ah)
             self.add_high_half(out, self.staged(a[:2]), bs)
-        elif n.prim == "m32x32":   # at most two operands in r16-r23 at a time
+        elif prim == "m32x32":   # at most two operands in r16-r23 at a time
             ah, bh = self.staged(a[2:]), self.staged(b[2:])
             first(ah, bh, out)
             self.unstage(bh)
@@ -763,7 +783,7 @@ class _Emitter:
             self.unstage(ah)
             self.add_high_half(out, self.staged(a[:2]), self.staged(b[2:]))
         else:
-            raise AsmUnsupported(f"product {n.prim}")
+            raise AsmUnsupported(f"product {prim}")
         return out, pairs
 
     def _mul(self, i, n):
@@ -807,6 +827,53 @@ class _Emitter:
         self.op(f"{done}:")
         self.branching = False
         self.vals[i] = _Value(final, final_pairs)
+
+    def _periodic(self, i, n):
+        """sin / cos by the table in flash (codegen.fixed.program.TableSpec, kind periodic):
+        phase = floor(x mult / 2^-shift) + offset (mod 2^16), then T[idx] + floor((T[idx + 1]
+        - T[idx]) frac / 256) with idx, frac the phase's high and low bytes."""
+        t = n.table
+        src = self.p.nodes[self.root(n.args[0])]
+        x = self.operand(n.args[0], 0, src.fmt.w // 8, mul=True)
+        x = x[:2] if t.prim == "m16" else self.extended(x, 4)
+        product, pairs = self.product_of(t.prim, x, t.mult)
+        self.temps += pairs
+        phase = self.writable(self.shifted(product, t.shift, 2))
+        self.release([r for r in product if r - r % 2 != phase[0] - phase[0] % 2
+                      and r - r % 2 != phase[1] - phase[1] % 2])
+        if t.offset:
+            self.add_const(phase, t.offset)
+        frac, idx = phase
+        y0, y1 = self.temp(2), self.temp(2)
+        table = "kappa_table_sin"   # the C names the one sin table so (codegen.fixed.fixed_c)
+        self.op("movw r26, r30", "keep d while Z reads the table")
+        self.op(f"ldi r30, lo8({table})")
+        self.op(f"ldi r31, hi8({table})")
+        for _ in range(2):   # + 2 idx: int16 entries
+            self.op(f"add r30, r{idx}")
+            self.op(f"adc r31, r{ZERO}")
+        for k, r in enumerate(y0 + y1):
+            self.op(f"lpm r{r}, Z+" if k < 3 else f"lpm r{r}, Z")
+        self.op("movw r30, r26")
+        self.op(f"sub r{y1[0]}, r{y0[0]}")
+        self.op(f"sbc r{y1[1]}, r{y0[1]}", "T[idx + 1] - T[idx]")
+        d_hi, f = self.staged([y1[1], frac])   # MULSU reads r16-r23
+        if f != frac:
+            self.release(phase)
+        out = self.temp(2)
+        self.op(f"mulsu r{d_hi}, r{f}")
+        self.op(f"movw r{out[0]}, r0")
+        self.op(f"mul r{y1[0]}, r{f}")
+        self.op(f"clr r{ZERO_OF_PRODUCT}")
+        self.op(f"add r{out[0]}, r1")
+        self.op(f"adc r{out[1]}, r{ZERO_OF_PRODUCT}")
+        self.op(f"clr r{ZERO}")
+        self.op(f"add r{out[0]}, r{y0[0]}")
+        self.op(f"adc r{out[1]}, r{y0[1]}")
+        self.define(i, out, [])
+
+    _sin = _periodic
+    _cos = _periodic
 
     def _negate(self, i, n):
         w = n.fmt.w // 8
