@@ -100,11 +100,17 @@ def test_second_plant_gets_the_assembly_step_and_equals_the_model():
 
 
 @needs_avr
-def test_model_assisted_law_reads_the_cos_table_in_assembly(spec):
-    """The law with the model's cos(theta) (a table in flash, linear interpolation): the
-    assembly equals the model on the target and beats avr-gcc's code for the C step."""
+@pytest.mark.parametrize("spec_name", ["lever_arm", "damped_pendulum"])
+def test_model_assisted_laws_read_their_tables_in_assembly(spec_name):
+    """The law with the model's cos (lever arm) or sin and tanh (pendulum), tables in flash
+    with linear interpolation: the assembly equals the model on the target and beats avr-gcc's
+    code for the C step. Both need more registers than the AVR has at some node, so values
+    wait in output fields not written yet (spills) and are read back."""
+    spec = load_spec(spec_name)
     options = ControllerOptions(model_assisted=True)
-    assert cached_build(spec, options).report["avr_step"].startswith("AVR assembly")
+    build = cached_build(spec, options)
+    assert build.report["avr_step"].startswith("AVR assembly")
+    assert "until it is needed" in build.files["kappa_controller_fixed.c"]   # a spill
     asm, c = (fixed_benchmark(spec, options, c_step=c_step) for c_step in (False, True))
     assert asm["mismatches"] == 0 and c["mismatches"] == 0 and asm["random_cases"] > 0
     assert max(asm["step_cycles"]) <= 0.85 * max(c["step_cycles"])

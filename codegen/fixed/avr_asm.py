@@ -9,17 +9,18 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
 
 - byte shifts are register renaming (x >> 16 is the upper two registers of x, no code);
 - a value stays in registers from its definition to its last use, where its registers become
-  the node's scratch; a value already stored to the output struct leaves the registers under
-  pressure and is read back when needed;
+  the node's scratch; under pressure a value already stored to the output struct leaves the
+  registers and is read back when needed, and failing that a value waits in a field of out or
+  s that is free meanwhile (an output not written yet, a state field read for the last time);
 - a clamp first compares the top byte alone, which decides it for values far from the bounds;
 - the products are the MUL/MULS/MULSU sequences of codegen.fixed.primitives, with their
   operands copied into r16-r23 only when they are not there.
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
-fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat, and sin / cos by
-the table in flash) and raises `AsmUnsupported` for anything else (tanh, division, |x|, more
-live values than the registers hold); the generator then keeps the C step on the AVR too and
-says why.
+fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat, and sin, cos and
+tanh by their tables in flash) and raises `AsmUnsupported` for anything else (division, |x|,
+more live values than the registers hold); the generator then keeps the C step on the AVR too
+and says why.
 
 Registers (avr-gcc ABI: r18-r27, r30, r31 may be clobbered; r2-r17, r28, r29 are saved here;
 r1 is zero where an instruction reads it):
@@ -48,7 +49,8 @@ ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its
 SCRATCH = 27  # r27: immediates (LDI needs r16-r31)
 MUL_PAIRS = (22, 18, 20, 16)  # r20:21 once the last input is read
 OTHER_PAIRS = (14, 12, 10, 8, 6, 4, 2)
-SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat", "sin", "cos")
+SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat", "sin", "cos",
+             "tanh")
 
 
 class AsmUnsupported(Exception):
@@ -154,10 +156,8 @@ def _bytes(x: int, n: int) -> list[int]:
 
 class _Emitter:
     def __init__(self, program: FixedProgram, layout: Layout, order: list[tuple[int, int]],
-                 ready: Mapping[tuple[int, int], int], marker: int | None = None,
-                 evacuating: bool = False) -> None:
+                 ready: Mapping[tuple[int, int], int], marker: int | None = None) -> None:
         self.p = program
-        self.evacuating = evacuating  # product operands leave r16-r23 before staging (pressure)
         self.marker = marker
         self.stores: list[str] = []
         self.layout = layout
@@ -190,6 +190,18 @@ class _Emitter:
         for port, node in program.outputs.items():
             self.uses.setdefault(self.root(node), []).append(ready[port])
             self.stored_at[self.root(node)] = max(self.stored_at.get(self.root(node), -1), ready[port])
+        # spill slots (base, offset, bytes, free after node, free until node): the output fields
+        # until their store; the state fields from their last read until their store
+        last_read: dict[tuple[str, int], int] = {}
+        for i, n in enumerate(program.nodes):
+            for a in n.args:
+                src = program.nodes[self.root(a)]
+                if src.kind in ("state", "in"):
+                    where = layout.inputs[src.port][:2]
+                    last_read[where] = max(last_read.get(where, -1), i)
+        self.slots = [(base, offset, size, last_read.get((base, offset), -1), ready[port])
+                      for port, (base, offset, size) in layout.outputs.items()]
+        self.spilled: dict[int, int] = {}  # node -> the slot its value waits in
 
     # ------------------------------------------------------------ helpers
     def root(self, i: int) -> int:
@@ -206,13 +218,14 @@ class _Emitter:
         """A free pair; under pressure a stored value leaves the registers, and for a product
         operand a value in r16-r23 moves to another pair (after one leaves, if need be).
         avoid_mul: rather a stored value leaves than a pair of r16-r23 is taken."""
-        if avoid_mul and not any(q in self.regs.free for q in OTHER_PAIRS) and self.evictable(False):
+        if avoid_mul and not any(q in self.regs.free for q in OTHER_PAIRS) and self.evictable(False, spill=False):
             self.evict(False)
         p = self.regs.take(mul)
         while p is None:
             if mul:
                 if not self.relocate():
-                    victim = self.evictable(True) or self.evictable(False)
+                    victim = (self.evictable(True, spill=False) or self.evictable(False, spill=False)
+                              or self.evictable(True) or self.evictable(False))   # spills last
                     if victim is None:
                         raise AsmUnsupported(f"node {self.now}: no room in r16-r23 for a product's operands")
                     self.evict_node(victim[1])
@@ -237,14 +250,14 @@ class _Emitter:
                     return True
         return False
 
-    def temp(self, nbytes: int, mul: bool = False) -> list[int]:
+    def temp(self, nbytes: int, mul: bool = False, avoid_mul: bool = False) -> list[int]:
         """Fresh registers for nbytes, given back after the current node (a single byte may
         be the unused half of an earlier one's pair)."""
         if nbytes == 1 and not mul and self.halves:
             return [self.halves.pop()]
         out = []
         for _ in range((nbytes + 1) // 2):
-            p = self.take(mul)
+            p = self.take(mul, avoid_mul)
             self.temps.append(p)
             out += [p, p + 1]
         if nbytes % 2:
@@ -256,18 +269,35 @@ class _Emitter:
         regs = [r for p in pairs for r in (p, p + 1)][:nbytes]
         return regs, pairs
 
-    def evictable(self, mul: bool) -> tuple[int, int] | None:
-        """(next read, node) of the live stored value needed last, if any."""
-        best = None
-        for i, v in self.vals.items():
-            if v.home is None or not v.pairs or (mul and not set(v.pairs) & set(MUL_PAIRS)):
-                continue
-            if {r for p in v.pairs for r in (p, p + 1)} & self.pinned:
-                continue
-            nxt = min((u for u in self.uses.get(i, []) if u > self.now), default=10**9)
-            if best is None or nxt > best[0]:
-                best = (nxt, i)
-        return best
+    def evictable(self, mul: bool, spill: bool = True) -> tuple[int, int] | None:
+        """(next read, node) of the live value to drop from the registers: a stored one needed
+        last, else (if spill) one needed last that a free spill slot can hold (`spill_slot`)."""
+        for need_home in (True, False) if spill else (True,):
+            best = None
+            for i, v in self.vals.items():
+                if not v.pairs or (mul and not set(v.pairs) & set(MUL_PAIRS)):
+                    continue
+                if {r for p in v.pairs for r in (p, p + 1)} & self.pinned:
+                    continue
+                if (v.home is None) == need_home or (v.home is None and self.spill_slot(i) is None):
+                    continue
+                nxt = min((u for u in self.uses.get(i, []) if u > self.now), default=10**9)
+                if best is None or nxt > best[0]:
+                    best = (nxt, i)
+            if best is not None:
+                return best
+        return None
+
+    def spill_slot(self, i: int) -> int | None:
+        """A field of out or s free from now until after node i's last read: an output not
+        stored yet, or a state field already read for the last time (its store comes at the
+        end). Node i's value can wait there."""
+        nbytes = self.p.nodes[i].fmt.w // 8
+        last = max(self.uses[i])
+        for k, (base, offset, size, free_from, until) in enumerate(self.slots):
+            if size >= nbytes and free_from < self.now and until >= last and k not in self.spilled.values():
+                return k
+        return None
 
     def evict(self, mul: bool) -> None:
         """Drop from the registers the live stored value needed last (read back from memory)."""
@@ -282,7 +312,15 @@ class _Emitter:
         if self.branching:
             raise AsmUnsupported(f"node {self.now}: out of registers inside a branch")
         v = self.vals[i]
-        self.op("", f"t{i} leaves the registers (read back from its store)")
+        if v.home is None:   # spilled: the value waits in a field that is free meanwhile
+            k = self.spill_slot(i)
+            base, offset = self.slots[k][:2]
+            self.op("", f"t{i} waits in {self.layout.names.get((base, offset), base)} until it is needed")
+            self.store(base, offset, v.regs)
+            self.spilled[i] = k
+            v.home = (base, offset)
+        else:
+            self.op("", f"t{i} leaves the registers (read back from its store)")
         self.regs.give(v.pairs)
         v.pairs, v.regs = [], []
 
@@ -633,35 +671,6 @@ class _Emitter:
     def free_mul(self) -> int:
         return sum(p in self.regs.free for p in MUL_PAIRS)
 
-    def evacuate(self, views: list[list[int]]) -> None:
-        """Move the product operands that sit in r16-r23 to other pairs (rewriting the views
-        and their values), so that the partial products' operands can be staged there."""
-        for p in MUL_PAIRS:
-            if self.free_mul() >= 2:
-                return
-            if not any(r in (p, p + 1) for x in views for r in x):
-                continue
-            owner = next((v for v in self.vals.values() if p in v.pairs), None)
-            if owner is None and p not in self.temps:
-                continue   # not ours to move (a pointer)
-            if not any(q in self.regs.free for q in OTHER_PAIRS) and self.evictable(False):
-                self.evict(False)
-            q = self.regs.take_other()
-            if q is None:
-                return
-            self.op(f"movw r{q}, r{p}", "an operand leaves r16-r23 for the partial products")
-            move = {p: q, p + 1: q + 1}
-            for x in views:
-                x[:] = [move.get(r, r) for r in x]
-            self.pinned = {move.get(r, r) for r in self.pinned}
-            self.halves = [move.get(h, h) for h in self.halves]
-            if owner is not None:
-                owner.regs = [move.get(r, r) for r in owner.regs]
-                owner.pairs = [q if x == p else x for x in owner.pairs]
-            else:
-                self.temps[self.temps.index(p)] = q
-            self.regs.give([p])
-
     def staged(self, regs) -> list[int]:
         """regs (two bytes, a _Memory half or an integer) in r16-r23, where MULS and MULSU
         read them."""
@@ -761,18 +770,22 @@ class _Emitter:
         pairs: list[int] = []
         if out is None:   # r16-r23 must keep two pairs for the operands (a third is spare)
             out, pairs = self.owned(4, avoid_mul=self.free_mul() < 4)
-        if self.evacuating:
-            self.evacuate([x for x in (a, b) if isinstance(x, list)])
         if isinstance(b, int):   # a literal factor: loaded where the product reads it
             b = self.staged(b)
         first = self.product
         if prim == "m16":
-            first(self.staged(a), self.staged(b), out)
+            sa, sb = self.staged(a), self.staged(b)
+            first(sa, sb, out)
+            self.unstage(sa)
+            self.unstage(sb)
         elif prim == "m32x16":
             bs, ah = self.staged(b), self.staged(a[2:])
             first(ah, bs, out)
             self.unstage(ah)
-            self.add_high_half(out, self.staged(a[:2]), bs)
+            al = self.staged(a[:2])
+            self.add_high_half(out, al, bs)
+            self.unstage(al)
+            self.unstage(bs)
         elif prim == "m32x32":   # at most two operands in r16-r23 at a time
             ah, bh = self.staged(a[2:]), self.staged(b[2:])
             first(ah, bh, out)
@@ -781,7 +794,10 @@ class _Emitter:
             self.add_high_half(out, bl, ah)
             self.unstage(bl)
             self.unstage(ah)
-            self.add_high_half(out, self.staged(a[:2]), self.staged(b[2:]))
+            al, bh = self.staged(a[:2]), self.staged(b[2:])
+            self.add_high_half(out, al, bh)
+            self.unstage(al)
+            self.unstage(bh)
         else:
             raise AsmUnsupported(f"product {prim}")
         return out, pairs
@@ -843,9 +859,28 @@ class _Emitter:
                       and r - r % 2 != phase[1] - phase[1] % 2])
         if t.offset:
             self.add_const(phase, t.offset)
+        self.interpolate(i, "kappa_table_sin", phase)   # the C's name of the sin table
+
+    def _tanh(self, i, n):
+        """tanh by the table in flash (TableSpec, kind saturating): phase = clamp(sh(x, shift),
+        -2^15, 2^15 - 1) + 2^15, x first clamped so that a left shift cannot overflow."""
+        t = n.table
+        src = self.p.nodes[self.root(n.args[0])]
+        x = self.writable(self.extended(self.operand(n.args[0], 0, src.fmt.w // 8), 4))
+        if t.shift >= 0:
+            limit = 1 << max(15 - t.shift, 0)
+            self.clamp(x, -limit, limit)
+        p = self.writable(self.shifted(x, t.shift, 4))
+        self.clamp(p, -(1 << 15), (1 << 15) - 1)
+        phase = p[:2]
+        self.add_const(phase, t.offset)
+        self.interpolate(i, "kappa_table_tanh", phase)   # the C's name of the tanh table
+
+    def interpolate(self, i: int, table: str, phase: list[int]) -> None:
+        """Node i = T[idx] + floor((T[idx + 1] - T[idx]) frac / 256), (frac, idx) = phase."""
         frac, idx = phase
-        y0, y1 = self.temp(2), self.temp(2)
-        table = "kappa_table_sin"   # the C names the one sin table so (codegen.fixed.fixed_c)
+        y0 = self.temp(2, avoid_mul=True)
+        y1 = self.temp(2, mul=True)   # becomes T[idx + 1] - T[idx], whose high byte MULSU reads
         self.op("movw r26, r30", "keep d while Z reads the table")
         self.op(f"ldi r30, lo8({table})")
         self.op(f"ldi r31, hi8({table})")
@@ -857,8 +892,10 @@ class _Emitter:
         self.op("movw r30, r26")
         self.op(f"sub r{y1[0]}, r{y0[0]}")
         self.op(f"sbc r{y1[1]}, r{y0[1]}", "T[idx + 1] - T[idx]")
-        d_hi, f = self.staged([y1[1], frac])   # MULSU reads r16-r23
-        if f != frac:
+        d_hi, f = y1[1], frac
+        if not 16 <= frac <= 23:   # MULSU reads r16-r23
+            f = self.temp(1, mul=True)[0]
+            self.op(f"mov r{f}, r{frac}")
             self.release(phase)
         out = self.temp(2)
         self.op(f"mulsu r{d_hi}, r{f}")
@@ -931,6 +968,7 @@ class _Emitter:
         for i in list(self.vals):
             if max(self.uses.get(i, [-1])) <= t:
                 self.regs.give(self.vals.pop(i).pairs)
+                self.spilled.pop(i, None)
 
     def body(self) -> list[str]:
         for i, n in enumerate(self.p.nodes):
@@ -959,14 +997,8 @@ def emit_step(program: FixedProgram, layout: Layout,
     profile of where the cycles go; codegen.fixed.avr_bench.step_profile).
     Raises AsmUnsupported if the program needs what this back end does not emit.
     """
-    ready = store_ready(program, aliases)
-    try:
-        e = _Emitter(program, layout, list(layout.outputs), ready, marker)
-        body = e.body()
-    except AsmUnsupported:   # a second try, with the operands of every product moved out first
-        e = _Emitter(program, layout, list(layout.outputs), ready, marker, evacuating=True)
-        body = e.body()
-    body = peephole(body)
+    e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker)
+    body = peephole(e.body())
     if marker is not None:
         body = [f"ldi r{SCRATCH}, {marker}", f"out 0x1e, r{SCRATCH}      ; marker: entry"] + body
     saved = sorted(e.regs.saved | {28, 29})
