@@ -169,3 +169,19 @@ def test_other_options_and_specs_are_bit_exact_too(spec_name, options):
     which = rng.integers(0, len(tunables), len(states))
     assert np.array_equal(lib.batch(states, inputs, derived[which]),
                           model_outputs(build, states, inputs, derived[which]))
+
+
+@pytest.mark.parametrize("result_magnitude, trick", [(2.0**30 / 2**25, False), (2.0**26 / 2**25, True)])
+def test_left_result_shift_uses_the_byte_trick_only_with_room_in_the_result(spec, result_magnitude, trick):
+    """x << 5 as (x << 8) >> 3 on the AVR needs 3 spare bits in the shifted result, not in x:
+    a result near 2^30 must get the plain 5-bit shift (its x << 8 would overflow int32)."""
+    from codegen.fixed import fixed_c
+    from codegen.fixed.formats import Fmt
+    from codegen.fixed.program import FNode
+
+    program = cached_build(spec).design.chosen.program
+    node = FNode(kind="add", fmt=Fmt(32, 25), args=(0, 0), work=32, work_f=20, post=5, mag=result_magnitude)
+    e = fixed_c._Emitter(program, {}, "t", avr_asm=True)
+    e.result(0, node, "x")
+    assert ("kappa_shl32_5h" in e.shift_helpers) == trick
+    assert ("kappa_shl32_5" in e.shift_helpers) == (not trick)

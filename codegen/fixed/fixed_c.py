@@ -109,7 +109,10 @@ class _Emitter:
         if n.post != 0:
             wname = f"w{i}"
             self.lines.append(f"const int{n.work}_t {wname} = {work_expr};")
-            work_expr = self.round_shift(wname, n.post, n.rounding, n.work, self.headroom(n, n.work_f, n.work))
+            spare = self.headroom(n, n.work_f, n.work)
+            if n.post > 0:   # a left shift's helper needs the spare bits of its result
+                spare = max(spare - n.post, 0)
+            work_expr = self.round_shift(wname, n.post, n.rounding, n.work, spare)
         ctype = n.fmt.ctype
         if n.fmt.w != n.work:
             work_expr = f"({ctype})({work_expr})"
