@@ -49,6 +49,12 @@ class FixedBuild:
     context: dict  # what the templates got (the host shim of codegen.fixed.sil reuses it)
 
 
+def state_aliases(design: FixedDesign) -> dict[tuple[int, int], tuple[int, int]]:
+    """The next ESO state overwrites the state input: output port -> input port."""
+    ou, sp = design.out_port, design.port["state"]
+    return {(ou["state_next"], e): (sp, e) for e in range(3)}
+
+
 def assembly_step(design: FixedDesign, layout: avr_asm.Layout, marker: int | None = None
                   ) -> tuple[avr_asm.AsmStep | None, str]:
     """kappa_step_q as AVR assembly (None if off or not possible) and what the report says;
@@ -57,11 +63,8 @@ def assembly_step(design: FixedDesign, layout: avr_asm.Layout, marker: int | Non
         return None, "the C step (FixedOptions.step_asm off)"
     if design.fixed.saturate_inputs:
         return None, "the C step (the assembly does not clamp inputs: FixedOptions.saturate_inputs)"
-    program = design.chosen.program
-    ou, sp = design.out_port, design.port["state"]
-    aliases = {(ou["state_next"], e): (sp, e) for e in range(3)}
     try:
-        step = avr_asm.emit_step(program, layout, aliases, marker=marker)
+        step = avr_asm.emit_step(design.chosen.program, layout, state_aliases(design), marker=marker)
     except avr_asm.AsmUnsupported as e:
         return None, f"the C step on the AVR too: {e}"
     return step, "AVR assembly generated from the same program (codegen.fixed.avr_asm)"
@@ -183,8 +186,8 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                 ou["state_next"]: "ESO update for the next sample (eq. 41, discretised), saturated to the state box",
                 ou["u_unc"]: "eq. 12: unconstrained torque (-S; u = clamp(-kappa_w S))",
                 ou["estimate"]: "ESO estimate the law used at this sample (eq. 41-45)"}
-    aliases = {(ou["state_next"], e): (sp, e) for e in range(3)}
-    step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm, aliases=aliases)
+    step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm,
+                        aliases=state_aliases(design))
     layout = step_layout(design, program, dfmt)
     step_asm, step_asm_note = assembly_step(design, layout)
     out_nodes = {
