@@ -85,7 +85,7 @@ def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
 
 @needs_avr
 def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
-    """Exact cycles on the same inputs (1050 for avr-gcc's code, 841 for the assembly when this
+    """Exact cycles on the same inputs (1050 for avr-gcc's code, 829 for the assembly when this
     was written)."""
     asm, c = max(side_by_side[False]["step_cycles"]), max(side_by_side[True]["step_cycles"])
     assert asm <= 0.85 * c, (asm, c)
@@ -104,13 +104,14 @@ def test_second_plant_gets_the_assembly_step_and_equals_the_model():
 def test_model_assisted_laws_read_their_tables_in_assembly(spec_name):
     """The law with the model's cos (lever arm) or sin and tanh (pendulum), tables in flash
     with linear interpolation: the assembly equals the model on the target and beats avr-gcc's
-    code for the C step. Both need more registers than the AVR has at some node, so values
-    wait in output fields not written yet (spills) and are read back."""
+    code for the C step. The pendulum's needs more registers than the AVR has at some node, so
+    values wait in output fields not written yet (spills) and are read back: this covers them."""
     spec = load_spec(spec_name)
     options = ControllerOptions(model_assisted=True)
     build = cached_build(spec, options)
     assert build.report["avr_step"].startswith("AVR assembly")
-    assert "until it is needed" in build.files["kappa_controller_fixed.c"]   # a spill
+    if spec_name == "damped_pendulum":
+        assert "until it is needed" in build.files["kappa_controller_fixed.c"]   # a spill
     asm, c = (fixed_benchmark(spec, options, c_step=c_step) for c_step in (False, True))
     assert asm["mismatches"] == 0 and c["mismatches"] == 0 and asm["random_cases"] > 0
     assert max(asm["step_cycles"]) <= 0.85 * max(c["step_cycles"])

@@ -78,10 +78,10 @@ def test_fixed_step_is_at_most_a_quarter_of_the_float_step(section):
 
 
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
-                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 839 cycles on the AVR as "
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 829 cycles on the AVR as "
                    "generated assembly (1050 as avr-gcc's code for the C step). Its path at the defaults: 10 "
-                   "products (40 MUL instructions), 98 bytes loaded or stored (196 cycles, 16 bytes of them "
-                   "reading back 4 values dropped from the registers), 32 multi-byte shift steps, 5 clamps "
+                   "products (40 MUL instructions), 94 bytes loaded or stored (188 cycles, 12 bytes of them "
+                   "reading back 3 values dropped from the registers), 32 multi-byte shift steps, 5 clamps "
                    "and 18 saved registers (72 cycles of PUSH/POP) for the 10 register pairs live at the "
                    "peak; codegen/fixed/avr_asm.py")
 def test_fixed_step_meets_the_issue_cycle_target(section):

@@ -811,8 +811,11 @@ class _Emitter:
         for a in n.args:   # in registers before the branch: no value moves inside it
             if self.p.nodes[self.root(a)].kind not in ("state", "in", "const"):
                 self.value(a)
-        while len(self.regs.free) < 8 and self.evictable(False):
-            self.evict(False)   # the two paths need room, and nothing may move inside them
+        # nothing may move inside the two paths, so room is made first: six pairs hold the
+        # result, the factor tested, a shifted copy, then a product's operands and partial sums
+        # (more only costs read-backs: eight gave the lever arm 10 cycles more)
+        while len(self.regs.free) < 6 and self.evictable(False):
+            self.evict(False)
         while not set(MUL_PAIRS) <= self.regs.free and self.relocate():
             pass
         final, final_pairs = self.owned(w)
