@@ -179,9 +179,6 @@ class _Emitter:
                 raise AsmUnsupported(f"node {i} ({n.kind}) has no AVR assembly here")
             if n.kind == "scale" and n.sign > 0:
                 self.alias[i] = self.alias.get(n.args[0], n.args[0])
-        self.last_input_read = max((i for i, n in enumerate(program.nodes) for a in n.args
-                                    if program.nodes[self.root(a)].kind == "in"
-                                    and layout.inputs[program.nodes[self.root(a)].port][0] == "in"), default=-1)
         self.uses: dict[int, list[int]] = {}  # node -> where it is read (as an argument or stored)
         self.stored_at: dict[int, int] = {}  # node -> when its last store happens
         for i, n in enumerate(program.nodes):
@@ -201,6 +198,8 @@ class _Emitter:
                     last_read[where] = max(last_read.get(where, -1), i)
         self.slots = [(base, offset, size, last_read.get((base, offset), -1), ready[port])
                       for port, (base, offset, size) in layout.outputs.items()]
+        # after it, r20:21 (the in pointer) holds values
+        self.last_input_read = max((i for (base, _), i in last_read.items() if base == "in"), default=-1)
         self.spilled: dict[int, int] = {}  # node -> the slot its value waits in
 
     # ------------------------------------------------------------ helpers
@@ -772,15 +771,14 @@ class _Emitter:
             out, pairs = self.owned(4, avoid_mul=self.free_mul() < 4)
         if isinstance(b, int):   # a literal factor: loaded where the product reads it
             b = self.staged(b)
-        first = self.product
         if prim == "m16":
             sa, sb = self.staged(a), self.staged(b)
-            first(sa, sb, out)
+            self.product(sa, sb, out)
             self.unstage(sa)
             self.unstage(sb)
         elif prim == "m32x16":
             bs, ah = self.staged(b), self.staged(a[2:])
-            first(ah, bs, out)
+            self.product(ah, bs, out)
             self.unstage(ah)
             al = self.staged(a[:2])
             self.add_high_half(out, al, bs)
@@ -788,7 +786,7 @@ class _Emitter:
             self.unstage(bs)
         elif prim == "m32x32":   # at most two operands in r16-r23 at a time
             ah, bh = self.staged(a[2:]), self.staged(b[2:])
-            first(ah, bh, out)
+            self.product(ah, bh, out)
             self.unstage(bh)
             bl = self.staged(b[:2])
             self.add_high_half(out, bl, ah)
