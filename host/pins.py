@@ -6,7 +6,9 @@ pins (duty from OCR1A/ICR1 while OC1A is connected, direction from the PB0/PB2 p
 it into a torque with the DC-motor model (the board's motor parameters), integrates the plant
 (`sim.plant.PlantModel`, the same model the simulations use) over the period and answers with
 the encoder count of the new angle, which the harness plays out as quadrature edges on
-PD2/PD3. Firmware and plant run in lockstep, so a run is deterministic.
+PD2/PD3, and the arm's rate, which the harness's MPU-6050 model (`gyro=True`,
+firmware/emulator/mpu6050.h) serves on the TWI bus. Firmware and plant run in lockstep, so a run
+is deterministic.
 
 The arm is held at rest until the firmware first drives the motor (it is armed), and the plant
 time starts there, which is when the on-board reference starts too.
@@ -38,7 +40,7 @@ from sim.plant import PlantModel
 __all__ = ["PinPlant", "motor_params"]
 
 RECORD = struct.Struct("<QdIi")   # cycle, drive, period, count (plant_link.h)
-REPLY = struct.Struct("<i")
+REPLY = struct.Struct("<id")     # target count, arm rate [rad/s]
 
 
 def motor_params(**overrides: float) -> dict[str, float]:
@@ -57,12 +59,15 @@ class PinPlant:
     disturbance : d(t) added to the plant, t from the release.
     board_params : motor and encoder parameters as on the board (`motor_params()`).
     period_cycles : lockstep period (8000 cycles = 0.5 ms).
+    gyro : put the MPU-6050 model on the board's TWI bus, reading the arm's rate (without it
+        nothing answers at 0x68, as with an unplugged sensor).
     """
 
     def __init__(self, spec: PlantSpec, plant: PlantModel | None = None,
                  disturbance: Disturbance | None = None, board_params: dict[str, float] | None = None,
-                 period_cycles: int = 8000) -> None:
+                 period_cycles: int = 8000, gyro: bool = False) -> None:
         self.spec = spec
+        self.gyro = gyro
         self.params = board_params or motor_params()
         self.period_cycles = int(period_cycles)
         self.dt = self.period_cycles / F_CPU_HZ
@@ -87,7 +92,8 @@ class PinPlant:
     @property
     def harness_args(self) -> tuple[str, ...]:
         """extra_args for host.emulator.EmulatedBoard / open_transport("sim", ...)."""
-        return ("--plant-socket", self.path, "--plant-period", str(self.period_cycles))
+        return ("--plant-socket", self.path, "--plant-period", str(self.period_cycles)) + \
+            (("--mpu6050",) if self.gyro else ())
 
     def torque(self, duty: float, velocity: float) -> float:
         """Arm torque [N m] of the DC motor at mean signed duty `duty` and arm rate `velocity`."""
@@ -122,7 +128,7 @@ class PinPlant:
                         self.x = self.stepper(x1, x2, tau, self.t)
                         self.t += period / F_CPU_HZ
                         self.rows.append((self.t, self.x[0], self.x[1], tau, duty, count, cycle))
-                    conn.sendall(REPLY.pack(int(round(self.x[0] / self.rad_per_count))))
+                    conn.sendall(REPLY.pack(int(round(self.x[0] / self.rad_per_count)), float(self.x[1])))
         except BaseException as exc:  # reported by wait_until / trace
             self.error = exc
 

@@ -9,10 +9,12 @@ SIMAVR_INC ?= /usr/include/simavr
 .PHONY: all clean
 all: $(BUILD)/kappa-simavr
 
-# plant_link.c: full-peripheral runs (the plant on the host, through the pins)
-$(BUILD)/kappa-simavr: $(HERE)harness.c $(HERE)plant_link.c $(HERE)plant_link.h $(HERE)Makefile
+# plant_link.c: full-peripheral runs (the plant on the host, through the pins); mpu6050.c: the
+# gyro on the TWI bus; twi_fix.c: simavr 1.6's TWI master made to behave like the chip's
+SOURCES = $(HERE)harness.c $(HERE)plant_link.c $(HERE)mpu6050.c $(HERE)twi_fix.c
+$(BUILD)/kappa-simavr: $(SOURCES) $(wildcard $(HERE)*.h) $(HERE)Makefile
 	@mkdir -p $(BUILD)
-	$(CC) $(CFLAGS) -I$(SIMAVR_INC) $(HERE)harness.c $(HERE)plant_link.c -lsimavr -lutil -o $@
+	$(CC) $(CFLAGS) -I$(SIMAVR_INC) $(SOURCES) -lsimavr -lutil -lm -o $@
 
 clean:
 	rm -rf $(BUILD)

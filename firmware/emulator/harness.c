@@ -13,6 +13,8 @@
  *     --quadrature S[:N]  encoder on PD2/PD3 (INT0/INT1): an edge every |S| cycles, S<0 reverse, N edges
  *     --plant-socket P    full-peripheral lockstep with a host plant on Unix socket P
  *     --plant-period C    ... every C cycles (default 8000); see plant_link.h
+ *     --mpu6050           an MPU-6050 gyro at TWI address 0x68 (mpu6050.h; rate from the plant link)
+ *     --mpu6050-unplug C  ... that stops answering at cycle C
  *     --stdin-watch       stop (STATE stopped) when stdin reaches EOF (parent died)
  *     -v                  pass simavr's own log messages through to stderr
  *
@@ -44,6 +46,8 @@
 #include "avr_eeprom.h"
 #include "avr_ioport.h"
 #include "plant_link.h"            /* full-peripheral runs: --plant-socket (plant_link.c) */
+#include "mpu6050.h"               /* --mpu6050 (mpu6050.c) */
+#include "twi_fix.h"               /* simavr 1.6 TWI bugs (twi_fix.c) */
 
 #define FREQ_HZ      16000000u
 #define GPIOR0_ADDR  0x3E          /* data-space addresses */
@@ -336,7 +340,7 @@ static void usage(void)
 int main(int argc, char **argv)
 {
 	const char *elf = NULL, *markers = NULL;
-	int pty = 0, tcp_port = -1;
+	int pty = 0, tcp_port = -1, mpu = 0;
 	clock_gettime(CLOCK_MONOTONIC, &H.t0);
 	/* our protocol owns stdout; any stray library printf goes to stderr */
 	H.out = fdopen(dup(1), "w");
@@ -359,6 +363,8 @@ int main(int argc, char **argv)
 		}
 		else if (plant_link_option(a, v) == 2) i++;   /* --plant-socket, --plant-period */
 		else if (!strcmp(a, "--pty")) pty = 1;
+		else if (!strcmp(a, "--mpu6050")) mpu = 1;
+		else if (!strcmp(a, "--mpu6050-unplug") && has) { mpu6050_unplug_at(strtoull(v, NULL, 0)); i++; }
 		else if (!strcmp(a, "--realtime")) H.realtime = 1;
 		else if (!strcmp(a, "--stdin-watch")) H.stdin_watch = 1;
 		else if (!strcmp(a, "-v")) H.verbose = 1;
@@ -388,6 +394,8 @@ int main(int argc, char **argv)
 	if (H.eeprom_path) eeprom_init();
 	if (pty) pty_open();
 	if (tcp_port >= 0) tcp_listen(tcp_port);
+	twi_fix_init(H.avr);
+	if (mpu) mpu6050_init(H.avr);
 	plant_link_init(H.avr);                     /* full-peripheral runs; no-op without --plant-socket */
 
 	H.rt_wall0 = now_s();

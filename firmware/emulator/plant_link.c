@@ -12,6 +12,7 @@
 
 #include "avr_ioport.h"
 #include "avr_timer.h"
+#include "mpu6050.h"
 #include "sim_cycle_timers.h"
 #include "sim_io.h"
 
@@ -141,17 +142,22 @@ static avr_cycle_count_t period_tick(avr_t *avr, avr_cycle_count_t when, void *p
 	double drive = P.drive;
 	uint32_t period = P.period;
 	int32_t count = P.count, target;
+	uint8_t answer[12];
+	double rate;
 	memcpy(rec, &cycle, 8);
 	memcpy(rec + 8, &drive, 8);
 	memcpy(rec + 16, &period, 4);
 	memcpy(rec + 20, &count, 4);
 	P.drive = 0;
-	if (io_all(1, rec, sizeof rec) || io_all(0, &target, 4)) {
+	if (io_all(1, rec, sizeof rec) || io_all(0, answer, sizeof answer)) {
 		close(P.fd);                    /* the host left: the firmware runs on, encoder still */
 		P.fd = -1;
 		return 0;
 	}
+	memcpy(&target, answer, 4);
+	memcpy(&rate, answer + 4, 8);
 	P.target = target;
+	mpu6050_set_rate(0.0, 0.0, rate);
 	int32_t left = P.target > P.count ? P.target - P.count : P.count - P.target;
 	if (left) {
 		P.spacing = P.period / (uint32_t)left;

@@ -16,8 +16,10 @@
  *                       drive / period is the signed mean duty in [-1, 1]
  *     u32 period        cycles in the period
  *     i32 count         encoder count the pins show now (harness side, x4 decoding)
- *   host -> harness  (4 bytes)
+ *   host -> harness  (12 bytes)
  *     i32 target        count to reach over the next period
+ *     f64 rate          arm rate [rad/s] at the end of the period: the z rate of the MPU-6050
+ *                       model (mpu6050.h) from now on, if --mpu6050 is given
  * A closed socket ends the lockstep (the firmware runs on with the encoder still).
  */
 #ifndef KAPPA_PLANT_LINK_H
