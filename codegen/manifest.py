@@ -30,6 +30,7 @@ def telemetry_fields(spec: PlantSpec) -> list[dict]:
     rows = [
         ("t_ms", "uint32", "ms", "time since the controller started"),
         ("y", "float32", pos, "measured position"),
+        ("gyro", "float32", vel, "rate gyro reading (0 unless gyro_enable, and while the gyro fails)"),
         ("r", "float32", pos, "reference position"),
         ("u", "float32", torque, "applied torque (eq. 21, always inside the bounds)"),
         ("u_unc", "float32", torque, "unconstrained torque (eq. 12)"),

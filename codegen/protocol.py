@@ -202,13 +202,16 @@ STATUS = Enum("status", "Result of a request (PARAM_VALUE.status, ACK.status, PI
     Code("fault", 5, "refused while a fault is latched (DISARM clears it)"),
     Code("eeprom_invalid", 6, "no valid image in EEPROM (LOAD)"),
     Code("bad_request", 7, "malformed request (wrong magic, unknown action)"),
+    Code("no_gyro", 8, "ARM refused: the law uses the gyro rate, and gyro_enable is 0 or the MPU6050 "
+                       "does not answer"),
 ))
 
 STATE = Enum("state", "Board state bits (HELLO.state, TELEMETRY.state, PIL_RESULT.state, COUNTERS.state).", (
     Code("armed", 0x01, "the control loop drives the motor"),
     Code("fault_nan", 0x02, "a step produced NaN/Inf: torque 0, disarmed (latched)"),
     Code("fault_heartbeat", 0x04, "disarmed because the host went silent (latched)"),
-    Code("fault_gyro", 0x08, "the MPU6050 did not answer; rate taken as 0"),
+    Code("fault_gyro", 0x08, "the MPU6050 did not answer; rate taken as 0 (a law that uses the rate "
+                             "is disarmed, latched)"),
     Code("eeprom_defaults", 0x10, "booted with defaults: the EEPROM image was missing or invalid"),
     Code("watchdog_reset", 0x20, "the last reset was by the watchdog"),
     Code("overrun", 0x40, "a control period was missed since boot"),

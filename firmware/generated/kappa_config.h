@@ -99,6 +99,7 @@ typedef enum {
 typedef struct __attribute__((packed)) {
     uint32_t t_ms;   /* time since the controller started [ms] */
     float y;   /* measured position [rad] */
+    float gyro;   /* rate gyro reading (0 unless gyro_enable, and while the gyro fails) [rad/s] */
     float r;   /* reference position [rad] */
     float u;   /* applied torque (eq. 21, always inside the bounds) [N m] */
     float u_unc;   /* unconstrained torque (eq. 12) [N m] */
@@ -109,7 +110,7 @@ typedef struct __attribute__((packed)) {
     uint16_t step_cycles;   /* CPU cycles of the last kappa_step (16 MHz) [cycles] */
     uint16_t overruns;   /* control periods missed since start [-] */
 } kappa_telemetry_record_t;
-#define KAPPA_TELEMETRY_FIELD_COUNT 11
-#define KAPPA_TELEMETRY_HASH 0x4C38u   /* CRC-16 of the layout, units and scales (HELLO) */
+#define KAPPA_TELEMETRY_FIELD_COUNT 12
+#define KAPPA_TELEMETRY_HASH 0x88A5u   /* CRC-16 of the layout, units and scales (HELLO) */
 
 #endif /* KAPPA_CONFIG_H */

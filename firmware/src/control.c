@@ -16,7 +16,10 @@
 #include "reference.h"
 
 #define TWO_PI 6.2831853f
-#define LATCHED_FAULTS (KAPPA_STATE_FAULT_NAN | KAPPA_STATE_FAULT_HEARTBEAT)
+/* a law that uses the gyro rate (KAPPA_VELOCITY_FROM_GYRO) has no damping without it: a gyro
+ * that stops answering disarms it, and the fault stays until DISARM */
+#define LATCHED_FAULTS (KAPPA_STATE_FAULT_NAN | KAPPA_STATE_FAULT_HEARTBEAT | \
+                        (KAPPA_VELOCITY_FROM_GYRO ? KAPPA_STATE_FAULT_GYRO : 0))
 
 static volatile uint8_t busy, armed, alive, faults, boot_bits, poison, telemetry_ready;
 static volatile uint16_t tick16, last_heard, overruns, cycles_max, cycles_last;
@@ -185,6 +188,11 @@ void control_on_tick(void)
         if (!gyro_ok)
             in.gyro = 0.0f;
     }
+    if (KAPPA_VELOCITY_FROM_GYRO && armed && !(gyro_on && gyro_ok)) {
+        faults |= KAPPA_STATE_FAULT_GYRO;
+        disarm_now();
+        hal_mark(HAL_MARK_FAULT_GYRO);
+    }
     in.r = in.rd = in.rdd = 0.0f;
 
     if (armed && (uint16_t)(tick16 - last_heard) > heartbeat_ticks) {
@@ -219,6 +227,7 @@ void control_on_tick(void)
         decim_count = 0;
         snap.t_ms = uptime_ms;
         snap.y = in.y;
+        snap.gyro = in.gyro;
         snap.r = in.r;
         snap.u = u;
         snap.u_unc = out.u_unc;
@@ -239,6 +248,8 @@ uint8_t control_arm(void)
 {
     if (faults & LATCHED_FAULTS)
         return KAPPA_STATUS_FAULT;
+    if (KAPPA_VELOCITY_FROM_GYRO && !(gyro_on && gyro_ok))
+        return KAPPA_STATUS_NO_GYRO;
     hal_control_irq_mask(1);
     if (!armed) {
         kappa_state_init(&state, (float)encoder_count() * rad_per_count);

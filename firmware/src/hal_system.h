@@ -17,6 +17,7 @@ enum {
     HAL_MARK_FAULT_NAN = 7,
     HAL_MARK_ARM = 8,
     HAL_MARK_CALIBRATE = 9,   /* the two writes that calibrate the cycle stamps at boot */
+    HAL_MARK_FAULT_GYRO = 10, /* a law that uses the gyro rate lost the gyro: disarmed */
 };
 
 #ifdef __AVR__

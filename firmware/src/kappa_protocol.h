@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0x9F216BBF).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0x764E9A4B).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0x9F216BBFUL
+#define KAPPA_PROTOCOL_HASH    0x764E9A4BUL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
@@ -31,12 +31,13 @@
 #define KAPPA_STATUS_FAULT 5   /* refused while a fault is latched (DISARM clears it) */
 #define KAPPA_STATUS_EEPROM_INVALID 6   /* no valid image in EEPROM (LOAD) */
 #define KAPPA_STATUS_BAD_REQUEST 7   /* malformed request (wrong magic, unknown action) */
+#define KAPPA_STATUS_NO_GYRO 8   /* ARM refused: the law uses the gyro rate, and gyro_enable is 0 or the MPU6050 does not answer */
 
 /* Board state bits (HELLO.state, TELEMETRY.state, PIL_RESULT.state, COUNTERS.state). */
 #define KAPPA_STATE_ARMED 0x01   /* the control loop drives the motor */
 #define KAPPA_STATE_FAULT_NAN 0x02   /* a step produced NaN/Inf: torque 0, disarmed (latched) */
 #define KAPPA_STATE_FAULT_HEARTBEAT 0x04   /* disarmed because the host went silent (latched) */
-#define KAPPA_STATE_FAULT_GYRO 0x08   /* the MPU6050 did not answer; rate taken as 0 */
+#define KAPPA_STATE_FAULT_GYRO 0x08   /* the MPU6050 did not answer; rate taken as 0 (a law that uses the rate is disarmed, latched) */
 #define KAPPA_STATE_EEPROM_DEFAULTS 0x10   /* booted with defaults: the EEPROM image was missing or invalid */
 #define KAPPA_STATE_WATCHDOG_RESET 0x20   /* the last reset was by the watchdog */
 #define KAPPA_STATE_OVERRUN 0x40   /* a control period was missed since boot */
