@@ -22,7 +22,7 @@ from codegen.c_step import GeneratedStep
 from codegen.controller import ControllerOptions
 from codegen.errors import ParameterError
 from codegen.host_library import shared_library
-from codegen.fixed.backend import FixedBuild, cached_build, render_fixed  # noqa: F401 (re-exported)
+from codegen.fixed.backend import FixedBuild, cached_build
 from codegen.fixed.design import FixedOptions
 from codegen.spec import PlantSpec
 
