@@ -153,6 +153,14 @@ class PinPlant:
         return {"t": a[:, 0], "x1": a[:, 1], "x2": a[:, 2], "tau": a[:, 3], "duty": a[:, 4], "count": a[:, 5],
                 "cycle": a[:, 6]}
 
+    def tracking_rms(self, reference, t_end: float) -> float:
+        """RMS of x1 - r(t) [rad] over the trace up to t_end [s]; reference: a sim.references
+        Reference (its time is the plant's, from the release)."""
+        tr = self.trace()
+        keep = tr["t"] <= t_end
+        r, _, _ = reference.evaluate(tr["t"][keep])
+        return float(np.sqrt(np.mean((tr["x1"][keep] - r) ** 2)))
+
     def close(self) -> None:
         self._stop.set()
         self._listener.close()

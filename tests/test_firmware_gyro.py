@@ -7,6 +7,7 @@ when the law needs it."""
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -46,6 +47,20 @@ def fw_gyro_law():
     return firmware.build(options=ControllerOptions(velocity_source="gyro"))
 
 
+@contextmanager
+def armed_on_the_pins(fw, gyro: bool, extra_args: tuple[str, ...] = ()):
+    """(plant, board): the firmware of `fw` driving the lever arm through the pins, the gyro read
+    every period (gyro_enable), the periodic path (both signs of rate), armed."""
+    with PinPlant(load_spec(), gyro=gyro) as plant:
+        with open_board(fw, extra_args=plant.harness_args + extra_args) as board:
+            plant.start()
+            board.param_set("heartbeat_timeout", 10.0)
+            board.param_set("gyro_enable", 1)
+            board.param_set("reference_mode", 2)          # = sim.references.PeriodicMultiSine()
+            board.arm()
+            yield plant, board
+
+
 def served_raw(plant: PinPlant) -> np.ndarray:
     """What the MPU-6050 model put in GYRO_ZOUT each plant period, computed here from the
     plant's rate (0 until the release): the datasheet's scale, rounded, saturated to int16."""
@@ -74,17 +89,10 @@ def test_gyro_reading_reaches_the_telemetry_bit_for_bit(fw):
     served at that record's time (one offset for the whole run, give or take a plant period): so
     the wake-up and scale writes, the register address (z axis), the byte order, the sign and the
     timing are all right."""
-    spec = load_spec()
-    with PinPlant(spec, gyro=True) as plant:
-        with open_board(fw, extra_args=plant.harness_args) as board:
-            plant.start()
-            board.param_set("heartbeat_timeout", 10.0)
-            board.param_set("gyro_enable", 1)
-            board.param_set("reference_mode", 2)          # the periodic path: both signs of rate
-            board.arm()
-            rows = board.telemetry(count=400, keepalive=True, fresh=True)
-            board.disarm()
-        served = served_raw(plant)
+    with armed_on_the_pins(fw, gyro=True) as (plant, board):
+        rows = board.telemetry(count=400, keepalive=True, fresh=True)
+        board.disarm()
+    served = served_raw(plant)
     rows = [r for r in rows if r["state"] & ARMED]
     gyro = np.array([r["gyro"] for r in rows], dtype=np.float32)
     assert len(rows) > 300 and not any(r["state"] & FAULT_GYRO for r in rows)
@@ -102,16 +110,9 @@ def test_gyro_reading_reaches_the_telemetry_bit_for_bit(fw):
 def test_missing_gyro_is_reported_and_the_observer_law_runs_on(fw):
     """No device at 0x68: the state says fault_gyro, the rate reads 0, and the default law (its
     velocity from the ESO) stays armed and keeps driving."""
-    spec = load_spec()
-    with PinPlant(spec, gyro=False) as plant:
-        with open_board(fw, extra_args=plant.harness_args) as board:
-            plant.start()
-            board.param_set("heartbeat_timeout", 10.0)
-            board.param_set("gyro_enable", 1)
-            board.param_set("reference_mode", 2)
-            board.arm()
-            rows = board.telemetry(count=200, keepalive=True, fresh=True)
-            board.disarm()
+    with armed_on_the_pins(fw, gyro=False) as (_, board):
+        rows = board.telemetry(count=200, keepalive=True, fresh=True)
+        board.disarm()
     assert all(r["state"] & FAULT_GYRO for r in rows)
     assert all(r["gyro"] == 0.0 for r in rows)
     armed = [r for r in rows if r["state"] & ARMED]
@@ -127,20 +128,11 @@ def test_gyro_law_tracks_with_the_emulated_gyro_within_twice_sil(fw_gyro_law):
     sil = simulate(SilController(spec, options=ControllerOptions(velocity_source="gyro")), PlantModel(spec),
                    reference, duration, SensorSuite(Encoder(2 * math.pi / COUNTS_PER_REV), Gyro(rate_hz=None)))
     rms_sil = float(np.sqrt(np.mean((sil.x1 - sil.r) ** 2)))
-    with PinPlant(spec, gyro=True) as plant:
-        with open_board(fw_gyro_law, extra_args=plant.harness_args) as board:
-            plant.start()
-            board.param_set("heartbeat_timeout", 10.0)
-            board.param_set("gyro_enable", 1)
-            board.param_set("reference_mode", 2)
-            board.arm()
-            plant.wait_until(duration, keepalive=board)
-            board.disarm()
-            counters = board.counters()
-        tr = plant.trace()
-    keep = tr["t"] <= duration
-    r, _, _ = reference.evaluate(tr["t"][keep])
-    rms_pins = float(np.sqrt(np.mean((tr["x1"][keep] - r) ** 2)))
+    with armed_on_the_pins(fw_gyro_law, gyro=True) as (plant, board):
+        plant.wait_until(duration, keepalive=board)
+        board.disarm()
+        counters = board.counters()
+    rms_pins = plant.tracking_rms(reference, duration)
     print(f"gyro law: full-peripheral RMS {rms_pins:.5f} rad, SIL {rms_sil:.5f} rad")
     assert rms_pins <= 2 * rms_sil, (rms_pins, rms_sil)
     assert counters["overruns"] == 0 and not counters["state"] & FAULT_GYRO
@@ -165,27 +157,19 @@ def test_gyro_law_turns_the_motor_off_when_the_gyro_is_lost(fw_gyro_law):
     """The sensor stops answering at 1.5 s of emulated time while the gyro law runs: the next
     period disarms with a latched fault_gyro, the pins stop driving, ARM is refused until DISARM
     clears the fault, and then still refused while the sensor is gone."""
-    spec = load_spec()
     unplug = int(1.5 * F_CPU_HZ)
-    with PinPlant(spec, gyro=True) as plant:
-        args = plant.harness_args + ("--mpu6050-unplug", str(unplug))
-        with open_board(fw_gyro_law, extra_args=args) as board:
-            emulated = board.transport.board
-            plant.start()
-            board.param_set("heartbeat_timeout", 10.0)
-            board.param_set("gyro_enable", 1)
-            board.param_set("reference_mode", 2)
+    with armed_on_the_pins(fw_gyro_law, gyro=True, extra_args=("--mpu6050-unplug", str(unplug))) as (plant, board):
+        emulated = board.transport.board
+        while emulated.markers()[-1][0] < unplug + F_CPU_HZ // 10:
+            board.pump(0.02, keepalive=True)
+        state = board.hello().state
+        with pytest.raises(BoardRefused) as latched:
             board.arm()
-            while emulated.markers()[-1][0] < unplug + F_CPU_HZ // 10:
-                board.pump(0.02, keepalive=True)
-            state = board.hello().state
-            with pytest.raises(BoardRefused) as latched:
-                board.arm()
-            board.disarm()                                # clears the latched fault
-            with pytest.raises(BoardRefused) as gone:
-                board.arm()
-            markers = emulated.markers()
-        log = np.array(plant.duty_log)
+        board.disarm()                                    # clears the latched fault
+        with pytest.raises(BoardRefused) as gone:
+            board.arm()
+        markers = emulated.markers()
+    log = np.array(plant.duty_log)
     armed_at = next(c for c, v in markers if v == MARK_ARM)
     assert armed_at < unplug
     fault = [c for c, v in markers if v == MARK_FAULT_GYRO]

@@ -46,9 +46,8 @@ def test_periodic_path_through_the_pins_within_twice_sil(fw):
             board.disarm()
             counters = board.counters()
         tr = plant.trace()
+    rms_pins = plant.tracking_rms(reference, DURATION)
     keep = tr["t"] <= DURATION
-    r, _, _ = reference.evaluate(tr["t"][keep])
-    rms_pins = float(np.sqrt(np.mean((tr["x1"][keep] - r) ** 2)))
     print(f"full-peripheral RMS {rms_pins:.5f} rad, SIL with the same quantisation {rms_sil:.5f} rad")
     assert rms_pins <= 2 * rms_sil, (rms_pins, rms_sil)
     assert counters["overruns"] == 0
