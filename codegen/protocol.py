@@ -371,6 +371,9 @@ MESSAGES: tuple[Message, ...] = (
         _F("tx_dropped", "u16", doc="frames not sent because the transmit buffer was full"),
         _F("overruns", "u16", doc="missed control periods"),
         _F("cycles_max", "u16", "cycles", "longest kappa_step since boot"),
+        _F("period_cycles_max", "u16", "cycles",
+           "longest control period's work since boot: the whole tick, nested interrupts included "
+           "(a period at 1 kHz has 16000)"),
         _F("uptime_ms", "u32", "ms", "control periods since boot times the period"),
         _F("state", "u8", doc="STATE_* bits"),
     )),

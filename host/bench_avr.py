@@ -20,6 +20,7 @@ Builds are cached by content hash under build/bench/.
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import struct
@@ -45,6 +46,8 @@ MARK_CAL = (1, 2)
 MARK_STEP = (3, 4)
 MARK_KAPPA = (5, 6)
 MARK_DONE = 7
+#: the firmware's (not the bench's) markers around a control period's work: firmware/src/hal_system.h
+HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END = 11, 12
 #: kappa: the generated float C; casadi: casadi's CodeGenerator output of the step with the
 #: derived constants computed inside it; casadi-split: casadi's output of the same split
 IMPLEMENTATIONS = ("kappa", "casadi", "casadi-split")
@@ -391,6 +394,41 @@ def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0, numeric: st
     if numeric == "float":
         out["float_step_closed_loop_over_target"] = round(float(np.mean(cycles > TARGET_STEP_CYCLES)), 4)
     return out
+
+
+def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float = 2.0) -> dict:
+    """The firmware's whole control period (encoder, gyro, reference, step, motor, telemetry,
+    nested interrupts) at the fastest sample time the spec allows, with the periodic path and
+    the gyro read every period, armed on the emulated board's pins: what is left of a period.
+
+    From the firmware's TICK_BEGIN / TICK_END markers (the firmware's own counter,
+    COUNTERS.period_cycles_max, agrees: tests/test_firmware_reference.py).
+    """
+    from host import firmware
+    from host.board import Board
+    from host.emulator import F_CPU_HZ
+    from host.pins import PinPlant
+
+    ts = spec.tunable("sample_time").min
+    built = firmware.build(spec=spec.name, numeric=numeric)
+    manifest = json.loads((built.generated / "kappa_manifest.json").read_text())
+    with PinPlant(spec, gyro=True) as plant:
+        with Board.open("sim", manifest=manifest, elf=built.elf, extra_args=plant.harness_args) as board:
+            plant.start()
+            board.param_set("heartbeat_timeout", 10.0)
+            board.param_set("sample_time", ts)
+            board.param_set("telemetry_decimation", round(0.01 / ts))   # 100 Hz
+            board.param_set("gyro_enable", 1)
+            board.param_set("reference_mode", 2)
+            board.arm()
+            plant.wait_until(duration_s, keepalive=board)
+            board.disarm()
+            overruns = board.counters()["overruns"]
+            markers = board.transport.board.markers()
+    work = np.array(marker_intervals(markers, HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END))
+    available = round(ts * F_CPU_HZ)
+    return {f"{numeric}_period_cycles_max": int(work.max()), f"{numeric}_period_cycles_mean": round(float(work.mean()), 1),
+            "period_cycles_available": available, "period_sample_time_s": ts, f"{numeric}_period_overruns": int(overruns)}
 
 
 def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, steps: int = 200_000) -> dict:

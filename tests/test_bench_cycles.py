@@ -139,3 +139,10 @@ def test_kappa_bench_json(capsys):
     assert avr["fixed_avr_step"].startswith("AVR assembly") and avr["fixed_c_step_vs_model_mismatches"] == 0
     assert avr["fixed_asm_to_c_step"] == round(avr["fixed_step_cycles"] / avr["fixed_step_cycles_c_step"], 4) < 1
     assert f"the C step compiled by avr-gcc takes {avr['fixed_step_cycles_c_step']} cycles max" in text
+    # the whole control period at the fastest sample time, in both firmwares: it fits, and it is
+    # more than the step (the rest of the period's work is the same in both)
+    for numeric in ("float", "fixed"):
+        assert avr[f"{numeric}_period_overruns"] == 0
+        assert avr[f"{numeric}_step_cycles_closed_loop"] < avr[f"{numeric}_period_cycles_max"] < \
+            avr["period_cycles_available"] == 16000
+    assert f"control period    {avr['float_period_cycles_max']:6d} cycles max float" in text

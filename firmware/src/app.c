@@ -110,6 +110,7 @@ static void send_counters(void)
     m.tx_dropped = tx_dropped;
     m.overruns = control_overruns();
     m.cycles_max = control_cycles_max();
+    m.period_cycles_max = control_period_cycles_max();
     m.uptime_ms = control_uptime_ms();
     m.state = control_state();
     send(KAPPA_MSG_COUNTERS, &m, sizeof m, 1);

@@ -22,7 +22,7 @@
                         (KAPPA_VELOCITY_FROM_GYRO ? KAPPA_STATE_FAULT_GYRO : 0))
 
 static volatile uint8_t busy, armed, alive, faults, boot_bits, poison, telemetry_ready;
-static volatile uint16_t tick16, last_heard, overruns, cycles_max, cycles_last;
+static volatile uint16_t tick16, last_heard, overruns, cycles_max, cycles_last, period_cycles_max;
 static volatile uint32_t uptime_ms;
 static uint16_t us_acc, period_us, heartbeat_ticks, stamp_overhead;
 static uint8_t decimation, decim_count, gyro_on, gyro_ok;
@@ -30,7 +30,8 @@ static float period_s, applied_ts, rad_per_count;
 static motor_model_t motor;
 static kappa_state_t state;
 static reference_t ref;
-static telemetry_record_t snap;
+static telemetry_record_t snap;      /* kappa: filled in by control_take_telemetry */
+static uint8_t snap_reduced;
 
 /* The stamps and their markers are taken with interrupts off, so an interrupt is either inside
  * both intervals (stamps and simavr markers) or outside both. */
@@ -54,9 +55,14 @@ static void calibrate(void)
     stamp_overhead = (uint16_t)(hal_stamp_cycles(a, b) - 1u);
 }
 
+static uint16_t stamped_cycles(hal_stamp_t a, hal_stamp_t b)
+{
+    return (uint16_t)(hal_stamp_cycles(a, b) - stamp_overhead);
+}
+
 static void record_cycles(hal_stamp_t a, hal_stamp_t b)
 {
-    uint16_t c = (uint16_t)(hal_stamp_cycles(a, b) - stamp_overhead);
+    uint16_t c = stamped_cycles(a, b);
     cycles_last = c;
     if (c > cycles_max)
         cycles_max = c;
@@ -140,6 +146,9 @@ void control_apply_params(void)
                     PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_GEAR_RATIO),
                     PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_BACKEMF) != 0.0f,
                     (int16_t)(HAL_PWM_PERIOD - 1));
+    reference_configure(&ref, (uint8_t)params.spec.values[KAPPA_PARAM_REFERENCE_MODE],
+                        params.spec.values[KAPPA_PARAM_REFERENCE_AMPLITUDE],
+                        params.spec.values[KAPPA_PARAM_REFERENCE_FREQUENCY], period_s);
     uint8_t want_gyro = PARAM_BOARD(KAPPA_BOARD_PARAM_GYRO_ENABLE) != 0.0f;
     if (want_gyro && !gyro_on)
         gyro_ok = (uint8_t)(gyro_init() == 0);
@@ -166,6 +175,7 @@ void control_on_tick(void)
         return;
     }
     busy = 1;
+    hal_stamp_t tick_begin = hal_stamp_then_mark(HAL_MARK_TICK_BEGIN);
     hal_irq_enable();                /* nested: UART and encoder interrupts run during the step */
 
     tick16++;
@@ -202,12 +212,11 @@ void control_on_tick(void)
     }
 
     kappa_output_t out = { 0.0f, 0.0f, { in.y, 0.0f, 0.0f } };
-    float u = 0.0f, kappa = 1.0f;
+    float u = 0.0f;
+    uint8_t reduced = 0;             /* kappa = u / u_unc is due (else 1) */
     if (armed) {
         reference_sample_t rs;
-        reference_next(&ref, (uint8_t)params.spec.values[KAPPA_PARAM_REFERENCE_MODE],
-                       params.spec.values[KAPPA_PARAM_REFERENCE_AMPLITUDE],
-                       params.spec.values[KAPPA_PARAM_REFERENCE_FREQUENCY], period_s, &rs);
+        reference_next(&ref, &rs);
         in.r = rs.r;
         in.rd = rs.rd;
         in.rdd = rs.rdd;
@@ -219,7 +228,7 @@ void control_on_tick(void)
             u = 0.0f;
         } else {
             hal_pwm_set(motor_duty(&motor, u, out.xh[1]));
-            kappa = kappa_reduction_factor(u, out.u_unc, &params.derived);
+            reduced = 1;
         }
     }
 
@@ -231,7 +240,7 @@ void control_on_tick(void)
         snap.r = in.r;
         snap.u = u;
         snap.u_unc = out.u_unc;
-        snap.kappa = kappa;
+        snap_reduced = reduced;
         snap.xh1 = out.xh[0];
         snap.xh2 = out.xh[1];
         snap.xh3 = out.xh[2];
@@ -241,6 +250,9 @@ void control_on_tick(void)
     }
 
     hal_irq_disable();
+    uint16_t work = stamped_cycles(tick_begin, hal_mark_then_stamp(HAL_MARK_TICK_END));
+    if (work > period_cycles_max)
+        period_cycles_max = work;
     busy = 0;
 }
 
@@ -306,11 +318,15 @@ uint8_t control_take_telemetry(telemetry_record_t *rec)
 {
     uint8_t s = hal_irq_save();
     uint8_t ready = telemetry_ready;
+    uint8_t reduced = snap_reduced;
     if (ready) {
         memcpy(rec, &snap, sizeof snap);
         telemetry_ready = 0;
     }
     hal_irq_restore(s);
+    /* eq. 22 here, outside the control period: only telemetry reports kappa */
+    if (ready)
+        rec->kappa = reduced ? kappa_reduction_factor(rec->u, rec->u_unc, &params.derived) : 1.0f;
     return ready;
 }
 
@@ -370,6 +386,14 @@ uint16_t control_cycles_max(void)
 {
     uint8_t s = hal_irq_save();
     uint16_t v = cycles_max;
+    hal_irq_restore(s);
+    return v;
+}
+
+uint16_t control_period_cycles_max(void)
+{
+    uint8_t s = hal_irq_save();
+    uint16_t v = period_cycles_max;
     hal_irq_restore(s);
     return v;
 }

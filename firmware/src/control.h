@@ -34,6 +34,7 @@ void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *r
 void control_poison_next(void);      /* DEBUG: next measurement is NaN */
 uint16_t control_overruns(void);
 uint16_t control_cycles_max(void);
+uint16_t control_period_cycles_max(void);   /* the longest tick (exact below 16384 cycles) */
 uint32_t control_uptime_ms(void);
 
 #endif

@@ -18,6 +18,8 @@ enum {
     HAL_MARK_ARM = 8,
     HAL_MARK_CALIBRATE = 9,   /* the two writes that calibrate the cycle stamps at boot */
     HAL_MARK_FAULT_GYRO = 10, /* a law that uses the gyro rate lost the gyro: disarmed */
+    HAL_MARK_TICK_BEGIN = 11, /* a control period's work starts ... */
+    HAL_MARK_TICK_END = 12,   /* ... and ends */
 };
 
 #ifdef __AVR__

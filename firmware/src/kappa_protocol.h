@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0x764E9A4B).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0xE28DEBCB).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0x764E9A4BUL
+#define KAPPA_PROTOCOL_HASH    0xE28DEBCBUL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
@@ -144,7 +144,7 @@ enum {
     X(ACK, 0x84, 3, 3, 0x4B) \
     X(PIL_RESULT, 0x85, 28, 28, 0xA2) \
     X(TELEMETRY, 0x86, 1, 60, 0x70) \
-    X(COUNTERS, 0x87, 29, 29, 0xD8) \
+    X(COUNTERS, 0x87, 31, 31, 0x27) \
     /* end */
 
 #define KAPPA_MSG_HELLO_REQUEST_LEN 0
@@ -188,8 +188,8 @@ enum {
 #define KAPPA_MSG_TELEMETRY_LEN 1
 #define KAPPA_MSG_TELEMETRY_MAX_LEN 60   /* with all record */
 #define KAPPA_MSG_TELEMETRY_CRC_EXTRA 0x70
-#define KAPPA_MSG_COUNTERS_LEN 29
-#define KAPPA_MSG_COUNTERS_CRC_EXTRA 0xD8
+#define KAPPA_MSG_COUNTERS_LEN 31
+#define KAPPA_MSG_COUNTERS_CRC_EXTRA 0x27
 
 /* Payload layouts (packed; AVR and x86 are both little-endian). */
 
@@ -311,6 +311,7 @@ typedef struct __attribute__((packed)) {
     uint16_t tx_dropped;   /* frames not sent because the transmit buffer was full */
     uint16_t overruns;   /* missed control periods */
     uint16_t cycles_max;   /* [cycles] longest kappa_step since boot */
+    uint16_t period_cycles_max;   /* [cycles] longest control period's work since boot: the whole tick, nested interrupts included (a period at 1 kHz has 16000) */
     uint32_t uptime_ms;   /* [ms] control periods since boot times the period */
     uint8_t state;   /* STATE_* bits */
 } kappa_msg_counters_t;

@@ -58,6 +58,8 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
         avr.update(bench_avr.closed_loop_benchmark(spec, numeric="fixed"))
         avr["fixed_to_float_closed_loop"] = round(avr["fixed_step_cycles_closed_loop"]
                                                   / avr["float_step_cycles_closed_loop"], 4)
+        for numeric in ("float", "fixed"):
+            avr.update(bench_avr.period_benchmark(spec, numeric))
     result["host"] = bench_avr.host_benchmark(spec)
     if nmpc:
         try:
@@ -125,6 +127,10 @@ def print_summary(result: dict) -> None:
         print(f"  fixed step, loop  {avr['fixed_step_cycles_closed_loop']:6d} cycles max, "
               f"{avr['fixed_step_cycles_closed_loop_mean']:.0f} mean in the fixed-point firmware, same loop"
               f" (fixed / float = {avr['fixed_to_float_closed_loop']:.2f} of the maxima)")
+        print(f"  control period    {avr['float_period_cycles_max']:6d} cycles max float, "
+              f"{avr['fixed_period_cycles_max']} fixed, of {avr['period_cycles_available']} at Ts = "
+              f"{avr['period_sample_time_s']:g} s (periodic path, gyro, telemetry 100 Hz; overruns "
+              f"{avr['float_period_overruns']} / {avr['fixed_period_overruns']})")
         print(f"  firmware          {avr['firmware_flash_bytes']:6d} B flash of {avr['firmware_flash_total']},"
               f" {avr['firmware_sram_bytes']} B static SRAM of {avr['firmware_sram_total']}")
         for label, row in avr.get("variants", {}).items():
