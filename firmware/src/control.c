@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "encoder.h"
+#include "float_bits.h"
 #include "gyro.h"
 #include "hal_pwm.h"
 #include "hal_system.h"
@@ -105,9 +106,9 @@ static float timed_step(const kappa_input_t *in, kappa_output_t *out)
 
 static uint8_t all_finite(const kappa_input_t *in, const kappa_output_t *out, float u)
 {
-    return (uint8_t)(isfinite(in->y) && isfinite(in->gyro) && isfinite(in->r) && isfinite(in->rd) &&
-                     isfinite(in->rdd) && isfinite(u) && isfinite(out->u_unc) &&
-                     isfinite(out->xh[0]) && isfinite(out->xh[1]) && isfinite(out->xh[2]));
+    return (uint8_t)(finite_f32(in->y) && finite_f32(in->gyro) && finite_f32(in->r) && finite_f32(in->rd) &&
+                     finite_f32(in->rdd) && finite_f32(u) && finite_f32(out->u_unc) &&
+                     finite_f32(out->xh[0]) && finite_f32(out->xh[1]) && finite_f32(out->xh[2]));
 }
 
 /* torque 0 first, then the flag: called from the tick or with the tick masked */

@@ -59,15 +59,19 @@ ISR(TIMER2_COMPA_vect)
 
 uint16_t hal_stamp_cycles(hal_stamp_t from, hal_stamp_t to)
 {
-    /* coarse: within 64 cycles of the truth; fine: the truth modulo the PWM period */
-    int32_t coarse = (int32_t)(uint8_t)((uint8_t)(to >> 16) - (uint8_t)(from >> 16)) * 64;
-    int32_t fine = (int32_t)(uint16_t)to - (int32_t)(uint16_t)from;
+    /* coarse: within 64 cycles of the truth; fine: the truth modulo the PWM period. The truth is
+     * coarse + d with d = fine - coarse modulo the period, taken in [-period / 2, period / 2).
+     * In 16 bits and without a division (an int32 % costs some 600 cycles; this loop turns at
+     * most 21 times): the period stamps its own work with it. */
+    const int16_t period = (int16_t)HAL_PWM_PERIOD;
+    int16_t coarse = (int16_t)((uint8_t)((uint8_t)(to >> 16) - (uint8_t)(from >> 16)) * 64);
+    int16_t fine = (int16_t)((uint16_t)to - (uint16_t)from);
     if (fine < 0)
-        fine += HAL_PWM_PERIOD;
-    int32_t d = (fine - coarse) % (int32_t)HAL_PWM_PERIOD;
-    if (d < 0)
-        d += HAL_PWM_PERIOD;
-    if (d >= (int32_t)HAL_PWM_PERIOD / 2)
-        d -= HAL_PWM_PERIOD;
+        fine = (int16_t)(fine + period);
+    int16_t d = (int16_t)(fine - coarse);      /* in (-16384, period) */
+    while (d < -period / 2)
+        d = (int16_t)(d + period);
+    if (d >= period / 2)
+        d = (int16_t)(d - period);
     return (uint16_t)(coarse + d);
 }

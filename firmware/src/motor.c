@@ -3,6 +3,8 @@
 
 #include <math.h>
 
+#include "float_bits.h"
+
 void motor_configure(motor_model_t *m, float kt, float resistance, float supply, float gear,
                      uint8_t backemf, int16_t full_scale)
 {
@@ -14,7 +16,7 @@ void motor_configure(motor_model_t *m, float kt, float resistance, float supply,
 int16_t motor_duty(const motor_model_t *m, float torque, float velocity)
 {
     float duty = m->duty_per_torque * torque + m->duty_per_velocity * velocity;
-    if (!isfinite(duty))
+    if (!finite_f32(duty))
         return 0;
     if (duty > 1.0f)
         duty = 1.0f;
