@@ -6,8 +6,9 @@
  *                                                        periodic path of sim/references.py)
  *   3 streamed   r, r', r'' as last received (REFERENCE message)
  *
- * with exact r' and r''. A phase is a uint32 fraction of a cycle (2^32 = one cycle), advanced
- * by a whole step each sample: it wraps exactly, so precision does not decay with run time.
+ * with r' and r'' from their closed forms. A phase is a uint32 fraction of a cycle (2^32 = one
+ * cycle), advanced by a whole step each sample: it wraps exactly, so precision does not decay
+ * with run time.
  * sin and cos come from a quarter-wave table (sine_table.h, 512 steps a cycle) interpolated
  * linearly in integers, within 2e-5: two table reads and a 16 x 16-bit product each, where
  * avr-libc's sinf and cosf take about 2800 cycles apiece, so that the periodic path and the
