@@ -46,7 +46,8 @@ MARK_CAL = (1, 2)
 MARK_STEP = (3, 4)
 MARK_KAPPA = (5, 6)
 MARK_DONE = 7
-#: the firmware's (not the bench's) markers around a control period's work: firmware/src/hal_system.h
+#: the firmware's (not the bench's) markers: firmware/src/hal_system.h
+HAL_MARK_STEP_BEGIN = 2
 HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END = 11, 12
 #: kappa: the generated float C; casadi: casadi's CodeGenerator output of the step with the
 #: derived constants computed inside it; casadi-split: casadi's output of the same split
@@ -396,13 +397,31 @@ def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0, numeric: st
     return out
 
 
+def armed_periods(markers: list[tuple[int, int]]) -> list[int]:
+    """Cycles of each control period's work that ran the step (TICK_BEGIN ... STEP_BEGIN ...
+    TICK_END in the firmware's marker log)."""
+    out, start, stepped = [], None, False
+    for cycle, value in markers:
+        if value == HAL_MARK_TICK_BEGIN:
+            start, stepped = cycle, False
+        elif value == HAL_MARK_STEP_BEGIN and start is not None:
+            stepped = True
+        elif value == HAL_MARK_TICK_END and start is not None:
+            if stepped:
+                out.append(cycle - start)
+            start = None
+    return out
+
+
 def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float = 2.0) -> dict:
     """The firmware's whole control period (encoder, gyro, reference, step, motor, telemetry,
-    nested interrupts) at the fastest sample time the spec allows, with the periodic path and
-    the gyro read every period, armed on the emulated board's pins: what is left of a period.
+    nested interrupts) at the fastest sample time the spec allows, with the periodic path, the
+    gyro read every period and telemetry at 100 Hz, armed on the emulated board's pins: what is
+    left of a period.
 
-    From the firmware's TICK_BEGIN / TICK_END markers (the firmware's own counter,
-    COUNTERS.period_cycles_max, agrees: tests/test_firmware_reference.py).
+    From the firmware's TICK_BEGIN / TICK_END markers in simavr's log, over the periods that ran
+    the step (`_steps` of them); `_counted` is the firmware's own maximum over all its periods
+    (COUNTERS.period_cycles_max), which must agree to the cycle.
     """
     from host import firmware
     from host.board import Board
@@ -423,12 +442,14 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
             board.arm()
             plant.wait_until(duration_s, keepalive=board)
             board.disarm()
-            overruns = board.counters()["overruns"]
+            counters = board.counters()
             markers = board.transport.board.markers()
-    work = np.array(marker_intervals(markers, HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END))
-    available = round(ts * F_CPU_HZ)
+    work = np.array(armed_periods(markers))
     return {f"{numeric}_period_cycles_max": int(work.max()), f"{numeric}_period_cycles_mean": round(float(work.mean()), 1),
-            "period_cycles_available": available, "period_sample_time_s": ts, f"{numeric}_period_overruns": int(overruns)}
+            f"{numeric}_period_steps": int(work.size),
+            f"{numeric}_period_cycles_max_counted": counters["period_cycles_max"],
+            f"{numeric}_period_overruns": counters["overruns"], f"{numeric}_period_tx_dropped": counters["tx_dropped"],
+            "period_cycles_available": round(ts * F_CPU_HZ), "period_sample_time_s": ts}
 
 
 def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, steps: int = 200_000) -> dict:

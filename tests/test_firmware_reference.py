@@ -14,10 +14,9 @@ import pytest
 from codegen import sine_table
 from codegen.host_library import shared_library
 from codegen.specs import load_spec
-from host.bench_avr import HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END, marker_intervals
-from host.pins import PinPlant
+from host.bench_avr import period_benchmark
 from sim.references import Harmonic, PeriodicMultiSine
-from fw_support import build_default, needs_avr, open_board
+from fw_support import needs_avr
 
 SRC = Path(__file__).resolve().parents[1] / "firmware" / "src"
 BUILD = Path(__file__).resolve().parents[1] / "build" / "reference-host"
@@ -123,30 +122,19 @@ def test_harmonic_and_step_modes(generator):
 
 @pytest.mark.avr
 @needs_avr[1]
-def test_no_overrun_at_1_khz_with_the_periodic_path_telemetry_and_the_gyro():
+@pytest.mark.parametrize("numeric", ["float", "fixed"])
+def test_no_overrun_at_1_khz_with_the_periodic_path_telemetry_and_the_gyro(numeric):
     """The heaviest configuration at the fastest sample time the spec allows (0.001 s): the
-    periodic path, telemetry at 100 Hz and the gyro read every period. With avr-libc's sinf
-    and cosf the reference alone took 11500 cycles of the 16000 and every other period was
-    missed."""
+    periodic path, telemetry at 100 Hz and the gyro read every period (kappa bench's
+    period_benchmark). With avr-libc's sinf and cosf the reference alone took 11500 cycles of
+    the 16000 and every other period was missed."""
     spec = load_spec()
     assert spec.tunable("sample_time").min == 0.001
-    with PinPlant(spec, gyro=True) as plant:
-        with open_board(build_default(), extra_args=plant.harness_args) as board:
-            plant.start()
-            board.param_set("heartbeat_timeout", 10.0)
-            board.param_set("sample_time", 0.001)
-            board.param_set("telemetry_decimation", 10)     # 100 Hz, as at the default 500 Hz
-            board.param_set("gyro_enable", 1)
-            board.param_set("reference_mode", PERIODIC)
-            board.arm()
-            rows = board.telemetry(count=200, keepalive=True, fresh=True)
-            board.disarm()
-            counters = board.counters()
-            markers = board.transport.board.markers()
-    assert counters["overruns"] == 0 and counters["tx_dropped"] == 0
-    assert all(r["overruns"] == 0 for r in rows) and any(r["state"] & 1 for r in rows)
+    got = period_benchmark(spec, numeric)
+    assert got["period_cycles_available"] == 16000
+    assert got[f"{numeric}_period_steps"] >= 1900          # armed: 2 s of periods with a step each
+    assert got[f"{numeric}_period_overruns"] == 0 and got[f"{numeric}_period_tx_dropped"] == 0
     # the firmware's own count of its longest period is the emulator's, to the cycle; and a
     # fifth of the period is left, for the real 400 kHz bus (simavr's TWI takes 1 us a bit
     # time, the chip 2.5 us: some 1500 cycles more for the gyro's read)
-    work = marker_intervals(markers, HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END)
-    assert counters["period_cycles_max"] == max(work) < 16000 * 0.8
+    assert got[f"{numeric}_period_cycles_max_counted"] == got[f"{numeric}_period_cycles_max"] < 16000 * 0.8
