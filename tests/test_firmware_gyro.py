@@ -160,8 +160,7 @@ def test_gyro_law_turns_the_motor_off_when_the_gyro_is_lost(fw_gyro_law):
     unplug = int(1.5 * F_CPU_HZ)
     with armed_on_the_pins(fw_gyro_law, gyro=True, extra_args=("--mpu6050-unplug", str(unplug))) as (plant, board):
         emulated = board.transport.board
-        while emulated.markers()[-1][0] < unplug + F_CPU_HZ // 10:
-            board.pump(0.02, keepalive=True)
+        plant.wait_until(1.6, keepalive=board)            # plant time starts after boot: past the unplug
         state = board.hello().state
         with pytest.raises(BoardRefused) as latched:
             board.arm()
