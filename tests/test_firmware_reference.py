@@ -23,7 +23,7 @@ BUILD = Path(__file__).resolve().parents[1] / "build" / "reference-host"
 #: interpolation h^2 / 8 with h = 2 pi / 512, plus the Q29 entries' and products' truncation
 SINE_ERROR = (2 * math.pi / (4 * sine_table.STEPS)) ** 2 / 8 + 2.0**-21
 F32 = 2.0**-24
-STEP, HARMONIC, PERIODIC, STREAMED = 0, 1, 2, 3
+STEP, HARMONIC, PERIODIC = 0, 1, 2   # reference_mode (firmware/src/reference.h)
 
 SHIM = r"""
 #include "reference.h"
