@@ -61,11 +61,12 @@ void reference_configure(reference_t *g, uint8_t mode, float amplitude, float fr
     float w = TWO_PI * frequency;
     g->mode = mode;
     g->amplitude = amplitude;
-    sine_gains(&g->gain[0], amplitude, w);
-    sine_gains(&g->gain[1], 0.0f, 0.0f);     /* the harmonic has one sine */
     if (mode == REFERENCE_PERIODIC) {
         sine_gains(&g->gain[0], 0.5f * amplitude, w);
         sine_gains(&g->gain[1], 0.25f * amplitude, REFERENCE_PERIODIC_RATIO * w);
+    } else {
+        sine_gains(&g->gain[0], amplitude, w);
+        sine_gains(&g->gain[1], 0.0f, 0.0f);     /* the harmonic has one sine */
     }
     g->step[0] = phase_step(frequency * ts);
     g->step[1] = phase_step(REFERENCE_PERIODIC_RATIO * frequency * ts);
