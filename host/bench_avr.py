@@ -20,7 +20,6 @@ Builds are cached by content hash under build/bench/.
 
 from __future__ import annotations
 
-import json
 import math
 import shutil
 import struct
@@ -424,13 +423,13 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
     (COUNTERS.period_cycles_max), which must agree to the cycle.
     """
     from host import firmware
-    from host.board import Board
+    from host.board import Board, load_manifest
     from host.emulator import F_CPU_HZ
     from host.pins import PinPlant
 
     ts = spec.tunable("sample_time").min
     built = firmware.build(spec=spec.name, numeric=numeric)
-    manifest = json.loads((built.generated / "kappa_manifest.json").read_text())
+    manifest = load_manifest(built.generated / "kappa_manifest.json")
     with PinPlant(spec, gyro=True) as plant:
         with Board.open("sim", manifest=manifest, elf=built.elf, extra_args=plant.harness_args) as board:
             plant.start()
