@@ -275,7 +275,7 @@ def open_can(url: str, timeout: float = 0.05, *, eeprom: Path | str | None = Non
     except (can.CanError, ValueError, OSError, ImportError, NotImplementedError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise TransportError(f"cannot open {url}: {msg}") from None
-    transport = CanTransport(url, CanStream(bus, tx_id, rx_id, timeout), board, target)
+    transport = CanTransport(url, CanStream(bus, tx_id, rx_id, timeout), board, can_url=target)
     if board is not None:                 # started after the bus opened: its boot HELLO arrives
         from host.can_sim import CanSimError
 

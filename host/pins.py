@@ -61,13 +61,16 @@ class PinPlant:
     period_cycles : lockstep period (8000 cycles = 0.5 ms).
     gyro : put the MPU-6050 model on the board's TWI bus, reading the arm's rate (without it
         nothing answers at 0x68, as with an unplugged sensor).
+    record : keep every period's row for `trace()` (2000 rows per second of board time; the
+        CLI's `--plant`, which may run for hours, does not).
     """
 
     def __init__(self, spec: PlantSpec, plant: PlantModel | None = None,
                  disturbance: Disturbance | None = None, board_params: dict[str, float] | None = None,
-                 period_cycles: int = 8000, gyro: bool = False) -> None:
+                 period_cycles: int = 8000, gyro: bool = False, record: bool = True) -> None:
         self.spec = spec
         self.gyro = gyro
+        self.record = record
         self.params = board_params or motor_params()
         self.period_cycles = int(period_cycles)
         self.dt = self.period_cycles / F_CPU_HZ
@@ -119,7 +122,8 @@ class PinPlant:
                         return
                     cycle, drive, period, count = RECORD.unpack(data)
                     duty = drive / period
-                    self.duty_log.append((cycle, duty))
+                    if self.record:
+                        self.duty_log.append((cycle, duty))
                     if self.released_at is None and duty != 0.0:
                         self.released_at = cycle - period
                     if self.released_at is not None:
@@ -127,7 +131,8 @@ class PinPlant:
                         tau = self.torque(duty, x2)
                         self.x = self.stepper(x1, x2, tau, self.t)
                         self.t += period / F_CPU_HZ
-                        self.rows.append((self.t, self.x[0], self.x[1], tau, duty, count, cycle))
+                        if self.record:
+                            self.rows.append((self.t, self.x[0], self.x[1], tau, duty, count, cycle))
                     conn.sendall(REPLY.pack(int(round(self.x[0] / self.rad_per_count)), float(self.x[1])))
         except BaseException as exc:  # reported by wait_until / trace
             self.error = exc

@@ -16,7 +16,7 @@ board. Errors are `TransportError`, one line each.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import serial
@@ -34,11 +34,14 @@ class TransportError(KappaError, OSError):
 
 @dataclass
 class Transport:
-    """An open link: `serial` for the bytes; `board` is the EmulatedBoard behind "sim" (or None)."""
+    """An open link: `serial` for the bytes; `board` is the EmulatedBoard behind "sim" (or None);
+    `attached`: what else lives as long as the link (a plant on the emulated board's pins),
+    closed after the board stops."""
 
     url: str
     serial: serial.SerialBase
     board: object | None = None
+    attached: list = field(default_factory=list)
 
     def close(self) -> None:
         try:
@@ -47,6 +50,8 @@ class Transport:
             if self.board is not None:
                 self.board.stop()
                 self.board = None
+            while self.attached:
+                self.attached.pop().close()
 
     def __enter__(self) -> "Transport":
         return self

@@ -69,6 +69,7 @@ def test_out_of_range_is_refused_and_the_old_value_kept(tmp_path, fw):
     (["telemetry", "capture", "--port", "/dev/ttyKAPPA0", "--out", "x.txt"], "must end in .csv or .mcap"),
     (["param", "list", "--port", "sim", "--manifest", "/nonexistent.json"], "cannot read the manifest"),
     (["param", "list", "--port", "/dev/ttyKAPPA0", "--numeric", "fixed"], "it takes --port sim"),
+    (["param", "list", "--port", "/dev/ttyKAPPA0", "--plant"], "it takes --port sim"),
 ])
 def test_bad_input_is_one_line_and_nonzero(tmp_path, fw, args, message):
     out = kappa(*args)
@@ -85,6 +86,47 @@ def test_the_emulated_board_runs_the_fixed_point_firmware_on_request(tmp_path, f
     kappa("telemetry", "capture", "--port", "sim", "--eeprom", str(tmp_path / "e.bin"),
           "--duration", "1", "--out", str(out_file), check=True)
     assert read_capture(out_file).metadata["board.numeric"] == "float"
+
+
+def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_path, fw):
+    """--port sim --plant: the firmware drives the lever arm through its pins, reads it back
+    through the encoder and the MPU-6050, and the default step (0 -> 1 rad) comes out as the
+    Python simulation of the same law, plant and encoder has it; without --plant nothing moves."""
+    from sim.disturbances import NoDisturbance
+    from sim.kappa_controller import KappaController
+    from sim.plant import PlantModel
+    from sim.references import make_reference
+    from sim.sensors import Encoder, SensorSuite
+    from sim.simulate import simulate
+
+    port = ["--port", "sim", "--eeprom", str(tmp_path / "e.bin")]
+    kappa("param", "set", "gyro_enable", "1", "--save", *port, check=True)
+    bare, moved = tmp_path / "bare.csv", tmp_path / "moved.csv"
+    kappa("telemetry", "capture", *port, "--arm", "--duration", "0.5", "--no-live", "--out", str(bare), check=True)
+    kappa("telemetry", "capture", *port, "--plant", "--arm", "--duration", "2", "--no-live", "--out", str(moved),
+          check=True)
+    b = read_capture(bare).columns
+    assert np.all(b["y"] == 0.0) and np.all(b["gyro"] == 0.0)  # no motor, no sensor on the pins
+    assert np.max(b["u"]) == pytest.approx(0.98)              # the law saturates against a dead arm
+
+    spec = load_spec()
+    count = 2 * np.pi / 2400  # the protocol's default encoder: 600 lines, x4
+    ref = simulate(KappaController(spec), PlantModel(spec), make_reference("step"), 2.0,
+                   SensorSuite(Encoder(count)), NoDisturbance())
+    c = read_capture(moved).columns
+    y, r = c["y"], c["r"]
+    np.testing.assert_allclose(y / count, np.round(y / count), atol=1e-3)  # on the encoder's grid
+    assert abs(y[-1] - r[-1]) <= 2 * count                                  # settled on 1 rad
+    # the overshoot: both quantised by the same encoder, the board's torque through 16-bit PWM
+    # duty and the DC-motor model (measured 0.3 count apart)
+    assert abs(y.max() - ref.x1.max()) <= 2 * count
+    # the arm's peak rate as the MPU-6050 reports it (LSB 1/131 deg/s, sampled by 100 Hz
+    # telemetry) against the simulated plant's (measured 0.9 % apart)
+    assert c["gyro"].max() == pytest.approx(ref.x2.max(), rel=0.03)
+    # time from the first drive to 0.5 rad: within one telemetry period and one sample
+    armed = c["t_ms"][np.argmax(c["u"] != 0)]
+    t_half = (c["t_ms"][np.argmax(y > 0.5)] - armed) / 1000
+    assert t_half == pytest.approx(ref.t[np.argmax(ref.x1 > 0.5)], abs=0.012)
 
 
 def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):

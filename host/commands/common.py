@@ -39,6 +39,11 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eeprom", default=SIM_EEPROM, help="with --port sim: the emulated EEPROM file")
     add_numeric_argument(parser, "with --port sim: the emulated board runs the float32 (default) or the"
                                  " fixed-point firmware (kappa build --numeric fixed)")
+    parser.add_argument("--plant", action="store_true",
+                        help="with --port sim: the spec's nominal plant on the board's pins (DC motor with the"
+                             " protocol's default motor parameters, quadrature encoder, MPU-6050), simulated in"
+                             " lockstep from the first drive; without it nothing is connected and the encoder"
+                             " stays at 0")
 
 
 def open_board(args: argparse.Namespace, realtime: bool = False):
@@ -57,6 +62,9 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     if numeric != "float" and args.port != "sim":
         raise KappaError(f"--numeric {numeric} chooses the emulated board's firmware: it takes --port sim"
                          " (a real board runs what was flashed: kappa flash --numeric fixed)")
+    if args.plant and args.port != "sim":
+        raise KappaError("--plant puts a simulated plant on the emulated board's pins: it takes --port sim")
+    plant = None
     if args.port == "sim":
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom, "realtime": realtime}
@@ -64,13 +72,40 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
             from host import firmware
 
             kwargs["elf"] = firmware.build(numeric=numeric).elf
+        if args.plant:
+            plant = pin_plant_for(manifest)
+            kwargs["extra_args"] = plant.harness_args
     elif args.port.startswith("can:sim"):
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom}
-    board = Board.open(args.port, manifest, baudrate=args.baud, **kwargs)
+    try:
+        board = Board.open(args.port, manifest, baudrate=args.baud, **kwargs)
+    except BaseException:
+        if plant is not None:
+            plant.close()
+        raise
+    if plant is not None:
+        board.transport.attached.append(plant.start())
     try:
         board.check(manifest)
     except BaseException:
         board.close()
         raise
     return board
+
+
+def pin_plant_for(manifest: dict):
+    """A PinPlant of the manifest's spec (built-in specs only: a board's manifest names its spec,
+    and the plant must be the one the firmware was generated for, hash and all)."""
+    from codegen.errors import KappaError
+    from codegen.specs import BUILTIN_SPECS, load_spec
+    from host.pins import PinPlant
+
+    name = manifest["spec"]["name"]
+    if name not in BUILTIN_SPECS:
+        raise KappaError(f"--plant: the manifest's spec {name!r} is not a built-in spec ({', '.join(BUILTIN_SPECS)})")
+    spec = load_spec(name)
+    if spec.hash != manifest["spec"]["hash"]:
+        raise KappaError(f"--plant: the built-in spec {name!r} has hash {spec.hash[:12]}, the manifest"
+                         f" {manifest['spec']['hash'][:12]}: regenerate (kappa generate)")
+    return PinPlant(spec, gyro=True, record=False)
