@@ -194,9 +194,18 @@ def test_corruption_on_the_link_is_detected_and_counted_exactly(tmp_path, fw):
         link = CorruptingLink(board.serial)
         board.serial = link
         bad_before = board.decoder.bad_frames
-        count = []
-        board.frame_listeners.append(lambda f: count.append(1))
-        summary = capture(board, path, None, {}, until=lambda: len(count) >= 600)
+        count, bad_at_telemetry = [], [bad_before]
+
+        def seen(frame) -> None:
+            count.append(1)
+            if frame.name == "telemetry":
+                bad_at_telemetry[0] = board.decoder.bad_frames
+
+        board.frame_listeners.append(seen)
+        # stop once every corrupted frame so far was decoded and a good telemetry frame followed
+        # it: a lost frame is counted when the next one shows the gap in the sequence numbers
+        summary = capture(board, path, None, {},
+                          until=lambda: len(count) >= 600 and bad_at_telemetry[0] - bad_before == link.corrupted)
         dropped = board.decoder.bad_frames - bad_before
     assert link.corrupted >= 20
     assert int(summary["lost_frames"]) == link.corrupted == dropped
