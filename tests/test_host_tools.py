@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,6 +71,9 @@ def test_out_of_range_is_refused_and_the_old_value_kept(tmp_path, fw):
     (["param", "list", "--port", "sim", "--manifest", "/nonexistent.json"], "cannot read the manifest"),
     (["param", "list", "--port", "/dev/ttyKAPPA0", "--numeric", "fixed"], "it takes --port sim"),
     (["param", "list", "--port", "/dev/ttyKAPPA0", "--plant"], "it takes --port sim"),
+    (["param", "list", "--port", "/dev/ttyKAPPA0", "--spec", "damped_pendulum"], "it takes --port sim"),
+    (["param", "list", "--port", "sim", "--spec", "damped_pendulum", "--plant", "--manifest",
+      str(Path(__file__).parents[1] / "firmware/generated/kappa_manifest.json")], "not the one the manifest was generated from ('lever_arm'"),
 ])
 def test_bad_input_is_one_line_and_nonzero(tmp_path, fw, args, message):
     out = kappa(*args)
@@ -127,6 +131,19 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
     armed = c["t_ms"][np.argmax(c["u"] != 0)]
     t_half = (c["t_ms"][np.argmax(y > 0.5)] - armed) / 1000
     assert t_half == pytest.approx(ref.t[np.argmax(ref.x1 > 0.5)], abs=0.012)
+
+
+def test_the_emulated_board_runs_another_spec_with_its_plant(tmp_path, fw):
+    """--port sim --spec NAME: firmware built for that spec, its manifest, its plant on the pins."""
+    out_file = tmp_path / "pendulum.csv"
+    kappa("telemetry", "capture", "--port", "sim", "--spec", "damped_pendulum", "--plant", "--arm",
+          "--eeprom", str(tmp_path / "e.bin"), "--duration", "2", "--no-live", "--out", str(out_file), check=True)
+    cap = read_capture(out_file)
+    assert cap.metadata["board.spec_name"] == "damped_pendulum"
+    assert cap.metadata["manifest.spec_hash"] == load_spec("damped_pendulum").hash
+    y, r = cap.columns["y"], cap.columns["r"]
+    assert y[0] == 0.0 and r[-1] == 1.0
+    assert abs(y[-1] - r[-1]) <= 3 * 2 * np.pi / 2400  # the step settled, to 3 encoder counts
 
 
 def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):

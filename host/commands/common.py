@@ -35,10 +35,14 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
                         help="serial device, pyserial URL (socket://, loop://), can:INTERFACE:CHANNEL,"
                              " or 'sim' for the emulated board")
     parser.add_argument("--baud", type=int, default=115200, help="serial baud rate")
-    parser.add_argument("--manifest", help="kappa_manifest.json of the firmware (default: firmware/generated)")
+    parser.add_argument("--manifest", help="kappa_manifest.json of the firmware (default: firmware/generated,"
+                                           " or with --port sim --spec that build's)")
     parser.add_argument("--eeprom", default=SIM_EEPROM, help="with --port sim: the emulated EEPROM file")
     add_numeric_argument(parser, "with --port sim: the emulated board runs the float32 (default) or the"
                                  " fixed-point firmware (kappa build --numeric fixed)")
+    parser.add_argument("--spec", default=DEFAULT_SPEC,
+                        help="with --port sim: the emulated board runs firmware built for this spec (built-in"
+                             " name or .py path; built first, as kappa build --spec does)")
     parser.add_argument("--plant", action="store_true",
                         help="with --port sim: the spec's nominal plant on the board's pins (DC motor with the"
                              " protocol's default motor parameters, quadrature encoder, MPU-6050), simulated in"
@@ -47,37 +51,45 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def open_board(args: argparse.Namespace, realtime: bool = False):
-    """Open the link, say HELLO and refuse a board built for another spec than the manifest's."""
+    """Open the link, say HELLO and refuse a board built for another spec than the manifest's.
+
+    With --port sim, --numeric, --spec and --plant choose the emulated board: its firmware (built
+    first when it is not the default) and what is on its pins."""
     from pathlib import Path
 
     from codegen.errors import KappaError
     from host.board import Board, load_manifest
 
-    try:
-        manifest = load_manifest(args.manifest)
-    except (OSError, ValueError) as exc:
-        raise KappaError(f"cannot read the manifest {args.manifest}: {exc}") from None
-    kwargs = {}
-    numeric = args.numeric  # add_port_arguments gives every board command --numeric
-    if numeric != "float" and args.port != "sim":
-        raise KappaError(f"--numeric {numeric} chooses the emulated board's firmware: it takes --port sim"
-                         " (a real board runs what was flashed: kappa flash --numeric fixed)")
-    if args.plant and args.port != "sim":
-        raise KappaError("--plant puts a simulated plant on the emulated board's pins: it takes --port sim")
-    plant = None
+    numeric, spec_name = args.numeric, args.spec  # add_port_arguments gives every board command both
+    if args.port != "sim":
+        if numeric != "float":
+            raise KappaError(f"--numeric {numeric} chooses the emulated board's firmware: it takes --port sim"
+                             " (a real board runs what was flashed: kappa flash --numeric fixed)")
+        if spec_name != DEFAULT_SPEC:
+            raise KappaError(f"--spec {spec_name} chooses the emulated board's firmware: it takes --port sim"
+                             " (a real board runs what was flashed: kappa flash --spec; give its --manifest)")
+        if args.plant:
+            raise KappaError("--plant puts a simulated plant on the emulated board's pins: it takes --port sim")
+    kwargs, manifest_path, plant = {}, args.manifest, None
     if args.port == "sim":
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom, "realtime": realtime}
-        if numeric != "float":
+        if numeric != "float" or spec_name != DEFAULT_SPEC:
             from host import firmware
 
-            kwargs["elf"] = firmware.build(numeric=numeric).elf
-        if args.plant:
-            plant = pin_plant_for(manifest)
-            kwargs["extra_args"] = plant.harness_args
+            build = firmware.build(spec=None if spec_name == DEFAULT_SPEC else spec_name, numeric=numeric)
+            kwargs["elf"] = build.elf
+            manifest_path = manifest_path or build.generated / "kappa_manifest.json"
     elif args.port.startswith("can:sim"):
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom}
+    try:
+        manifest = load_manifest(manifest_path)
+    except (OSError, ValueError) as exc:
+        raise KappaError(f"cannot read the manifest {manifest_path}: {exc}") from None
+    if args.plant:
+        plant = pin_plant_for(spec_name, manifest)
+        kwargs["extra_args"] = plant.harness_args
     try:
         board = Board.open(args.port, manifest, baudrate=args.baud, **kwargs)
     except BaseException:
@@ -94,18 +106,15 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     return board
 
 
-def pin_plant_for(manifest: dict):
-    """A PinPlant of the manifest's spec (built-in specs only: a board's manifest names its spec,
-    and the plant must be the one the firmware was generated for, hash and all)."""
+def pin_plant_for(spec_name: str, manifest: dict):
+    """A PinPlant of the spec, which must be the one the board's manifest was generated from."""
     from codegen.errors import KappaError
-    from codegen.specs import BUILTIN_SPECS, load_spec
+    from codegen.specs import load_spec
     from host.pins import PinPlant
 
-    name = manifest["spec"]["name"]
-    if name not in BUILTIN_SPECS:
-        raise KappaError(f"--plant: the manifest's spec {name!r} is not a built-in spec ({', '.join(BUILTIN_SPECS)})")
-    spec = load_spec(name)
+    spec = load_spec(spec_name)
     if spec.hash != manifest["spec"]["hash"]:
-        raise KappaError(f"--plant: the built-in spec {name!r} has hash {spec.hash[:12]}, the manifest"
-                         f" {manifest['spec']['hash'][:12]}: regenerate (kappa generate)")
+        raise KappaError(f"--plant: spec {spec.name!r} (hash {spec.hash[:12]}) is not the one the manifest was"
+                         f" generated from ({manifest['spec']['name']!r}, hash {manifest['spec']['hash'][:12]});"
+                         " give --spec")
     return PinPlant(spec, gyro=True, record=False)
