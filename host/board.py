@@ -62,6 +62,20 @@ def load_manifest(path: Path | str | None = None) -> dict:
     return manifest_module.load(Path(path) if path else DEFAULT_MANIFEST)
 
 
+def local_manifests(spec_hash32: int) -> list[Path]:
+    """Manifests on this machine (firmware/generated, then the builds under build/) of a spec with
+    this HELLO hash: where to find the manifest for a board built here for another spec."""
+    root = DEFAULT_MANIFEST.parents[2]
+    found = []
+    for path in [DEFAULT_MANIFEST, *sorted((root / "build").glob("*/generated/kappa_manifest.json"))]:
+        try:
+            if manifest_module.load(path)["spec"]["hash32"] == spec_hash32:
+                found.append(path.relative_to(Path.cwd()) if path.is_relative_to(Path.cwd()) else path)
+        except (OSError, ValueError, KeyError):
+            continue
+    return found
+
+
 def expected_param_hash(manifest: dict) -> int:
     """HELLO.param_hash of firmware built from this manifest and codegen.protocol."""
     entries = [(p["id"], spec.PARAM_KINDS[p["kind"]], p["min"], p["max"], p["default"])
@@ -315,10 +329,12 @@ class Board:
         if manifest is not None:
             want = manifest["spec"]
             if h.spec_hash != want["hash32"]:
+                local = local_manifests(h.spec_hash)
+                hint = f"; or, to talk to the board as it is, --manifest {local[0]}" if local else ""
                 raise BoardMismatch(
                     f"the board runs spec {h.spec_name!r} (hash 0x{h.spec_hash:08X}), not {want['name']!r}"
                     f" (hash 0x{want['hash32']:08X}): build and flash firmware for it"
-                    f" (kappa build --spec {want['name']} && kappa flash --port PORT)")
+                    f" (kappa build --spec {want['name']} && kappa flash --port PORT){hint}")
             expected = expected_param_hash(manifest)
             if h.param_hash != expected:
                 raise BoardMismatch(

@@ -153,6 +153,8 @@ def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):
                 "--duration", "1", "--out", str(out_file))
     assert out.returncode == 2
     assert "the board runs spec 'lever_arm'" in out.stderr and "not 'damped_pendulum'" in out.stderr
+    hint = out.stderr.strip().split("to talk to the board as it is, --manifest ")[1]  # the board's own
+    assert Path(hint).resolve() == Path(__file__).parents[1] / "firmware/generated/kappa_manifest.json"
     assert not out_file.exists()  # nothing half-written
 
 
