@@ -185,3 +185,54 @@ def test_left_result_shift_uses_the_byte_trick_only_with_room_in_the_result(spec
     e.result(0, node, "x")
     assert ("kappa_shl32_5h" in e.shift_helpers) == trick
     assert ("kappa_shl32_5" in e.shift_helpers) == (not trick)
+
+
+def _float32_cases(rng: np.random.Generator, frac: int, lo_q: int, hi_q: int, n: int) -> np.ndarray:
+    """Floats for one input: its range and beyond, exact ties k + 1/2 of its LSB, its bounds and
+    their neighbours, 0, -0, subnormals, huge values and random finite bit patterns."""
+    lsb = 2.0 ** -frac
+    k = rng.integers(lo_q - 10, hi_q + 10, n)
+    ties = (k + 0.5) * lsb
+    edges = np.array([lo_q, hi_q, lo_q - 1, hi_q + 1, lo_q + 0.5, hi_q - 0.5, 0.5, -0.5, 1.5, -1.5]) * lsb
+    bits = rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32).view(np.float32)
+    special = np.array([0.0, -0.0, 1e-45, -1e-45, 1e-39, 1e-30, 1e30, -1e30, 3.4e38, -3.4e38, 2.0**15, -(2.0**15)])
+    x = np.concatenate([rng.uniform(2 * lo_q, 2 * hi_q, n) * lsb, ties, edges, special,
+                        bits[np.isfinite(bits)]]).astype(np.float32)
+    return np.concatenate([x, np.nextafter(x, np.float32(np.inf)), np.nextafter(x, np.float32(-np.inf))])
+
+
+def test_float_api_conversions_are_exact(built):
+    """kappa_input_to_q rounds x 2^frac half away from zero and clamps to the declared range
+    (to_q, computed in float64, where it is exact); kappa_output_from_q is q 2^-frac rounded to
+    float32 once (numpy's int -> float32 cast, then an exact power-of-two scaling). Both from the
+    float's bits in the C, so compared bit for bit: zero mismatches."""
+    build, lib = built
+    rng = np.random.default_rng(314)
+    formats = {f["macro"]: f["frac"] for f in build.context["formats"]}
+    signals = build.context["signals"]
+    for column, sig in enumerate(signals):
+        if sig["name"] == "gyro":
+            continue  # not read by this controller: always 0
+        frac = formats[sig["macro"]]
+        x = _float32_cases(rng, frac, sig["lo_q"], sig["hi_q"], 20_000)
+        rows = np.zeros((len(x), 5), dtype=np.float32)
+        rows[:, column] = x
+        ok, q = lib.inputs_to_q(rows)
+        assert ok.all()
+        want = to_q(x, frac, sig["lo_q"], sig["hi_q"])
+        mismatches = np.flatnonzero(q[:, column] != want)
+        assert mismatches.size == 0, f"{sig['name']}: {x[mismatches[:5]]} -> {q[mismatches[:5], column]}, not {want[mismatches[:5]]}"
+    rows = np.zeros((1, 5), dtype=np.float32)
+    rows[0, 0] = np.inf
+    assert not lib.inputs_to_q(rows)[0][0]  # a non-finite input is refused, not converted
+
+    outputs = build.context["outputs_q"]
+    q = np.zeros((20_000, 5), dtype=np.int64)
+    for e, o in enumerate(outputs):
+        top = 2**15 if o["ctype"] == "int16_t" else 2**31
+        q[:, e] = np.concatenate([[0, 1, -1, top - 1, -top], rng.integers(-top, top, len(q) - 5)])
+    got = lib.outputs_from_q(q)
+    for e, o in enumerate(outputs):
+        frac = formats[f"KAPPA_Q_{o['field'].upper()}"]
+        want = np.ldexp(q[:, e].astype(np.float32), -frac).astype(np.float32)
+        assert np.array_equal(got[:, e].view(np.uint32), want.view(np.uint32)), o["field"]

@@ -24,6 +24,7 @@ import numpy as np
 
 from codegen import float_c, generate as gen
 from codegen.controller import ControllerOptions
+from codegen.errors import KappaError
 from codegen.fixed import avr_asm, fixed_c
 from codegen.fixed.design import FixedDesign, FixedOptions
 from codegen.fixed.formats import Fmt, frac_bits
@@ -245,10 +246,14 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         else:
             convert_in.append(f"q->{n} = 0;   /* not read by this controller */")
     # outputs: the integer to float (rounded to nearest), then an exact scaling by 2^-frac
-    convert_out = [f"out->u = ldexpf((float)o->u, {-out_fmt['u'].f});",
-                   f"out->u_unc = ldexpf((float)o->u_unc, {-out_fmt['u_unc'].f});"]
-    convert_out += [f"out->xh[{e}] = ldexpf((float)o->xh{e + 1}, {-out_fmt[f'xh{e + 1}'].f});" for e in range(3)]
-    hold = [f"out->xh[{e}] = ldexpf((float)s->{STATE_FIELDS[e]}, {-state_fmt[e].f});" for e in range(3)]
+    for name, fmt in [*out_fmt.items(), *zip(STATE_FIELDS, state_fmt)]:
+        if not -96 <= fmt.f <= 126:
+            raise KappaError(f"{name}: {fmt.describe()} has a fraction length outside [-96, 126], which"
+                                  " kappa_q_to_float's exponent shift does not cover")
+    convert_out = [f"out->u = kappa_q_to_float(o->u, {out_fmt['u'].f});",
+                   f"out->u_unc = kappa_q_to_float(o->u_unc, {out_fmt['u_unc'].f});"]
+    convert_out += [f"out->xh[{e}] = kappa_q_to_float(o->xh{e + 1}, {out_fmt[f'xh{e + 1}'].f});" for e in range(3)]
+    hold = [f"out->xh[{e}] = kappa_q_to_float(s->{STATE_FIELDS[e]}, {state_fmt[e].f});" for e in range(3)]
     fns = gen.emitted_functions(spec, options)
     kappa_ops = from_function(fns.kappa, design.context)
     kd = kappa_ops.input_index("derived")
@@ -257,7 +262,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         kin[(kd, e)] = f"((float)d->{n} * {_lsb(fmt)})"
     kappa = float_c.emit(kappa_ops, kin, {(0, 0): "kappa"},
                          comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"})
-    libm = sorted(derive.libm | kappa.libm | {"ldexpf", "lroundf"})  # the float API's conversions
+    libm = sorted(derive.libm | kappa.libm | {"lroundf"})  # lroundf: kappa_quantise at set time
 
     # ----------------------------------------------------------------- report and context
     report = build_report(design, analysis, dfmt, sfmt, out_fmt)
@@ -479,7 +484,7 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
         "assumptions": [
             "derived constants: float32 setter, libm within 4 ulps (as codegen.float_c), rounded to nearest"
             " (half away from zero); u_lo and u_hi toward zero, in whole LSBs of the torque output",
-            "float API inputs: x 2^frac rounded half away from zero (lroundf), saturated to the declared range",
+            "float API inputs: x 2^frac rounded half away from zero (from the float's bits), saturated to the declared range",
             "C: arithmetic right shift of negative values; unsigned-to-signed conversion wraps",
             "kappa = u / u_unc (eq. 22) is computed in float outside the step and is not bounded here",
         ],

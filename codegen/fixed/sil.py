@@ -69,7 +69,14 @@ def _load(path: str) -> ctypes.CDLL:
     lib.kappa_fx_derived_put.argtypes = [p, p]
     lib.kappa_fx_state_get.argtypes = [p, p]
     lib.kappa_fx_sizes.argtypes = [i32]
+    lib.kappa_input_to_q.argtypes = [p, p]
+    lib.kappa_input_to_q.restype = ctypes.c_bool
+    lib.kappa_output_from_q.argtypes = [p, p]
+    lib.kappa_output_from_q.restype = f
     return lib
+
+
+_CTYPES = {"int16_t": ctypes.c_int16, "int32_t": ctypes.c_int32}
 
 
 class FixedLibrary:
@@ -97,6 +104,25 @@ class FixedLibrary:
             if status != 0:
                 raise ParameterError(f"tunables {row.tolist()} refused by the generated C (status {status})")
             self.lib.kappa_fx_derived_get(d, out[k].ctypes.data)
+        return out
+
+    def inputs_to_q(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """kappa_input_to_q (the float API's input conversion) on each row of `values` (N, 5)
+        float32 in the order y, gyro, r, rd, rdd: (accepted (N,) bool, Q integers (N, 5))."""
+        values = np.ascontiguousarray(values, dtype=np.float32)
+        q = np.zeros(values.shape, dtype=np.int16)  # kappa_input_q_t: five int16, no padding
+        ok = np.array([self.lib.kappa_input_to_q(values[k].ctypes.data, q[k].ctypes.data)
+                       for k in range(len(values))], dtype=bool)
+        return ok, q
+
+    def outputs_from_q(self, q: np.ndarray) -> np.ndarray:
+        """kappa_output_from_q on each row of `q` (N, 5): u, u_unc, xh1, xh2, xh3 as the Q
+        integers of kappa_output_q_t; returns the floats (N, 5) of kappa_output_t."""
+        struct = type("kappa_output_q_t", (ctypes.Structure,),
+                      {"_fields_": [(o["field"], _CTYPES[o["ctype"]]) for o in self.build.context["outputs_q"]]})
+        out = np.zeros((len(q), 5), dtype=np.float32)
+        for k, row in enumerate(np.asarray(q)):
+            self.lib.kappa_output_from_q(ctypes.byref(struct(*(int(v) for v in row))), out[k].ctypes.data)
         return out
 
     def batch(self, states: np.ndarray, inputs: np.ndarray, derived: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
-#include <math.h>   /* expf, fabsf, ldexpf, lroundf (set time and the float API) */
+#include <math.h>   /* expf, fabsf, lroundf (set time and the float API) */
 #include "kappa_controller_fixed.h"
 
 /* the arithmetic right shift this file relies on (gcc, clang, avr-gcc) */
@@ -279,17 +279,54 @@ static int32_t kappa_quantise_inward(float x, float scale, int32_t qmax)
     return (int32_t)v;   /* C's conversion truncates toward zero */
 }
 
-/* a float input as a Q integer in [lo, hi] (its declared range), rounded half away from zero */
-static int16_t kappa_input_q(float x, int frac, int16_t lo, int16_t hi)
+/* a finite float input as a Q integer in [lo, hi] (its declared range): round(x 2^frac), half
+ * away from zero, from the float's bits (exactly lroundf(ldexpf(x, frac)) clamped, at about a
+ * tenth of its cycles on the AVR). |x| 2^frac = m 2^-s with m the 24-bit significand and
+ * s = 150 - frac - exponent: s <= 8 is at least 2^15 (beyond any int16 bound), s >= 25 is below
+ * 1/2 (zero and subnormals included), and else the rounding is (m >> (s - 1) + 1) >> 1. */
+static int16_t kappa_input_q(float x, int8_t frac, int16_t lo, int16_t hi)
 {
-    const float v = ldexpf(x, frac);   /* x 2^frac: exact, or so small that it rounds to 0 all the same */
-    if (kappa_order(v) <= kappa_order((float)lo)) {
+    union { float f; uint32_t u; } bits;
+    bits.f = x;
+    const uint8_t top = (uint8_t)(bits.u >> 24);
+    const uint8_t exponent = (uint8_t)((uint8_t)(top << 1) | (uint8_t)((uint8_t)(bits.u >> 16) >> 7));
+    const int16_t s = (int16_t)(150 - frac) - exponent;
+    const uint32_t m = (bits.u & 0x007FFFFFUL) | 0x00800000UL;
+    uint16_t half;   /* m >> (s - 1): round(|x| 2^frac) is (half + 1) >> 1 */
+    if (s <= 8) {
+        half = 0xFFFFu;
+    } else if (s > 24) {
+        half = 0u;
+    } else if (s > 16) {
+        half = (uint16_t)((uint8_t)(m >> 16) >> (uint8_t)(s - 17));
+    } else {
+        half = (uint16_t)(m >> 8) >> (uint8_t)(s - 9);
+    }
+    uint16_t magnitude = (uint16_t)((half >> 1) + (half & 1u));   /* (half + 1) >> 1: at most 2^15 */
+    if (magnitude > 32767u) {
+        magnitude = 32767u;   /* beyond both bounds, which the generator keeps within +-32767 */
+    }
+    const int16_t q = (top & 0x80u) ? (int16_t)-(int16_t)magnitude : (int16_t)magnitude;
+    if (q <= lo) {
         return lo;
     }
-    if (kappa_order(v) >= kappa_order((float)hi)) {
+    if (q >= hi) {
         return hi;
     }
-    return (int16_t)lroundf(v);   /* half away from zero */
+    return q;
+}
+
+/* q 2^-frac as a float: the integer rounded to nearest by the conversion, then the exponent
+ * moved by frac, which is ldexpf's exact scaling (q != 0 has an exponent of 127..158, so for
+ * -96 <= frac <= 126 the result is a normal float; the generator checks the range) */
+static float kappa_q_to_float(int32_t q, int8_t frac)
+{
+    union { float f; uint32_t u; } bits;
+    bits.f = (float)q;
+    if (q != 0) {
+        bits.u -= (uint32_t)((int32_t)frac * 8388608L);
+    }
+    return bits.f;
 }
 
 /* the derived constants of the parameters, in float, then quantised (never in kappa_step_q) */
@@ -1387,11 +1424,11 @@ bool kappa_input_to_q(const kappa_input_t *in, kappa_input_q_t *q)
 
 float kappa_output_from_q(const kappa_output_q_t *o, kappa_output_t *out)
 {
-    out->u = ldexpf((float)o->u, -14);
-    out->u_unc = ldexpf((float)o->u_unc, -20);
-    out->xh[0] = ldexpf((float)o->xh1, -27);
-    out->xh[1] = ldexpf((float)o->xh2, -25);
-    out->xh[2] = ldexpf((float)o->xh3, -23);
+    out->u = kappa_q_to_float(o->u, 14);
+    out->u_unc = kappa_q_to_float(o->u_unc, 20);
+    out->xh[0] = kappa_q_to_float(o->xh1, 27);
+    out->xh[1] = kappa_q_to_float(o->xh2, 25);
+    out->xh[2] = kappa_q_to_float(o->xh3, 23);
     return out->u;
 }
 
@@ -1402,9 +1439,9 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     if (!kappa_input_to_q(in, &q)) {
         out->u = 0.0f;
         out->u_unc = 0.0f;
-        out->xh[0] = ldexpf((float)s->x1, -25);
-        out->xh[1] = ldexpf((float)s->x2, -24);
-        out->xh[2] = ldexpf((float)s->x3, -23);
+        out->xh[0] = kappa_q_to_float(s->x1, 25);
+        out->xh[1] = kappa_q_to_float(s->x2, 24);
+        out->xh[2] = kappa_q_to_float(s->x3, 23);
         return 0.0f;
     }
     kappa_step_q(s, d, &q, &o);
