@@ -204,6 +204,7 @@ STATUS = Enum("status", "Result of a request (PARAM_VALUE.status, ACK.status, PI
     Code("bad_request", 7, "malformed request (wrong magic, unknown action)"),
     Code("no_gyro", 8, "ARM refused: the law uses the gyro rate, and gyro_enable is 0 or the MPU6050 "
                        "does not answer"),
+    Code("position_out_of_range", 9, "ARM refused: the measured angle is outside the spec's position range"),
 ))
 
 STATE = Enum("state", "Board state bits (HELLO.state, TELEMETRY.state, PIL_RESULT.state, COUNTERS.state).", (
@@ -215,6 +216,9 @@ STATE = Enum("state", "Board state bits (HELLO.state, TELEMETRY.state, PIL_RESUL
     Code("eeprom_defaults", 0x10, "booted with defaults: the EEPROM image was missing or invalid"),
     Code("watchdog_reset", 0x20, "the last reset was by the watchdog"),
     Code("overrun", 0x40, "a control period was missed since boot"),
+    Code("fault_range", 0x80, "armed, the measured angle left the spec's position range (the premise of the "
+                              "controller and of the fixed-point proof; an inverted encoder runs away so): "
+                              "torque 0, disarmed (latched)"),
 ), flags=True)
 
 EEPROM_STATUS = Enum("eeprom", "What the boot-time EEPROM load found (HELLO.eeprom).", (

@@ -19,7 +19,7 @@
 #define TWO_PI 6.2831853f
 /* a law that uses the gyro rate (KAPPA_VELOCITY_FROM_GYRO) has no damping without it: a gyro
  * that stops answering disarms it, and the fault stays until DISARM */
-#define LATCHED_FAULTS (KAPPA_STATE_FAULT_NAN | KAPPA_STATE_FAULT_HEARTBEAT | \
+#define LATCHED_FAULTS (KAPPA_STATE_FAULT_NAN | KAPPA_STATE_FAULT_HEARTBEAT | KAPPA_STATE_FAULT_RANGE | \
                         (KAPPA_VELOCITY_FROM_GYRO ? KAPPA_STATE_FAULT_GYRO : 0))
 
 static volatile uint8_t busy, armed, alive, faults, boot_bits, poison, telemetry_ready;
@@ -111,6 +111,16 @@ static uint8_t all_finite(const kappa_input_t *in, const kappa_output_t *out, fl
                      finite_f32(out->xh[0]) && finite_f32(out->xh[1]) && finite_f32(out->xh[2]));
 }
 
+/* the spec's declared position range is the premise of the law and of the fixed-point proof; a
+ * finite angle outside it (an inverted encoder, a slipping coupling) stops the motor. NaN is not
+ * outside: the step's own check reports it as fault_nan. */
+static uint8_t outside_position_range(float y)
+{
+    int32_t o = order_f32(y);
+    return (uint8_t)(finite_f32(y) &&
+                     (o < order_f32(KAPPA_RANGE_POSITION_MIN) || o > order_f32(KAPPA_RANGE_POSITION_MAX)));
+}
+
 /* torque 0 first, then the flag: called from the tick or with the tick masked */
 static void disarm_now(void)
 {
@@ -193,6 +203,11 @@ void control_on_tick(void)
         poison = 0;
         in.y = NAN;
     }
+    if (armed && outside_position_range(in.y)) {
+        faults |= KAPPA_STATE_FAULT_RANGE;
+        disarm_now();                /* before this period's step: no torque from outside the range */
+        hal_mark(HAL_MARK_FAULT_RANGE);
+    }
     in.gyro = 0.0f;
     if (gyro_on) {
         gyro_ok = (uint8_t)(gyro_ok ? gyro_read(2, &in.gyro) == 0 : gyro_init() == 0);
@@ -264,8 +279,13 @@ uint8_t control_arm(void)
     if (KAPPA_VELOCITY_FROM_GYRO && !(gyro_on && gyro_ok))
         return KAPPA_STATUS_NO_GYRO;
     hal_control_irq_mask(1);
+    float y0 = (float)encoder_count() * rad_per_count;
+    if (!armed && outside_position_range(y0)) {
+        hal_control_irq_mask(0);
+        return KAPPA_STATUS_POSITION_OUT_OF_RANGE;
+    }
     if (!armed) {
-        kappa_state_init(&state, (float)encoder_count() * rad_per_count);
+        kappa_state_init(&state, y0);
         reference_start(&ref);
         last_heard = tick16;
         armed = 1;

@@ -20,6 +20,7 @@ enum {
     HAL_MARK_FAULT_GYRO = 10, /* a law that uses the gyro rate lost the gyro: disarmed */
     HAL_MARK_TICK_BEGIN = 11, /* a control period's work starts ... */
     HAL_MARK_TICK_END = 12,   /* ... and ends */
+    HAL_MARK_FAULT_RANGE = 13, /* armed, the angle left the spec's position range: disarmed */
 };
 
 #ifdef __AVR__

@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0xE28DEBCB).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0x56FB27B3).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0xE28DEBCBUL
+#define KAPPA_PROTOCOL_HASH    0x56FB27B3UL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
@@ -32,6 +32,7 @@
 #define KAPPA_STATUS_EEPROM_INVALID 6   /* no valid image in EEPROM (LOAD) */
 #define KAPPA_STATUS_BAD_REQUEST 7   /* malformed request (wrong magic, unknown action) */
 #define KAPPA_STATUS_NO_GYRO 8   /* ARM refused: the law uses the gyro rate, and gyro_enable is 0 or the MPU6050 does not answer */
+#define KAPPA_STATUS_POSITION_OUT_OF_RANGE 9   /* ARM refused: the measured angle is outside the spec's position range */
 
 /* Board state bits (HELLO.state, TELEMETRY.state, PIL_RESULT.state, COUNTERS.state). */
 #define KAPPA_STATE_ARMED 0x01   /* the control loop drives the motor */
@@ -41,6 +42,7 @@
 #define KAPPA_STATE_EEPROM_DEFAULTS 0x10   /* booted with defaults: the EEPROM image was missing or invalid */
 #define KAPPA_STATE_WATCHDOG_RESET 0x20   /* the last reset was by the watchdog */
 #define KAPPA_STATE_OVERRUN 0x40   /* a control period was missed since boot */
+#define KAPPA_STATE_FAULT_RANGE 0x80   /* armed, the measured angle left the spec's position range (the premise of the controller and of the fixed-point proof; an inverted encoder runs away so): torque 0, disarmed (latched) */
 
 /* What the boot-time EEPROM load found (HELLO.eeprom). */
 #define KAPPA_EEPROM_LOADED 0   /* a valid image was loaded */
