@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from codegen import protocol as proto
 from host.board import Board
 from host.protocol import Frame
 from host.telemetry_log import CaptureWriter
@@ -28,20 +29,56 @@ def capture_metadata(board: Board, hello) -> dict[str, str]:
     return meta
 
 
+class FaultLog:
+    """The fault bits telemetry frames raise during a capture, each with the board time of the
+    first frame that shows it: a capture that armed the board says when and why it disarmed."""
+
+    FAULTS = tuple(c for c in proto.STATE.codes if c.name.startswith("fault_"))
+
+    def __init__(self) -> None:
+        self.raised: dict[str, int] = {}   # fault name -> t_ms of the first frame with it
+        self._before: int | None = None    # the fault bits of the first frame
+
+    def see(self, state: int, t_ms: float) -> None:
+        if self._before is None:
+            self._before = state
+        for c in self.FAULTS:
+            if state & c.value and not self._before & c.value and c.name not in self.raised:
+                self.raised[c.name] = int(t_ms)
+
+    def summary(self) -> str:
+        """'fault_range@1234ms ...' in the order raised, or 'none'."""
+        return " ".join(f"{n}@{t}ms" for n, t in self.raised.items()) or "none"
+
+    @classmethod
+    def parse(cls, summary: str) -> list[str]:
+        """A summary's faults, one line each: name, board time and what the fault means."""
+        docs = {c.name: c.doc for c in cls.FAULTS}
+        lines = []
+        for item in summary.split():
+            if item != "none":
+                name, t_ms = item.removesuffix("ms").split("@")
+                lines.append(f"{name} at t = {int(t_ms) / 1000:.3f} s (board time): {docs.get(name, '?')}")
+        return lines
+
+
 def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[str, str], arm: bool = False,
             live: bool = False, until: Callable[[], bool] | None = None) -> dict[str, str]:
     """Record telemetry into `path` (.csv or .mcap) for `duration_s` wall seconds, or until
-    `until()` is true; returns the summary (frames, gaps, lost frames)."""
+    `until()` is true; returns the summary (frames, gaps, lost frames, and `faults`: the fault
+    bits raised during the capture, FaultLog.summary)."""
     fields = list(board.layout.names)
     writer = CaptureWriter(path, fields, metadata)
     start = time.monotonic()
     latest: dict[str, float] = {}
+    faults = FaultLog()
 
     def on_frame(f: Frame) -> None:
         if f.name == "telemetry":
             values = board.layout.decode(f["record"])
             latest.update(values)
             writer.write(time.monotonic() - start, f.seq, values)
+            faults.see(f["state"], values.get("t_ms", 0.0))
         else:
             writer.skip(f.seq)
 
@@ -69,7 +106,7 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
         board.frame_listeners.remove(on_frame)
         if view:
             view.stop()
-        summary = writer.close({"duration_s": f"{time.monotonic() - start:.3f}"})
+        summary = writer.close({"duration_s": f"{time.monotonic() - start:.3f}", "faults": faults.summary()})
     return summary
 
 

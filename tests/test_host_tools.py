@@ -133,6 +133,26 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
     assert t_half == pytest.approx(ref.t[np.argmax(ref.x1 > 0.5)], abs=0.012)
 
 
+def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):
+    """encoder_invert set wrongly, armed with the plant on the pins: the arm runs away, the
+    firmware's range failsafe disarms it, and the capture says which fault and when (exit 3)."""
+    port = ["--port", "sim", "--eeprom", str(tmp_path / "e.bin")]
+    kappa("param", "set", "encoder_invert", "1", "--save", *port, check=True)
+    out_file = tmp_path / "runaway.csv"
+    out = kappa("telemetry", "capture", *port, "--plant", "--arm", "--duration", "2", "--no-live", "--json",
+                "--out", str(out_file))
+    assert out.returncode == 3, out.stderr
+    summary = json.loads(out.stdout)
+    name, t_ms = summary["faults"].removesuffix("ms").split("@")
+    assert name == "fault_range"
+    assert "the board raised fault_range at t = " in out.stderr and "position range" in out.stderr
+    cap = read_capture(out_file).columns
+    # the first record past the fault's time is disarmed: torque 0; the one before still drove
+    after = cap["t_ms"] >= int(t_ms)
+    assert np.all(cap["u"][after] == 0.0) and cap["u"][~after][-1] != 0.0
+    assert np.abs(cap["y"][after][0]) > np.pi  # measured beyond the range when it tripped
+
+
 def test_the_emulated_board_runs_another_spec_with_its_plant(tmp_path, fw):
     """--port sim --spec NAME: firmware built for that spec, its manifest, its plant on the pins."""
     out_file = tmp_path / "pendulum.csv"

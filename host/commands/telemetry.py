@@ -13,7 +13,9 @@ from host.commands.common import add_port_arguments, open_board, print_json
 def register(sub) -> None:
     parser = sub.add_parser("telemetry", help="capture the board's telemetry, or plot a capture")
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    cap = actions.add_parser("capture", help="record telemetry into FILE.csv or FILE.mcap")
+    cap = actions.add_parser("capture", help="record telemetry into FILE.csv or FILE.mcap",
+                             epilog="Exit status 3: the capture is complete, but the board raised a fault"
+                                    " during it (each is named on stderr, and in the summary's 'faults').")
     add_port_arguments(cap)
     cap.add_argument("--duration", type=float, default=10.0, help="seconds to record")
     cap.add_argument("--out", type=Path, required=True, help="FILE.csv or FILE.mcap")
@@ -30,7 +32,7 @@ def register(sub) -> None:
 
 
 def run_capture(args: argparse.Namespace) -> int:
-    from host.telemetry_capture import capture, capture_metadata
+    from host.telemetry_capture import FaultLog, capture, capture_metadata
 
     if not 0.0 < args.duration <= 24 * 3600:
         raise KappaError(f"--duration {args.duration:g} s: allowed 0 < duration <= 86400")
@@ -45,7 +47,10 @@ def run_capture(args: argparse.Namespace) -> int:
     else:
         print(f"{args.out}: {summary['frames']} frames in {summary['duration_s']} s, "
               f"{summary['lost_frames']} lost in {summary['gaps']} gaps")
-    return 0
+    raised = FaultLog.parse(summary["faults"])
+    for line in raised:
+        print(f"kappa telemetry capture: the board raised {line}", file=sys.stderr)
+    return 3 if raised else 0
 
 
 def run_plot(args: argparse.Namespace) -> int:
