@@ -166,7 +166,7 @@ def _read_csv(path: Path) -> Capture:
     for line in path.read_text().splitlines():
         if line.startswith("# "):
             key, _, value = line[2:].partition(": ")
-            (summary if header_seen and key in ("frames", "gaps", "lost_frames") else metadata)[key] = value
+            (summary if header_seen else metadata)[key] = value   # the summary follows the rows
         elif line:
             header_seen = True
             lines.append(line)

@@ -11,6 +11,20 @@ from sim.plots import plot_runs
 #: Telemetry fields the panels need (names from the manifest's telemetry layout).
 REQUIRED = ("y", "r", "u", "kappa")
 
+def capture_events(path: Path) -> list[tuple[float, str]]:
+    """The faults the board raised during the capture (its summary's `faults`), as (time [s] on
+    the plot's axis: from the first frame, label)."""
+    cap = read_capture(path)
+    if "t_ms" not in cap.columns or len(cap) == 0:
+        return []
+    events = []
+    for item in cap.summary.get("faults", "none").split():
+        if item != "none":
+            name, t_ms = item.removesuffix("ms").split("@")
+            events.append(((int(t_ms) - cap.columns["t_ms"][0]) * 1e-3, name))
+    return events
+
+
 def capture_as_trace(path: Path, label: str = "board") -> SimpleNamespace:
     """The capture as the duck-typed trace `sim.plots.plot_runs` draws (measured angle as x1)."""
     cap = read_capture(path)
@@ -26,4 +40,5 @@ def capture_as_trace(path: Path, label: str = "board") -> SimpleNamespace:
 
 def plot_capture(path: Path, out: Path, torque_limit: float, title: str | None = None) -> Path:
     trace = capture_as_trace(path)
-    return plot_runs([trace], out, torque_limit, title or f"telemetry: {Path(path).name}")
+    return plot_runs([trace], out, torque_limit, title or f"telemetry: {Path(path).name}",
+                     events=capture_events(path))

@@ -35,8 +35,10 @@ def _save(fig: Figure, path: str | Path) -> Path:
     return path
 
 
-def plot_runs(traces: Sequence[Trace], path: str | Path, torque_limit: float, title: str = "") -> Path:
-    """One PNG: angle and reference, error x1 - r, torque with dashed +-limit, kappa if reported."""
+def plot_runs(traces: Sequence[Trace], path: str | Path, torque_limit: float, title: str = "",
+              events: Sequence[tuple[float, str]] = ()) -> Path:
+    """One PNG: angle and reference, error x1 - r, torque with dashed +-limit, kappa if reported;
+    `events` (time [s], label), such as a fault the board raised, are dotted red lines on every panel."""
     if not traces:
         raise ValueError("plot_runs needs at least one trace")
     with_kappa = [tr for tr in traces if tr.reports_kappa]
@@ -58,6 +60,11 @@ def plot_runs(traces: Sequence[Trace], path: str | Path, torque_limit: float, ti
             axes[3].plot(tr.t, tr.kappa, lw=1.0, color=line.get_color(), label=tr.label)
     for bound in (torque_limit, -torque_limit):
         torque.axhline(bound, color="k", ls="--", lw=0.9)
+    for t_event, label in events:
+        for ax in axes:
+            ax.axvline(t_event, color="tab:red", ls=":", lw=1.2)
+        angle.annotate(label, (t_event, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
+                       textcoords="offset points", color="tab:red", fontsize="small")
     angle.set_ylabel("angle [rad]")
     error.set_ylabel("error x1 - r [rad]")
     torque.set_ylabel("torque [N m]")

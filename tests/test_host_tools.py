@@ -151,6 +151,10 @@ def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):
     after = cap["t_ms"] >= int(t_ms)
     assert np.all(cap["u"][after] == 0.0) and cap["u"][~after][-1] != 0.0
     assert np.abs(cap["y"][after][0]) > np.pi  # measured beyond the range when it tripped
+    from host.telemetry_plot import capture_events, plot_capture
+
+    assert capture_events(out_file) == [((int(t_ms) - cap["t_ms"][0]) / 1000, "fault_range")]
+    assert plot_capture(out_file, tmp_path / "runaway.png", 0.98).stat().st_size > 0  # marked on the plot
 
 
 def test_the_emulated_board_runs_another_spec_with_its_plant(tmp_path, fw):

@@ -39,11 +39,11 @@ def test_round_trip_with_metadata_and_gaps(tmp_path, suffix):
     w = CaptureWriter(path, FIELDS, META)
     for f in frames(600, skip={100, 300, 301}):  # crosses the 8-bit sequence wrap twice
         w.write(*f)
-    summary = w.close()
+    summary = w.close({"faults": "fault_range@1234ms"})
     assert summary["gaps"] == "2" and summary["lost_frames"] == "3" and summary["frames"] == "597"
     cap = read_capture(path)
     assert cap.metadata == META
-    assert cap.summary["gaps"] == "2"
+    assert cap.summary == summary  # the extra entries too, in both formats
     assert cap.fields == FIELDS and len(cap) == 597
     expected = [f for f in frames(600, skip={100, 300, 301})]
     np.testing.assert_array_equal(cap.columns["u"], [f[2]["u"] for f in expected])
