@@ -14,7 +14,7 @@ import sys
 from codegen.errors import KappaError
 
 #: Subcommands in the order `kappa --help` lists them; a module that does not exist yet is skipped.
-COMMANDS = ("sim", "generate", "sil", "build", "flash", "pil", "telemetry", "param", "bench", "demo")
+COMMANDS = ("sim", "generate", "sil", "build", "flash", "pil", "telemetry", "param", "serve", "bench", "demo")
 
 
 class _Parser(argparse.ArgumentParser):

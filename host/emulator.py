@@ -234,9 +234,11 @@ class EmulatedBoard:
     def __init__(self, elf: Path, *, realtime: bool = False, eeprom: Path | None = None,
                  max_cycles: int | None = None,
                  quadrature: tuple[int, int | None] | None = None,
-                 extra_args: Sequence[str] = (), start_timeout_s: float = 10.0) -> None:
+                 extra_args: Sequence[str] = (), start_timeout_s: float = 10.0,
+                 tcp_port: int | None = None) -> None:
         self.elf = Path(elf)
         self.realtime = realtime
+        self.tcp_port = tcp_port  # UART0 on 127.0.0.1:tcp_port (0: any free port) instead of a pty
         self.eeprom = Path(eeprom) if eeprom is not None else None
         self._args = _harness_args(self.elf, max_cycles=max_cycles, timeout_s=None,
                                    exit_on_marker=None, eeprom=self.eeprom,
@@ -258,8 +260,8 @@ class EmulatedBoard:
         tmp = Path(self._tmp.name)
         self._markers_file = tmp / "markers.txt"
         self._log_file = tmp / "harness.log"
-        cmd = [str(harness_path()), "--pty", "--stdin-watch",
-               "--markers", str(self._markers_file)]
+        link = ["--pty"] if self.tcp_port is None else ["--tcp", str(int(self.tcp_port))]
+        cmd = [str(harness_path()), *link, "--stdin-watch", "--markers", str(self._markers_file)]
         if self.realtime:
             cmd.append("--realtime")
         with open(self._log_file, "w") as log:
@@ -268,11 +270,13 @@ class EmulatedBoard:
                                           start_new_session=True)
         self._finalizer = weakref.finalize(self, _reap, self._proc, self._tmp)
         line = self._read_line(self.start_timeout_s)
-        if not line.startswith("PTY "):
+        kind = "PTY " if self.tcp_port is None else "TCP "
+        if not line.startswith(kind):
             log_text = self._log_text()
             self.stop()
-            raise EmulatorError(f"harness did not report a pty (got {line!r}):\n{log_text}")
-        self._port = line.split(None, 1)[1].strip()
+            raise EmulatorError(f"harness did not report its {kind.strip()} link (got {line!r}):\n{log_text}")
+        where = line.split(None, 1)[1].strip()
+        self._port = where if self.tcp_port is None else f"socket://127.0.0.1:{where}"
         return self
 
     def _read_line(self, timeout_s: float) -> str:
@@ -340,7 +344,8 @@ class EmulatedBoard:
 
     @property
     def port(self) -> str:
-        """The pty path (e.g. ``/dev/pts/7``), for ``serial.Serial(port, 115200)``."""
+        """The pty path (e.g. ``/dev/pts/7``) for ``serial.Serial(port, 115200)``, or with
+        tcp_port the URL ``socket://127.0.0.1:PORT`` for ``serial.serial_for_url``."""
         if self._port is None:
             raise EmulatorError("board not started")
         return self._port

@@ -255,3 +255,47 @@ def test_corruption_on_the_link_is_detected_and_counted_exactly(tmp_path, fw):
     assert int(summary["gaps"]) == link.corrupted  # never two neighbours: one gap each
     cap = read_capture(path)
     assert cap.summary["lost_frames"] == str(link.corrupted)
+
+
+def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
+    """kappa serve: one emulated board on a TCP port, reached with --port socket://...: a value
+    set without --save is still there for the next command, the board's clock runs on, the plant
+    moves; Ctrl-C stops it (exit 0), and a fresh board has the saved values only."""
+    import signal
+
+    eeprom = tmp_path / "e.bin"
+
+    def serve():
+        proc = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--tcp", "0", "--plant",
+                                 "--eeprom", str(eeprom), "--duration", "60"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = proc.stdout.readline()
+        assert "socket://127.0.0.1:" in line, line + proc.stderr.read()
+        return proc, line.split(" is on ")[1].split(";")[0]
+
+    proc, url = serve()
+    try:
+        kappa("param", "set", "observer_eps", "0.03", "--save", "--port", url, check=True)  # saved (the table)
+        kappa("param", "set", "prediction_time", "0.3", "--port", url, check=True)        # then, not saved
+        got = json.loads(kappa("param", "get", "prediction_time", "--json", "--port", url, check=True).stdout)
+        assert got["value"] == pytest.approx(0.3, rel=1e-7)   # the same board: the value is kept
+        out_file = tmp_path / "served.csv"
+        kappa("telemetry", "capture", "--arm", "--duration", "1.5", "--no-live", "--out", str(out_file),
+              "--port", url, check=True)
+        cap = read_capture(out_file).columns
+        assert cap["t_ms"][0] > 0                             # its clock ran on since boot
+        assert abs(cap["y"][-1] - cap["r"][-1]) < 0.02        # the plant took the step
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "kappa serve: stopped" in out
+
+    proc, url = serve()                                        # a fresh board, the same EEPROM file
+    try:
+        values = {p["name"]: p["value"] for p in
+                  json.loads(kappa("param", "list", "--json", "--port", url, check=True).stdout)["parameters"]}
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=10)
+    assert values["observer_eps"] == pytest.approx(0.03, rel=1e-7) and values["prediction_time"] == pytest.approx(0.2)

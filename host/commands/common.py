@@ -37,17 +37,45 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baud", type=int, default=115200, help="serial baud rate")
     parser.add_argument("--manifest", help="kappa_manifest.json of the firmware (default: firmware/generated,"
                                            " or with --port sim --spec that build's)")
-    parser.add_argument("--eeprom", default=SIM_EEPROM, help="with --port sim: the emulated EEPROM file")
-    add_numeric_argument(parser, "with --port sim: the emulated board runs the float32 (default) or the"
+    add_emulated_board_arguments(parser, "with --port sim: ")
+
+
+def add_emulated_board_arguments(parser: argparse.ArgumentParser, prefix: str = "") -> None:
+    """What an emulated board runs and has on its pins (`--port sim`, `kappa serve`)."""
+    parser.add_argument("--eeprom", default=SIM_EEPROM, help=f"{prefix}the emulated EEPROM file")
+    add_numeric_argument(parser, f"{prefix}the emulated board runs the float32 (default) or the"
                                  " fixed-point firmware (kappa build --numeric fixed)")
     parser.add_argument("--spec", default=DEFAULT_SPEC,
-                        help="with --port sim: the emulated board runs firmware built for this spec (built-in"
+                        help=f"{prefix}the emulated board runs firmware built for this spec (built-in"
                              " name or .py path; built first, as kappa build --spec does)")
     parser.add_argument("--plant", action="store_true",
-                        help="with --port sim: the spec's nominal plant on the board's pins (DC motor with the"
+                        help=f"{prefix}the spec's nominal plant on the board's pins (DC motor with the"
                              " protocol's default motor parameters, quadrature encoder, MPU-6050), simulated in"
                              " lockstep from the first drive; without it nothing is connected and the encoder"
                              " stays at 0")
+
+
+def emulated_firmware(args: argparse.Namespace):
+    """(ELF or None for the default build, manifest path or None for the default) of the
+    emulated board `args` asks for (--numeric, --spec, --manifest)."""
+    from host import firmware
+
+    manifest_path, elf = getattr(args, "manifest", None), None
+    if args.numeric != "float" or args.spec != DEFAULT_SPEC:
+        build = firmware.build(spec=None if args.spec == DEFAULT_SPEC else args.spec, numeric=args.numeric)
+        elf = build.elf
+        manifest_path = manifest_path or build.generated / "kappa_manifest.json"
+    return elf, manifest_path
+
+
+def read_manifest(path) -> dict:
+    from codegen.errors import KappaError
+    from host.board import load_manifest
+
+    try:
+        return load_manifest(path)
+    except (OSError, ValueError) as exc:
+        raise KappaError(f"cannot read the manifest {path}: {exc}") from None
 
 
 def open_board(args: argparse.Namespace, realtime: bool = False):
@@ -58,7 +86,7 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     from pathlib import Path
 
     from codegen.errors import KappaError
-    from host.board import Board, load_manifest
+    from host.board import Board
 
     numeric, spec_name = args.numeric, args.spec  # add_port_arguments gives every board command both
     if args.port != "sim":
@@ -74,19 +102,13 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     if args.port == "sim":
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom, "realtime": realtime}
-        if numeric != "float" or spec_name != DEFAULT_SPEC:
-            from host import firmware
-
-            build = firmware.build(spec=None if spec_name == DEFAULT_SPEC else spec_name, numeric=numeric)
-            kwargs["elf"] = build.elf
-            manifest_path = manifest_path or build.generated / "kappa_manifest.json"
+        elf, manifest_path = emulated_firmware(args)
+        if elf is not None:
+            kwargs["elf"] = elf
     elif args.port.startswith("can:sim"):
         Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
         kwargs = {"eeprom": args.eeprom}
-    try:
-        manifest = load_manifest(manifest_path)
-    except (OSError, ValueError) as exc:
-        raise KappaError(f"cannot read the manifest {manifest_path}: {exc}") from None
+    manifest = read_manifest(manifest_path)
     if args.plant:
         plant = pin_plant_for(spec_name, manifest)
         kwargs["extra_args"] = plant.harness_args

@@ -1,0 +1,74 @@
+"""`kappa serve`: keep one emulated board running, reachable at socket://127.0.0.1:PORT.
+
+Every `--port sim` command boots a fresh emulated board; a real board on a desk keeps running
+between commands (its parameters, armed or not, its uptime). `kappa serve` gives the emulated
+board that life: the same firmware ELF, in real time, its UART on a TCP port, so
+
+    kappa serve --plant &
+    kappa param set prediction_time 0.1 --port socket://127.0.0.1:5760
+    kappa telemetry capture --arm --duration 5 --out run.csv --port socket://127.0.0.1:5760
+
+talk to one board, as they would over /dev/ttyACM0. One client at a time (the harness serves
+the next when the previous one closes). Ctrl-C (or --duration) stops it; the EEPROM image is
+written back then.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from host.commands.common import add_emulated_board_arguments, emulated_firmware, pin_plant_for, read_manifest
+
+DEFAULT_TCP_PORT = 5760
+
+
+def register(sub) -> None:
+    parser = sub.add_parser("serve", help="keep an emulated board running on a TCP port (--port socket://...)",
+                            description=__doc__.splitlines()[0])
+    parser.add_argument("--tcp", type=int, default=DEFAULT_TCP_PORT,
+                        help=f"TCP port on 127.0.0.1 (default {DEFAULT_TCP_PORT}; 0: any free port, printed)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="stop after this many seconds (default: until Ctrl-C)")
+    add_emulated_board_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from codegen.errors import KappaError
+    from host import firmware
+    from host.emulator import EmulatedBoard, EmulatorError
+
+    if not 0 <= args.tcp <= 65535:
+        raise KappaError(f"--tcp {args.tcp}: a TCP port is 0..65535")
+    elf, manifest_path = emulated_firmware(args)
+    manifest = read_manifest(manifest_path)
+    plant = pin_plant_for(args.spec, manifest) if args.plant else None
+    Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
+    board = EmulatedBoard(elf or firmware.default_elf(), realtime=True, eeprom=Path(args.eeprom),
+                          extra_args=plant.harness_args if plant else (), tcp_port=args.tcp)
+    try:
+        try:
+            board.start()
+        except EmulatorError as exc:
+            raise KappaError(f"cannot start the emulated board: {str(exc).splitlines()[0]}") from None
+        if plant is not None:
+            plant.start()
+        on_pins = "the plant on its pins" if plant else "nothing on its pins"
+        print(f"kappa serve: the emulated board ({manifest['spec']['name']}, {args.numeric}, {on_pins}) is on"
+              f" {board.port}; Ctrl-C stops it", flush=True)
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        try:
+            while board.alive and (deadline is None or time.monotonic() < deadline):
+                time.sleep(0.1)
+        except KeyboardInterrupt:  # the way to stop it
+            pass
+        if not board.alive:
+            raise KappaError("the emulated board stopped by itself")
+        print("kappa serve: stopped", flush=True)
+    finally:
+        board.stop()
+        if plant is not None:
+            plant.close()
+    return 0
