@@ -74,7 +74,9 @@ class PinPlant:
         self.params = board_params or motor_params()
         self.period_cycles = int(period_cycles)
         self.dt = self.period_cycles / F_CPU_HZ
-        self.stepper = (plant or PlantModel(spec)).stepper(disturbance or NoDisturbance(), self.dt)
+        self.plant = plant or PlantModel(spec)
+        self.disturbance = disturbance or NoDisturbance()
+        self.stepper = self.plant.stepper(self.disturbance, self.dt)
         self.rad_per_count = 2 * math.pi / (4 * self.params["encoder_ppr"])
         if self.params["encoder_invert"]:
             self.rad_per_count = -self.rad_per_count

@@ -72,6 +72,8 @@ def test_out_of_range_is_refused_and_the_old_value_kept(tmp_path, fw):
     (["param", "list", "--port", "/dev/ttyKAPPA0", "--numeric", "fixed"], "it takes --port sim"),
     (["param", "list", "--port", "/dev/ttyKAPPA0", "--plant"], "it takes --port sim"),
     (["param", "list", "--port", "/dev/ttyKAPPA0", "--spec", "damped_pendulum"], "it takes --port sim"),
+    (["param", "list", "--port", "sim", "--plant-scale", "r1=1.2"], "add --plant"),
+    (["param", "list", "--port", "sim", "--plant", "--plant-scale", "r1"], "NAME=FACTOR"),
     (["param", "list", "--port", "sim", "--spec", "damped_pendulum", "--plant", "--manifest",
       str(Path(__file__).parents[1] / "firmware/generated/kappa_manifest.json")], "not the one the manifest was generated from ('lever_arm'"),
 ])
@@ -92,13 +94,16 @@ def test_the_emulated_board_runs_the_fixed_point_firmware_on_request(tmp_path, f
     assert read_capture(out_file).metadata["board.numeric"] == "float"
 
 
-def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_path, fw):
+@pytest.mark.parametrize("plant_args", [(), ("--plant-scale", "r1=1.2", "--plant-scale", "r2=1.2",
+                                               "--plant-disturbance", "0.3", "0.5")], ids=["nominal", "figs10-13"])
+def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_path, fw, plant_args):
     """--port sim --plant: the firmware drives the lever arm through its pins, reads it back
     through the encoder and the MPU-6050, and the default step (0 -> 1 rad) comes out as the
-    Python simulation of the same law, plant and encoder has it; without --plant nothing moves."""
-    from sim.disturbances import NoDisturbance
+    Python simulation of the same law, plant and encoder has it, for the nominal plant and for
+    the one of figs. 10-13 (arms 20 % longer, d = 0.3 sin(0.5 t)); without --plant nothing moves."""
+    from sim.disturbances import NoDisturbance, Sinusoid
     from sim.kappa_controller import KappaController
-    from sim.plant import PlantModel
+    from sim.plant import PlantModel, arm_length_error
     from sim.references import make_reference
     from sim.sensors import Encoder, SensorSuite
     from sim.simulate import simulate
@@ -107,16 +112,18 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
     kappa("param", "set", "gyro_enable", "1", "--save", *port, check=True)
     bare, moved = tmp_path / "bare.csv", tmp_path / "moved.csv"
     kappa("telemetry", "capture", *port, "--arm", "--duration", "0.5", "--no-live", "--out", str(bare), check=True)
-    kappa("telemetry", "capture", *port, "--plant", "--arm", "--duration", "2", "--no-live", "--out", str(moved),
-          check=True)
+    kappa("telemetry", "capture", *port, "--plant", *plant_args, "--arm", "--duration", "2", "--no-live",
+          "--out", str(moved), check=True)
     b = read_capture(bare).columns
     assert np.all(b["y"] == 0.0) and np.all(b["gyro"] == 0.0)  # no motor, no sensor on the pins
     assert np.max(b["u"]) == pytest.approx(0.98)              # the law saturates against a dead arm
 
     spec = load_spec()
     count = 2 * np.pi / 2400  # the protocol's default encoder: 600 lines, x4
-    ref = simulate(KappaController(spec), PlantModel(spec), make_reference("step"), 2.0,
-                   SensorSuite(Encoder(count)), NoDisturbance())
+    perturbed = bool(plant_args)
+    ref = simulate(KappaController(spec), PlantModel(spec, arm_length_error(spec, 0.2) if perturbed else None),
+                   make_reference("step"), 2.0, SensorSuite(Encoder(count)),
+                   Sinusoid() if perturbed else NoDisturbance())
     c = read_capture(moved).columns
     y, r = c["y"], c["r"]
     np.testing.assert_allclose(y / count, np.round(y / count), atol=1e-3)  # on the encoder's grid
@@ -131,6 +138,18 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
     armed = c["t_ms"][np.argmax(c["u"] != 0)]
     t_half = (c["t_ms"][np.argmax(y > 0.5)] - armed) / 1000
     assert t_half == pytest.approx(ref.t[np.argmax(ref.x1 > 0.5)], abs=0.012)
+
+
+def test_plant_options_build_the_plant_they_name():
+    from host.cli import build_parser
+    from host.commands.common import pin_plant_for
+
+    args = build_parser().parse_args(["param", "list", "--port", "sim", "--plant", "--plant-scale", "r1=1.2",
+                                      "--plant-scale", "r2=1.2", "--plant-disturbance", "0.3", "0.5"])
+    with pin_plant_for(args.spec, manifest_of(build_default()), args) as plant:
+        assert plant.plant.physical_scale == {"r1": 1.2, "r2": 1.2}
+        assert plant.disturbance.describe() == "d = 0.3 sin(0.5 t) rad/s^2"
+        assert plant.gyro and not plant.record
 
 
 def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):

@@ -53,6 +53,12 @@ def add_emulated_board_arguments(parser: argparse.ArgumentParser, prefix: str = 
                              " protocol's default motor parameters, quadrature encoder, MPU-6050), simulated in"
                              " lockstep from the first drive; without it nothing is connected and the encoder"
                              " stays at 0")
+    parser.add_argument("--plant-scale", action="append", default=[], metavar="NAME=FACTOR",
+                        help="with --plant: a physical parameter of the plant off the controller's model by this"
+                             " factor (repeatable; the lever arm's 20 %% arm error of figs. 10-13: r1=1.2 r2=1.2)")
+    parser.add_argument("--plant-disturbance", type=float, nargs=2, default=None, metavar=("AMPLITUDE", "OMEGA"),
+                        help="with --plant: add d = AMPLITUDE sin(OMEGA t) to the plant's acceleration"
+                             " (figs. 10-13: 0.3 0.5)")
 
 
 def emulated_firmware(args: argparse.Namespace):
@@ -89,6 +95,7 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     from host.board import Board
 
     numeric, spec_name = args.numeric, args.spec  # add_port_arguments gives every board command both
+    check_plant_options(args)
     if args.port != "sim":
         if numeric != "float":
             raise KappaError(f"--numeric {numeric} chooses the emulated board's firmware: it takes --port sim"
@@ -110,7 +117,7 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
         kwargs = {"eeprom": args.eeprom}
     manifest = read_manifest(manifest_path)
     if args.plant:
-        plant = pin_plant_for(spec_name, manifest)
+        plant = pin_plant_for(spec_name, manifest, args)
         kwargs["extra_args"] = plant.harness_args
     try:
         board = Board.open(args.port, manifest, baudrate=args.baud, **kwargs)
@@ -128,15 +135,36 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     return board
 
 
-def pin_plant_for(spec_name: str, manifest: dict):
-    """A PinPlant of the spec, which must be the one the board's manifest was generated from."""
+def check_plant_options(args: argparse.Namespace) -> None:
+    from codegen.errors import KappaError
+
+    if (args.plant_scale or args.plant_disturbance) and not args.plant:
+        raise KappaError("--plant-scale and --plant-disturbance describe the plant of --plant: add --plant")
+
+
+def pin_plant_for(spec_name: str, manifest: dict, args: argparse.Namespace | None = None):
+    """A PinPlant of the spec, which must be the one the board's manifest was generated from;
+    with --plant-scale and --plant-disturbance from `args`, the true plant differs from the model."""
     from codegen.errors import KappaError
     from codegen.specs import load_spec
     from host.pins import PinPlant
+    from sim.disturbances import NoDisturbance, Sinusoid
+    from sim.plant import PlantModel
 
     spec = load_spec(spec_name)
     if spec.hash != manifest["spec"]["hash"]:
         raise KappaError(f"--plant: spec {spec.name!r} (hash {spec.hash[:12]}) is not the one the manifest was"
                          f" generated from ({manifest['spec']['name']!r}, hash {manifest['spec']['hash'][:12]});"
                          " give --spec")
-    return PinPlant(spec, gyro=True, record=False)
+    scale = {}
+    for item in getattr(args, "plant_scale", None) or []:
+        name, sep, factor = item.partition("=")
+        try:
+            scale[name] = float(factor)
+        except ValueError:
+            sep = ""
+        if not sep or not name:
+            raise KappaError(f"--plant-scale {item!r}: NAME=FACTOR, for instance r1=1.2")
+    wave = getattr(args, "plant_disturbance", None)
+    return PinPlant(spec, plant=PlantModel(spec, scale), gyro=True, record=False,
+                    disturbance=Sinusoid(*wave) if wave else NoDisturbance())

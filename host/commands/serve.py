@@ -19,7 +19,8 @@ import argparse
 import time
 from pathlib import Path
 
-from host.commands.common import add_emulated_board_arguments, emulated_firmware, pin_plant_for, read_manifest
+from host.commands.common import (add_emulated_board_arguments, check_plant_options, emulated_firmware,
+                                 pin_plant_for, read_manifest)
 
 DEFAULT_TCP_PORT = 5760
 
@@ -40,11 +41,12 @@ def run(args: argparse.Namespace) -> int:
     from host import firmware
     from host.emulator import EmulatedBoard, EmulatorError
 
+    check_plant_options(args)
     if not 0 <= args.tcp <= 65535:
         raise KappaError(f"--tcp {args.tcp}: a TCP port is 0..65535")
     elf, manifest_path = emulated_firmware(args)
     manifest = read_manifest(manifest_path)
-    plant = pin_plant_for(args.spec, manifest) if args.plant else None
+    plant = pin_plant_for(args.spec, manifest, args) if args.plant else None
     Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
     board = EmulatedBoard(elf or firmware.default_elf(), realtime=True, eeprom=Path(args.eeprom),
                           extra_args=plant.harness_args if plant else (), tcp_port=args.tcp)
