@@ -142,7 +142,7 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
 
 def test_plant_options_build_the_plant_they_name():
     from host.cli import build_parser
-    from host.commands.common import pin_plant_for
+    from host.commands.emulated import pin_plant_for
 
     args = build_parser().parse_args(["param", "list", "--port", "sim", "--plant", "--plant-scale", "r1=1.2",
                                       "--plant-scale", "r2=1.2", "--plant-disturbance", "0.3", "0.5"])

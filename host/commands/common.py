@@ -7,6 +7,7 @@ import json
 import sys
 
 from codegen.specs import DEFAULT_SPEC
+from host.commands.emulated import add_emulated_board_arguments, check_plant_options, emulated_firmware, pin_plant_for
 
 
 def add_spec_argument(parser: argparse.ArgumentParser) -> None:
@@ -25,10 +26,6 @@ def print_json(obj: object) -> None:
     sys.stdout.flush()
 
 
-#: EEPROM image of the emulated board (`--port sim`), kept between commands like a real board's.
-SIM_EEPROM = "build/emulator/eeprom.bin"
-
-
 def add_port_arguments(parser: argparse.ArgumentParser) -> None:
     """The transport flags every board command shares."""
     parser.add_argument("--port", required=True,
@@ -38,40 +35,6 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--manifest", help="kappa_manifest.json of the firmware (default: firmware/generated,"
                                            " or with --port sim --spec that build's)")
     add_emulated_board_arguments(parser, "with --port sim: ")
-
-
-def add_emulated_board_arguments(parser: argparse.ArgumentParser, prefix: str = "") -> None:
-    """What an emulated board runs and has on its pins (`--port sim`, `kappa serve`)."""
-    parser.add_argument("--eeprom", default=SIM_EEPROM, help=f"{prefix}the emulated EEPROM file")
-    add_numeric_argument(parser, f"{prefix}the emulated board runs the float32 (default) or the"
-                                 " fixed-point firmware (kappa build --numeric fixed)")
-    parser.add_argument("--spec", default=DEFAULT_SPEC,
-                        help=f"{prefix}the emulated board runs firmware built for this spec (built-in"
-                             " name or .py path; built first, as kappa build --spec does)")
-    parser.add_argument("--plant", action="store_true",
-                        help=f"{prefix}the spec's nominal plant on the board's pins (DC motor with the"
-                             " protocol's default motor parameters, quadrature encoder, MPU-6050), simulated in"
-                             " lockstep from the first drive; without it nothing is connected and the encoder"
-                             " stays at 0")
-    parser.add_argument("--plant-scale", action="append", default=[], metavar="NAME=FACTOR",
-                        help="with --plant: a physical parameter of the plant off the controller's model by this"
-                             " factor (repeatable; the lever arm's 20 %% arm error of figs. 10-13: r1=1.2 r2=1.2)")
-    parser.add_argument("--plant-disturbance", type=float, nargs=2, default=None, metavar=("AMPLITUDE", "OMEGA"),
-                        help="with --plant: add d = AMPLITUDE sin(OMEGA t) to the plant's acceleration"
-                             " (figs. 10-13: 0.3 0.5)")
-
-
-def emulated_firmware(args: argparse.Namespace):
-    """(ELF or None for the default build, manifest path or None for the default) of the
-    emulated board `args` asks for (--numeric, --spec, --manifest)."""
-    from host import firmware
-
-    manifest_path, elf = getattr(args, "manifest", None), None
-    if args.numeric != "float" or args.spec != DEFAULT_SPEC:
-        build = firmware.build(spec=None if args.spec == DEFAULT_SPEC else args.spec, numeric=args.numeric)
-        elf = build.elf
-        manifest_path = manifest_path or build.generated / "kappa_manifest.json"
-    return elf, manifest_path
 
 
 def read_manifest(path) -> dict:
@@ -133,38 +96,3 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
         board.close()
         raise
     return board
-
-
-def check_plant_options(args: argparse.Namespace) -> None:
-    from codegen.errors import KappaError
-
-    if (args.plant_scale or args.plant_disturbance) and not args.plant:
-        raise KappaError("--plant-scale and --plant-disturbance describe the plant of --plant: add --plant")
-
-
-def pin_plant_for(spec_name: str, manifest: dict, args: argparse.Namespace | None = None):
-    """A PinPlant of the spec, which must be the one the board's manifest was generated from;
-    with --plant-scale and --plant-disturbance from `args`, the true plant differs from the model."""
-    from codegen.errors import KappaError
-    from codegen.specs import load_spec
-    from host.pins import PinPlant
-    from sim.disturbances import NoDisturbance, Sinusoid
-    from sim.plant import PlantModel
-
-    spec = load_spec(spec_name)
-    if spec.hash != manifest["spec"]["hash"]:
-        raise KappaError(f"--plant: spec {spec.name!r} (hash {spec.hash[:12]}) is not the one the manifest was"
-                         f" generated from ({manifest['spec']['name']!r}, hash {manifest['spec']['hash'][:12]});"
-                         " give --spec")
-    scale = {}
-    for item in getattr(args, "plant_scale", None) or []:
-        name, sep, factor = item.partition("=")
-        try:
-            scale[name] = float(factor)
-        except ValueError:
-            sep = ""
-        if not sep or not name:
-            raise KappaError(f"--plant-scale {item!r}: NAME=FACTOR, for instance r1=1.2")
-    wave = getattr(args, "plant_disturbance", None)
-    return PinPlant(spec, plant=PlantModel(spec, scale), gyro=True, record=False,
-                    disturbance=Sinusoid(*wave) if wave else NoDisturbance())

@@ -19,8 +19,8 @@ import argparse
 import time
 from pathlib import Path
 
-from host.commands.common import (add_emulated_board_arguments, check_plant_options, emulated_firmware,
-                                 pin_plant_for, read_manifest)
+from host.commands.common import read_manifest
+from host.commands.emulated import add_emulated_board_arguments, check_plant_options, emulated_firmware, pin_plant_for
 
 DEFAULT_TCP_PORT = 5760
 
