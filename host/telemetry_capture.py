@@ -50,16 +50,18 @@ class FaultLog:
         """'fault_range@1234ms ...' in the order raised, or 'none'."""
         return " ".join(f"{n}@{t}ms" for n, t in self.raised.items()) or "none"
 
+    @staticmethod
+    def items(summary: str) -> list[tuple[str, int]]:
+        """(fault name, t_ms) of a summary string, in the order raised."""
+        pairs = (item.removesuffix("ms").split("@") for item in summary.split() if item != "none")
+        return [(name, int(t_ms)) for name, t_ms in pairs]
+
     @classmethod
     def parse(cls, summary: str) -> list[str]:
         """A summary's faults, one line each: name, board time and what the fault means."""
         docs = {c.name: c.doc for c in cls.FAULTS}
-        lines = []
-        for item in summary.split():
-            if item != "none":
-                name, t_ms = item.removesuffix("ms").split("@")
-                lines.append(f"{name} at t = {int(t_ms) / 1000:.3f} s (board time): {docs.get(name, '?')}")
-        return lines
+        return [f"{name} at t = {t_ms / 1000:.3f} s (board time): {docs.get(name, '?')}"
+                for name, t_ms in cls.items(summary)]
 
 
 def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[str, str], arm: bool = False,

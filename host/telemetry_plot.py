@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from types import SimpleNamespace
 
+from host.telemetry_capture import FaultLog
 from host.telemetry_log import CaptureFileError, read_capture
 from sim.plots import plot_runs
 
@@ -17,12 +18,8 @@ def capture_events(path: Path) -> list[tuple[float, str]]:
     cap = read_capture(path)
     if "t_ms" not in cap.columns or len(cap) == 0:
         return []
-    events = []
-    for item in cap.summary.get("faults", "none").split():
-        if item != "none":
-            name, t_ms = item.removesuffix("ms").split("@")
-            events.append(((int(t_ms) - cap.columns["t_ms"][0]) * 1e-3, name))
-    return events
+    t0 = cap.columns["t_ms"][0]
+    return [((t_ms - t0) * 1e-3, name) for name, t_ms in FaultLog.items(cap.summary.get("faults", "none"))]
 
 
 def capture_as_trace(path: Path, label: str = "board") -> SimpleNamespace:
