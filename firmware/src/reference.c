@@ -16,9 +16,7 @@ enum { REFERENCE_STEP = 0, REFERENCE_HARMONIC = 1, REFERENCE_PERIODIC = 2 };
 
 static int32_t quarter(uint16_t j)
 {
-    int32_t v;
-    hal_flash_read(&v, &SINE_QUARTER[j], sizeof v);
-    return v;
+    return hal_flash_read_i32(&SINE_QUARTER[j]);
 }
 
 /* sin(2 pi (i + f / 2^16) / (4 SINE_TABLE_STEPS)) in Q29, for i in [0, 4 SINE_TABLE_STEPS):

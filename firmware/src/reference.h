@@ -12,7 +12,7 @@
  * sin and cos come from a quarter-wave table (sine_table.h, 512 steps a cycle) interpolated
  * linearly in integers, within 2e-5: two table reads and a 16 x 16-bit product each, where
  * avr-libc's sinf and cosf take about 2800 cycles apiece, so that the periodic path and the
- * step fit a 1 kHz period (the periodic path: about 3700 cycles a sample, against 11500). */
+ * step fit a 1 kHz period (the periodic path: about 2600 cycles a sample, against 11500). */
 #ifndef KAPPA_REFERENCE_H
 #define KAPPA_REFERENCE_H
 
