@@ -303,7 +303,11 @@ class Board:
     def _checked(self, name: str, **fields) -> None:
         status = self._command(name, **fields)
         if status != "ok":
-            raise BoardRefused(f"{name.upper()} refused by the board: {status}", status)
+            why = next((c.doc for c in spec.STATUS.codes if c.name == status), "")
+            if status == "fault":  # say which: the latched fault bits HELLO reports
+                latched = [n for n in self.hello().state_names if n.startswith("fault_")]
+                why = f"{why}; fault bits set: {', '.join(latched) or 'none'}"
+            raise BoardRefused(f"{name.upper()} refused by the board: {status} ({why})", status)
 
     # ------------------------------------------------------------------ identity
     def hello(self) -> Hello:

@@ -109,6 +109,7 @@ def test_an_inverted_encoder_runs_away_and_the_range_fault_stops_it(numeric):
         log = np.array(plant.duty_log)
     assert not hello.armed and "fault_range" in hello.state_names
     assert refused.value.status == "fault"
+    assert "fault bits set: fault_range" in str(refused.value)  # the refusal says which fault
     faults = [c for c, v in markers if v == MARK_FAULT_RANGE]
     assert len(faults) == 1
     before = tr["cycle"] <= faults[0]
@@ -143,6 +144,7 @@ def test_arm_is_refused_outside_the_position_range(edges):
             with pytest.raises(BoardRefused) as refusal:
                 board.arm()
             assert refusal.value.status == "position_out_of_range"
+            assert "outside the spec's position range" in str(refusal.value)
         else:
             board.arm()
         hello = board.hello()
