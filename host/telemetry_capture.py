@@ -90,7 +90,7 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
         return time.monotonic() - start >= duration_s
 
     board.frame_listeners.append(on_frame)
-    view = _LiveView(fields, latest, writer) if live else None
+    view = _LiveView(fields, latest, writer, faults) if live else None
     try:
         if arm:
             board.arm()
@@ -113,12 +113,12 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
 
 
 class _LiveView:
-    """A rich table of the latest value of each field, the frame rate and the gaps so far."""
+    """A rich table of the latest value of each field, the frame rate, the gaps and the faults so far."""
 
-    def __init__(self, fields: list[str], latest: dict[str, float], writer: CaptureWriter) -> None:
+    def __init__(self, fields: list[str], latest: dict[str, float], writer: CaptureWriter, faults: FaultLog) -> None:
         from rich.live import Live
 
-        self.fields, self.latest, self.writer = fields, latest, writer
+        self.fields, self.latest, self.writer, self.faults = fields, latest, writer, faults
         self._next = 0.0
         self.live = Live(self._table(0.0), refresh_per_second=LIVE_REFRESH_HZ, transient=True)
         self.live.start()
@@ -133,6 +133,7 @@ class _LiveView:
             table.add_row(name, f"{self.latest[name]:.6g}" if name in self.latest else "-")
         rate = self.writer.count / elapsed if elapsed > 0 else 0.0
         table.add_row("rate [Hz]", f"{rate:.1f}")
+        table.add_row("faults raised", self.faults.summary())
         return table
 
     def refresh(self, elapsed: float) -> None:
