@@ -318,3 +318,14 @@ def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=10)
     assert values["observer_eps"] == pytest.approx(0.03, rel=1e-7) and values["prediction_time"] == pytest.approx(0.2)
+
+
+def test_the_live_view_runs_beside_the_capture(tmp_path, fw):
+    """--live: the rich table refreshes while frames are written (the view is only drawn, so the
+    check is that the capture beneath it is complete)."""
+    path = tmp_path / "live.csv"
+    with open_board(fw) as board:
+        board.check()
+        summary = capture(board, path, 1.0, {}, live=True)
+    assert int(summary["frames"]) >= 50 and summary["lost_frames"] == "0" and summary["faults"] == "none"
+    assert len(read_capture(path)) == int(summary["frames"])
