@@ -21,10 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from serial import SerialException
+
 from codegen import manifest as manifest_module, protocol as spec
 from codegen.errors import KappaError
 from host.protocol import Codec, Decoder, Frame
-from host.transport import Transport, open_transport
+from host.transport import Transport, TransportError, open_transport
 
 __all__ = ["Board", "BoardError", "BoardMismatch", "BoardRefused", "BoardTimeout", "Hello", "ParamInfo",
            "TelemetryLayout", "expected_param_hash", "load_manifest", "DEFAULT_MANIFEST"]
@@ -248,19 +250,37 @@ class Board:
         return seq
 
     def write(self, data: bytes) -> None:
-        self.serial.write(data)
+        try:
+            self.serial.write(data)
+        except (SerialException, OSError) as exc:
+            raise self._link_lost(exc) from None
         self._last_sent = time.monotonic()
+
+    def _link_lost(self, exc: Exception) -> TransportError:
+        """One line for a link that failed under us: an unplugged cable, a closed socket."""
+        url = self.transport.url
+        hint = (" (kappa serve takes one client at a time: is another command connected?)"
+                if url.startswith("socket://") else "")
+        return TransportError(f"the link to the board ({url}) was lost: {exc}{hint}")
+
+    def _read_available(self, timeout: float) -> bytes:
+        """What has arrived, waiting up to `timeout` for the first byte."""
+        try:
+            self.serial.timeout = timeout
+            data = self.serial.read(max(1, self.serial.in_waiting))
+            if data and self.serial.in_waiting:
+                data += self.serial.read(self.serial.in_waiting)
+            return data
+        except (SerialException, OSError) as exc:
+            raise self._link_lost(exc) from None
 
     def pump(self, timeout: float = 0.0, keepalive: bool = False) -> int:
         """Read what has arrived (waiting up to `timeout` for the first byte); returns frames."""
         if keepalive and time.monotonic() - self._last_sent >= self.keepalive_s:
             self.send("heartbeat")
-        self.serial.timeout = timeout
-        data = self.serial.read(max(1, self.serial.in_waiting))
+        data = self._read_available(timeout)
         if not data:
             return 0
-        if self.serial.in_waiting:
-            data += self.serial.read(self.serial.in_waiting)
         frames = self.decoder.feed(data)
         for f in frames:
             for listener in self.frame_listeners:

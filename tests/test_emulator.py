@@ -160,6 +160,13 @@ def test_tcp_bridge(fw: dict[str, Path]) -> None:
             ser = serial.serial_for_url(f"socket://127.0.0.1:{port}", timeout=0.5)
             ser.write(b"hello tcp")
             assert read_exactly(ser, 9) == b"HELLO TCP"
+            # a client while this one is connected is closed at once (not left waiting)
+            other = serial.serial_for_url(f"socket://127.0.0.1:{port}", timeout=2.0)
+            with pytest.raises(serial.SerialException, match="disconnected"):
+                other.read(1)
+            other.close()
+            ser.write(b"still")
+            assert read_exactly(ser, 5) == b"STILL"  # the first client is served on
             ser.close()
     finally:
         proc.stdin.close()               # harness stops when its stdin closes

@@ -279,15 +279,18 @@ def test_corruption_on_the_link_is_detected_and_counted_exactly(tmp_path, fw):
 def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
     """kappa serve: one emulated board on a TCP port, reached with --port socket://...: a value
     set without --save is still there for the next command, the board's clock runs on, the plant
-    moves; Ctrl-C stops it (exit 0), and a fresh board has the saved values only."""
+    moves; a second client meanwhile is turned away in one line; Ctrl-C and SIGTERM stop it (exit
+    0), and a fresh board has the saved values only."""
     import signal
 
     eeprom = tmp_path / "e.bin"
 
     def serve():
+        # started with SIGINT ignored, as pytest-xdist's and nohup's children are: Ctrl-C must stop it all the same
         proc = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--tcp", "0", "--plant",
                                  "--eeprom", str(eeprom), "--duration", "60"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
         line = proc.stdout.readline()
         assert "socket://127.0.0.1:" in line, line + proc.stderr.read()
         return proc, line.split(" is on ")[1].split(";")[0]
@@ -304,9 +307,16 @@ def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
         cap = read_capture(out_file).columns
         assert cap["t_ms"][0] > 0                             # its clock ran on since boot
         assert abs(cap["y"][-1] - cap["r"][-1]) < 0.02        # the plant took the step
+        import serial
+
+        holder = serial.serial_for_url(url, timeout=0.5)      # another client holds the board
+        busy = kappa("param", "get", "prediction_time", "--port", url)
+        holder.close()
+        assert busy.returncode == 2 and len(busy.stderr.strip().splitlines()) == 1
+        assert "was lost" in busy.stderr and "one client at a time" in busy.stderr
     finally:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
+        out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert "kappa serve: stopped" in out
 
@@ -315,8 +325,9 @@ def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
         values = {p["name"]: p["value"] for p in
                   json.loads(kappa("param", "list", "--json", "--port", url, check=True).stdout)["parameters"]}
     finally:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=10)
+        proc.send_signal(signal.SIGTERM)                     # as a service manager stops it
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and "kappa serve: stopped" in out
     assert values["observer_eps"] == pytest.approx(0.03, rel=1e-7) and values["prediction_time"] == pytest.approx(0.2)
 
 

@@ -7,7 +7,7 @@
  *     --markers FILE      GPIOR0/1/2 write log ("-" = stdout, the default)
  *     --exit-on-marker V  stop (STATE done) when V is written to GPIOR0
  *     --pty               bridge UART0 to a fresh pty; first stdout line "PTY <path>"
- *     --tcp PORT          UART0 to one TCP client at 127.0.0.1:PORT (0: any); prints "TCP <port>"
+ *     --tcp PORT          UART0 to one TCP client at 127.0.0.1:PORT (0: any; another client meanwhile is closed at once); prints "TCP <port>"
  *     --realtime          keep avr->cycle / 16 MHz aligned with the wall clock
  *     --eeprom FILE       load EEPROM from FILE (if it exists), write it back at exit
  *     --quadrature S[:N]  encoder on PD2/PD3 (INT0/INT1): an edge every |S| cycles, S<0 reverse, N edges
@@ -233,7 +233,7 @@ static void host_service(long long timeout_ns)
 	struct pollfd p[3];
 	int n = 0, ih = -1, il = -1, is = -1;
 	if (H.host_fd >= 0) { ih = n; p[n++] = (struct pollfd){ H.host_fd, POLLIN | (H.tx.len ? POLLOUT : 0), 0 }; }
-	if (H.listen_fd >= 0 && H.host_fd < 0) { il = n; p[n++] = (struct pollfd){ H.listen_fd, POLLIN, 0 }; }
+	if (H.listen_fd >= 0) { il = n; p[n++] = (struct pollfd){ H.listen_fd, POLLIN, 0 }; }
 	if (H.stdin_watch) { is = n; p[n++] = (struct pollfd){ 0, POLLIN, 0 }; }
 	struct timespec ts = { timeout_ns / 1000000000LL, timeout_ns % 1000000000LL };
 	if (ppoll(p, n, &ts, NULL) <= 0) return;
@@ -244,7 +244,8 @@ static void host_service(long long timeout_ns)
 	}
 	if (il >= 0 && (p[il].revents & POLLIN)) {
 		int fd = accept4(H.listen_fd, NULL, NULL, SOCK_NONBLOCK);
-		if (fd >= 0) H.host_fd = fd;
+		if (fd >= 0 && H.host_fd < 0) H.host_fd = fd;
+		else if (fd >= 0) close(fd);   /* one client at a time: the next is closed at once, not left waiting */
 		return;
 	}
 	if (ih < 0) return;

@@ -9,14 +9,17 @@ board that life: the same firmware ELF, in real time, its UART on a TCP port, so
     kappa telemetry capture --arm --duration 5 --out run.csv --port socket://127.0.0.1:5760
 
 talk to one board, as they would over /dev/ttyACM0. One client at a time (the harness serves
-the next when the previous one closes). Ctrl-C (or --duration) stops it; the EEPROM image is
-written back then.
+the next when the previous one closes; one that connects meanwhile is closed at once). Ctrl-C,
+SIGTERM or --duration stops it; the EEPROM image is written back then.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from host.commands.common import read_manifest
@@ -34,6 +37,20 @@ def register(sub) -> None:
                         help="stop after this many seconds (default: until Ctrl-C)")
     add_emulated_board_arguments(parser)
     parser.set_defaults(func=run)
+
+
+@contextmanager
+def stop_on_signals():
+    """An Event set by Ctrl-C (SIGINT) or SIGTERM while inside: the handlers are installed
+    explicitly, since a process started with SIGINT ignored (as under some test runners and
+    nohup) would not see Ctrl-C as KeyboardInterrupt."""
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,14 +75,12 @@ def run(args: argparse.Namespace) -> int:
         if plant is not None:
             plant.start()
         on_pins = "the plant on its pins" if plant else "nothing on its pins"
-        print(f"kappa serve: the emulated board ({manifest['spec']['name']}, {args.numeric}, {on_pins}) is on"
-              f" {board.port}; Ctrl-C stops it", flush=True)
         deadline = None if args.duration is None else time.monotonic() + args.duration
-        try:
-            while board.alive and (deadline is None or time.monotonic() < deadline):
-                time.sleep(0.1)
-        except KeyboardInterrupt:  # the way to stop it
-            pass
+        with stop_on_signals() as stop:  # before the line that tells a client the board is up
+            print(f"kappa serve: the emulated board ({manifest['spec']['name']}, {args.numeric}, {on_pins}) is on"
+                  f" {board.port}; Ctrl-C stops it", flush=True)
+            while board.alive and not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+                stop.wait(0.1)
         if not board.alive:
             raise KappaError("the emulated board stopped by itself")
         print("kappa serve: stopped", flush=True)
