@@ -10,9 +10,9 @@
 #include <stdint.h>
 
 typedef struct {
-    float duty_per_torque;     /* [1/(N m)] */
-    float duty_per_velocity;   /* [s/rad], 0 without back-EMF compensation */
-    int16_t full_scale;        /* PWM counts for duty 1 */
+    float counts_per_torque;     /* PWM counts per N m: full scale / (Vs G Kt / R) */
+    float counts_per_velocity;   /* PWM counts per rad/s, 0 without back-EMF compensation */
+    float full_scale;            /* PWM counts for duty 1 */
 } motor_model_t;
 
 void motor_configure(motor_model_t *m, float kt, float resistance, float supply, float gear,
