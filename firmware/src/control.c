@@ -114,7 +114,7 @@ static uint8_t all_finite(const kappa_input_t *in, const kappa_output_t *out, fl
 /* the spec's declared position range is the premise of the law and of the fixed-point proof; a
  * finite angle outside it (an inverted encoder, a slipping coupling) stops the motor. NaN is not
  * outside: the step's own check reports it as fault_nan. */
-static uint8_t outside_position_range(float y)
+static __attribute__((noinline)) uint8_t outside_position_range(float y)   /* one copy for tick and ARM */
 {
     int32_t o = order_f32(y);
     return (uint8_t)(finite_f32(y) &&
