@@ -158,16 +158,8 @@ static inline float kappa_add(float a, float b)
 }
 #endif
 
-/* one copy of kappa_derive for the init and the setter: avr-gcc's LTO inlines it into both
- * otherwise (about 180 bytes of flash on the UNO) */
-#if defined(__GNUC__)
-#define KAPPA_NOINLINE __attribute__((noinline))
-#else
-#define KAPPA_NOINLINE
-#endif
-
 /* the derived constants of the parameters: gains of h, eps, Ts, w and the limit */
-static KAPPA_NOINLINE void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
+static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
 {
     /* derived constants (recomputed here, never in kappa_step) */
     d->law_k_a = 0.0233f;

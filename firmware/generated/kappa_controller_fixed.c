@@ -329,14 +329,8 @@ static float kappa_q_to_float(int32_t q, int8_t frac)
     return bits.f;
 }
 
-/* the derived constants of the parameters, in float, then quantised (never in kappa_step_q);
- * one copy for the init and the setter (LTO would inline it into both) */
-#if defined(__GNUC__)
-#define KAPPA_NOINLINE __attribute__((noinline))
-#else
-#define KAPPA_NOINLINE
-#endif
-static KAPPA_NOINLINE void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
+/* the derived constants of the parameters, in float, then quantised (never in kappa_step_q) */
+static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
 {
     float c[11];
     c[2] = 0.0233f;
