@@ -185,6 +185,16 @@ def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
     for result in paper:
         for c in result.claims:
             lines.append(f"- {result.name}: **{'holds' if c.holds else 'does NOT hold'}**: {c.text}")
+    lines += [
+        "",
+        "## On your own",
+        "",
+        "- This board and plant, interactively: `kappa serve --plant --plant-scale r1=1.2 --plant-scale r2=1.2"
+        " --plant-disturbance 0.3 0.5`, then, with `--port socket://127.0.0.1:5760`, `kappa param set"
+        " reference_mode 2`, `kappa telemetry capture --arm --duration 20 --out run.mcap` and"
+        " `kappa telemetry plot run.mcap`.",
+        "- On your UNO: \"First run on the bench\" in `firmware/README.md`.",
+    ]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
