@@ -314,6 +314,8 @@ def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
         holder.close()
         assert busy.returncode == 2 and len(busy.stderr.strip().splitlines()) == 1
         assert "was lost" in busy.stderr and "one client at a time" in busy.stderr
+        taken = kappa("serve", "--tcp", url.rsplit(":", 1)[1], "--eeprom", str(tmp_path / "e2.bin"), "--duration", "1")
+        assert taken.returncode == 2 and "Address already in use" in taken.stderr  # a second server: one line
     finally:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)

@@ -70,8 +70,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         try:
             board.start()
-        except EmulatorError as exc:
-            raise KappaError(f"cannot start the emulated board: {str(exc).splitlines()[0]}") from None
+        except EmulatorError as exc:  # the harness's own last word says why (a port in use, ...)
+            why = [line for line in str(exc).splitlines() if line.startswith("kappa-simavr:")] or [str(exc)]
+            raise KappaError(f"cannot start the emulated board on 127.0.0.1:{args.tcp}: {why[-1].strip()}") from None
         if plant is not None:
             plant.start()
         on_pins = "the plant on its pins" if plant else "nothing on its pins"
