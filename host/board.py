@@ -259,7 +259,7 @@ class Board:
     def _link_lost(self, exc: Exception) -> TransportError:
         """One line for a link that failed under us: an unplugged cable, a closed socket."""
         url = self.transport.url
-        hint = (" (kappa serve takes one client at a time: is another command connected?)"
+        hint = (" (if that is kappa serve: it takes one client at a time; is another command connected?)"
                 if url.startswith("socket://") else "")
         return TransportError(f"the link to the board ({url}) was lost: {exc}{hint}")
 
