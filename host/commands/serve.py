@@ -81,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"kappa serve: the emulated board ({manifest['spec']['name']}, {args.numeric}, {on_pins}) is on"
                   f" {board.port}; Ctrl-C stops it", flush=True)
             while board.alive and not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+                if plant is not None and plant.error is not None:  # the board would wait on it forever
+                    raise KappaError(f"the plant on the pins failed: {plant.error!r}")
                 stop.wait(0.1)
         if not board.alive:
             raise KappaError("the emulated board stopped by itself")
