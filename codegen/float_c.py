@@ -21,8 +21,10 @@ which is exact (x * 1 = x). In the step, additions and subtractions call `kappa_
 `kappa_sub` (`exact_sums`): on the AVR a same-sign, same-exponent difference (the cancellation
 a tracking loop has in y - xh1, y - r, d + u) is exact by Sterbenz's lemma and is normalised
 a byte and a nibble at a time instead of avr-libc's bit at a time; bit-identical results, and
-on the host plain `a + b`, `a - b`. Only the transcendental functions the op list uses are
-reported in `Emitted.libm`, so a header includes <math.h> only when the spec needs it.
+on the host plain `a + b`, `a - b`. exp calls the generated `kappa_expf` (codegen.float_exp), the
+same bits on the host and the AVR, where libm's expf differs between them; it is reported in
+`Emitted.helpers`. Only the transcendental functions the op list uses are reported in
+`Emitted.libm`, so a header includes <math.h> only when the spec needs it.
 
 `rounding_error_bound` is the matching error model: a running (forward) bound on how far the
 float32 evaluation of the same op list can be from the exact value, used by the tests to state and
@@ -57,7 +59,7 @@ _FORMATS: dict[str, tuple[str, str | None]] = {
     "sq": ("{0} * {0}", None),
     "inv": ("1.0f / {0}", None),
     "sqrt": ("sqrtf({0})", "sqrtf"),
-    "exp": ("expf({0})", "expf"),
+    "exp": ("kappa_expf({0})", None),  # codegen.float_exp: the same bits on the host and the AVR
     "log": ("logf({0})", "logf"),
     "pow": ("powf({0}, {1})", "powf"),
     "sin": ("sinf({0})", "sinf"),
@@ -85,6 +87,8 @@ _FORMATS: dict[str, tuple[str, str | None]] = {
     "or": ("{0} || {1}", None),
     "if_else_zero": ("{0} ? {1} : 0.0f", None),
 }
+#: kinds computed by a generated helper instead of libm (helper name -> its template's context)
+_HELPERS = {"exp": "kappa_expf"}
 #: add and sub in a step emitted with exact_sums
 _EXACT_SUMS = {"add": "kappa_add({0}, {1})", "sub": "kappa_sub({0}, {1})"}
 #: kinds whose arguments are truth values (all arguments, or just the first for if_else_zero)
@@ -124,6 +128,7 @@ class Emitted:
     libm: frozenset[str]
     finite_flags: tuple[str, ...] = ()  # C expressions, true while the values clamp_guard names are finite
     exact_sums: bool = False  # calls kappa_add / kappa_sub (template exact_sums.c.j2)
+    helpers: frozenset[str] = frozenset()  # generated functions it calls (kappa_expf: kappa_expf.c.j2)
 
 
 def emit(
@@ -159,6 +164,7 @@ def emit(
     is_bool: dict[int, bool] = {}
     lines: list[str] = []
     libm: set[str] = set()
+    helpers: set[str] = set()
     commented: set[int] = set()
 
     def assign(o: int, line: str) -> None:
@@ -194,6 +200,8 @@ def emit(
             fmt, fn = _constpow_format(ops.ops[op.args[1]].value if ops.ops[op.args[1]].kind == "const" else None)
         if fn:
             libm.add(fn)
+        if op.kind in _HELPERS:
+            helpers.add(_HELPERS[op.kind])
         bool_args = _BOOL_ARGS.get(op.kind, ())
         args = []
         for position, a in enumerate(op.args):
@@ -223,7 +231,7 @@ def emit(
     if missing:
         raise KeyError(f"{ops.name}: outputs {missing} mapped but not computed")
     flags += [f"kappa_finite({expr[k]})" for k in sorted(guarded) if ops.ops[k].kind == "input"]
-    return Emitted(tuple(lines), frozenset(libm), tuple(flags), used_sums)
+    return Emitted(tuple(lines), frozenset(libm), tuple(flags), used_sums, frozenset(helpers))
 
 
 def prepare(ops: OpList) -> OpList:

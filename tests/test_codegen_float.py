@@ -167,9 +167,11 @@ def test_generated_c_follows_the_contract(rendered, config):
     step = _function_body(c, "kappa_step")
     assert "/" not in re.sub(r"/\*.*?\*/", "", step, flags=re.S), "a division in kappa_step"
     assert "kappa_derive" not in step and "expf" not in step
-    used = set(re.findall(r"\b([a-z]+f)\(", re.sub(r"/\*.*?\*/", "", c, flags=re.S)))
+    c_code = re.sub(r"/\*.*?\*/", "", c, flags=re.S)
+    used = set(re.findall(r"\b([a-z]+f)\(", c_code))
     libm = used & {"cosf", "sinf", "tanhf", "expf", "fabsf", "sqrtf", "logf", "powf", "tanf", "atan2f"}
-    expected = {"expf", "fabsf"} if config[1].discretisation != "euler" else {"fabsf"}
+    expected = {"fabsf"}   # exp is the generated kappa_expf (codegen.float_exp), where the ESO needs it
+    assert ("kappa_expf(" in c_code) == (config[1].discretisation != "euler")
     if config[1].model_assisted:
         expected |= {"cosf"} if config[0] == "lever_arm" else {"sinf", "tanhf"}
     assert libm == expected

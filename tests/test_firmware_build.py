@@ -78,7 +78,7 @@ def test_platformio_flags_build_the_sources_it_selects(tmp_path, env):
            str(tmp_path / "pio.elf")]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
-    # the float build keeps to 16 KB; the fixed one (its float setter needs expf) to the UNO's flash
+    # the float build keeps to 16 KB; the fixed one (a float setter besides the fixed step) to the UNO's flash
     # less its 512-byte bootloader
     assert firmware.sizes(tmp_path / "pio.elf")[0] <= (16 * 1024 if env == "uno" else 32 * 1024 - 512)
 

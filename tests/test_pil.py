@@ -47,6 +47,19 @@ def test_fig12_pil_matches_sil(fig12_pil):
     assert len(cycles) == 10001 and 2000 < cycles.min() and cycles.max() < 6000
 
 
+def test_pil_matches_sil_bit_for_bit_after_tuning(fw):
+    """A retuned observer (eps = 0.03): the board's setter and the SIL library's compute the same
+    gains, exp(-Ts/eps) being kappa_expf on both. With libm's expf (avr-libc's against glibc's)
+    2480 of these 2501 torques differed, 7e-5 rad RMS in angle."""
+    settings = {"eps": 0.03, "duration": 5.0}
+    with pil_session("sim", elf=fw.elf) as backend:
+        pil = run_scenario("fig12", settings, kappa_backend=backend)
+    sil = run_scenario("fig12", settings, kappa_backend=lambda s, t, o, label: SilController(s, t, o, label))
+    a, b = pil.run("with ESO").trace, sil.run("with ESO").trace
+    assert len(a.u) == len(b.u) == 2501
+    np.testing.assert_array_equal(a.u, b.u)
+
+
 def test_closed_loop_step_cycles_meet_3500(fig12_pil):
     """Issue #3's 3500 cycles, in closed loop: fig12 on the board (10001 steps of a loop that
     tracks well, so the sums cancel bits; measured max 3445, mean 3168). With avr-libc's own

@@ -13,7 +13,7 @@
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
-#include <math.h>   /* expf, fabsf, lroundf (set time and the float API) */
+#include <math.h>   /* fabsf, lroundf (set time and the float API) */
 #include "kappa_controller_fixed.h"
 
 /* the arithmetic right shift this file relies on (gcc, clang, avr-gcc) */
@@ -252,6 +252,54 @@ static inline float kappa_fmaxf(float a, float b)
     return (kappa_order(a) > kappa_order(b)) ? a : b;
 }
 
+/* exp(x) in float32 from + - * and the exponent bits only, so the host (SIL) and the AVR compute
+ * the same bits where libm's expf differs between them (codegen/float_exp.py; the Python model
+ * codegen.float_exp.expf_model is bit-exact with it). Within 1.5 x 2^-24 |exp(x)|
+ * for x in [X_MIN, X_MAX], checked exhaustively (tests/test_float_exp.py). Below X_MIN: 0 (exp(x)
+ * < 1.2e-38, flushed as on avr-libc); above X_MAX: +inf (exp(x) > FLT_MAX). The bounds are
+ * compared as bit patterns (a negative float's grows with its magnitude): no soft-float compare. */
+#define KAPPA_EXP_X_MIN_BITS 0xC2AEA8F6UL   /* (-87.33f) */
+#define KAPPA_EXP_X_MAX_BITS 0x42B17217UL   /* 88.72283f */
+#define KAPPA_EXP_LOG2E 1.442695f
+#define KAPPA_EXP_LN2_HI 0.6933594f   /* ln 2 = HI + LO, HI of 9 bits: n HI is exact */
+#define KAPPA_EXP_LN2_LO (-0.00021219444f)
+#define KAPPA_EXP_TERMS 6
+/* Cephes' expf polynomial P, highest power first: exp(r) ~ 1 + r + r^2 P(r) */
+static const float KAPPA_EXP_POLYNOMIAL[KAPPA_EXP_TERMS] = {0.00019875691f, 0.0013981999f, 0.008333452f, 0.041665796f, 0.16666666f, 0.5f};
+
+static float kappa_expf(float x)
+{
+    union { float f; uint32_t u; } bits, scale;
+    bits.f = x;
+    if ((bits.u & 0x7FFFFFFFUL) > 0x7F800000UL) {
+        return x;   /* NaN */
+    }
+    if (bits.u > KAPPA_EXP_X_MIN_BITS) {
+        return 0.0f;
+    }
+    if (bits.u > KAPPA_EXP_X_MAX_BITS && bits.u < 0x80000000UL) {
+        scale.u = 0x7F800000UL;   /* +inf */
+        return scale.f;
+    }
+    /* n = nearest integer to x / ln 2; r = x - n ln 2 (Cody and Waite), |r| <~ ln(2) / 2 */
+    const float t = x * KAPPA_EXP_LOG2E;
+    int16_t n = (int16_t)((bits.u & 0x80000000UL) ? t - 0.5f : t + 0.5f);
+    const float fn = (float)n;
+    const float r = (x - fn * KAPPA_EXP_LN2_HI) - fn * KAPPA_EXP_LN2_LO;
+    /* exp(r) = 1 + r + r^2 P(r), P by Horner's rule (a loop: the AVR's flash is short) */
+    float p = KAPPA_EXP_POLYNOMIAL[0];
+    for (uint8_t k = 1; k < KAPPA_EXP_TERMS; k++) {
+        p = p * r + KAPPA_EXP_POLYNOMIAL[k];
+    }
+    float y = (p * (r * r) + r) + 1.0f;
+    if (n > 127) {   /* 2^128 is not a float: exp(x) = (2 exp(r)) 2^127 */
+        y = y * 2.0f;
+        n = n - 1;
+    }
+    scale.u = (uint32_t)(n + 127) << 23;   /* 2^n, n in [-126, 127] */
+    return y * scale.f;
+}
+
 /* round(x * scale) to the nearest integer (ties away from 0), saturated to [-qmax, qmax] */
 static int32_t kappa_quantise(float x, float scale, int32_t qmax)
 {
@@ -329,7 +377,11 @@ static float kappa_q_to_float(int32_t q, int8_t frac)
     return bits.f;
 }
 
-/* the derived constants of the parameters, in float, then quantised (never in kappa_step_q) */
+/* the derived constants of the parameters, in float, then quantised (never in kappa_step_q); one
+ * copy for kappa_params_init and kappa_param_set (flash) */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
 static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
 {
     float c[11];
@@ -359,7 +411,7 @@ static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
     c[7] = t35;
     const float t38 = p->values[KAPPA_PARAM_SAMPLE_TIME] / p->values[KAPPA_PARAM_OBSERVER_EPS];
     const float t39 = -t38;
-    const float t40 = expf(t39);
+    const float t40 = kappa_expf(t39);
     const float t41 = t40 * t40;
     const float t42 = t40 * t41;
     const float t43 = 1.0f - t42;
