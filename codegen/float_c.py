@@ -21,9 +21,9 @@ which is exact (x * 1 = x). In the step, additions and subtractions call `kappa_
 `kappa_sub` (`exact_sums`): on the AVR a same-sign, same-exponent difference (the cancellation
 a tracking loop has in y - xh1, y - r, d + u) is exact by Sterbenz's lemma and is normalised
 a byte and a nibble at a time instead of avr-libc's bit at a time; bit-identical results, and
-on the host plain `a + b`, `a - b`. exp calls the generated `kappa_expf` (codegen.float_exp), the
-same bits on the host and the AVR, where libm's expf differs between them; it is reported in
-`Emitted.helpers`. Only the transcendental functions the op list uses are reported in
+on the host plain `a + b`, `a - b`. exp, sin, cos and tanh call generated functions
+(`kappa_expf`..., codegen.float_functions), the same bits on the host and the AVR, where libm's
+differ between them; they are reported in `Emitted.helpers`. Only the transcendental functions the op list uses are reported in
 `Emitted.libm`, so a header includes <math.h> only when the spec needs it.
 
 `rounding_error_bound` is the matching error model: a running (forward) bound on how far the
@@ -39,6 +39,7 @@ from typing import Mapping
 
 import numpy as np
 
+from codegen import float_functions
 from codegen.errors import SpecError
 from codegen.sx_ops import KIND_BY_NAME, OpList
 
@@ -59,11 +60,11 @@ _FORMATS: dict[str, tuple[str, str | None]] = {
     "sq": ("{0} * {0}", None),
     "inv": ("1.0f / {0}", None),
     "sqrt": ("sqrtf({0})", "sqrtf"),
-    "exp": ("kappa_expf({0})", None),  # codegen.float_exp: the same bits on the host and the AVR
+    "exp": ("kappa_expf({0})", None),  # codegen.float_functions: the same bits on host and AVR
     "log": ("logf({0})", "logf"),
     "pow": ("powf({0}, {1})", "powf"),
-    "sin": ("sinf({0})", "sinf"),
-    "cos": ("cosf({0})", "cosf"),
+    "sin": ("kappa_sinf({0})", None),
+    "cos": ("kappa_cosf({0})", None),
     "tan": ("tanf({0})", "tanf"),
     "asin": ("asinf({0})", "asinf"),
     "acos": ("acosf({0})", "acosf"),
@@ -71,7 +72,7 @@ _FORMATS: dict[str, tuple[str, str | None]] = {
     "atan2": ("atan2f({0}, {1})", "atan2f"),
     "sinh": ("sinhf({0})", "sinhf"),
     "cosh": ("coshf({0})", "coshf"),
-    "tanh": ("tanhf({0})", "tanhf"),
+    "tanh": ("kappa_tanhf({0})", None),
     "fabs": ("fabsf({0})", "fabsf"),
     "floor": ("floorf({0})", "floorf"),
     "ceil": ("ceilf({0})", "ceilf"),
@@ -87,8 +88,6 @@ _FORMATS: dict[str, tuple[str, str | None]] = {
     "or": ("{0} || {1}", None),
     "if_else_zero": ("{0} ? {1} : 0.0f", None),
 }
-#: kinds computed by a generated helper instead of libm (helper name -> its template's context)
-_HELPERS = {"exp": "kappa_expf"}
 #: add and sub in a step emitted with exact_sums
 _EXACT_SUMS = {"add": "kappa_add({0}, {1})", "sub": "kappa_sub({0}, {1})"}
 #: kinds whose arguments are truth values (all arguments, or just the first for if_else_zero)
@@ -128,7 +127,7 @@ class Emitted:
     libm: frozenset[str]
     finite_flags: tuple[str, ...] = ()  # C expressions, true while the values clamp_guard names are finite
     exact_sums: bool = False  # calls kappa_add / kappa_sub (template exact_sums.c.j2)
-    helpers: frozenset[str] = frozenset()  # generated functions it calls (kappa_expf: kappa_expf.c.j2)
+    helpers: frozenset[str] = frozenset()  # generated functions it calls (kappa_functions.c.j2)
 
 
 def emit(
@@ -200,8 +199,8 @@ def emit(
             fmt, fn = _constpow_format(ops.ops[op.args[1]].value if ops.ops[op.args[1]].kind == "const" else None)
         if fn:
             libm.add(fn)
-        if op.kind in _HELPERS:
-            helpers.add(_HELPERS[op.kind])
+        if op.kind in float_functions.HELPERS:
+            helpers.add(float_functions.HELPERS[op.kind])
         bool_args = _BOOL_ARGS.get(op.kind, ())
         args = []
         for position, a in enumerate(op.args):

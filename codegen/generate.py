@@ -32,7 +32,7 @@ from typing import Iterable
 import casadi as ca
 import jinja2
 
-from codegen import control_law, float_c, float_exp, manifest, sx_ops, templating
+from codegen import control_law, float_c, float_functions, manifest, sx_ops, templating
 from codegen.controller import Controller, ControllerOptions
 from codegen.errors import KappaError, SpecError
 from codegen.spec import PlantSpec
@@ -262,8 +262,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "guard_state": guard_state,
         "libm": libm,
         "needs_math_h": bool(libm),
-        "uses_kappa_expf": "kappa_expf" in derived_code.helpers | step_code.helpers | kappa_code.helpers,
-        **float_exp.template_context(),
+        **float_functions.template_context(derived_code.helpers | step_code.helpers | kappa_code.helpers),
     }
 
 

@@ -170,11 +170,12 @@ def test_generated_c_follows_the_contract(rendered, config):
     c_code = re.sub(r"/\*.*?\*/", "", c, flags=re.S)
     used = set(re.findall(r"\b([a-z]+f)\(", c_code))
     libm = used & {"cosf", "sinf", "tanhf", "expf", "fabsf", "sqrtf", "logf", "powf", "tanf", "atan2f"}
-    expected = {"fabsf"}   # exp is the generated kappa_expf (codegen.float_exp), where the ESO needs it
-    assert ("kappa_expf(" in c_code) == (config[1].discretisation != "euler")
+    assert libm == {"fabsf"}   # exp, sin, cos, tanh are generated (codegen.float_functions)
+    functions = set(re.findall(r"\b(kappa_(?:exp|sin|cos|tanh)f)\(", c_code))
+    expected = {"kappa_expf"} if config[1].discretisation != "euler" else set()
     if config[1].model_assisted:
-        expected |= {"cosf"} if config[0] == "lever_arm" else {"sinf", "tanhf"}
-    assert libm == expected
+        expected |= {"kappa_cosf"} if config[0] == "lever_arm" else {"kappa_sinf", "kappa_tanhf", "kappa_expf"}
+    assert functions == expected
 
 
 def test_config_header_and_manifest_agree(rendered):

@@ -250,8 +250,12 @@ class CorruptingLink:
 
 
 def test_corruption_on_the_link_is_detected_and_counted_exactly(tmp_path, fw):
+    """Every corrupted frame is dropped and counted, and nothing else is lost. The board runs in
+    real time: free-running, it streams many times faster than the link's 115200 baud, and a
+    host stalled by a loaded machine then overflows the emulator's buffer (a real loss, but not
+    the one this test counts)."""
     path = tmp_path / "cap.mcap"
-    with open_board(fw) as board:
+    with open_board(fw, realtime=True) as board:
         board.check()
         link = CorruptingLink(board.serial)
         board.serial = link

@@ -60,6 +60,18 @@ def test_pil_matches_sil_bit_for_bit_after_tuning(fw):
     np.testing.assert_array_equal(a.u, b.u)
 
 
+def test_model_assisted_pil_matches_sil_bit_for_bit():
+    """fig4's law keeps the model's cos(theta) (firmware built for those options): kappa_cosf on
+    both sides. With libm's cosf 1251 of the first 1501 torques at h = 0.05 differed."""
+    with pil_session("sim") as backend:
+        pil = run_scenario("fig4", {"duration": 2.0}, kappa_backend=backend)
+    sil = run_scenario("fig4", {"duration": 2.0}, kappa_backend=lambda s, t, o, label: SilController(s, t, o, label))
+    assert [r.label for r in pil.runs] == [r.label for r in sil.runs] == ["h=0.05", "h=0.2"]
+    for a, b in zip(pil.runs, sil.runs):
+        assert len(a.trace.u) == 1001
+        np.testing.assert_array_equal(a.trace.u, b.trace.u)
+
+
 def test_closed_loop_step_cycles_meet_3500(fig12_pil):
     """Issue #3's 3500 cycles, in closed loop: fig12 on the board (10001 steps of a loop that
     tracks well, so the sums cancel bits; measured max 3445, mean 3168). With avr-libc's own

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen import float_c, float_exp, generate as gen
+from codegen import float_c, float_functions, generate as gen
 from codegen.controller import ControllerOptions
 from codegen.errors import KappaError
 from codegen.fixed import avr_asm, fixed_c
@@ -314,7 +314,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "formats": formats, "signals": signals, "derived": derived_ctx, "derived_count": len(names),
         "state": state_ctx, "outputs_q": outputs_q, "u_ctype": out_fmt["u"].ctype,
         "needs_math_h": bool(libm), "libm": libm, "tables": tables,
-        "uses_kappa_expf": "kappa_expf" in derive.helpers | kappa.helpers, **float_exp.template_context(),
+        **float_functions.template_context(derive.helpers | kappa.helpers),
         "primitives": primitive_sources(step.primitives, design.fixed.avr_asm) + list(step.shifts),
         "derive_lines": derive.lines, "quantise_lines": quantise, "params": params,
         "state_init_lines": state_init, "step_lines": pre_lines + list(step.lines),
@@ -484,8 +484,7 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
         "cost_model_cycles": round(analysis.cost, 1),
         "assumptions": [
             f"derived constants: float32 setter, library functions within {float_c.LIBM_ULPS:g} UNIT"
-            f" (as codegen.float_c; exp is kappa_expf, within {float_exp.ERROR_UNITS:g}, codegen.float_exp),"
-            " rounded to nearest"
+            " (as codegen.float_c; exp, sin, cos, tanh are codegen.float_functions', within 2), rounded to nearest"
             " (half away from zero); u_lo and u_hi toward zero, in whole LSBs of the torque output",
             "float API inputs: x 2^frac rounded half away from zero (from the float's bits), saturated to the declared range",
             "C: arithmetic right shift of negative values; unsigned-to-signed conversion wraps",

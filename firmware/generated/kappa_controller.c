@@ -158,20 +158,17 @@ static inline float kappa_add(float a, float b)
 }
 #endif
 
-/* exp(x) in float32 from + - * and the exponent bits only, so the host (SIL) and the AVR compute
- * the same bits where libm's expf differs between them (codegen/float_exp.py; the Python model
- * codegen.float_exp.expf_model is bit-exact with it). Within 1.5 x 2^-24 |exp(x)|
- * for x in [X_MIN, X_MAX], checked exhaustively (tests/test_float_exp.py). Below X_MIN: 0 (exp(x)
- * < 1.2e-38, flushed as on avr-libc); above X_MAX: +inf (exp(x) > FLT_MAX). The bounds are
- * compared as bit patterns (a negative float's grows with its magnitude): no soft-float compare. */
+/* The float32 functions this file needs, from + - * / and the sign and exponent bits only, so
+ * the host (SIL) and the AVR compute the same bits where their libm's differ
+ * (codegen/float_functions.py; its *_model functions are bit-exact with these). Bounds compare
+ * bit patterns (a negative float's grows with its magnitude): no soft-float compare. */
+/* exp(x) within 1.5 x 2^-24 |exp(x)| for x in [X_MIN, X_MAX]; below: 0 (exp(x) <
+ * 1.2e-38, flushed as on avr-libc); above: +inf */
 #define KAPPA_EXP_X_MIN_BITS 0xC2AEA8F6UL   /* (-87.33f) */
 #define KAPPA_EXP_X_MAX_BITS 0x42B17217UL   /* 88.72283f */
 #define KAPPA_EXP_LOG2E 1.442695f
 #define KAPPA_EXP_LN2_HI 0.6933594f   /* ln 2 = HI + LO, HI of 9 bits: n HI is exact */
 #define KAPPA_EXP_LN2_LO (-0.00021219444f)
-#define KAPPA_EXP_TERMS 6
-/* Cephes' expf polynomial P, highest power first: exp(r) ~ 1 + r + r^2 P(r) */
-static const float KAPPA_EXP_POLYNOMIAL[KAPPA_EXP_TERMS] = {0.00019875691f, 0.0013981999f, 0.008333452f, 0.041665796f, 0.16666666f, 0.5f};
 
 static float kappa_expf(float x)
 {
@@ -192,11 +189,13 @@ static float kappa_expf(float x)
     int16_t n = (int16_t)((bits.u & 0x80000000UL) ? t - 0.5f : t + 0.5f);
     const float fn = (float)n;
     const float r = (x - fn * KAPPA_EXP_LN2_HI) - fn * KAPPA_EXP_LN2_LO;
-    /* exp(r) = 1 + r + r^2 P(r), P by Horner's rule (a loop: the AVR's flash is short) */
-    float p = KAPPA_EXP_POLYNOMIAL[0];
-    for (uint8_t k = 1; k < KAPPA_EXP_TERMS; k++) {
-        p = p * r + KAPPA_EXP_POLYNOMIAL[k];
-    }
+    /* exp(r) = 1 + r + r^2 P(r), Cephes' polynomial */
+    float p = 0.00019875691f;
+    p = p * r + 0.0013981999f;
+    p = p * r + 0.008333452f;
+    p = p * r + 0.041665796f;
+    p = p * r + 0.16666666f;
+    p = p * r + 0.5f;
     float y = (p * (r * r) + r) + 1.0f;
     if (n > 127) {   /* 2^128 is not a float: exp(x) = (2 exp(r)) 2^127 */
         y = y * 2.0f;
