@@ -2,8 +2,9 @@
 
 Numbers measured with avr-gcc 5.4.0 / avr-libc 2.0 / simavr 1.6 (max over the 48 recorded
 samples, lever arm): default (current ESO) 3366, euler 3179, zoh 3287; model-assisted
-5589-5737 (5348-5494 with avr-libc's cosf, whose last bits are not glibc's); casadi's CodeGenerator output of the same step with the derived constants inside it
-8404-14558; of the same split as ours (derived precomputed) 3708, 10 % slower than ours.
+5589-5737 (5348-5494 with avr-libc's cosf, whose last bits are not glibc's); casadi's
+CodeGenerator output of the same step with the derived constants inside it 8404-14558; of the
+same split as ours (derived precomputed) 3708, 10 % slower than ours.
 """
 
 from __future__ import annotations
