@@ -25,9 +25,8 @@ exp (Cody and Waite, Cephes' polynomial):
     n = nearest integer to x log2(e);  r = (x - n C1) - n C2   (C1 + C2 = ln 2, n C1 exact)
     exp(x) = (1 + r + r^2 P(r)) 2^n     2^n from its exponent bits (n = 128: 2 exp(r) 2^127)
 
-At most 1.37 UNIT over every float32 in [EXP_X_MIN, EXP_X_MAX] (exhaustive, 2.2e9 arguments,
-3 minutes: `python -m codegen.float_functions`). Below EXP_X_MIN: 0 (the result would be within
-1 % of FLT_MIN or subnormal; avr-libc has no subnormals), above EXP_X_MAX: +inf.
+Below EXP_X_MIN: 0 (the result would be within 1 % of FLT_MIN or subnormal; avr-libc has no
+subnormals), above EXP_X_MAX: +inf.
 
 sin, cos (Cephes' sinf/cosf): |x| = q pi/2 + r by a three-part pi/4 (two parts below 4 pi, none
 below pi/4), |r| <= pi/4, then sin(r) or cos(r) by its polynomial and the quadrant's sign.
@@ -38,6 +37,16 @@ the lever arm's model-assisted step 5737 against 5494).
 
 tanh (Cephes' tanhf): r^3 polynomial below 0.625, 1 - 2 / (exp(2|x|) + 1) with kappa_expf above,
 +-1 beyond 44.
+
+Measured over every float32 argument (`python -m codegen.float_functions`, 10 minutes; sin, cos
+and tanh take the sign off first, so the negative half mirrors the positive exactly):
+
+    exp   1.368 UNIT of |f|            on [EXP_X_MIN, EXP_X_MAX], 2.2e9 arguments
+    sin   1.465 UNIT of max(|f|, 1)    on [0, 8192], 1.2e9
+    cos   1.442                        on [0, 8192], 1.2e9
+    tanh  1.330                        on [0, 45], 1.1e9 (beyond 44 it is exactly +-1)
+
+ERROR_UNITS (1.5 and 2) is what the tests assert and the C comments state.
 """
 
 from __future__ import annotations
