@@ -23,8 +23,9 @@ a tracking loop has in y - xh1, y - r, d + u) is exact by Sterbenz's lemma and i
 a byte and a nibble at a time instead of avr-libc's bit at a time; bit-identical results, and
 on the host plain `a + b`, `a - b`. exp, sin, cos and tanh call generated functions
 (`kappa_expf`..., codegen.float_functions), the same bits on the host and the AVR, where libm's
-differ between them; they are reported in `Emitted.helpers`. Only the transcendental functions the op list uses are reported in
-`Emitted.libm`, so a header includes <math.h> only when the spec needs it.
+differ between them; they are reported in `Emitted.helpers`. Only the libm functions the op
+list uses are reported in `Emitted.libm`, so a header includes <math.h> only when the spec
+needs it.
 
 `rounding_error_bound` is the matching error model: a running (forward) bound on how far the
 float32 evaluation of the same op list can be from the exact value, used by the tests to state and

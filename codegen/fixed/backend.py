@@ -483,8 +483,9 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
                    if n.kind in ("sin", "cos", "tanh")},
         "cost_model_cycles": round(analysis.cost, 1),
         "assumptions": [
-            f"derived constants: float32 setter, library functions within {float_c.LIBM_ULPS:g} UNIT"
-            " (as codegen.float_c; exp, sin, cos, tanh are codegen.float_functions', within 2), rounded to nearest"
+            f"derived constants: float32 setter, library functions within {float_c.LIBM_ULPS:g} UNIT (as"
+            f" codegen.float_c; exp, sin, cos and tanh are codegen.float_functions', within"
+            f" {max(float_functions.ERROR_UNITS.values()):g}), rounded to nearest"
             " (half away from zero); u_lo and u_hi toward zero, in whole LSBs of the torque output",
             "float API inputs: x 2^frac rounded half away from zero (from the float's bits), saturated to the declared range",
             "C: arithmetic right shift of negative values; unsigned-to-signed conversion wraps",

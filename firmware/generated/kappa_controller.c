@@ -207,7 +207,7 @@ static float kappa_expf(float x)
 
 /* the derived constants of the parameters: gains of h, eps, Ts, w and the limit. One copy for
  * kappa_params_init and kappa_param_set (flash); computed at run time, it gives the bits the
- * host's SIL library computes (kappa_expf, correctly rounded + - * /). */
+ * host's SIL library computes (the functions above, correctly rounded + - * /). */
 #if defined(__GNUC__)
 __attribute__((noinline))
 #endif
