@@ -167,8 +167,11 @@ def test_closed_loop_sil_matches_python(spec_name, options):
 #: once one encoder count flips between two runs they follow different quantisation noise, and
 #: a perturbation of the Python reference's own torque by 6e-8 relative (float32 rounding) gives
 #: 9.6e-5 rad in fig13 (test_quantised_loops_amplify_float32_rounding), and so does rounding only
-#: its inputs to float32 (test_float32_inputs_alone_reach_the_quantised_floor). Exact sensors:
-#: 1e-4 holds with orders of magnitude to spare (test_sil_matches_python_with_exact_sensors).
+#: its inputs to float32 (test_float32_inputs_alone_reach_the_quantised_floor). A float64
+#: controller that stores in float32 only what every float32 controller stores so (inputs, ESO
+#: state, gains, torque) misses 1e-4 itself
+#: (test_float32_storage_with_float64_arithmetic_misses_1e4_in_fig13). Exact sensors: 1e-4 holds
+#: with orders of magnitude to spare (test_sil_matches_python_with_exact_sensors).
 QUANTISED_FLOOR_RAD = 2.5e-4
 
 
@@ -251,6 +254,36 @@ def test_float32_inputs_alone_reach_the_quantised_floor():
     rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
     assert 5e-5 < rms < QUANTISED_FLOOR_RAD, rms
     assert np.count_nonzero(a.y != b.y) > 0
+
+
+def test_float32_storage_with_float64_arithmetic_misses_1e4_in_fig13():
+    """The float64 reference with float32 only where any float32 controller has it: the inputs,
+    the stored ESO state, the derived gains and the torque, all arithmetic in float64. That is
+    more accurate than the C and moves fig13 by more than 1e-4 (measured 1.15e-4; the C: 1.02e-4;
+    each of the four roundings alone: 7.3e-5 to 9.6e-5)."""
+    from dataclasses import replace
+
+    from sim.scenarios import run_scenario
+
+    def f32(v):
+        return None if v is None else float(np.float32(v))
+
+    class Float32Storage(KappaController):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._derived[:] = self._derived.astype(np.float32)
+
+        def step(self, m, r):
+            out = super().step(replace(m, position=f32(m.position), gyro=f32(m.gyro)),
+                               replace(r, r=f32(r.r), rd=f32(r.rd), rdd=f32(r.rdd)))
+            self._state[:] = self._state.astype(np.float32)
+            out.torque = f32(out.torque)
+            return out
+
+    a = run_scenario("fig13").run("ESO law").trace
+    b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: Float32Storage(s, t, o, l)).run("ESO law").trace
+    rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
+    assert 1e-4 < rms < QUANTISED_FLOOR_RAD, rms
 
 
 def test_cli_sil_prints_the_sim_json_shape(capsys):
