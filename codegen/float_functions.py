@@ -175,12 +175,17 @@ MODELS = {"exp": expf_model, "sin": sinf_model, "cos": cosf_model, "tanh": tanhf
 EXACT = {"exp": np.exp, "sin": np.sin, "cos": np.cos, "tanh": np.tanh}
 
 
+def error_scale(kind: str, exact: np.ndarray) -> np.ndarray:
+    """What an error is measured against, as the error models count it: |f| for exp (relative),
+    max(|f|, 1) for sin, cos and tanh."""
+    return np.abs(exact) if kind == "exp" else np.maximum(np.abs(exact), 1.0)
+
+
 def error_units(kind: str, x: np.ndarray) -> np.ndarray:
-    """|model(x) - f(x)| in UNIT of |f(x)| (exp) or of max(|f(x)|, 1), f in float64 (1e-16)."""
+    """|model(x) - f(x)| in UNIT of error_scale, f in float64 (1e-16 relative)."""
     x = np.asarray(x, dtype=F32)
     exact = EXACT[kind](x.astype(np.float64))
-    scale = np.abs(exact) if kind == "exp" else np.maximum(np.abs(exact), 1.0)
-    return np.abs(MODELS[kind](x).astype(np.float64) - exact) / (scale * UNIT)
+    return np.abs(MODELS[kind](x).astype(np.float64) - exact) / (error_scale(kind, exact) * UNIT)
 
 
 def floats_between(lo: float, hi: float, stride: int = 1, chunk: int = 1 << 24):

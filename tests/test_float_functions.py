@@ -86,7 +86,7 @@ def test_within_one_ulp_near_zero_and_at_random_points():
     for kind in KINDS:
         keep = (x >= F32(ff.EXP_X_MIN)) & (x <= F32(ff.EXP_X_MAX)) if kind == "exp" else np.abs(x) <= ff.TRIG_X_MAX
         exact = ff.EXACT[kind](x[keep].astype(np.float64))
-        scale = np.abs(exact) if kind == "exp" else np.maximum(np.abs(exact), 1.0)
+        scale = ff.error_scale(kind, exact)
         assert np.all(np.abs(ff.MODELS[kind](x[keep]) - exact) <= np.spacing(scale.astype(F32))), kind
 
 
@@ -215,7 +215,7 @@ def test_avr_libc_differs_from_correct_rounding(avr_results):
     for kind in KINDS:
         libc = results[kind][1][keep]
         exact = ff.EXACT[kind](x[keep].astype(np.float64))
-        scale = np.abs(exact) if kind == "exp" else np.maximum(np.abs(exact), 1.0)
+        scale = ff.error_scale(kind, exact)
         units = np.abs(libc - exact) / (scale * ff.UNIT)
         differ = np.count_nonzero(libc != exact.astype(F32))
         print(f"avr-libc {kind}f on [-4, 4]: up to {units.max():.2f} UNIT, {differ} of {keep.sum()} "

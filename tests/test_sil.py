@@ -9,6 +9,7 @@ near 1e-4 rad; with exact sensors (fig 4, the pendulum loop below) they agree to
 
 from __future__ import annotations
 
+import functools
 import inspect
 import json
 import math
@@ -214,11 +215,56 @@ def test_sil_matches_python_with_exact_sensors(reference):
     assert rms <= 1e-6  # what float32 rounding alone gives here (measured ~1e-7)
 
 
+@functools.lru_cache(maxsize=None)
+def _fig13_reference():
+    """fig13's "ESO law" run with the float64 Python reference (shared by the floor tests)."""
+    from sim.scenarios import run_scenario
+
+    return run_scenario("fig13").run("ESO law").trace
+
+
+def _fig13_moved_by(controller_class):
+    """(RMS angle difference to the reference [rad], reference trace, trace) of fig13's "ESO law"
+    run with `controller_class` (a KappaController with some float32 rounding added)."""
+    from sim.scenarios import run_scenario
+
+    a = _fig13_reference()
+    b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: controller_class(s, t, o, l)).run("ESO law").trace
+    return float(np.sqrt(np.mean((a.x1 - b.x1) ** 2))), a, b
+
+
+def _f32(v):
+    return None if v is None else float(np.float32(v))
+
+
+class _Float32Inputs(KappaController):
+    """The reference fed its measurement and reference rounded to float32, as the C gets them."""
+
+    def step(self, m, r):
+        from dataclasses import replace
+
+        return super().step(replace(m, position=_f32(m.position), gyro=_f32(m.gyro)),
+                            replace(r, r=_f32(r.r), rd=_f32(r.rd), rdd=_f32(r.rdd)))
+
+
+class _Float32Storage(_Float32Inputs):
+    """... and also its derived gains, stored ESO state and torque in float32; arithmetic float64."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._derived[:] = self._derived.astype(np.float32)
+
+    def step(self, m, r):
+        out = super().step(m, r)
+        self._state[:] = self._state.astype(np.float32)
+        out.torque = _f32(out.torque)
+        return out
+
+
 def test_quantised_loops_amplify_float32_rounding():
     """The floor behind QUANTISED_FLOOR_RAD: the Python reference against itself, its torque
     scaled by (1 + 6e-8), differs by about as much as the C does in fig13."""
     from sim.interfaces import ControlOutput
-    from sim.scenarios import run_scenario
 
     class Perturbed(KappaController):
         def step(self, m, r) -> ControlOutput:
@@ -226,9 +272,7 @@ def test_quantised_loops_amplify_float32_rounding():
             out.torque *= 1 + 6e-8
             return out
 
-    a = run_scenario("fig13").run("ESO law").trace
-    b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: Perturbed(s, t, o, l)).run("ESO law").trace
-    rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
+    rms, a, b = _fig13_moved_by(Perturbed)
     assert 3e-5 < rms < QUANTISED_FLOOR_RAD
     assert np.count_nonzero(a.y != b.y) > 0  # through encoder counts that flipped
 
@@ -237,21 +281,7 @@ def test_float32_inputs_alone_reach_the_quantised_floor():
     """Any float32 controller gets the measurement and the reference in float32: the float64
     reference fed them rounded so, and computing in float64, moves fig13 by about as much as
     the C (measured 9.6e-5 rad against the C's 1.02e-4)."""
-    from dataclasses import replace
-
-    from sim.scenarios import run_scenario
-
-    def f32(v):
-        return None if v is None else float(np.float32(v))
-
-    class Float32Inputs(KappaController):
-        def step(self, m, r):
-            return super().step(replace(m, position=f32(m.position), gyro=f32(m.gyro)),
-                                replace(r, r=f32(r.r), rd=f32(r.rd), rdd=f32(r.rdd)))
-
-    a = run_scenario("fig13").run("ESO law").trace
-    b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: Float32Inputs(s, t, o, l)).run("ESO law").trace
-    rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
+    rms, a, b = _fig13_moved_by(_Float32Inputs)
     assert 5e-5 < rms < QUANTISED_FLOOR_RAD, rms
     assert np.count_nonzero(a.y != b.y) > 0
 
@@ -261,28 +291,7 @@ def test_float32_storage_with_float64_arithmetic_misses_1e4_in_fig13():
     the stored ESO state, the derived gains and the torque, all arithmetic in float64. That is
     more accurate than the C and moves fig13 by more than 1e-4 (measured 1.15e-4; the C: 1.02e-4;
     each of the four roundings alone: 7.3e-5 to 9.6e-5)."""
-    from dataclasses import replace
-
-    from sim.scenarios import run_scenario
-
-    def f32(v):
-        return None if v is None else float(np.float32(v))
-
-    class Float32Storage(KappaController):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self._derived[:] = self._derived.astype(np.float32)
-
-        def step(self, m, r):
-            out = super().step(replace(m, position=f32(m.position), gyro=f32(m.gyro)),
-                               replace(r, r=f32(r.r), rd=f32(r.rd), rdd=f32(r.rdd)))
-            self._state[:] = self._state.astype(np.float32)
-            out.torque = f32(out.torque)
-            return out
-
-    a = run_scenario("fig13").run("ESO law").trace
-    b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: Float32Storage(s, t, o, l)).run("ESO law").trace
-    rms = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
+    rms, _, _ = _fig13_moved_by(_Float32Storage)
     assert 1e-4 < rms < QUANTISED_FLOOR_RAD, rms
 
 
