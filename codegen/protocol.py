@@ -250,8 +250,11 @@ NUMERIC = Enum("numeric", "Arithmetic of the board's generated controller (HELLO
 DEBUG_ACTIONS = Enum("debug", "DEBUG.action values (each needs DEBUG_MAGIC).", (
     Code("hang", 1, "disable interrupts and spin: the watchdog must reset the board"),
     Code("poison", 2, "make the next measurement NaN: exercises the NaN failsafe"),
+    Code("stall", 3, "make the next control period's work DEBUG_STALL_MS longer, interrupts on: the "
+                     "periods missed meanwhile are counted as overruns (exercises the overrun count)"),
 ))
 DEBUG_MAGIC = 0xD1E5
+DEBUG_STALL_MS = 5  # ms: at the default Ts = 2 ms, two missed periods
 
 BOARD_PARAM_BASE = 0x80
 PARAM_KINDS = {"float": 0, "int": 1}
@@ -377,7 +380,8 @@ MESSAGES: tuple[Message, ...] = (
         _F("cycles_max", "u16", "cycles", "longest kappa_step since boot"),
         _F("period_cycles_max", "u16", "cycles",
            "longest control period's work since boot: the whole tick, nested interrupts included "
-           "(a period at 1 kHz has 16000)"),
+           "(a period at 1 kHz has 16000); 65535: a tick outlasted its period (an overrun), beyond what "
+           "the cycle stamps measure exactly"),
         _F("uptime_ms", "u32", "ms", "control periods since boot times the period"),
         _F("state", "u8", doc="STATE_* bits"),
     )),
@@ -433,6 +437,7 @@ def canonical() -> dict:
                           repr(float(p.max)), p.unit] for p in BOARD_PARAMS],
         "board_param_base": BOARD_PARAM_BASE,
         "debug_magic": DEBUG_MAGIC,
+        "debug_stall_ms": DEBUG_STALL_MS,
     }
 
 
@@ -495,7 +500,7 @@ def _context() -> dict:
         "firmware_version": f"0x{FIRMWARE_VERSION:04X}",
         "max_payload": MAX_PAYLOAD, "max_body": MAX_BODY, "max_encoded": MAX_ENCODED,
         "board_param_base": f"0x{BOARD_PARAM_BASE:02X}", "board_param_count": len(BOARD_PARAMS),
-        "debug_magic": f"0x{DEBUG_MAGIC:04X}",
+        "debug_magic": f"0x{DEBUG_MAGIC:04X}", "debug_stall_ms": DEBUG_STALL_MS,
         "messages": messages, "enums": enums, "params": params,
         "bad_counters": BAD_FRAME_COUNTERS,
     }

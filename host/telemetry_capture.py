@@ -64,16 +64,56 @@ class FaultLog:
                 for name, t_ms in cls.items(summary)]
 
 
+class OverrunCount:
+    """Control periods the board missed during a capture: how far the telemetry's `overruns`
+    counter (u16, since boot, wrapping) moved from the first frame to the last. A missed period
+    means the loop ran slower than the Ts its ESO and gains were computed for."""
+
+    FIELD = "overruns"
+
+    def __init__(self) -> None:
+        self.first: int | None = None
+        self.last: int | None = None
+
+    def see(self, values: dict[str, float]) -> None:
+        if self.FIELD in values:
+            self.last = int(values[self.FIELD])
+            if self.first is None:
+                self.first = self.last
+
+    @property
+    def count(self) -> int | None:
+        """None: the telemetry has no overrun counter (or no frame arrived)."""
+        if self.first is None or self.last is None:
+            return None
+        return (self.last - self.first) & 0xFFFF
+
+    def summary(self) -> str:
+        return "n/a" if self.count is None else str(self.count)
+
+    @staticmethod
+    def warning(summary: dict[str, str]) -> str | None:
+        """The line to print for a summary whose capture missed periods, else None."""
+        n = summary.get("overruns", "n/a")
+        if n in ("n/a", "0"):
+            return None
+        return (f"the board missed {n} control period{'s' if n != '1' else ''} during the capture: a period's "
+                "work outlasted Ts, so the loop ran slower than the ESO and gains assume (a longer "
+                "sample_time, or `kappa bench` for the step's cycles)")
+
+
 def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[str, str], arm: bool = False,
             live: bool = False, until: Callable[[], bool] | None = None) -> dict[str, str]:
     """Record telemetry into `path` (.csv or .mcap) for `duration_s` wall seconds, or until
-    `until()` is true; returns the summary (frames, gaps, lost frames, and `faults`: the fault
-    bits raised during the capture, FaultLog.summary)."""
+    `until()` is true; returns the summary (frames, gaps, lost frames, `faults`: the fault bits
+    raised during the capture, FaultLog.summary, and `overruns`: the control periods the board
+    missed meanwhile, OverrunCount.summary)."""
     fields = list(board.layout.names)
     writer = CaptureWriter(path, fields, metadata)
     start = time.monotonic()
     latest: dict[str, float] = {}
     faults = FaultLog()
+    overruns = OverrunCount()
 
     def on_frame(f: Frame) -> None:
         if f.name == "telemetry":
@@ -81,6 +121,7 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
             latest.update(values)
             writer.write(time.monotonic() - start, f.seq, values)
             faults.see(f["state"], values.get("t_ms", 0.0))
+            overruns.see(values)
         else:
             writer.skip(f.seq)
 
@@ -90,7 +131,7 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
         return time.monotonic() - start >= duration_s
 
     board.frame_listeners.append(on_frame)
-    view = _LiveView(fields, latest, writer, faults) if live else None
+    view = _LiveView(fields, latest, writer, faults, overruns) if live else None
     try:
         if arm:
             board.arm()
@@ -108,17 +149,20 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
         board.frame_listeners.remove(on_frame)
         if view:
             view.stop()
-        summary = writer.close({"duration_s": f"{time.monotonic() - start:.3f}", "faults": faults.summary()})
+        summary = writer.close({"duration_s": f"{time.monotonic() - start:.3f}", "faults": faults.summary(),
+                                "overruns": overruns.summary()})
     return summary
 
 
 class _LiveView:
-    """A rich table of the latest value of each field, the frame rate, the gaps and the faults so far."""
+    """A rich table of the latest value of each field, the frame rate, the gaps, the faults and
+    the missed periods so far."""
 
-    def __init__(self, fields: list[str], latest: dict[str, float], writer: CaptureWriter, faults: FaultLog) -> None:
+    def __init__(self, fields: list[str], latest: dict[str, float], writer: CaptureWriter, faults: FaultLog,
+                 overruns: OverrunCount) -> None:
         from rich.live import Live
 
-        self.fields, self.latest, self.writer, self.faults = fields, latest, writer, faults
+        self.fields, self.latest, self.writer, self.faults, self.overruns = fields, latest, writer, faults, overruns
         self._next = 0.0
         self.live = Live(self._table(0.0), refresh_per_second=LIVE_REFRESH_HZ, transient=True)
         self.live.start()
@@ -134,6 +178,7 @@ class _LiveView:
         rate = self.writer.count / elapsed if elapsed > 0 else 0.0
         table.add_row("rate [Hz]", f"{rate:.1f}")
         table.add_row("faults raised", self.faults.summary())
+        table.add_row("periods missed", self.overruns.summary())
         return table
 
     def refresh(self, elapsed: float) -> None:

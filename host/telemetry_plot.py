@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from types import SimpleNamespace
 
-from host.telemetry_capture import FaultLog
+import numpy as np
+
+from host.telemetry_capture import FaultLog, OverrunCount
 from host.telemetry_log import CaptureFileError, read_capture
 from sim.plots import plot_runs
 
@@ -13,13 +15,21 @@ from sim.plots import plot_runs
 REQUIRED = ("y", "r", "u", "kappa")
 
 def capture_events(path: Path) -> list[tuple[float, str]]:
-    """The faults the board raised during the capture (its summary's `faults`), as (time [s] on
-    the plot's axis: from the first frame, label)."""
+    """The faults the board raised during the capture (its summary's `faults`) and the first
+    frame whose overrun counter moved (labelled with how many periods the capture missed in
+    all), as (time [s] on the plot's axis: from the first frame, label), in time order."""
     cap = read_capture(path)
     if "t_ms" not in cap.columns or len(cap) == 0:
         return []
-    t0 = cap.columns["t_ms"][0]
-    return [((t_ms - t0) * 1e-3, name) for name, t_ms in FaultLog.items(cap.summary.get("faults", "none"))]
+    t_ms = cap.columns["t_ms"]
+    events = [((t - t_ms[0]) * 1e-3, name) for name, t in FaultLog.items(cap.summary.get("faults", "none"))]
+    if OverrunCount.FIELD in cap.columns:
+        counter = cap.columns[OverrunCount.FIELD].astype(np.int64)
+        moved = np.flatnonzero((np.diff(counter) & 0xFFFF) != 0)
+        if moved.size:
+            missed = int((counter[-1] - counter[0]) & 0xFFFF)
+            events.append(((t_ms[moved[0] + 1] - t_ms[0]) * 1e-3, f"overruns ({missed})"))
+    return sorted(events)
 
 
 def capture_as_trace(path: Path, label: str = "board") -> SimpleNamespace:

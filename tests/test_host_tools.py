@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from codegen.generate import generate
 from codegen.controller import ControllerOptions
 from codegen.specs import load_spec
 from host.board import Board
-from host.telemetry_capture import capture
+from host.telemetry_capture import OverrunCount, capture
 from host.telemetry_log import read_capture
 from fw_support import build_default, manifest_of, needs_avr, open_board
 
@@ -174,6 +175,45 @@ def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):
 
     assert capture_events(out_file) == [((int(t_ms) - cap["t_ms"][0]) / 1000, "fault_range")]
     assert plot_capture(out_file, tmp_path / "runaway.png", 0.98).stat().st_size > 0  # marked on the plot
+
+
+@pytest.mark.parametrize("sample_time_s", [0.002, 0.001])
+def test_a_capture_counts_the_periods_the_board_missed(tmp_path, fw, sample_time_s):
+    """DEBUG stall makes one period's work 5 ms longer (interrupts on) on the real firmware: the
+    timer ticks that fall inside it are missed. The tick's own work is under 0.1 ms and the
+    stall is not a whole number of 2 ms periods, so floor(5 ms / Ts) ticks fall inside (2 at
+    2 ms, 5 at 1 ms). The capture counts them from the telemetry, the board's counters agree,
+    the stalled period's work reads as 'longer than a period' (65535), and the plot marks it."""
+    from codegen.protocol import DEBUG_STALL_MS
+    from host.telemetry_plot import capture_events
+
+    expected = int(DEBUG_STALL_MS * 1e-3 // sample_time_s)
+    path = tmp_path / "stall.csv"
+    with open_board(fw, realtime=True) as board:
+        board.check()
+        board.param_set("sample_time", sample_time_s)
+        board.param_set("telemetry_decimation", round(0.01 / sample_time_s))   # 100 Hz at 115200 baud
+        before = board.counters()
+        stalled: list[float] = []
+        start = time.monotonic()
+
+        def until() -> bool:
+            if not stalled and time.monotonic() - start > 0.3:
+                stalled.append(time.monotonic())
+                board.debug("stall")
+            return time.monotonic() - start > 0.8
+
+        summary = capture(board, path, None, {}, until=until)
+        after = board.counters()
+    assert before["overruns"] == 0 and before["period_cycles_max"] < 0.1 * sample_time_s * 16e6
+    assert after["overruns"] == expected and summary["overruns"] == str(expected)
+    assert after["period_cycles_max"] == 0xFFFF
+    assert summary["faults"] == "none" and summary["lost_frames"] == "0"
+    column = read_capture(path).columns["overruns"]
+    assert column[0] == 0 and column[-1] == expected and np.count_nonzero(np.diff(column)) == 1
+    assert [label for _, label in capture_events(path)] == [f"overruns ({expected})"]
+    assert f"missed {expected} control periods" in OverrunCount.warning(summary)
+    assert OverrunCount.warning({**summary, "overruns": "0"}) is None
 
 
 def test_the_emulated_board_runs_another_spec_with_its_plant(tmp_path, fw):

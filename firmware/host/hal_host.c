@@ -46,6 +46,7 @@ uint8_t hal_irq_save(void)
 void hal_irq_restore(uint8_t state) { irq_flag = state; }
 void hal_sleep_until_irq(void) { irq_flag = 1; }
 void hal_hang(void) { longjmp(host_hang_jmp, 1); }
+void hal_busy_wait_ms(uint8_t ms) { (void)ms; }   /* host time does not pass here */
 
 /* hal_timer: Timer2 CTC at clk/128 with a postscaler, as hal_timer.c computes it */
 float hal_control_timer_start(float period_s)

@@ -201,6 +201,9 @@ static void dispatch(const frame_t *f)
         } else if (m.action == KAPPA_DEBUG_POISON) {
             control_poison_next();
             send_ack(f, KAPPA_STATUS_OK);
+        } else if (m.action == KAPPA_DEBUG_STALL) {
+            control_stall_next();
+            send_ack(f, KAPPA_STATUS_OK);
         } else {
             send_ack(f, KAPPA_STATUS_BAD_REQUEST);
         }

@@ -22,7 +22,7 @@
 #define LATCHED_FAULTS (KAPPA_STATE_FAULT_NAN | KAPPA_STATE_FAULT_HEARTBEAT | KAPPA_STATE_FAULT_RANGE | \
                         (KAPPA_VELOCITY_FROM_GYRO ? KAPPA_STATE_FAULT_GYRO : 0))
 
-static volatile uint8_t busy, armed, alive, faults, boot_bits, poison, telemetry_ready;
+static volatile uint8_t busy, armed, alive, faults, boot_bits, poison, stall, telemetry_ready;
 static volatile uint16_t tick16, last_heard, overruns, cycles_max, cycles_last, period_cycles_max;
 static volatile uint32_t uptime_ms;
 static uint16_t us_acc, period_us, heartbeat_ticks, stamp_overhead;
@@ -186,8 +186,13 @@ void control_on_tick(void)
         return;
     }
     busy = 1;
+    const uint16_t overruns_before = overruns;
     hal_stamp_t tick_begin = hal_stamp_then_mark(HAL_MARK_TICK_BEGIN);
     hal_irq_enable();                /* nested: UART and encoder interrupts run during the step */
+    if (stall) {                     /* DEBUG stall: this period's work outlasts the next ones */
+        stall = 0;
+        hal_busy_wait_ms(KAPPA_DEBUG_STALL_MS);
+    }
 
     tick16++;
     us_acc += period_us;
@@ -267,6 +272,8 @@ void control_on_tick(void)
 
     hal_irq_disable();
     uint16_t work = stamped_cycles(tick_begin, hal_mark_then_stamp(HAL_MARK_TICK_END));
+    if (overruns != overruns_before)
+        work = UINT16_MAX;           /* longer than a period: beyond the stamps' exact range */
     if (work > period_cycles_max)
         period_cycles_max = work;
     busy = 0;
@@ -394,6 +401,8 @@ void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *r
 }
 
 void control_poison_next(void) { poison = 1; }
+
+void control_stall_next(void) { stall = 1; }
 
 uint16_t control_overruns(void)
 {

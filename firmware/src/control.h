@@ -32,6 +32,7 @@ void control_stream_reference(float r, float rd, float rdd);
 /* One step on host-supplied measurements (disarmed only): fills the PIL_RESULT payload. */
 void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *res);
 void control_poison_next(void);      /* DEBUG: next measurement is NaN */
+void control_stall_next(void);       /* DEBUG: next period's work KAPPA_DEBUG_STALL_MS longer */
 uint16_t control_overruns(void);
 uint16_t control_cycles_max(void);
 uint16_t control_period_cycles_max(void);   /* the longest tick (exact below 16384 cycles) */

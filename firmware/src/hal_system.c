@@ -5,6 +5,7 @@
 #include <avr/io.h>
 #include <avr/sleep.h>
 #include <avr/wdt.h>
+#include <util/delay.h>
 
 static uint8_t reset_cause __attribute__((section(".noinit")));
 
@@ -45,6 +46,12 @@ void hal_sleep_until_irq(void)
     sei();            /* the instruction after sei runs before any interrupt: no lost wake-up */
     sleep_cpu();
     sleep_disable();
+}
+
+void hal_busy_wait_ms(uint8_t ms)
+{
+    while (ms--)
+        _delay_ms(1);                /* interrupts that run meanwhile make it longer */
 }
 
 void hal_hang(void)

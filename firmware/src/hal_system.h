@@ -43,5 +43,6 @@ void hal_irq_restore(uint8_t state);
  * atomically, so a wake-up between the caller's check and the sleep is never lost. */
 void hal_sleep_until_irq(void);
 void hal_hang(void) __attribute__((noreturn));   /* interrupts off, spin: for the watchdog test */
+void hal_busy_wait_ms(uint8_t ms);    /* spin (interrupts as they are): for the overrun test */
 
 #endif

@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0x56FB27B3).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0xFC0990FB).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,13 +12,14 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0x56FB27B3UL
+#define KAPPA_PROTOCOL_HASH    0xFC0990FBUL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
 #define KAPPA_MAX_BODY         64   /* id + seq + payload + crc */
 #define KAPPA_MAX_ENCODED      65   /* COBS-encoded body, without the 0x00 */
 #define KAPPA_DEBUG_MAGIC      0xD1E5
+#define KAPPA_DEBUG_STALL_MS   5   /* ms added to one period's work by DEBUG stall */
 #define KAPPA_BOARD_PARAM_BASE 0x80
 #define KAPPA_BOARD_PARAM_COUNT 10
 
@@ -69,6 +70,7 @@
 /* DEBUG.action values (each needs DEBUG_MAGIC). */
 #define KAPPA_DEBUG_HANG 1   /* disable interrupts and spin: the watchdog must reset the board */
 #define KAPPA_DEBUG_POISON 2   /* make the next measurement NaN: exercises the NaN failsafe */
+#define KAPPA_DEBUG_STALL 3   /* make the next control period's work DEBUG_STALL_MS longer, interrupts on: the periods missed meanwhile are counted as overruns (exercises the overrun count) */
 
 /* Board parameters (ids KAPPA_BOARD_PARAM_BASE + index): X(MACRO, id, kind, default, min, max) */
 #define KAPPA_BOARD_PARAMS(X) \
@@ -313,7 +315,7 @@ typedef struct __attribute__((packed)) {
     uint16_t tx_dropped;   /* frames not sent because the transmit buffer was full */
     uint16_t overruns;   /* missed control periods */
     uint16_t cycles_max;   /* [cycles] longest kappa_step since boot */
-    uint16_t period_cycles_max;   /* [cycles] longest control period's work since boot: the whole tick, nested interrupts included (a period at 1 kHz has 16000) */
+    uint16_t period_cycles_max;   /* [cycles] longest control period's work since boot: the whole tick, nested interrupts included (a period at 1 kHz has 16000); 65535: a tick outlasted its period (an overrun), beyond what the cycle stamps measure exactly */
     uint32_t uptime_ms;   /* [ms] control periods since boot times the period */
     uint8_t state;   /* STATE_* bits */
 } kappa_msg_counters_t;

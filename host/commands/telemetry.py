@@ -15,7 +15,9 @@ def register(sub) -> None:
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     cap = actions.add_parser("capture", help="record telemetry into FILE.csv or FILE.mcap",
                              epilog="Exit status 3: the capture is complete, but the board raised a fault"
-                                    " during it (each is named on stderr, and in the summary's 'faults').")
+                                    " during it (each is named on stderr, and in the summary's 'faults')."
+                                    " Missed control periods are a warning on stderr (exit status 0) and"
+                                    " the summary's 'overruns'.")
     add_port_arguments(cap)
     cap.add_argument("--duration", type=float, default=10.0, help="seconds to record")
     cap.add_argument("--out", type=Path, required=True, help="FILE.csv or FILE.mcap")
@@ -32,7 +34,7 @@ def register(sub) -> None:
 
 
 def run_capture(args: argparse.Namespace) -> int:
-    from host.telemetry_capture import FaultLog, capture, capture_metadata
+    from host.telemetry_capture import FaultLog, OverrunCount, capture, capture_metadata
 
     if not 0.0 < args.duration <= 24 * 3600:
         raise KappaError(f"--duration {args.duration:g} s: allowed 0 < duration <= 86400")
@@ -50,6 +52,9 @@ def run_capture(args: argparse.Namespace) -> int:
     raised = FaultLog.parse(summary["faults"])
     for line in raised:
         print(f"kappa telemetry capture: the board raised {line}", file=sys.stderr)
+    missed = OverrunCount.warning(summary)
+    if missed:
+        print(f"kappa telemetry capture: warning: {missed}", file=sys.stderr)
     return 3 if raised else 0
 
 
