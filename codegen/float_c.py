@@ -21,11 +21,12 @@ which is exact (x * 1 = x). In the step, additions and subtractions call `kappa_
 `kappa_sub` (`exact_sums`): on the AVR a same-sign, same-exponent difference (the cancellation
 a tracking loop has in y - xh1, y - r, d + u) is exact by Sterbenz's lemma and is normalised
 a byte and a nibble at a time instead of avr-libc's bit at a time; bit-identical results, and
-on the host plain `a + b`, `a - b`. exp, sin, cos and tanh call generated functions
-(`kappa_expf`..., codegen.float_functions), the same bits on the host and the AVR, where libm's
-differ between them; they are reported in `Emitted.helpers`. Only the libm functions the op
-list uses are reported in `Emitted.libm`, so a header includes <math.h> only when the spec
-needs it.
+on the host plain `a + b`, `a - b`. exp, sin, cos, tanh, log, atan, sinh, cosh, asin and acos
+call generated functions (`kappa_expf`..., codegen.float_functions), the same bits on the host
+and the AVR, where libm's differ between them; they are reported in `Emitted.helpers`. Only the
+libm functions the op list uses are reported in `Emitted.libm` (sqrt, tan, atan2, pow, floor,
+ceil, fabs, and sqrtf for asin and acos), so a header includes <math.h> only when the spec needs
+it.
 
 `rounding_error_bound` is the matching error model: a running (forward) bound on how far the
 float32 evaluation of the same op list can be from the exact value, used by the tests to state and
@@ -62,17 +63,17 @@ _FORMATS: dict[str, tuple[str, str | None]] = {
     "inv": ("1.0f / {0}", None),
     "sqrt": ("sqrtf({0})", "sqrtf"),
     "exp": ("kappa_expf({0})", None),  # codegen.float_functions: the same bits on host and AVR
-    "log": ("logf({0})", "logf"),
+    "log": ("kappa_logf({0})", None),
     "pow": ("powf({0}, {1})", "powf"),
     "sin": ("kappa_sinf({0})", None),
     "cos": ("kappa_cosf({0})", None),
     "tan": ("tanf({0})", "tanf"),
-    "asin": ("asinf({0})", "asinf"),
-    "acos": ("acosf({0})", "acosf"),
-    "atan": ("atanf({0})", "atanf"),
+    "asin": ("kappa_asinf({0})", None),
+    "acos": ("kappa_acosf({0})", None),
+    "atan": ("kappa_atanf({0})", None),
     "atan2": ("atan2f({0}, {1})", "atan2f"),
-    "sinh": ("sinhf({0})", "sinhf"),
-    "cosh": ("coshf({0})", "coshf"),
+    "sinh": ("kappa_sinhf({0})", None),
+    "cosh": ("kappa_coshf({0})", None),
     "tanh": ("kappa_tanhf({0})", None),
     "fabs": ("fabsf({0})", "fabsf"),
     "floor": ("floorf({0})", "floorf"),
@@ -201,7 +202,9 @@ def emit(
         if fn:
             libm.add(fn)
         if op.kind in float_functions.HELPERS:
-            helpers.add(float_functions.HELPERS[op.kind])
+            helper = float_functions.HELPERS[op.kind]
+            helpers.add(helper)
+            libm.update(float_functions.LIBM_CALLS.get(helper, ()))
         bool_args = _BOOL_ARGS.get(op.kind, ())
         args = []
         for position, a in enumerate(op.args):

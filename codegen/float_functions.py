@@ -1,5 +1,6 @@
-"""kappa_expf, kappa_sinf, kappa_cosf, kappa_tanhf: the float32 functions of the generated C, the
-same bits on the host and the AVR.
+"""kappa_expf, kappa_sinf, kappa_cosf, kappa_tanhf, kappa_logf, kappa_atanf, kappa_sinhf,
+kappa_coshf, kappa_asinf, kappa_acosf: the float32 functions of the generated C, the same bits on
+the host and the AVR.
 
 Why not libm's: the SIL library (glibc) and the board (avr-libc) would then differ in the last
 bits for about half the arguments, and PIL could not match SIL bit for bit.
@@ -38,15 +39,37 @@ the lever arm's model-assisted step 5737 against 5494).
 tanh (Cephes' tanhf): r^3 polynomial below 0.625, 1 - 2 / (exp(2|x|) + 1) with kappa_expf above,
 +-1 beyond 44.
 
-Measured over every float32 argument (`python -m codegen.float_functions`, 10 minutes; sin, cos
-and tanh take the sign off first, so the negative half mirrors the positive exactly):
+log, atan, sinh, cosh, asin, acos (Cephes' logf, atanf, sinhf, coshf, asinf, acosf) are there
+for user specs whose model calls them (tests/specs/every_function.py; PIL = SIL in
+tests/test_pil.py). On [-4, 4] avr-libc's are not correctly rounded for 13 to 55 % of the
+arguments (so glibc's give other bits), and its logf, sinhf and coshf are up to 4.5, 7.5 and
+7.3 UNIT off, beyond the error models' 4. log splits x = m 2^e (t = m - 1
+exact); atan reduces by pi/4 and pi/2 above tan(pi/8) and tan(3 pi/8); sinh is a polynomial up
+to |x| = 1 and (e - 1/e)/2 beyond, cosh (e + 1/e)/2, both (e^(|x|/2) / 2) e^(|x|/2) where e^|x|
+overflows (up to 89.4); asin is a polynomial up to 1/2 and pi/2 - 2 asin(sqrt((1 - |x|)/2))
+beyond (sqrtf: correctly rounded on both targets, as IEEE 754 requires; avr-libc's was on all
+5998 arguments checked); acos is built from asin. Below |x| = 2^-12 atan, sinh and
+asin return x. tan, atan2 and pow stay libm's: a float32 tan within 4 UNIT of its value near
+its poles needs a more exact argument reduction than the three- or four-part one (measured 4.1
+UNIT at x = 6909.4 with four parts).
+
+Measured over every float32 argument (`python -m codegen.float_functions`, about 40 minutes;
+sin, cos, tanh, atan, sinh, cosh and asin take the sign off first, so the negative half mirrors
+the positive exactly; log below 1e-37 was not swept):
 
     exp   1.368 UNIT of |f|            on [EXP_X_MIN, EXP_X_MAX], 2.2e9 arguments
     sin   1.465 UNIT of max(|f|, 1)    on [0, 8192], 1.2e9
     cos   1.442                        on [0, 8192], 1.2e9
     tanh  1.330                        on [0, 45], 1.1e9 (beyond 44 it is exactly +-1)
+    log   1.362 UNIT of |f|            on [1e-37, 3.4e38], 2.1e9
+    atan  1.976 UNIT of max(|f|, 1)    on [0, 3.4e38], 2.1e9
+    sinh  2.957 UNIT of |f|            on [0, 89.5], 1.1e9 (the largest beyond e^|x|'s overflow)
+    cosh  2.957 UNIT of |f|            on [0, 89.5], 1.1e9
+    asin  2.739 UNIT of max(|f|, 1)    on [0, 1], 1.1e9
+    acos  2.441 UNIT of max(|f|, 1)    on [-1, 1], 2.1e9
 
-ERROR_UNITS (1.5 and 2) is what the tests assert and the C comments state.
+ERROR_UNITS (1.5 to 3) is what the tests assert and the C comments state; every one is inside
+the error models' LIBM_ULPS (4).
 """
 
 from __future__ import annotations
@@ -90,12 +113,37 @@ TANH_ONE = 0.5 * 88.72283905206835  # above: +-1 (exp(2x) overflows)
 TANH_POLYNOMIAL = (-5.70498872745e-3, 2.06390887954e-2, -5.37397155531e-2, 1.33314422036e-1,
                    -3.33332819422e-1)
 
-#: measured bounds, in UNIT of |f| (exp) or of max(|f|, 1) (sin, cos, tanh, as the error models
-#: count them); tests/test_float_functions.py checks them
-ERROR_UNITS = {"exp": 1.5, "sin": 2.0, "cos": 2.0, "tanh": 2.0}
-#: op kind -> generated function; a function it calls too
-HELPERS = {"exp": "kappa_expf", "sin": "kappa_sinf", "cos": "kappa_cosf", "tanh": "kappa_tanhf"}
-CALLS = {"kappa_tanhf": ("kappa_expf",), "kappa_sinf": ("kappa_sincosf",), "kappa_cosf": ("kappa_sincosf",)}
+# ------------------------------------------------- log, atan, sinh, cosh, asin, acos (Cephes)
+TINY = 2.0**-12  # below: atan, sinh, asin return x (f(x) = x (1 + O(x^2)), within 2^-24 / 3)
+SQRTHF = 0.707106781186547524  # log: the mantissa m in [0.5, 1) is taken as 2m below it
+#: log(1 + t) ~ t - t^2/2 + t^3 (L[0] t^8 + ... + L[8])
+LOG_POLYNOMIAL = (7.0376836292e-2, -1.1514610310e-1, 1.1676998740e-1, -1.2420140846e-1, 1.4249322787e-1,
+                  -1.6668057665e-1, 2.0000714765e-1, -2.4999993993e-1, 3.3333331174e-1)
+PI = 3.141592653589793
+PIO2 = 1.5707963267948966
+PIO4 = 0.7853981633974483
+ATAN_T3P8 = 2.414213562373095  # tan(3 pi/8): above, atan(x) = pi/2 + atan(-1/x)
+ATAN_TP8 = 0.4142135623730950  # tan(pi/8): above, atan(x) = pi/4 + atan((x - 1)/(x + 1))
+#: atan(t) ~ t + t^3 (A[0] t^6 + ... + A[3])
+ATAN_POLYNOMIAL = (8.05374449538e-2, -1.38776856032e-1, 1.99777106478e-1, -3.33329491539e-1)
+#: sinh(x) ~ x + x^3 (S[0] x^4 + S[1] x^2 + S[2]) for |x| <= 1
+SINH_POLYNOMIAL = (2.03721912945e-4, 8.33028376239e-3, 1.66667160211e-1)
+#: asin(s) ~ s + s z (P[0] z^4 + ... + P[4]), z = s^2 (|x| <= 1/2) or (1 - |x|)/2 with s = sqrt(z)
+ASIN_POLYNOMIAL = (4.2163199048e-2, 2.4181311049e-2, 4.5470025998e-2, 7.4953002686e-2, 1.6666752422e-1)
+
+#: measured bounds, in UNIT of |f| (exp, log, sinh, cosh) or of max(|f|, 1) (the others), as the
+#: error models count them; tests/test_float_functions.py checks them
+ERROR_UNITS = {"exp": 1.5, "sin": 2.0, "cos": 2.0, "tanh": 2.0, "log": 1.5, "atan": 2.0, "sinh": 3.0, "cosh": 3.0,
+               "asin": 3.0, "acos": 2.5}
+RELATIVE = ("exp", "log", "sinh", "cosh")  # error_scale |f|
+#: op kind -> generated function; the generated functions it calls; the libm functions it calls
+#: (sqrtf only: correctly rounded on both targets, as IEEE 754 requires of it)
+HELPERS = {"exp": "kappa_expf", "sin": "kappa_sinf", "cos": "kappa_cosf", "tanh": "kappa_tanhf",
+           "log": "kappa_logf", "atan": "kappa_atanf", "sinh": "kappa_sinhf", "cosh": "kappa_coshf",
+           "asin": "kappa_asinf", "acos": "kappa_acosf"}
+CALLS = {"kappa_tanhf": ("kappa_expf",), "kappa_sinf": ("kappa_sincosf",), "kappa_cosf": ("kappa_sincosf",),
+         "kappa_sinhf": ("kappa_expf",), "kappa_coshf": ("kappa_expf",), "kappa_acosf": ("kappa_asinf",)}
+LIBM_CALLS = {"kappa_asinf": ("sqrtf",), "kappa_acosf": ("sqrtf",)}
 
 
 def _horner(coefficients, x: np.ndarray) -> np.ndarray:
@@ -171,21 +219,127 @@ def tanhf_model(x: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(x), x, f).astype(F32)
 
 
-MODELS = {"exp": expf_model, "sin": sinf_model, "cos": cosf_model, "tanh": tanhf_model}
-EXACT = {"exp": np.exp, "sin": np.sin, "cos": np.cos, "tanh": np.tanh}
+def logf_model(x: np.ndarray) -> np.ndarray:
+    """kappa_logf, bit for bit: x = m 2^e with m in [SQRTHF, 2 SQRTHF), t = m - 1 exactly (Sterbenz),
+    log(x) = t - t^2/2 + t^3 L(t) + e ln 2 with ln 2 in two parts (exp's)."""
+    x = np.asarray(x, dtype=F32)
+    u = x.view(np.uint32)
+    e = ((u >> 23) & 0xFF).astype(np.int32) - 126
+    m = ((u & 0x007FFFFF) | np.uint32(0x3F000000)).view(F32)   # in [0.5, 1)
+    low = m < F32(SQRTHF)
+    e = np.where(low, e - 1, e)
+    with np.errstate(all="ignore"):
+        t = np.where(low, (m + m) - F32(1.0), m - F32(1.0))
+        z = t * t
+        y = (_horner(LOG_POLYNOMIAL, t) * t) * z
+        fe = e.astype(F32)
+        y = np.where(e != 0, y + F32(LN2_LO) * fe, y)
+        y = y - F32(0.5) * z
+        f = t + y
+        f = np.where(e != 0, f + F32(LN2_HI) * fe, f)
+    f = np.where(u == 0x7F800000, F32(np.inf), f)
+    f = np.where(u >= 0x80000000, F32(np.nan), f)                       # x < 0
+    f = np.where((u & 0x7F800000) == 0, F32(-np.inf), f)                # +-0 and subnormals (0 on the AVR)
+    return np.where(np.isnan(x), x, f).astype(F32)
+
+
+def atanf_model(x: np.ndarray) -> np.ndarray:
+    """kappa_atanf, bit for bit."""
+    x = np.asarray(x, dtype=F32)
+    a = np.abs(x)
+    with np.errstate(all="ignore"):
+        big = a > F32(ATAN_T3P8)
+        mid = ~big & (a > F32(ATAN_TP8))
+        t = np.where(big, F32(-1.0) / a, np.where(mid, (a - F32(1.0)) / (a + F32(1.0)), a))
+        y0 = np.where(big, F32(PIO2), np.where(mid, F32(PIO4), F32(0.0)))
+        z = t * t
+        f = y0 + (((_horner(ATAN_POLYNOMIAL, z) * z) * t) + t)
+        f = np.where(np.signbit(x), -f, f)
+    f = np.where(a < F32(TINY), x, f)
+    return np.where(np.isnan(x), x, f).astype(F32)
+
+
+def _half_exp_beyond(a: np.ndarray) -> np.ndarray:
+    """e^a / 2 where e^a overflows (a > EXP_X_MAX): (e^(a/2) / 2) e^(a/2); +inf beyond 89.4."""
+    h = expf_model(a * F32(0.5))
+    return (h * F32(0.5)) * h
+
+
+def sinhf_model(x: np.ndarray) -> np.ndarray:
+    """kappa_sinhf, bit for bit: the polynomial for |x| <= 1, else (e - 1/e) / 2 with e = kappa_expf(|x|)."""
+    x = np.asarray(x, dtype=F32)
+    a = np.abs(x)
+    with np.errstate(all="ignore"):
+        s = x * x
+        small = ((_horner(SINH_POLYNOMIAL, s) * s) * x) + x
+        e = expf_model(a)
+        large = np.where(a > F32(EXP_X_MAX), _half_exp_beyond(a), F32(0.5) * e - F32(0.5) / e)
+        large = np.where(np.signbit(x), -large, large)
+        f = np.where(a <= F32(1.0), small, large)
+    f = np.where(a < F32(TINY), x, f)
+    return np.where(np.isnan(x), x, f).astype(F32)
+
+
+def coshf_model(x: np.ndarray) -> np.ndarray:
+    """kappa_coshf, bit for bit: (e + 1/e) / 2 with e = kappa_expf(|x|)."""
+    x = np.asarray(x, dtype=F32)
+    a = np.abs(x)
+    with np.errstate(all="ignore"):
+        e = expf_model(a)
+        f = np.where(a > F32(EXP_X_MAX), _half_exp_beyond(a), F32(0.5) * e + F32(0.5) / e)
+    return np.where(np.isnan(x), x, f).astype(F32)
+
+
+def asinf_model(x: np.ndarray) -> np.ndarray:
+    """kappa_asinf, bit for bit: beyond |x| = 1/2, asin(x) = pi/2 - 2 asin(sqrt((1 - |x|)/2))."""
+    x = np.asarray(x, dtype=F32)
+    a = np.abs(x)
+    with np.errstate(all="ignore"):
+        far = a > F32(0.5)
+        half = F32(0.5) * (F32(1.0) - a)
+        s = np.where(far, np.sqrt(half), a)
+        z = np.where(far, half, a * a)
+        f = ((_horner(ASIN_POLYNOMIAL, z) * z) * s) + s
+        f = np.where(far, F32(PIO2) - (f + f), f)
+        f = np.where(np.signbit(x), -f, f)
+    f = np.where(a < F32(TINY), x, f)
+    f = np.where(a > F32(1.0), F32(np.nan), f)
+    return np.where(np.isnan(x), x, f).astype(F32)
+
+
+def acosf_model(x: np.ndarray) -> np.ndarray:
+    """kappa_acosf, bit for bit: 2 asin(sqrt((1 - x)/2)) above 1/2, pi - 2 asin(sqrt((1 + x)/2))
+    below -1/2, pi/2 - asin(x) between."""
+    x = np.asarray(x, dtype=F32)
+    with np.errstate(all="ignore"):
+        above = F32(2.0) * asinf_model(np.sqrt(F32(0.5) - F32(0.5) * x))
+        below = F32(PI) - F32(2.0) * asinf_model(np.sqrt(F32(0.5) + F32(0.5) * x))
+        f = np.where(x > F32(0.5), above, np.where(x < F32(-0.5), below, F32(PIO2) - asinf_model(x)))
+    f = np.where(np.abs(x) > F32(1.0), F32(np.nan), f)
+    return np.where(np.isnan(x), x, f).astype(F32)
+
+
+MODELS = {"exp": expf_model, "sin": sinf_model, "cos": cosf_model, "tanh": tanhf_model, "log": logf_model,
+          "atan": atanf_model, "sinh": sinhf_model, "cosh": coshf_model, "asin": asinf_model, "acos": acosf_model}
+EXACT = {"exp": np.exp, "sin": np.sin, "cos": np.cos, "tanh": np.tanh, "log": np.log, "atan": np.arctan,
+         "sinh": np.sinh, "cosh": np.cosh, "asin": np.arcsin, "acos": np.arccos}
 
 
 def error_scale(kind: str, exact: np.ndarray) -> np.ndarray:
-    """What an error is measured against, as the error models count it: |f| for exp (relative),
-    max(|f|, 1) for sin, cos and tanh."""
-    return np.abs(exact) if kind == "exp" else np.maximum(np.abs(exact), 1.0)
+    """What an error is measured against, as the error models count it: |f| for exp, log, sinh
+    and cosh (relative), max(|f|, 1) for the others."""
+    return np.abs(exact) if kind in RELATIVE else np.maximum(np.abs(exact), 1.0)
 
 
 def error_units(kind: str, x: np.ndarray) -> np.ndarray:
-    """|model(x) - f(x)| in UNIT of error_scale, f in float64 (1e-16 relative)."""
+    """|model(x) - f(x)| in UNIT of error_scale, f in float64 (1e-16 relative); 0 where they are
+    equal (an exact zero or infinity included)."""
     x = np.asarray(x, dtype=F32)
-    exact = EXACT[kind](x.astype(np.float64))
-    return np.abs(MODELS[kind](x).astype(np.float64) - exact) / (error_scale(kind, exact) * UNIT)
+    with np.errstate(all="ignore"):
+        exact = EXACT[kind](x.astype(np.float64))
+        got = MODELS[kind](x).astype(np.float64)
+        same = (got == exact) | (np.isnan(got) & np.isnan(exact))
+        return np.where(same, 0.0, np.abs(got - exact) / (error_scale(kind, exact) * UNIT))
 
 
 def floats_between(lo: float, hi: float, stride: int = 1, chunk: int = 1 << 24):
@@ -221,7 +375,8 @@ def needed(helpers) -> list[str]:
     out = set(helpers)
     for h in list(out):
         out.update(CALLS.get(h, ()))
-    order = ("kappa_expf", "kappa_sincosf", "kappa_sinf", "kappa_cosf", "kappa_tanhf")
+    order = ("kappa_expf", "kappa_sincosf", "kappa_sinf", "kappa_cosf", "kappa_tanhf", "kappa_logf",
+             "kappa_atanf", "kappa_sinhf", "kappa_coshf", "kappa_asinf", "kappa_acosf")
     return [h for h in order if h in out]
 
 
@@ -251,12 +406,18 @@ def template_context(helpers) -> dict:
         "sin_horner": horner("p", SIN_POLYNOMIAL, "z"), "cos_horner": horner("p", COS_POLYNOMIAL, "z"),
         "tanh_small": c_float(TANH_SMALL), "tanh_small_bits": bits(TANH_SMALL), "tanh_one": c_float(TANH_ONE),
         "tanh_one_bits": bits(TANH_ONE), "tanh_horner": horner("p", TANH_POLYNOMIAL, "s"),
+        "tiny_bits": bits(TINY), "pi": c_float(PI), "pio2": c_float(PIO2), "pio4": c_float(PIO4),
+        "log_sqrthf_bits": bits(SQRTHF), "ln2_hi": c_float(LN2_HI), "ln2_lo": c_float(LN2_LO),
+        "log_horner": horner("p", LOG_POLYNOMIAL, "t"), "atan_t3p8_bits": bits(ATAN_T3P8),
+        "atan_tp8_bits": bits(ATAN_TP8), "atan_horner": horner("p", ATAN_POLYNOMIAL, "z"),
+        "sinh_horner": horner("p", SINH_POLYNOMIAL, "s"), "asin_horner": horner("p", ASIN_POLYNOMIAL, "z"),
     }
 
 
 if __name__ == "__main__":   # the exhaustive checks behind the docstring's figures
     for kind, lo, hi in (("exp", EXP_X_MIN, EXP_X_MAX), ("sin", 0.0, TRIG_X_MAX), ("cos", 0.0, TRIG_X_MAX),
-                         ("tanh", 0.0, 45.0)):
+                         ("tanh", 0.0, 45.0), ("log", 1e-37, 3.4e38), ("atan", 0.0, 3.4e38), ("sinh", 0.0, 89.5),
+                         ("cosh", 0.0, 89.5), ("asin", 0.0, 1.0), ("acos", -1.0, 1.0)):
         worst, where, count = max_error_units(kind, lo, hi)
         print(f"kappa_{kind}f: at most {worst:.3f} UNIT over {count} float32 arguments in [{lo}, {hi}],"
               f" at x = {where!r}")

@@ -39,8 +39,13 @@ CONFIGS += [("damped_pendulum", ControllerOptions("current", m)) for m in (False
 CONFIGS += [("lever_arm", ControllerOptions("current", True, "gyro"))]
 
 
+#: a user spec whose model calls atan, sinh, cosh, log, asin and acos (the other generated functions)
+EVERY_FUNCTION = (str(Path(__file__).resolve().parent / "specs" / "every_function.py"),
+                  ControllerOptions("current", True))
+
+
 def _id(config):
-    return f"{config[0]}-{config[1].label}"
+    return f"{Path(config[0]).stem}-{config[1].label}"
 
 
 # --------------------------------------------------------------------------- op lists
@@ -315,7 +320,7 @@ def _casadi(fns, states, inputs, derived):
     return u.ravel(), kappa.ravel(), nxt, u_unc.ravel(), est
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=_id)
+@pytest.mark.parametrize("config", CONFIGS + [EVERY_FUNCTION], ids=_id)
 def test_step_matches_casadi_within_the_float32_bound(config):
     spec_name, options = config
     spec = load_spec(spec_name)

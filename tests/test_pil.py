@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,6 +71,49 @@ def test_model_assisted_pil_matches_sil_bit_for_bit():
     for a, b in zip(pil.runs, sil.runs):
         assert len(a.trace.u) == 1001
         np.testing.assert_array_equal(a.trace.u, b.trace.u)
+
+
+EVERY_FUNCTION = Path(__file__).resolve().parent / "specs" / "every_function.py"
+
+
+def test_pil_matches_sil_bit_for_bit_with_every_generated_function():
+    """tests/specs/every_function.py's model calls atan, sinh, cosh, log, asin and acos; with a
+    model-assisted law the step evaluates them (and sin, cos) every sample. Over a trajectory
+    that sweeps the angle across [-3, 3] rad and the rate across [-15, 15] rad/s the board and
+    the SIL library give the same torques and estimates, bit for bit: kappa_*f on both, where
+    avr-libc's functions are not correctly rounded for 13 to 55 % of the arguments
+    (tests/test_float_functions.py) and glibc's give other bits. With libm's for these six, 142
+    of the 1500 torques differed."""
+    from codegen.generate import render
+    from host import firmware
+    from host.board import Board
+    from sim.interfaces import Measurement, ReferenceSample
+
+    spec = load_spec(str(EVERY_FUNCTION))
+    options = ControllerOptions(model_assisted=True)
+    c_code = re.sub(r"/\*.*?\*/", "", render(spec, options)["kappa_controller.c"], flags=re.S)
+    called = set(re.findall(r"\b(kappa_[a-z]+f|[a-z]+f)\(", c_code))   # -Werror: a defined one is used
+    assert {"kappa_atanf", "kappa_sinhf", "kappa_coshf", "kappa_logf", "kappa_asinf", "kappa_acosf"} <= called
+    assert called & {"atanf", "sinhf", "coshf", "logf", "asinf", "acosf", "sinf", "cosf", "expf"} == set()
+    fw = firmware.build(spec=str(EVERY_FUNCTION), options=options)
+    n, ts = 1500, spec.tunable("sample_time").default
+    t = np.arange(n) * ts
+    y = 3.0 * np.sin(5.0 * t)                              # rate up to 15 rad/s
+    r, rd, rdd = 2.0 * np.sin(3.0 * t), 6.0 * np.cos(3.0 * t), -18.0 * np.sin(3.0 * t)
+    with Board.open("sim", manifest=json.loads((fw.generated / "kappa_manifest.json").read_text()),
+                    elf=fw.elf) as board:
+        pil = PilController(spec, None, options, board=board)
+        sil = SilController(spec, None, options)
+        first = (Measurement(0.0, y[0]), ReferenceSample(r[0], rd[0], rdd[0]))
+        pil.reset(*first)
+        sil.reset(*first)
+        out = [[c.step(Measurement(t[k], y[k]), ReferenceSample(r[k], rd[k], rdd[k])) for c in (pil, sil)]
+               for k in range(n)]
+    np.testing.assert_array_equal([o[0].torque for o in out], [o[1].torque for o in out])
+    for name in ("u_unc", "xh1", "xh2", "xh3"):   # before the clamp, and the estimates
+        np.testing.assert_array_equal([o[0].extras[name] for o in out], [o[1].extras[name] for o in out])
+    u_unc = np.array([o[1].extras["u_unc"] for o in out])
+    assert np.count_nonzero(np.abs(u_unc) < 1.0) > 100 and len(np.unique(u_unc)) == n   # no step repeats
 
 
 def test_closed_loop_step_cycles_meet_3500(fig12_pil):

@@ -484,8 +484,8 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
         "cost_model_cycles": round(analysis.cost, 1),
         "assumptions": [
             f"derived constants: float32 setter, library functions within {float_c.LIBM_ULPS:g} UNIT (as"
-            f" codegen.float_c; exp, sin, cos and tanh are codegen.float_functions', within"
-            f" {max(float_functions.ERROR_UNITS.values()):g}), rounded to nearest"
+            f" codegen.float_c; {', '.join(float_functions.HELPERS)} are codegen.float_functions',"
+            f" within {max(float_functions.ERROR_UNITS.values()):g}), rounded to nearest"
             " (half away from zero); u_lo and u_hi toward zero, in whole LSBs of the torque output",
             "float API inputs: x 2^frac rounded half away from zero (from the float's bits), saturated to the declared range",
             "C: arithmetic right shift of negative values; unsigned-to-signed conversion wraps",
