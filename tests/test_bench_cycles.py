@@ -140,6 +140,8 @@ def test_kappa_bench_json(capsys):
     assert avr["fixed_avr_step"].startswith("AVR assembly") and avr["fixed_c_step_vs_model_mismatches"] == 0
     assert avr["fixed_asm_to_c_step"] == round(avr["fixed_step_cycles"] / avr["fixed_step_cycles_c_step"], 4) < 1
     assert f"the C step compiled by avr-gcc takes {avr['fixed_step_cycles_c_step']} cycles max" in text
+    assert f"looser torque budget (formats only; |u - u_real| <= {avr['fixed_u_bound_default_at_loose_budget']:.3g}" \
+        f" N m at the defaults) {avr['fixed_step_cycles_at_loose_budget']} cycles" in text
     # the whole control period at the fastest sample time, in both firmwares: it fits, and it is
     # more than the step (the rest of the period's work is the same in both)
     for numeric in ("float", "fixed"):

@@ -8,6 +8,8 @@ generated kappa_controller_fixed.c, runs it in simavr (`host.emulator.run_cycles
   same for kappa_step (float inputs converted once, outputs converted back);
 - `set_cycles`: one kappa_param_set (derived constants in float + quantisation);
 - `step_profile`: where the step's cycles go (markers after its entry and each store);
+- the same step designed for a 20 times looser torque budget (`_at_a_loose_budget`): what
+  format choices alone can buy;
 - `derived`: the constants the AVR's own float setter quantised, and `mismatches`: the number of
   integer results (8 per case) of the AVR that differ from codegen.fixed.int_model run on the
   same integer inputs and the AVR's derived constants: recorded samples in sequence, then
@@ -449,6 +451,25 @@ def _without_innovation_limit(spec: PlantSpec, options: ControllerOptions, fixed
             "fixed_u_bound_default_without_innovation_limit": bounds["u"]["default"]}
 
 
+#: how much looser than the design's own the torque budget of `_at_a_loose_budget` is
+LOOSE_BUDGET_FACTOR = 20
+
+
+def _at_a_loose_budget(spec: PlantSpec, options: ControllerOptions, fixed: FixedOptions | None) -> dict:
+    """What the formats alone can buy: the same step designed for a torque budget 20 times the
+    design's, with no drift and no range budget (a bound no user would want, about 14 % of the
+    torque limit for the lever arm). Its cycles are the floor of this program on this back end:
+    what is left is the products, loads, stores, clamps and saved registers of the step itself."""
+    base = fixed or FixedOptions()
+    loose = replace(base, u_budget_fraction=LOOSE_BUDGET_FACTOR * base.u_budget_fraction,
+                    drift_budget_fraction=None, range_budget_fraction=None)
+    r = fixed_benchmark(spec, options, loose, checks=8)
+    bounds = cached_build(spec, options, loose).report["bounds"]
+    return {"fixed_step_cycles_at_loose_budget": max(r["step_cycles"]),
+            "fixed_u_bound_default_at_loose_budget": bounds["u"]["default"],
+            "fixed_loose_budget_mismatches": r["mismatches"]}
+
+
 def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
                   float_cycles: int | None = None) -> dict:
     """The fixed-point entries of `kappa bench`'s "avr" section (keys prefixed fixed_).
@@ -487,6 +508,7 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
         "fixed_u_drift_bound_default": bounds["u_drift_from_state_rounding"]["default"],
         "fixed_step_sections": step_profile(spec, options, fixed),
         **_without_innovation_limit(spec, options, fixed),
+        **_at_a_loose_budget(spec, options, fixed),
         "fixed_targets": {
             "fixed_step_cycles_max": TARGET_STEP_CYCLES,
             "fixed_step_cycles_stretch": TARGET_STRETCH_CYCLES,

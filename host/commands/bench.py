@@ -121,6 +121,10 @@ def print_summary(result: dict) -> None:
             print(f"    without the ESO innovation limit (the paper's ESO: the innovation spans the position box)"
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
+        if "fixed_step_cycles_at_loose_budget" in avr:
+            print(f"    designed for a 20x looser torque budget (formats only; |u - u_real| <= "
+                  f"{avr['fixed_u_bound_default_at_loose_budget']:.3g} N m at the defaults)"
+                  f" {avr['fixed_step_cycles_at_loose_budget']} cycles: the floor of this step's structure")
         sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
                              for r in avr["fixed_step_sections"])
         print(f"    by section: {sections}")
