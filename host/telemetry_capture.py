@@ -81,12 +81,17 @@ class OverrunCount:
             if self.first is None:
                 self.first = self.last
 
+    @staticmethod
+    def missed(first: int, last: int) -> int:
+        """Periods missed between two readings of the counter (one wrap at most apart)."""
+        return (int(last) - int(first)) & 0xFFFF
+
     @property
     def count(self) -> int | None:
         """None: the telemetry has no overrun counter (or no frame arrived)."""
         if self.first is None or self.last is None:
             return None
-        return (self.last - self.first) & 0xFFFF
+        return self.missed(self.first, self.last)
 
     def summary(self) -> str:
         return "n/a" if self.count is None else str(self.count)

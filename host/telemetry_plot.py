@@ -24,10 +24,10 @@ def capture_events(path: Path) -> list[tuple[float, str]]:
     t_ms = cap.columns["t_ms"]
     events = [((t - t_ms[0]) * 1e-3, name) for name, t in FaultLog.items(cap.summary.get("faults", "none"))]
     if OverrunCount.FIELD in cap.columns:
-        counter = cap.columns[OverrunCount.FIELD].astype(np.int64)
-        moved = np.flatnonzero((np.diff(counter) & 0xFFFF) != 0)
+        counter = cap.columns[OverrunCount.FIELD]
+        moved = np.flatnonzero(np.diff(counter) != 0)
         if moved.size:
-            missed = int((counter[-1] - counter[0]) & 0xFFFF)
+            missed = OverrunCount.missed(counter[0], counter[-1])
             events.append(((t_ms[moved[0] + 1] - t_ms[0]) * 1e-3, f"overruns ({missed})"))
     return sorted(events)
 

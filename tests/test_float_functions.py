@@ -64,7 +64,7 @@ def random_arguments(n: int, seed: int) -> np.ndarray:
 
 def in_range(kind: str, x: np.ndarray) -> np.ndarray:
     lo, hi = RANGES[kind]
-    return (x >= F32(lo)) & (x <= F32(hi)) if np.isfinite(hi) else (x >= lo) & (x <= hi) & ~np.isnan(x)
+    return (x >= lo) & (x <= hi)   # false for NaN
 
 
 def same_bits(a: np.ndarray, b: np.ndarray) -> np.ndarray:
