@@ -140,7 +140,7 @@ def test_c_float_refuses_what_float32_cannot_hold():
 # --------------------------------------------------------------------------- the emitted C
 @pytest.fixture(scope="module")
 def rendered():
-    return {_id(c): gen.render(load_spec(c[0]), c[1]) for c in CONFIGS}
+    return {_id(c): gen.render(load_spec(c[0]), c[1]) for c in CONFIGS + [EVERY_FUNCTION]}
 
 
 def _function_body(source: str, name: str) -> str:
@@ -213,7 +213,7 @@ def test_config_header_and_manifest_agree(rendered):
 HOST_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wdouble-promotion"]
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=_id)
+@pytest.mark.parametrize("config", CONFIGS + [EVERY_FUNCTION], ids=_id)
 def test_compiles_warning_free_for_host_avr_and_cpp(rendered, config, tmp_path):
     for name, text in rendered[_id(config)].items():
         (tmp_path / name).write_text(text)
