@@ -180,9 +180,9 @@ def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):
 @pytest.mark.parametrize("sample_time_s", [0.002, 0.001])
 def test_a_capture_counts_the_periods_the_board_missed(tmp_path, fw, sample_time_s):
     """DEBUG stall makes one period's work 5 ms longer (interrupts on) on the real firmware: the
-    timer ticks that fall inside it are missed. The tick's own work is under 0.1 ms and the
-    stall is not a whole number of 2 ms periods, so floor(5 ms / Ts) ticks fall inside (2 at
-    2 ms, 5 at 1 ms). The capture counts them from the telemetry, the board's counters agree,
+    timer ticks that fall inside it are missed. The tick's own work besides the stall is more
+    than 0 and under 0.1 ms, so the stalled tick ends between 5 and 5.1 ms after it began and
+    floor(5 ms / Ts) ticks fall inside (2 at 2 ms, 5 at 1 ms). The capture counts them from the telemetry, the board's counters agree,
     the stalled period's work reads as 'longer than a period' (65535), and the plot marks it."""
     from codegen.protocol import DEBUG_STALL_MS
     from host.telemetry_plot import capture_events

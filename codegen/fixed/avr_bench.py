@@ -456,8 +456,8 @@ LOOSE_BUDGET_FACTOR = 20
 
 
 def _at_a_loose_budget(spec: PlantSpec, options: ControllerOptions, fixed: FixedOptions | None) -> dict:
-    """What the formats alone can buy: the same step designed for a torque budget 20 times the
-    design's, with no drift and no range budget (a bound no user would want, about 14 % of the
+    """What the formats alone can buy: the same step designed for a torque budget
+    LOOSE_BUDGET_FACTOR (20) times the design's, with no drift and no range budget (a bound no user would want, about 14 % of the
     torque limit for the lever arm). Its cycles are the floor of this program on this back end:
     what is left is the products, loads, stores, clamps and saved registers of the step itself."""
     base = fixed or FixedOptions()

@@ -122,7 +122,9 @@ def print_summary(result: dict) -> None:
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
         if "fixed_step_cycles_at_loose_budget" in avr:
-            print(f"    designed for a 20x looser torque budget (formats only; |u - u_real| <= "
+            from codegen.fixed.avr_bench import LOOSE_BUDGET_FACTOR
+
+            print(f"    designed for a {LOOSE_BUDGET_FACTOR}x looser torque budget (formats only; |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_at_loose_budget']:.3g} N m at the defaults)"
                   f" {avr['fixed_step_cycles_at_loose_budget']} cycles: the floor of this step's structure")
         sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
