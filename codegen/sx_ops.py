@@ -21,6 +21,7 @@ its range analysis, so everything here is a plain function of the list, independ
 - `select_outputs`, `eliminate_dead`: keep some outputs and what they need;
 - `simplify`: constant folding and CSE (value numbering, constants included);
 - `reciprocal_divisions`, `merge_constant_factors`: fewer divisions and products;
+- `absorb_negations`: -(a - b) as b - a, and the like (the fixed-point step's);
 - `schedule`: an evaluation order with short live ranges;
 - `inputs_reaching`: which inputs an output depends on.
 
@@ -268,6 +269,62 @@ class OpList:
             seen[key] = remap[k] = len(ops)
             ops.append(op)
         return replace(self, ops=tuple(ops)).eliminate_dead()
+
+    def absorb_negations(self) -> "OpList":
+        """-x computed without a negation where x is built of subtractions, sums, negations,
+        constants and products: -(a - b) = b - a, -((u + v) - y) = -u + (y - v) (when -u needs
+        no negation), -(a + b) = -a + -b, -(-a) = a, -(c a) = (-c) a.
+
+        For the fixed-point design, where a negation costs a value's worth of instructions:
+        the lever arm's u_unc = -S and u = clamp(-(kappa_w S)) become sums and differences the
+        two share (32 AVR cycles less). The rewrite is exact in real arithmetic, which is what
+        the fixed-point bound is proven against; in float it may round differently (only the
+        reassociation), so the float32 emitter does not use it.
+        """
+        ops: list[Op] = []
+        remap: dict[int, int] = {}
+
+        def add(op: Op) -> int:
+            ops.append(op)
+            return len(ops) - 1
+
+        def negated(k: int, depth: int = 0) -> int | None:
+            """A new op (or an old one) yielding -value(k) without a negation, else None."""
+            op = ops[k]
+            if op.kind == "sub":
+                x, y = op.args
+                if ops[x].kind == "add" and depth < 4:   # -((u + v) - y) = -u + (y - v)
+                    for u, v in (ops[x].args, ops[x].args[::-1]):
+                        minus_u = negated(u, depth + 1)
+                        if minus_u is not None:
+                            return add(Op("add", (minus_u, add(Op("sub", (y, v))))))
+                return add(Op("sub", (y, x)))
+            if op.kind == "add" and depth < 4:   # -(a + b) = -a + -b
+                minus = [negated(a, depth + 1) for a in op.args]
+                if None not in minus:
+                    return add(Op("add", tuple(minus)))
+            if op.kind == "neg":
+                return op.args[0]
+            if op.kind == "const" and op.value is not None:
+                return add(Op("const", value=-op.value))
+            if op.kind == "mul" and depth < 4:
+                for j in (1, 0):
+                    inner = negated(op.args[j], depth + 1)
+                    if inner is not None:
+                        args = list(op.args)
+                        args[j] = inner
+                        return add(Op("mul", tuple(args)))
+            return None
+
+        for k, op in enumerate(self.ops):
+            op = replace(op, args=tuple(remap[a] for a in op.args))
+            if op.kind == "neg":
+                direct = negated(op.args[0])
+                if direct is not None:
+                    remap[k] = direct
+                    continue
+            remap[k] = add(op)
+        return replace(self, ops=tuple(ops)).simplify()
 
     def reciprocal_divisions(self) -> "OpList":
         """x / c with a constant c becomes x * (1/c): one soft-float division fewer per use.

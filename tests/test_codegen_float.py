@@ -75,6 +75,30 @@ def test_simplify_merges_repeated_subexpressions_and_folds_constants():
     assert [op.value for op in folded.ops if op.kind == "const"] == [7.0]
 
 
+def test_absorb_negations_computes_the_same_values_with_fewer_negations():
+    """The fixed-point design's rewrite (sx_ops.OpList.absorb_negations): every negation whose
+    operand is made of sums, differences, products and constants goes, the rest stays, and the
+    values are those of the original (float64; the rewrite only reassociates, so within a few
+    units of rounding of the terms: rtol 1e-12 on values of order 1)."""
+    a, b, c, u = (ca.SX.sym(n) for n in "abcu")
+    outs = [-(a - b), -((u + c) - b), -(3.0 * (a - b)), -(-a), -(a * ca.sin(b)), -ca.sin(a)]
+    ops = sx_ops.from_function(ca.Function("f", [a, b, c, u], outs)).simplify()
+    absorbed = ops.absorb_negations()
+    assert ops.count("neg") >= 4 and absorbed.count("neg") == 2   # -(a sin b) and -sin a stay
+    rng = np.random.default_rng(5)
+    xs = [rng.uniform(-2, 2, (1, 400)) for _ in range(4)]
+    for x, y in zip(ops.evaluate(*xs), absorbed.evaluate(*xs)):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+    # the lever arm's fixed step: u_unc = -S and u = clamp(-(kappa_w S)) lose both negations
+    from codegen.fixed.design import FIXED_OUTPUTS
+    step = sx_ops.from_function(gen.emitted_functions(load_spec()).controller.step)
+    step = step.select_outputs(FIXED_OUTPUTS).simplify()
+    assert step.count("neg") == 2 and step.absorb_negations().count("neg") == 0
+    inputs = [rng.uniform(-2, 2, (p.size, 400)) for p in step.inputs]
+    for x, y in zip(step.evaluate(*inputs), step.absorb_negations().evaluate(*inputs)):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-9 * np.max(np.abs(x)))
+
+
 def test_select_outputs_drops_kappa_and_its_division():
     step = sx_ops.from_function(gen.emitted_functions(load_spec()).controller.step)
     assert step.count("div") == 1
