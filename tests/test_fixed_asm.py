@@ -15,7 +15,7 @@ import pytest
 
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm
-from codegen.fixed.avr_peephole import peephole
+from codegen.fixed.avr_peephole import drop_dead, peephole
 from codegen.fixed.avr_bench import RANDOM_CASES, fixed_benchmark, parameter_sets
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, step_layout
 from codegen.fixed.program import FNode
@@ -67,6 +67,32 @@ def test_peephole_drops_only_redundant_clears():
     assert out.count("clr r1") == 3
     assert out[out.index("adc r5, r1") - 1] == "clr r1"
     assert out[-1] == "clr r1" and out[out.index("1:") - 1] == "clr r1"
+
+
+def test_dead_instructions_go_and_everything_read_stays():
+    """drop_dead: a result nothing reads on any path goes; a result read later, on a branch's
+    taken path, through the flags or at the return stays, and so do stores."""
+    lines = ["mov r18, r23", "lsl r18", "sbc r18, r18",   # a sign byte never read: all three go
+             "ldi r18, 5", "st X+, r18",
+             "lsl r22", "rol r23",                        # r22 dead, but rol reads the carry
+             "std Y+1, r23",
+             "mov r16, r2",                               # read only where the branch goes
+             "cp r4, r1", "brge 1f", "mov r16, r3", "1:", "std Y+0, r16",
+             "mov r17, r5", "rjmp 2f", "mov r9, r6",     # r9: not read (nor reached)
+             "2:", "mov r24, r17", "clr r25", "mov r2, r7", "ret"]   # r24:25 are the result
+    out = drop_dead(lines)
+    assert out == ["ldi r18, 5", "st X+, r18", "lsl r22", "rol r23", "std Y+1, r23", "mov r16, r2",
+                   "cp r4, r1", "brge 1f", "mov r16, r3", "1:", "std Y+0, r16", "mov r17, r5",
+                   "rjmp 2f", "2:", "mov r24, r17", "clr r25", "ret"]
+    # without the store after the label, r16's first value is read on neither path: it goes
+    assert drop_dead(["mov r16, r2", "cp r4, r1", "brge 1f", "mov r16, r3", "1:", "ret"]) == \
+        ["cp r4, r1", "brge 1f", "1:", "ret"]
+    # an instruction the table does not know is taken to read everything: what precedes it stays
+    assert drop_dead(["mov r16, r2", "swap r3", "fmul r16, r17", "ret"]) == ["mov r16, r2", "swap r3", "fmul r16, r17", "ret"]
+    assert drop_dead(["mov r16, r2", "swap r3", "ret"]) == ["ret"]
+    # the returned registers are read at the return: r22:23 only for a 32-bit result
+    loads = ["ld r22, X+", "ld r23, X", "ret"]
+    assert drop_dead(loads) == ["ret"] and drop_dead(loads, ("r22", "r23", "r24", "r25")) == loads
 
 
 @pytest.fixture(scope="module")

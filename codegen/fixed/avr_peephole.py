@@ -2,9 +2,13 @@
 
 The node-by-node lowering clears r26 (the zero a product sequence uses) and r1 (avr-gcc's zero
 register, which MUL overwrites) after every product, since it cannot see what follows. Two
-passes over the straight-line text remove the clears nothing needs; a label, branch or return
-ends what a pass assumes. Interrupt handlers do not rely on r1 on entry (avr-gcc's ISR
-prologue clears it), and the step returns with r1 cleared.
+passes over the straight-line text (`peephole`) remove the clears nothing needs; a label,
+branch or return ends what a pass assumes. Interrupt handlers do not rely on r1 on entry
+(avr-gcc's ISR prologue clears it), and the step returns with r1 cleared.
+
+`drop_dead` then removes, over the whole function, every instruction whose results no path
+reads (a liveness pass over registers and the status flags; the step's branches all go
+forward).
 """
 
 from __future__ import annotations
@@ -71,3 +75,131 @@ def peephole(lines: list[str]) -> list[str]:
         if line is not None:
             kept.append(line)
     return kept
+
+
+# ------------------------------------------------------------------ dead instructions
+#: the status register (one resource: an instruction that writes any flag writes "SREG")
+SREG = "SREG"
+#: read at the return: avr-gcc's zero register r1, and the result (r24:25 for 16 bits)
+ZERO_REGISTER = "r1"
+RESULT_16 = ("r24", "r25")
+_ALU2 = {"add", "sub", "and", "or", "eor"}             # d = d op s; flags
+_ALU2_CARRY = {"adc", "sbc"}                           # d = d op s op C; flags
+_ALU1 = {"lsl", "lsr", "asr", "neg", "com", "inc", "dec", "swap"}   # d = op d (swap: no flags)
+_ALU1_CARRY = {"rol", "ror"}
+_IMM = {"subi", "andi", "ori"}
+_PRODUCTS = {"mul", "muls", "mulsu"}
+#: never removed: memory, I/O, the stack and control flow
+_EFFECTS = {"st", "std", "push", "pop", "out", "ret", "rjmp", "call", "rcall"}
+
+
+def _pair(reg: str) -> set[str]:
+    n = int(reg[1:])
+    return {f"r{n}", f"r{n + 1}"}
+
+
+def _pointer(arg: str) -> tuple[set[str], bool]:
+    """Registers of an X / Y / Z operand (X+, -Y, Z+k ...) and whether it moves them."""
+    regs = {"X": {"r26", "r27"}, "Y": {"r28", "r29"}, "Z": {"r30", "r31"}}[arg.strip("-+0123456789")]
+    return regs, arg.endswith("+") or arg.startswith("-")
+
+
+def effects(op: str, args: list[str]) -> tuple[set[str], set[str]] | None:
+    """(reads, writes) of an instruction this back end emits, flags as SREG; None if unknown."""
+    r = [a for a in args if a.startswith("r") and a[1:].isdigit()]
+    if op == "mov":
+        return {args[1]}, {args[0]}
+    if op == "movw":
+        return _pair(args[1]), _pair(args[0])
+    if op == "ldi":
+        return set(), {args[0]}
+    if op == "clr":
+        return set(), {args[0], SREG}
+    if op in _ALU2:
+        return set(r), {args[0], SREG}
+    if op in _ALU2_CARRY:
+        return set(r) | {SREG}, {args[0], SREG}
+    if op in _ALU1:
+        return {args[0]}, {args[0]} | (set() if op == "swap" else {SREG})
+    if op in _ALU1_CARRY:
+        return {args[0], SREG}, {args[0], SREG}
+    if op in _IMM:
+        return {args[0]}, {args[0], SREG}
+    if op == "sbci":
+        return {args[0], SREG}, {args[0], SREG}
+    if op in ("cp", "cpc"):
+        return set(r) | ({SREG} if op == "cpc" else set()), {SREG}
+    if op in ("cpi", "tst"):
+        return {args[0]}, {SREG}
+    if op in _PRODUCTS:
+        return set(r), {"r0", "r1", SREG}
+    if op in ("adiw", "sbiw"):
+        return _pair(args[0]), _pair(args[0]) | {SREG}
+    if op == "lpm" and not args:
+        return {"r30", "r31"}, {"r0"}
+    if op in ("ld", "ldd", "lpm"):
+        ptr, moves = _pointer(args[1])
+        return ptr, {args[0]} | (ptr if moves else set())
+    if op in ("st", "std"):
+        ptr, moves = _pointer(args[0])
+        return ptr | {args[1]}, ptr if moves else set()
+    if op in ("push", "out"):
+        return {args[-1]}, set()
+    if op == "pop":
+        return set(), {args[0]}
+    if op.startswith("br"):
+        return {SREG}, set()
+    if op == "rjmp":
+        return set(), set()
+    return None
+
+
+def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
+    """Remove instructions whose every result (registers and flags) is overwritten or never
+    read on any path to the return, e.g. the sign byte of a value whose shift did not need
+    it. One backward pass: the code's branches all go forward (`Nf` to the next `N:`), so what
+    is live after an instruction is known when it is reached. Memory, I/O, stack and control
+    flow stay; an instruction this table does not know stays and is taken to read everything.
+    result: the registers of the returned value (read at `ret`, with r1)."""
+    parsed = [_operands(line) for line in lines]
+    labels: dict[int, str] = {}   # line index -> local label number
+    for k, line in enumerate(lines):
+        text = line.split(";")[0].strip()
+        if text.endswith(":") and text[:-1].isdigit():
+            labels[k] = text[:-1]
+
+    def target(k: int, ref: str) -> int:
+        name = ref[:-1]
+        return next(j for j in range(k + 1, len(lines)) if labels.get(j) == name)
+
+    everything = {f"r{n}" for n in range(32)} | {SREG}
+    live_at: dict[int, set[str]] = {}
+    at_return = {ZERO_REGISTER, *result}
+    live: set[str] = set(at_return)
+    keep = [True] * len(lines)
+    for k in range(len(lines) - 1, -1, -1):
+        op, args = parsed[k]
+        if k in labels:
+            live_at[k] = set(live)
+        if not op:
+            continue
+        if op == "rjmp":
+            live = set(live_at[target(k, args[0])])
+            continue
+        if op == "ret":
+            live = set(at_return)
+            continue
+        after = set(live)
+        if op.startswith("br"):
+            after |= live_at[target(k, args[-1])]
+        known = effects(op, args)
+        if known is None:
+            live = after | everything
+            continue
+        reads, writes = known
+        if op not in _EFFECTS and not op.startswith("br") and writes and not writes & after:
+            keep[k] = False
+            live = after
+            continue
+        live = (after - writes) | reads
+    return [line for line, kept in zip(lines, keep) if kept]
