@@ -11,13 +11,15 @@ of the exactly-1 bypass the defaults take). Cycle counts are exact simavr cycles
 import copy
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm
 from codegen.fixed.avr_peephole import drop_dead, peephole
-from codegen.fixed.avr_bench import RANDOM_CASES, fixed_benchmark, parameter_sets
-from codegen.fixed.backend import assembly_step, cached_build, derived_formats, step_layout
+from codegen.fixed.avr_bench import RANDOM_CASES, SIGNALS, fixed_benchmark, parameter_sets, random_boxes
+from codegen.fixed import int_model
+from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
 from codegen.specs import load_spec
 from host import emulator
@@ -95,6 +97,28 @@ def test_dead_instructions_go_and_everything_read_stays():
     assert drop_dead(loads) == ["ret"] and drop_dead(loads, ("r22", "r23", "r24", "r25")) == loads
 
 
+def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build):
+    """The stored x3 = sat(xh3) follows xh3 (still in registers), and the reordered program
+    computes the same integers as the original on 2000 random cases inside the box."""
+    design = build.design
+    program = design.chosen.program
+    moved, names = avr_asm.early_saturation(program, state_aliases(design))
+    assert sorted(names) == list(range(len(program.nodes))) and names != tuple(range(len(program.nodes)))
+    x3 = moved.outputs[(design.out_port["state_next"], 2)]
+    assert moved.nodes[x3].kind == "sat" and moved.nodes[x3].args[0] == x3 - 1
+    rng = np.random.default_rng(3)
+    lo, hi = random_boxes(build)   # the 3 states and 5 signals, as the bench draws them
+    ports = [(design.port["state"], e) for e in range(3)] + [(design.port[n], 0) for n in SIGNALS]
+    feed = {port: rng.integers(a, b + 1, 2000) for port, a, b in zip(ports, lo, hi)}
+    derived = design.controller.derived_values()
+    for e, fmt in enumerate(derived_formats(design, program)):
+        feed[(design.port["derived"], e)] = np.full(2000, fmt.quantise(float(derived[e])))
+    feed = {k: v for k, v in feed.items() if k in program.input_formats}
+    want, _ = int_model.run(program, feed, check_containers=False)
+    got, _ = int_model.run(moved, feed, check_containers=False)
+    assert want.keys() == got.keys() and all(np.array_equal(want[k], got[k]) for k in want)
+
+
 @pytest.fixture(scope="module")
 def side_by_side(spec):
     return {c: fixed_benchmark(spec, c_step=c) for c in (False, True)}
@@ -111,7 +135,7 @@ def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
 
 @needs_avr
 def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
-    """Exact cycles on the same inputs (1050 for avr-gcc's code, 829 for the assembly when this
+    """Exact cycles on the same inputs (1059 for avr-gcc's code, 763 for the assembly when this
     was written)."""
     asm, c = max(side_by_side[False]["step_cycles"]), max(side_by_side[True]["step_cycles"])
     assert asm <= 0.85 * c, (asm, c)

@@ -14,7 +14,13 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
   s that is free meanwhile (an output not written yet, a state field read for the last time);
 - a clamp first compares the top byte alone, which decides it for values far from the bounds;
 - the products are the MUL/MULS/MULSU sequences of codegen.fixed.primitives, with their
-  operands copied into r16-r23 only when they are not there.
+  operands copied into r16-r23 only when they are not there;
+- the exactly-1 test of a product's factor (kappa_w) reads the factor byte by byte from d
+  through the scratch register, holding no pair across the two paths;
+- a stored state's saturation runs right after its argument (`early_saturation`), while the
+  argument is still in registers;
+- what no path reads is removed at the end (codegen.fixed.avr_peephole.drop_dead), e.g. a
+  sign byte made for a shift that did not need it.
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
 fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat, and sin, cos and
@@ -35,11 +41,11 @@ r1 is zero where an instruction reads it):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping
 
-from codegen.fixed.avr_peephole import peephole
-from codegen.fixed.fixed_c import headroom, store_ready
+from codegen.fixed.avr_peephole import drop_dead, peephole
+from codegen.fixed.fixed_c import headroom, last_reads, store_ready
 from codegen.fixed.primitives import M16_SEQUENCE, MUS_SEQUENCE, render_sequence
 from codegen.fixed.program import FixedProgram, FNode
 
@@ -156,8 +162,10 @@ def _bytes(x: int, n: int) -> list[int]:
 
 class _Emitter:
     def __init__(self, program: FixedProgram, layout: Layout, order: list[tuple[int, int]],
-                 ready: Mapping[tuple[int, int], int], marker: int | None = None) -> None:
+                 ready: Mapping[tuple[int, int], int], marker: int | None = None,
+                 names: tuple[int, ...] | None = None) -> None:
         self.p = program
+        self.names = names or tuple(range(len(program.nodes)))  # node -> k of its name t<k>
         self.marker = marker
         self.stores: list[str] = []
         self.layout = layout
@@ -176,7 +184,7 @@ class _Emitter:
         self.alias = {}  # scale by +1: the node is its argument
         for i, n in enumerate(program.nodes):
             if n.kind not in SUPPORTED:
-                raise AsmUnsupported(f"node {i} ({n.kind}) has no AVR assembly here")
+                raise AsmUnsupported(f"node {self.names[i]} ({n.kind}) has no AVR assembly here")
             if n.kind == "scale" and n.sign > 0:
                 self.alias[i] = self.alias.get(n.args[0], n.args[0])
         self.uses: dict[int, list[int]] = {}  # node -> where it is read (as an argument or stored)
@@ -226,7 +234,7 @@ class _Emitter:
                     victim = (self.evictable(True, spill=False) or self.evictable(False, spill=False)
                               or self.evictable(True) or self.evictable(False))   # spills last
                     if victim is None:
-                        raise AsmUnsupported(f"node {self.now}: no room in r16-r23 for a product's operands")
+                        raise AsmUnsupported(f"node {self.names[self.now]}: no room in r16-r23 for a product's operands")
                     self.evict_node(victim[1])
             else:
                 self.evict(False)
@@ -242,7 +250,7 @@ class _Emitter:
             for p in v.pairs:
                 if p in MUL_PAIRS and not {p, p + 1} & self.pinned:
                     q = self.regs.take_other()
-                    self.op(f"movw r{q}, r{p}", f"t{i} makes room for a product")
+                    self.op(f"movw r{q}, r{p}", f"t{self.names[i]} makes room for a product")
                     v.regs = [q + (r - p) if r in (p, p + 1) else r for r in v.regs]
                     v.pairs = [q if x == p else x for x in v.pairs]
                     self.regs.give([p])
@@ -301,25 +309,25 @@ class _Emitter:
     def evict(self, mul: bool) -> None:
         """Drop from the registers the live stored value needed last (read back from memory)."""
         if self.branching:
-            raise AsmUnsupported(f"node {self.now}: out of registers inside a branch")
+            raise AsmUnsupported(f"node {self.names[self.now]}: out of registers inside a branch")
         best = self.evictable(mul)
         if best is None:
-            raise AsmUnsupported(f"node {self.now}: more values live than the AVR's registers hold")
+            raise AsmUnsupported(f"node {self.names[self.now]}: more values live than the AVR's registers hold")
         self.evict_node(best[1])
 
     def evict_node(self, i: int) -> None:
         if self.branching:
-            raise AsmUnsupported(f"node {self.now}: out of registers inside a branch")
+            raise AsmUnsupported(f"node {self.names[self.now]}: out of registers inside a branch")
         v = self.vals[i]
         if v.home is None:   # spilled: the value waits in a field that is free meanwhile
             k = self.spill_slot(i)
             base, offset = self.slots[k][:2]
-            self.op("", f"t{i} waits in {self.layout.names.get((base, offset), base)} until it is needed")
+            self.op("", f"t{self.names[i]} waits in {self.layout.names.get((base, offset), base)} until it is needed")
             self.store(base, offset, v.regs)
             self.spilled[i] = k
             v.home = (base, offset)
         else:
-            self.op("", f"t{i} leaves the registers (read back from its store)")
+            self.op("", f"t{self.names[i]} leaves the registers (read back from its store)")
         self.regs.give(v.pairs)
         v.pairs, v.regs = [], []
 
@@ -366,14 +374,14 @@ class _Emitter:
         if n.kind in ("state", "in"):
             base, offset, nbytes = self.layout.inputs[n.port]
             if nbytes != n.fmt.w // 8:
-                raise AsmUnsupported(f"node {i}: field width differs from its format")
+                raise AsmUnsupported(f"node {self.names[i]}: field width differs from its format")
             return self.load(base, offset, nbytes, mul and nbytes == 2)   # halves are staged
         if n.kind == "const":
-            raise AsmUnsupported(f"node {i}: a constant used as a value")
+            raise AsmUnsupported(f"node {self.names[i]}: a constant used as a value")
         v = self.vals[i]
         if not v.regs:
             if self.branching:
-                raise AsmUnsupported(f"node {self.now}: a value read back inside a branch")
+                raise AsmUnsupported(f"node {self.names[self.now]}: a value read back inside a branch")
             v.regs, v.pairs = self.owned(n.fmt.w // 8)
             self.load(v.home[0], v.home[1], n.fmt.w // 8, into=v.regs)
         return v.regs
@@ -474,8 +482,13 @@ class _Emitter:
             return self.extended([self.sign_of(x[-1])], nbytes)
         if b == 0:
             return self.extended(x[k:], nbytes)
-        # the result's bytes come from x[k : k + nbytes + 1]: one byte above gives the bits in
-        if trick:   # (x << (8 - b)) >> 8 (k + 1): x has 8 - b spare bits
+        # the result's bytes come from x[k : k + nbytes + 1]: one byte above gives the bits in;
+        # with that byte the trick needs no spare bits, and a sign byte made for it (3 cycles)
+        # pays where it saves more bit steps than that
+        above = len(x) > k + nbytes
+        if b >= 5 and not trick and (above or (8 - b) * (nbytes + 1) + 3 < b * nbytes):
+            x, trick = self.extended(x, k + nbytes + 1), True
+        if trick:   # (x << (8 - b)) >> 8 (k + 1): x has 8 - b spare bits, or a byte above
             w = self.writable(x[k:k + nbytes + 1])
             self.shift_bits(w, 8 - b, left=True)
             return self.extended(w[1:], nbytes)
@@ -548,19 +561,42 @@ class _Emitter:
                 src = SCRATCH
             self.op(f"{('sub' if k == 0 else 'sbc') if subtract else ('add' if k == 0 else 'adc')} r{r}, r{src}")
 
-    def work_copy(self, x: list[int] | int, nbytes: int) -> tuple[list[int], list[int]]:
-        """Registers the node owns holding x: x's own if they are temporaries, else a copy."""
+    def work_copy(self, x: list[int] | int, nbytes: int, keep: list[int] | int = ()) -> tuple[list[int], list[int]]:
+        """Registers the node owns holding x: x's own if they are temporaries, else a copy.
+        keep: registers the node still reads (the other operand), never taken for x."""
         if not isinstance(x, int) and len(x) == nbytes and self.fresh(x):
             pairs = sorted({r - r % 2 for r in x})
             for p in pairs:
                 self.temps.remove(p)
             return list(x), pairs
+        spare = self.spare_halves(x, nbytes, [] if isinstance(keep, int) else keep)
+        if spare is not None:   # zero bytes (of a byte shift) go to unused halves of x's pairs
+            regs = list(x)
+            for k in [k for k, r in enumerate(regs) if r == ZERO]:
+                regs[k] = spare.pop()
+                self.op(f"clr r{regs[k]}")
+                self.halves = [h for h in self.halves if h != regs[k]]
+            pairs = sorted({r - r % 2 for r in regs})
+            for p in pairs:
+                self.temps.remove(p)
+            return regs, pairs
         regs, pairs = self.owned(nbytes)
         if isinstance(x, int):
             self.set_const(regs, x)
         else:
             self.copy(regs, x)
         return regs, pairs
+
+    def spare_halves(self, x: list[int] | int, nbytes: int, keep: list[int]) -> list[int] | None:
+        """For x of this node's temporaries but for some zero bytes: the registers of x's pairs
+        that x does not use, if there are enough for its zero bytes (else None)."""
+        if isinstance(x, int) or len(x) != nbytes or ZERO not in x:
+            return None
+        used = [r for r in x if r != ZERO]
+        if len(set(used)) != len(used) or not all(r - r % 2 in self.temps for r in used):
+            return None
+        spare = sorted({p + h for p in {r - r % 2 for r in used} for h in (0, 1)} - set(used) - set(keep))
+        return spare if len(spare) >= nbytes - len(used) else None
 
     def compare(self, regs: list[int], y: list[int] | int) -> None:
         """cp / cpc of regs with y (registers or an integer): then brlt / brge are signed."""
@@ -629,7 +665,7 @@ class _Emitter:
         w = n.work // 8
         x = self.operand(n.args[0], n.align[0], w)
         y = self.operand(n.args[1], n.align[1], w)
-        return (*self.work_copy(x, w), y)
+        return (*self.work_copy(x, w, y), y)
 
     def _additive(self, i, n):
         regs, pairs, y = self.two_operands(n)
@@ -749,7 +785,7 @@ class _Emitter:
             x = self.operand(arg, n.align[j] if src.kind == "const" else 0, src.fmt.w // 8, mul=True)
             if isinstance(x, int):   # a literal: loaded when staged
                 if w != 2:
-                    raise AsmUnsupported(f"node {self.now}: a 32-bit literal factor")
+                    raise AsmUnsupported(f"node {self.names[self.now]}: a 32-bit literal factor")
                 ops.append(x)
                 continue
             x = x[:w] if n.narrow[j] else x
@@ -760,7 +796,7 @@ class _Emitter:
         if isinstance(a, int) and n.prim == "m16":   # the product commutes: the literal second
             a, b = b, a
         if isinstance(a, int):
-            raise AsmUnsupported(f"node {self.now}: a literal as the 32-bit factor")
+            raise AsmUnsupported(f"node {self.names[self.now]}: a literal as the 32-bit factor")
         return self.product_of(n.prim, a, b, out)
 
     def product_of(self, prim: str, a, b, out: list[int] | None = None) -> tuple[list[int], list[int]]:
@@ -818,10 +854,8 @@ class _Emitter:
             pass
         final, final_pairs = self.owned(w)
         self.branching = True
-        test = self.value(n.args[j])
         product, done = self.new_label(), self.new_label()
-        self.compare(test, one)
-        self.op(f"brne {product}f", "the factor is not exactly 1")
+        self.unit_test(n.args[j], one, product)
         other = self.root(n.args[1 - j])
         o = self.p.nodes[other]
         shift = n.fmt.f - o.fmt.f
@@ -844,6 +878,21 @@ class _Emitter:
         self.op(f"{done}:")
         self.branching = False
         self.vals[i] = _Value(final, final_pairs)
+
+    def unit_test(self, i: int, one: int, product: int) -> None:
+        """Branch to product unless node i's integer is `one`. A derived constant (in d) is
+        tested byte by byte from memory through the scratch register: no pair is held across
+        the two paths, and the first byte that differs decides."""
+        node = self.p.nodes[self.root(i)]
+        base, offset, nbytes = self.layout.inputs[node.port] if node.kind == "in" else ("", 0, 0)
+        if base != "d":
+            self.compare(self.value(i), one)
+            self.op(f"brne {product}f", "the factor is not exactly 1")
+            return
+        for k in reversed(range(nbytes)):   # the top byte first, where a factor below 1 differs most often
+            self.op(f"ldd r{SCRATCH}, Z+{offset + k}")
+            self.op(f"cpi r{SCRATCH}, {_bytes(one, nbytes)[k]}")
+            self.op(f"brne {product}f", "the factor is not exactly 1")
 
     def _periodic(self, i, n):
         """sin / cos by the table in flash (codegen.fixed.program.TableSpec, kind periodic):
@@ -975,7 +1024,7 @@ class _Emitter:
         for i, n in enumerate(self.p.nodes):
             self.now = i
             if n.kind not in ("state", "in", "const") and not (n.kind == "scale" and n.sign > 0):
-                self.op("", f"t{i} = {n.kind} {n.prim} {n.fmt.describe()}".replace("  ", " "))
+                self.op("", f"t{self.names[i]} = {n.kind} {n.prim} {n.fmt.describe()}".replace("  ", " "))
             getattr(self, f"_{n.kind}")(i, n)
             self.end_node()
             self.flush_stores(i)
@@ -985,6 +1034,32 @@ class _Emitter:
                 self.regs.give([IN_POINTER])
         self.flush_stores(10**9)
         return self.lines
+
+
+def early_saturation(program: FixedProgram, aliases: Mapping[tuple[int, int], tuple[int, int]]
+                     ) -> tuple[FixedProgram, tuple[int, ...]]:
+    """The same program with each saturation of a stored state moved up to just after its
+    argument and the last read of the state field it overwrites, where the argument is still
+    in registers (the lever arm's x3 = sat(xh3) otherwise reads xh3 back from memory at the
+    end). Same integers: a node's value depends only on its arguments. Also returns, for each
+    new position, the node's position in `program` (its name t<k> in the C)."""
+    last = last_reads(program)
+    users: dict[int, int] = {}
+    for n in program.nodes:
+        for a in n.args:
+            users[a] = users.get(a, 0) + 1
+    order = list(range(len(program.nodes)))
+    for port, node in program.outputs.items():
+        n = program.nodes[node]
+        if n.kind != "sat" or port not in aliases or users.get(node, 0):
+            continue
+        after = max(n.args[0], last.get(aliases[port], -1))
+        order.remove(node)
+        order.insert(order.index(after) + 1, node)
+    new = {old: k for k, old in enumerate(order)}
+    nodes = tuple(replace(program.nodes[old], args=tuple(new[a] for a in program.nodes[old].args)) for old in order)
+    outputs = {port: new[node] for port, node in program.outputs.items()}
+    return replace(program, nodes=nodes, outputs=outputs), tuple(order)
 
 
 def emit_step(program: FixedProgram, layout: Layout,
@@ -998,7 +1073,8 @@ def emit_step(program: FixedProgram, layout: Layout,
     profile of where the cycles go; codegen.fixed.avr_bench.step_profile).
     Raises AsmUnsupported if the program needs what this back end does not emit.
     """
-    e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker)
+    program, names = early_saturation(program, aliases or {})
+    e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker, names)
     body = peephole(e.body())
     if marker is not None:
         body = [f"ldi r{SCRATCH}, {marker}", f"out 0x1e, r{SCRATCH}      ; marker: entry"] + body
@@ -1012,4 +1088,4 @@ def emit_step(program: FixedProgram, layout: Layout,
     lines += ["", "movw r26, r24"] + ([f"adiw r26, {offset}"] if offset else [])
     lines += [f"ld r{r}, X+" for r in ret[:-1]] + [f"ld r{ret[-1]}, X      ; return u"]
     lines += [f"pop r{r}" for r in reversed(saved)] + ["ret", f".size {name}, .-{name}"]
-    return AsmStep(tuple(lines), tuple(e.stores))
+    return AsmStep(tuple(drop_dead(lines, tuple(f"r{r}" for r in ret))), tuple(e.stores))

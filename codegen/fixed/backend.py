@@ -185,7 +185,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         outputs[(ou["state_next"], e)] = f"s->{STATE_FIELDS[e]}"
     comments = {ou["u"]: "eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi)",
                 ou["state_next"]: "ESO update for the next sample (eq. 41, discretised), saturated to the state box",
-                ou["u_unc"]: "eq. 12: unconstrained torque (-S; u = clamp(-kappa_w S))",
+                ou["u_unc"]: "eq. 12: unconstrained torque (u = clamp(kappa_w u_unc))",
                 ou["estimate"]: "ESO estimate the law used at this sample (eq. 41-45)"}
     step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm,
                         aliases=state_aliases(design))

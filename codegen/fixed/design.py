@@ -141,7 +141,7 @@ class FixedDesign:
     @cached_property
     def step_ops(self) -> OpList:
         ops = from_function(self.controller.step, self.context)
-        return ops.select_outputs(FIXED_OUTPUTS).simplify().schedule()
+        return ops.select_outputs(FIXED_OUTPUTS).simplify().absorb_negations().schedule()
 
     @cached_property
     def derived_ops(self) -> OpList:

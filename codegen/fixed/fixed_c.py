@@ -314,16 +314,9 @@ def emit(program: FixedProgram, inputs: Mapping[tuple[int, int], str],
     return Emitted(tuple(e.lines), frozenset(e.prims), tables, shifts)
 
 
-def store_ready(program: FixedProgram,
-                aliases: Mapping[tuple[int, int], tuple[int, int]] | None = None) -> dict[tuple[int, int], int]:
-    """Output port -> the node after which it may be stored.
-
-    As soon as its value exists (fewer live values), but not before the last read of the input
-    it overwrites: aliases maps such an output (the next ESO state) to that input (the state).
-    Inputs, constants and products with +1 are read where used, so a read through them counts
-    at the node that uses them.
-    """
-    aliases = dict(aliases or {})
+def last_reads(program: FixedProgram) -> dict[tuple[int, int], int]:
+    """Input port -> the last node that reads it. Inputs, constants and products with +1 are
+    read where used, so a read through them counts at the node that uses them."""
     nodes = program.nodes
     inline = {i for i, n in enumerate(nodes) if n.kind in ("state", "in", "const")
               or (n.kind == "scale" and n.sign > 0)}
@@ -341,6 +334,19 @@ def store_ready(program: FixedProgram,
         for a in n.args:
             for port in reads[a]:
                 last_read[port] = max(last_read.get(port, -1), i)
+    return last_read
+
+
+def store_ready(program: FixedProgram,
+                aliases: Mapping[tuple[int, int], tuple[int, int]] | None = None) -> dict[tuple[int, int], int]:
+    """Output port -> the node after which it may be stored.
+
+    As soon as its value exists (fewer live values), but not before the last read of the input
+    it overwrites (`last_reads`): aliases maps such an output (the next ESO state) to that input
+    (the state).
+    """
+    aliases = dict(aliases or {})
+    last_read = last_reads(program)
     ready = {}
     for port, node in program.outputs.items():
         after = last_read.get(aliases[port], -1) if port in aliases else -1

@@ -126,16 +126,6 @@ KAPPA_INLINE int32_t kappa_asr32_16(int32_t x)
     return x >> 16;
 }
 
-KAPPA_INLINE int32_t kappa_asr32_2(int32_t x)
-{
-#if defined(__AVR__)
-    __asm__ (".rept 2\n\tasr %D0\n\tror %C0\n\tror %B0\n\tror %A0\n\t.endr" : "+r" (x));
-    return x;
-#else
-    return x >> 2;
-#endif
-}
-
 KAPPA_INLINE int32_t kappa_asr32_4(int32_t x)
 {
 #if defined(__AVR__)
@@ -146,15 +136,19 @@ KAPPA_INLINE int32_t kappa_asr32_4(int32_t x)
 #endif
 }
 
-KAPPA_INLINE int32_t kappa_asr32_7h(int32_t x)
+KAPPA_INLINE int32_t kappa_asr32_6(int32_t x)
 {
 #if defined(__AVR__)
-    __asm__ (".rept 1\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
-    x = x >> 8;
+    __asm__ (".rept 6\n\tasr %D0\n\tror %C0\n\tror %B0\n\tror %A0\n\t.endr" : "+r" (x));
     return x;
 #else
-    return x >> 7;
+    return x >> 6;
 #endif
+}
+
+KAPPA_INLINE int32_t kappa_asr32_8(int32_t x)
+{
+    return x >> 8;
 }
 
 KAPPA_INLINE int32_t kappa_shl32_1(int32_t x)
@@ -167,14 +161,36 @@ KAPPA_INLINE int32_t kappa_shl32_1(int32_t x)
 #endif
 }
 
-KAPPA_INLINE int32_t kappa_shl32_12(int32_t x)
+KAPPA_INLINE int32_t kappa_shl32_10(int32_t x)
 {
 #if defined(__AVR__)
     x = (int32_t)((uint32_t)x << 8);
-    __asm__ (".rept 4\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
+    __asm__ (".rept 2\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
     return x;
 #else
-    return (int32_t)((uint32_t)x << 12);
+    return (int32_t)((uint32_t)x << 10);
+#endif
+}
+
+KAPPA_INLINE int32_t kappa_shl32_11(int32_t x)
+{
+#if defined(__AVR__)
+    x = (int32_t)((uint32_t)x << 8);
+    __asm__ (".rept 3\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
+    return x;
+#else
+    return (int32_t)((uint32_t)x << 11);
+#endif
+}
+
+KAPPA_INLINE int32_t kappa_shl32_14h(int32_t x)
+{
+#if defined(__AVR__)
+    x = (int32_t)((uint32_t)x << 16);
+    __asm__ (".rept 2\n\tasr %D0\n\tror %C0\n\tror %B0\n\tror %A0\n\t.endr" : "+r" (x));
+    return x;
+#else
+    return (int32_t)((uint32_t)x << 14);
 #endif
 }
 
@@ -186,42 +202,6 @@ KAPPA_INLINE int32_t kappa_shl32_15h(int32_t x)
     return x;
 #else
     return (int32_t)((uint32_t)x << 15);
-#endif
-}
-
-KAPPA_INLINE int32_t kappa_shl32_2(int32_t x)
-{
-#if defined(__AVR__)
-    __asm__ (".rept 2\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
-    return x;
-#else
-    return (int32_t)((uint32_t)x << 2);
-#endif
-}
-
-KAPPA_INLINE int32_t kappa_shl32_3(int32_t x)
-{
-#if defined(__AVR__)
-    __asm__ (".rept 3\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
-    return x;
-#else
-    return (int32_t)((uint32_t)x << 3);
-#endif
-}
-
-KAPPA_INLINE int32_t kappa_shl32_8(int32_t x)
-{
-    return (int32_t)((uint32_t)x << 8);
-}
-
-KAPPA_INLINE int32_t kappa_shl32_9(int32_t x)
-{
-#if defined(__AVR__)
-    x = (int32_t)((uint32_t)x << 8);
-    __asm__ (".rept 1\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
-    return x;
-#else
-    return (int32_t)((uint32_t)x << 9);
 #endif
 }
 
@@ -429,17 +409,17 @@ static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
     c[10] = t56;
     d->law_k_e = (int16_t)kappa_quantise(c[0], 256.0f, 32767L);   /* Q7.8 (int16) */
     d->law_k_v = (int16_t)kappa_quantise(c[1], 8192.0f, 32767L);   /* Q2.13 (int16) */
-    d->law_k_a = (int16_t)kappa_quantise(c[2], 524288.0f, 32767L);   /* Q-4.19 (int16) */
-    d->law_kappa_w = (int32_t)kappa_quantise(c[3], 2.6843546e+08f, 2147483647L);   /* Q3.28 (int32) */
+    d->law_k_a = (int16_t)kappa_quantise(c[2], 65536.0f, 32767L);   /* Q-1.16 (int16) */
+    d->law_kappa_w = (int32_t)kappa_quantise(c[3], 6.7108864e+07f, 2147483647L);   /* Q5.26 (int32) */
     d->u_lo = (int16_t)(kappa_quantise_inward(c[4], 16384.0f, 16383L) * 2L);   /* Q0.15 (int16), a multiple of 2 */
     if (d->u_lo < -32112L) { d->u_lo = (int16_t)(-32112L); }   /* eq. 3: never below U_min */
     d->u_hi = (int16_t)(kappa_quantise_inward(c[5], 16384.0f, 16383L) * 2L);   /* Q0.15 (int16), a multiple of 2 */
     if (d->u_hi > 32112L) { d->u_hi = (int16_t)32112L; }   /* eq. 3: never above U_max */
     d->obs_ts_b = (int16_t)kappa_quantise(c[6], 32768.0f, 32767L);   /* Q0.15 (int16) */
     d->obs_half_ts = (int16_t)kappa_quantise(c[7], 524288.0f, 32767L);   /* Q-4.19 (int16) */
-    d->obs_lc1 = (int16_t)kappa_quantise(c[8], 512.0f, 32767L);   /* Q6.9 (int16) */
+    d->obs_lc1 = (int16_t)kappa_quantise(c[8], 256.0f, 32767L);   /* Q7.8 (int16) */
     d->obs_lc2 = (int16_t)kappa_quantise(c[9], 128.0f, 32767L);   /* Q8.7 (int16) */
-    d->obs_lc3_over_b = (int16_t)kappa_quantise(c[10], 16.0f, 32767L);   /* Q11.4 (int16) */
+    d->obs_lc3_over_b = (int16_t)kappa_quantise(c[10], 64.0f, 32767L);   /* Q9.6 (int16) */
 }
 
 void kappa_params_init(kappa_params_t *p, kappa_derived_t *d)
@@ -509,12 +489,12 @@ kappa_status_t kappa_param_set(kappa_params_t *p, kappa_derived_t *d, uint8_t id
 void kappa_state_init(kappa_state_t *s, float y0)
 {
     const float y = kappa_finite(y0) ? y0 : 0.0f;
-    { const int32_t q = kappa_quantise(y, 3.3554432e+07f, 2147483647L);
-      s->x1 = (int32_t)((q < -131767946L) ? -131767946L : ((q > 131767946L) ? 131767946L : q)); }
+    { const int32_t q = kappa_quantise(y, 1.3421773e+08f, 2147483647L);
+      s->x1 = (int32_t)((q < -527071785L) ? -527071785L : ((q > 527071785L) ? 527071785L : q)); }
     { const int32_t q = kappa_quantise(0.0f, 1.6777216e+07f, 2147483647L);
       s->x2 = (int32_t)((q < -419430400L) ? -419430400L : ((q > 419430400L) ? 419430400L : q)); }
-    { const int32_t q = kappa_quantise(0.0f, 8.388608e+06f, 2147483647L);
-      s->x3 = (int32_t)((q < -24431820L) ? -24431820L : ((q > 24431820L) ? 24431820L : q)); }
+    { const int32_t q = kappa_quantise(0.0f, 3.3554432e+07f, 2147483647L);
+      s->x3 = (int32_t)((q < -97727283L) ? -97727283L : ((q > 97727283L) ? 97727283L : q)); }
 }
 
 #if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(KAPPA_STEP_C)
@@ -571,81 +551,65 @@ __asm__ (
     "    movw r28, r24      ; Y = s\n"
     "    movw r30, r22      ; Z = d\n"
     "    movw r24, r18      ; out\n"
-    "                            ; t2 = sub Q6.25 (int32)\n"
+    "                            ; t2 = sub Q4.27 (int32)\n"
     "    movw r26, r20\n"
     "    ld r22, X+\n"
     "    ld r23, X\n"
-    "    mov r18, r23\n"
-    "    lsl r18\n"
-    "    sbc r18, r18            ; 0xFF if negative\n"
-    "    lsl r22\n"
-    "    rol r23\n"
-    "    rol r18\n"
-    "    lsl r22\n"
-    "    rol r23\n"
-    "    rol r18\n"
-    "    lsl r22\n"
-    "    rol r23\n"
-    "    rol r18\n"
-    "    lsl r22\n"
-    "    rol r23\n"
-    "    rol r18\n"
-    "    ldd r14, Y+0\n"
-    "    ldd r15, Y+1\n"
-    "    ldd r12, Y+2\n"
-    "    ldd r13, Y+3\n"
-    "    clr r10\n"
-    "    mov r11, r22\n"
-    "    mov r8, r23\n"
-    "    mov r9, r18\n"
-    "    sub r10, r14\n"
-    "    sbc r11, r15\n"
-    "    sbc r8, r12\n"
-    "    sbc r9, r13\n"
-    "                            ; t4 = fmax Q6.25 (int32)\n"
+    "    clr r14\n"
+    "    mov r15, r22\n"
+    "    mov r12, r23\n"
+    "    asr r12\n"
+    "    ror r15\n"
+    "    ror r14\n"
+    "    asr r12\n"
+    "    ror r15\n"
+    "    ror r14\n"
+    "    ldd r10, Y+0\n"
+    "    ldd r11, Y+1\n"
+    "    ldd r8, Y+2\n"
+    "    ldd r9, Y+3\n"
+    "    clr r13\n"
+    "    sub r13, r10\n"
+    "    sbc r14, r11\n"
+    "    sbc r15, r8\n"
+    "    sbc r12, r9\n"
+    "                            ; t4 = fmax Q4.27 (int32)\n"
     "    ldi r27, 0\n"
-    "    cp r9, r27\n"
-    "    brge 1f                 ; above -1677824 by the top byte\n"
-    "    cp r10, r1\n"
-    "    ldi r27, 102\n"
-    "    cpc r11, r27\n"
-    "    ldi r27, 230\n"
-    "    cpc r8, r27\n"
+    "    cp r12, r27\n"
+    "    brge 1f                 ; above -6711296 by the top byte\n"
+    "    cp r13, r1\n"
+    "    ldi r27, 152\n"
+    "    cpc r14, r27\n"
+    "    ldi r27, 153\n"
+    "    cpc r15, r27\n"
     "    ldi r27, 255\n"
-    "    cpc r9, r27\n"
+    "    cpc r12, r27\n"
     "    brge 1f\n"
-    "    clr r10\n"
-    "    ldi r27, 102\n"
-    "    mov r11, r27\n"
-    "    ldi r27, 230\n"
-    "    mov r8, r27\n"
+    "    clr r13\n"
+    "    ldi r27, 152\n"
+    "    mov r14, r27\n"
+    "    ldi r27, 153\n"
+    "    mov r15, r27\n"
     "    ldi r27, 255\n"
-    "    mov r9, r27\n"
+    "    mov r12, r27\n"
     "    1:\n"
-    "                            ; t6 = fmin Q-3.18 (int16)\n"
+    "                            ; t6 = fmin Q-4.19 (int16)\n"
     "    ldi r27, 0\n"
-    "    cp r9, r27\n"
-    "    brlt 2f                 ; below 1677824 by the top byte\n"
-    "    cp r10, r1\n"
-    "    ldi r27, 154\n"
-    "    cpc r11, r27\n"
-    "    ldi r27, 25\n"
-    "    cpc r8, r27\n"
-    "    cpc r9, r1\n"
+    "    cp r12, r27\n"
+    "    brlt 2f                 ; below 6711296 by the top byte\n"
+    "    cp r13, r1\n"
+    "    ldi r27, 104\n"
+    "    cpc r14, r27\n"
+    "    ldi r27, 102\n"
+    "    cpc r15, r27\n"
+    "    cpc r12, r1\n"
     "    brlt 2f\n"
-    "    clr r10\n"
-    "    ldi r27, 154\n"
-    "    mov r11, r27\n"
-    "    ldi r27, 25\n"
-    "    mov r8, r27\n"
-    "    clr r9\n"
+    "    ldi r27, 104\n"
+    "    mov r14, r27\n"
+    "    ldi r27, 102\n"
+    "    mov r15, r27\n"
     "    2:\n"
-    "    lsl r10\n"
-    "    rol r11\n"
-    "    rol r8\n"
-    "    mov r14, r11\n"
-    "    mov r15, r8\n"
-    "                            ; t8 = mul m16 Q6.25 (int32)\n"
+    "                            ; t8 = mul m16 Q5.26 (int32)\n"
     "    ldd r22, Z+20\n"
     "    ldd r23, Z+21\n"
     "    movw r18, r14\n"
@@ -673,6 +637,10 @@ __asm__ (
     "    rol r9\n"
     "    rol r22\n"
     "    rol r23\n"
+    "    asr r11\n"
+    "    ror r10\n"
+    "    ror r13\n"
+    "    ror r12\n"
     "    add r8, r12\n"
     "    adc r9, r13\n"
     "    adc r22, r10\n"
@@ -683,7 +651,7 @@ __asm__ (
     "    st X+, r9\n"
     "    st X+, r22\n"
     "    st X, r23\n"
-    "                            ; t12 = mul m16 Q9.22 (int32)\n"
+    "                            ; t12 = mul m16 Q6.25 (int32)\n"
     "    ldd r18, Z+22\n"
     "    ldd r19, Z+23\n"
     "    movw r16, r14\n"
@@ -702,15 +670,11 @@ __asm__ (
     "    add r13, r0\n"
     "    adc r10, r1\n"
     "    adc r11, r26\n"
-    "                            ; t14 = add Q8.23 (int32)\n"
+    "                            ; t14 = add Q6.25 (int32)\n"
     "    ldd r18, Y+8\n"
     "    ldd r19, Y+9\n"
     "    ldd r16, Y+10\n"
     "    ldd r17, Y+11\n"
-    "    lsl r12\n"
-    "    rol r13\n"
-    "    rol r10\n"
-    "    rol r11\n"
     "    add r18, r12\n"
     "    adc r19, r13\n"
     "    adc r16, r10\n"
@@ -721,201 +685,256 @@ __asm__ (
     "    st X+, r19\n"
     "    st X+, r16\n"
     "    st X, r17\n"
+    "                            ; t46 = sat Q6.25 (int32)\n"
+    "    movw r12, r18\n"
+    "    movw r10, r16\n"
+    "    ldi r27, 251\n"
+    "    cp r11, r27\n"
+    "    brlt 5f                 ; the top byte is not above lo's\n"
+    "    ldi r27, 5\n"
+    "    cp r11, r27\n"
+    "    brlt 4f                 ; below 97727283 by the top byte\n"
+    "    5:\n"
+    "    ldi r27, 205\n"
+    "    cp r12, r27\n"
+    "    ldi r27, 204\n"
+    "    cpc r13, r27\n"
+    "    ldi r27, 44\n"
+    "    cpc r10, r27\n"
+    "    ldi r27, 250\n"
+    "    cpc r11, r27\n"
+    "    brge 3f                 ; >= -97727283\n"
+    "    ldi r27, 205\n"
+    "    mov r12, r27\n"
+    "    ldi r27, 204\n"
+    "    mov r13, r27\n"
+    "    ldi r27, 44\n"
+    "    mov r10, r27\n"
+    "    ldi r27, 250\n"
+    "    mov r11, r27\n"
+    "    rjmp 4f\n"
+    "    3:\n"
+    "    ldi r27, 52\n"
+    "    cp r12, r27\n"
+    "    ldi r27, 51\n"
+    "    cpc r13, r27\n"
+    "    ldi r27, 211\n"
+    "    cpc r10, r27\n"
+    "    ldi r27, 5\n"
+    "    cpc r11, r27\n"
+    "    brlt 4f                 ; <= 97727283\n"
+    "    ldi r27, 51\n"
+    "    mov r12, r27\n"
+    "    ldi r27, 51\n"
+    "    mov r13, r27\n"
+    "    ldi r27, 211\n"
+    "    mov r10, r27\n"
+    "    ldi r27, 5\n"
+    "    mov r11, r27\n"
+    "    4:\n"
+    "    std Y+8, r12\n"
+    "    std Y+9, r13\n"
+    "    std Y+10, r10\n"
+    "    std Y+11, r11\n"
     "                            ; t16 = sub Q6.9 (int16)\n"
     "    movw r26, r20\n"
     "    adiw r26, 6\n"
     "    ld r12, X+\n"
     "    ld r13, X\n"
-    "    mov r10, r13\n"
-    "    lsl r10\n"
-    "    sbc r10, r10            ; 0xFF if negative\n"
     "    clr r6\n"
     "    mov r7, r12\n"
     "    mov r4, r13\n"
     "    asr r4\n"
     "    ror r7\n"
     "    ror r6\n"
-    "                            ; t14 leaves the registers (read back from its store)\n"
-    "    movw r2, r8\n"
-    "    movw r18, r22\n"
-    "    sub r3, r6\n"
-    "    sbc r18, r7\n"
-    "    sbc r19, r4\n"
+    "    clr r5\n"
+    "    sub r5, r8\n"
+    "    sbc r6, r9\n"
+    "    sbc r7, r22\n"
+    "    sbc r4, r23\n"
+    "    mov r2, r7\n"
+    "    mov r3, r4\n"
     "                            ; t18 = mul m16 Q9.22 (int32)\n"
-    "    ldd r16, Z+2\n"
-    "    ldd r17, Z+3\n"
+    "    ldd r22, Z+2\n"
+    "    ldd r23, Z+3\n"
+    "    movw r4, r16            ; t14 makes room for a product\n"
+    "    movw r16, r2\n"
     "    clr r26\n"
-    "    mul r16, r18\n"
-    "    movw r12, r0\n"
-    "    muls r17, r19\n"
+    "    mul r22, r16\n"
     "    movw r10, r0\n"
-    "    mulsu r17, r18\n"
-    "    sbc r11, r26\n"
-    "    add r13, r0\n"
-    "    adc r10, r1\n"
-    "    adc r11, r26\n"
-    "    mulsu r19, r16\n"
-    "    sbc r11, r26\n"
-    "    add r13, r0\n"
-    "    adc r10, r1\n"
-    "    adc r11, r26\n"
+    "    muls r23, r17\n"
+    "    movw r6, r0\n"
+    "    mulsu r23, r16\n"
+    "    sbc r7, r26\n"
+    "    add r11, r0\n"
+    "    adc r6, r1\n"
+    "    adc r7, r26\n"
+    "    mulsu r17, r22\n"
+    "    sbc r7, r26\n"
+    "    add r11, r0\n"
+    "    adc r6, r1\n"
+    "    adc r7, r26\n"
     "                            ; t20 = sub Q3.12 (int16)\n"
     "    movw r26, r20\n"
-    "    ld r6, X+\n"
-    "    ld r7, X\n"
-    "    asr r7\n"
-    "    ror r6\n"
-    "    movw r26, r20\n"
     "    adiw r26, 4\n"
-    "    ld r4, X+\n"
-    "    ld r5, X\n"
-    "    asr r5\n"
-    "    ror r4\n"
-    "    sub r6, r4\n"
-    "    sbc r7, r5\n"
-    "                            ; t22 = mul m16 Q11.20 (int32)\n"
-    "    ldd r18, Z+0\n"
-    "    ldd r19, Z+1\n"
-    "    movw r16, r6\n"
-    "    clr r26\n"
-    "    mul r18, r16\n"
-    "    movw r4, r0\n"
-    "    muls r19, r17\n"
-    "    movw r2, r0\n"
-    "    mulsu r19, r16\n"
-    "    sbc r3, r26\n"
-    "    add r5, r0\n"
-    "    adc r2, r1\n"
-    "    adc r3, r26\n"
-    "    mulsu r17, r18\n"
-    "    sbc r3, r26\n"
-    "    add r5, r0\n"
-    "    adc r2, r1\n"
-    "    adc r3, r26\n"
-    "                            ; t23 = add Q10.21 (int32)\n"
-    "    lsl r4\n"
-    "    rol r5\n"
-    "    rol r2\n"
-    "    rol r3\n"
-    "    asr r11\n"
-    "    ror r10\n"
-    "    ror r13\n"
-    "    ror r12\n"
-    "    add r4, r12\n"
-    "    adc r5, r13\n"
-    "    adc r2, r10\n"
-    "    adc r3, r11\n"
-    "                            ; t24 = add Q11.20 (int32)\n"
-    "    movw r26, r24\n"
-    "    adiw r26, 14\n"
-    "    ld r12, X+\n"
-    "    ld r13, X+\n"
-    "    ld r10, X+\n"
-    "    ld r11, X\n"
-    "    movw r6, r12\n"
-    "    movw r18, r10\n"
-    "    asr r19\n"
-    "    ror r18\n"
-    "    ror r7\n"
-    "    ror r6\n"
-    "    asr r19\n"
-    "    ror r18\n"
-    "    ror r7\n"
-    "    ror r6\n"
-    "    add r4, r6\n"
-    "    adc r5, r7\n"
-    "    adc r2, r18\n"
-    "    adc r3, r19\n"
+    "    ld r2, X+\n"
+    "    ld r3, X\n"
     "    asr r3\n"
     "    ror r2\n"
-    "    ror r5\n"
-    "    ror r4\n"
-    "                            ; t27 = mul m16 Q4.11 (int16)\n"
-    "    ldd r18, Z+4\n"
-    "    ldd r19, Z+5\n"
+    "    movw r26, r20\n"
+    "    ld r22, X+\n"
+    "    ld r23, X\n"
+    "    asr r23\n"
+    "    ror r22\n"
+    "    sub r2, r22\n"
+    "    sbc r3, r23\n"
+    "                            ; t22 = mul m16 Q11.20 (int32)\n"
+    "    ldd r22, Z+0\n"
+    "    ldd r23, Z+1\n"
+    "                            ; t10 leaves the registers (read back from its store)\n"
+    "    movw r16, r2\n"
+    "    clr r26\n"
+    "    mul r22, r16\n"
+    "    movw r12, r0\n"
+    "    muls r23, r17\n"
+    "    movw r8, r0\n"
+    "    mulsu r23, r16\n"
+    "    sbc r9, r26\n"
+    "    add r13, r0\n"
+    "    adc r8, r1\n"
+    "    adc r9, r26\n"
+    "    mulsu r17, r22\n"
+    "    sbc r9, r26\n"
+    "    add r13, r0\n"
+    "    adc r8, r1\n"
+    "    adc r9, r26\n"
+    "                            ; t23 = add Q10.21 (int32)\n"
+    "    lsl r12\n"
+    "    rol r13\n"
+    "    rol r8\n"
+    "    rol r9\n"
+    "    asr r7\n"
+    "    ror r6\n"
+    "    ror r11\n"
+    "    ror r10\n"
+    "    add r12, r10\n"
+    "    adc r13, r11\n"
+    "    adc r8, r6\n"
+    "    adc r9, r7\n"
+    "                            ; t26 = mul m16 Q7.24 (int32)\n"
+    "    ldd r22, Z+4\n"
+    "    ldd r23, Z+5\n"
     "    movw r26, r20\n"
     "    adiw r26, 8\n"
     "    ld r16, X+\n"
     "    ld r17, X\n"
-    "                            ; t10 leaves the registers (read back from its store)\n"
     "    clr r26\n"
-    "    mul r18, r16\n"
+    "    mul r22, r16\n"
+    "    movw r10, r0\n"
+    "    muls r23, r17\n"
     "    movw r6, r0\n"
-    "    muls r19, r17\n"
-    "    movw r8, r0\n"
-    "    mulsu r19, r16\n"
-    "    sbc r9, r26\n"
-    "    add r7, r0\n"
-    "    adc r8, r1\n"
-    "    adc r9, r26\n"
-    "    mulsu r17, r18\n"
-    "    sbc r9, r26\n"
-    "    add r7, r0\n"
-    "    adc r8, r1\n"
-    "    adc r9, r26\n"
+    "    mulsu r23, r16\n"
+    "    sbc r7, r26\n"
+    "    add r11, r0\n"
+    "    adc r6, r1\n"
+    "    adc r7, r26\n"
+    "    mulsu r17, r22\n"
+    "    sbc r7, r26\n"
+    "    add r11, r0\n"
+    "    adc r6, r1\n"
+    "    adc r7, r26\n"
     "    clr r1\n"
-    "                            ; t28 = sub Q11.20 (int32)\n"
-    "    mov r6, r9\n"
-    "    lsl r6\n"
-    "    sbc r6, r6              ; 0xFF if negative\n"
-    "    lsl r8\n"
-    "    rol r9\n"
+    "                            ; t27 = sub Q6.25 (int32)\n"
+    "    lsl r10\n"
+    "    rol r11\n"
     "    rol r6\n"
-    "    sub r5, r8\n"
-    "    sbc r2, r9\n"
-    "    sbc r3, r6\n"
-    "                            ; t30 = mul m32x32 Q15.16 (int32)\n"
-    "    ldd r22, Z+6\n"
-    "    ldd r23, Z+7\n"
-    "    ldd r18, Z+8\n"
-    "    ldd r19, Z+9\n"
-    "    cp r22, r1\n"
-    "    cpc r23, r1\n"
-    "    cpc r18, r1\n"
-    "    ldi r27, 16\n"
-    "    cpc r19, r27\n"
-    "    brne 3f                 ; the factor is not exactly 1\n"
-    "    movw r20, r4\n"
-    "    movw r16, r2\n"
-    "    asr r17\n"
-    "    ror r16\n"
-    "    ror r21\n"
-    "    ror r20\n"
-    "    asr r17\n"
-    "    ror r16\n"
-    "    ror r21\n"
-    "    ror r20\n"
-    "    asr r17\n"
-    "    ror r16\n"
-    "    ror r21\n"
-    "    ror r20\n"
-    "    asr r17\n"
-    "    ror r16\n"
-    "    ror r21\n"
-    "    ror r20\n"
-    "    movw r8, r20\n"
-    "    movw r6, r16\n"
-    "    rjmp 4f\n"
-    "    3:\n"
+    "    rol r7\n"
+    "    sub r10, r18\n"
+    "    sbc r11, r19\n"
+    "    sbc r6, r4\n"
+    "    sbc r7, r5\n"
+    "                            ; t28 = add Q10.21 (int32)\n"
+    "    asr r7\n"
+    "    ror r6\n"
+    "    ror r11\n"
+    "    ror r10\n"
+    "    asr r7\n"
+    "    ror r6\n"
+    "    ror r11\n"
+    "    ror r10\n"
+    "    asr r7\n"
+    "    ror r6\n"
+    "    ror r11\n"
+    "    ror r10\n"
+    "    asr r7\n"
+    "    ror r6\n"
+    "    ror r11\n"
+    "    ror r10\n"
+    "    add r12, r10\n"
+    "    adc r13, r11\n"
+    "    adc r8, r6\n"
+    "    adc r9, r7\n"
+    "    movw r26, r24\n"
+    "    adiw r26, 2\n"
+    "    st X+, r12\n"
+    "    st X+, r13\n"
+    "    st X+, r8\n"
+    "    st X, r9\n"
+    "                            ; t30 = mul m32x32 Q16.15 (int32)\n"
+    "    movw r10, r18           ; t14 makes room for a product\n"
+    "    ldd r27, Z+9\n"
+    "    cpi r27, 4\n"
+    "    brne 6f                 ; the factor is not exactly 1\n"
+    "    ldd r27, Z+8\n"
+    "    cpi r27, 0\n"
+    "    brne 6f                 ; the factor is not exactly 1\n"
+    "    ldd r27, Z+7\n"
+    "    cpi r27, 0\n"
+    "    brne 6f                 ; the factor is not exactly 1\n"
+    "    ldd r27, Z+6\n"
+    "    cpi r27, 0\n"
+    "    brne 6f                 ; the factor is not exactly 1\n"
+    "    mov r22, r9\n"
+    "    lsl r22\n"
+    "    sbc r22, r22            ; 0xFF if negative\n"
+    "    movw r18, r12\n"
+    "    movw r20, r8\n"
+    "    mov r16, r22\n"
+    "    lsl r18\n"
+    "    rol r19\n"
+    "    rol r20\n"
+    "    rol r21\n"
+    "    rol r16\n"
+    "    lsl r18\n"
+    "    rol r19\n"
+    "    rol r20\n"
+    "    rol r21\n"
+    "    rol r16\n"
+    "    mov r6, r19\n"
+    "    mov r7, r20\n"
+    "    mov r2, r21\n"
+    "    mov r3, r16\n"
+    "    rjmp 7f\n"
+    "    6:\n"
     "    ldd r22, Z+8\n"
     "    ldd r23, Z+9\n"
-    "    movw r18, r2\n"
+    "    movw r18, r8\n"
     "    clr r26\n"
     "    mul r22, r18\n"
-    "    movw r8, r0\n"
-    "    muls r23, r19\n"
     "    movw r6, r0\n"
+    "    muls r23, r19\n"
+    "    movw r2, r0\n"
     "    mulsu r23, r18\n"
-    "    sbc r7, r26\n"
-    "    add r9, r0\n"
-    "    adc r6, r1\n"
-    "    adc r7, r26\n"
+    "    sbc r3, r26\n"
+    "    add r7, r0\n"
+    "    adc r2, r1\n"
+    "    adc r3, r26\n"
     "    mulsu r19, r22\n"
-    "    sbc r7, r26\n"
-    "    add r9, r0\n"
-    "    adc r6, r1\n"
-    "    adc r7, r26\n"
-    "    movw r18, r4\n"
+    "    sbc r3, r26\n"
+    "    add r7, r0\n"
+    "    adc r2, r1\n"
+    "    adc r3, r26\n"
+    "    movw r18, r12\n"
     "    mul r18, r22\n"
     "    mov r27, r1\n"
     "    mulsu r23, r19\n"
@@ -932,13 +951,13 @@ __asm__ (
     "    mov r27, r21\n"
     "    lsl r27\n"
     "    sbc r27, r27            ; 0xFF if negative\n"
-    "    add r8, r20\n"
-    "    adc r9, r21\n"
-    "    adc r6, r27\n"
-    "    adc r7, r27\n"
+    "    add r6, r20\n"
+    "    adc r7, r21\n"
+    "    adc r2, r27\n"
+    "    adc r3, r27\n"
     "    ldd r22, Z+6\n"
     "    ldd r23, Z+7\n"
-    "    movw r18, r2\n"
+    "    movw r18, r8\n"
     "    mul r22, r18\n"
     "    mov r27, r1\n"
     "    mulsu r19, r23\n"
@@ -956,404 +975,306 @@ __asm__ (
     "    mov r27, r21\n"
     "    lsl r27\n"
     "    sbc r27, r27            ; 0xFF if negative\n"
-    "    add r8, r20\n"
-    "    adc r9, r21\n"
-    "    adc r6, r27\n"
-    "    adc r7, r27\n"
-    "    4:\n"
-    "                            ; t31 = neg Q15.16 (int32)\n"
-    "    clr r22\n"
-    "    clr r23\n"
-    "    clr r18\n"
-    "    clr r19\n"
-    "    sub r22, r8\n"
-    "    sbc r23, r9\n"
-    "    sbc r18, r6\n"
-    "    sbc r19, r7\n"
-    "                            ; t33 = fmax Q16.15 (int32)\n"
-    "    asr r19\n"
-    "    ror r18\n"
-    "    ror r23\n"
-    "    ror r22\n"
-    "    ldd r8, Z+10\n"
-    "    ldd r9, Z+11\n"
-    "    mov r6, r9\n"
-    "    lsl r6\n"
-    "    sbc r6, r6              ; 0xFF if negative\n"
-    "    cp r22, r8\n"
-    "    cpc r23, r9\n"
-    "    cpc r18, r6\n"
-    "    cpc r19, r6\n"
-    "    brge 5f\n"
-    "    movw r22, r8\n"
-    "    mov r18, r6\n"
-    "    mov r19, r6\n"
-    "    5:\n"
-    "                            ; t35 = fmin Q1.14 (int16)\n"
-    "    ldd r8, Z+12\n"
-    "    ldd r9, Z+13\n"
-    "    mov r6, r9\n"
-    "    lsl r6\n"
-    "    sbc r6, r6              ; 0xFF if negative\n"
-    "    cp r22, r8\n"
-    "    cpc r23, r9\n"
-    "    cpc r18, r6\n"
-    "    cpc r19, r6\n"
-    "    brlt 6f\n"
-    "    movw r22, r8\n"
-    "    mov r18, r6\n"
-    "    mov r19, r6\n"
-    "    6:\n"
+    "    add r6, r20\n"
+    "    adc r7, r21\n"
+    "    adc r2, r27\n"
+    "    adc r3, r27\n"
+    "    7:\n"
+    "                            ; t32 = fmax Q16.15 (int32)\n"
+    "    ldd r12, Z+10\n"
+    "    ldd r13, Z+11\n"
+    "    mov r8, r13\n"
+    "    lsl r8\n"
+    "    sbc r8, r8              ; 0xFF if negative\n"
+    "    cp r6, r12\n"
+    "    cpc r7, r13\n"
+    "    cpc r2, r8\n"
+    "    cpc r3, r8\n"
+    "    brge 8f\n"
+    "    movw r6, r12\n"
+    "    mov r2, r8\n"
+    "    mov r3, r8\n"
+    "    8:\n"
+    "                            ; t34 = fmin Q1.14 (int16)\n"
+    "    ldd r12, Z+12\n"
+    "    ldd r13, Z+13\n"
+    "    mov r8, r13\n"
+    "    lsl r8\n"
+    "    sbc r8, r8              ; 0xFF if negative\n"
+    "    cp r6, r12\n"
+    "    cpc r7, r13\n"
+    "    cpc r2, r8\n"
+    "    cpc r3, r8\n"
+    "    brlt 9f\n"
+    "    movw r6, r12\n"
+    "    mov r2, r8\n"
+    "    9:\n"
     "    ldi r27, 1\n"
-    "    add r22, r27\n"
-    "    adc r23, r1\n"
-    "    adc r18, r1\n"
-    "    asr r18\n"
-    "    ror r23\n"
-    "    ror r22\n"
+    "    add r6, r27\n"
+    "    adc r7, r1\n"
+    "    adc r2, r1\n"
+    "    asr r2\n"
+    "    ror r7\n"
+    "    ror r6\n"
     "    movw r26, r24\n"
-    "    st X+, r22\n"
-    "    st X, r23\n"
-    "                            ; t36 = neg Q11.20 (int32)\n"
-    "    clr r8\n"
-    "    clr r9\n"
-    "    clr r6\n"
-    "    clr r7\n"
-    "    sub r8, r4\n"
-    "    sbc r9, r5\n"
-    "    sbc r6, r2\n"
-    "    sbc r7, r3\n"
-    "    movw r26, r24\n"
-    "    adiw r26, 2\n"
-    "    st X+, r8\n"
-    "    st X+, r9\n"
     "    st X+, r6\n"
     "    st X, r7\n"
-    "                            ; t38 = mul m16 Q4.27 (int32)\n"
-    "    ldd r18, Z+18\n"
-    "    ldd r19, Z+19\n"
-    "    movw r20, r14\n"
+    "                            ; t36 = mul m16 Q4.27 (int32)\n"
+    "    ldd r22, Z+18\n"
+    "    ldd r23, Z+19\n"
+    "    movw r18, r14\n"
     "    clr r26\n"
-    "    mul r18, r20\n"
+    "    mul r22, r18\n"
+    "    movw r12, r0\n"
+    "    muls r23, r19\n"
     "    movw r8, r0\n"
-    "    muls r19, r21\n"
-    "    movw r6, r0\n"
-    "    mulsu r19, r20\n"
-    "    sbc r7, r26\n"
-    "    add r9, r0\n"
-    "    adc r6, r1\n"
-    "    adc r7, r26\n"
-    "    mulsu r21, r18\n"
-    "    sbc r7, r26\n"
-    "    add r9, r0\n"
-    "    adc r6, r1\n"
-    "    adc r7, r26\n"
-    "                            ; t39 = add Q4.27 (int32)\n"
+    "    mulsu r23, r18\n"
+    "    sbc r9, r26\n"
+    "    add r13, r0\n"
+    "    adc r8, r1\n"
+    "    adc r9, r26\n"
+    "    mulsu r19, r22\n"
+    "    sbc r9, r26\n"
+    "    add r13, r0\n"
+    "    adc r8, r1\n"
+    "    adc r9, r26\n"
+    "                            ; t37 = add Q4.27 (int32)\n"
     "    ldd r14, Y+0\n"
     "    ldd r15, Y+1\n"
-    "    ldd r4, Y+2\n"
-    "    ldd r5, Y+3\n"
-    "    lsl r14\n"
-    "    rol r15\n"
-    "    rol r4\n"
-    "    rol r5\n"
-    "    lsl r14\n"
-    "    rol r15\n"
-    "    rol r4\n"
-    "    rol r5\n"
-    "    add r14, r8\n"
-    "    adc r15, r9\n"
-    "    adc r4, r6\n"
-    "    adc r5, r7\n"
+    "    ldd r2, Y+2\n"
+    "    ldd r3, Y+3\n"
+    "    add r14, r12\n"
+    "    adc r15, r13\n"
+    "    adc r2, r8\n"
+    "    adc r3, r9\n"
     "    movw r26, r24\n"
     "    adiw r26, 6\n"
     "    st X+, r14\n"
     "    st X+, r15\n"
-    "    st X+, r4\n"
-    "    st X, r5\n"
-    "                            ; t40 = add Q5.26 (int32)\n"
-    "    mov r8, r23\n"
-    "    lsl r8\n"
-    "    sbc r8, r8              ; 0xFF if negative\n"
-    "    lsl r22\n"
-    "    rol r23\n"
-    "    rol r8\n"
-    "    movw r6, r12\n"
-    "    movw r2, r10\n"
-    "    add r7, r22\n"
-    "    adc r2, r23\n"
-    "    adc r3, r8\n"
+    "    st X+, r2\n"
+    "    st X, r3\n"
+    "                            ; t38 = add Q5.26 (int32)\n"
+    "    mov r12, r7\n"
+    "    lsl r12\n"
+    "    sbc r12, r12            ; 0xFF if negative\n"
     "    lsl r6\n"
     "    rol r7\n"
-    "    rol r2\n"
-    "    rol r3\n"
+    "    rol r12\n"
     "    lsl r6\n"
     "    rol r7\n"
-    "    rol r2\n"
-    "    rol r3\n"
+    "    rol r12\n"
     "    lsl r6\n"
     "    rol r7\n"
-    "    rol r2\n"
-    "    rol r3\n"
-    "                            ; t42 = mul m32x16 Q6.25 (int32)\n"
+    "    rol r12\n"
+    "    add r11, r6\n"
+    "    adc r4, r7\n"
+    "    adc r5, r12\n"
+    "    lsl r10\n"
+    "    rol r11\n"
+    "    rol r4\n"
+    "    rol r5\n"
+    "                            ; t40 = mul m32x16 Q6.25 (int32)\n"
     "    ldd r22, Z+14\n"
     "    ldd r23, Z+15\n"
-    "                            ; t14 leaves the registers (read back from its store)\n"
-    "    movw r18, r2\n"
+    "    movw r18, r4\n"
     "    clr r26\n"
     "    mul r18, r22\n"
-    "    movw r8, r0\n"
-    "    muls r19, r23\n"
     "    movw r12, r0\n"
+    "    muls r19, r23\n"
+    "    movw r8, r0\n"
     "    mulsu r19, r22\n"
-    "    sbc r13, r26\n"
-    "    add r9, r0\n"
-    "    adc r12, r1\n"
-    "    adc r13, r26\n"
+    "    sbc r9, r26\n"
+    "    add r13, r0\n"
+    "    adc r8, r1\n"
+    "    adc r9, r26\n"
     "    mulsu r23, r18\n"
-    "    sbc r13, r26\n"
-    "    add r9, r0\n"
-    "    adc r12, r1\n"
-    "    adc r13, r26\n"
-    "    movw r18, r6\n"
+    "    sbc r9, r26\n"
+    "    add r13, r0\n"
+    "    adc r8, r1\n"
+    "    adc r9, r26\n"
+    "    movw r18, r10\n"
     "    mul r18, r22\n"
     "    mov r27, r1\n"
     "    mulsu r23, r19\n"
-    "    movw r10, r0\n"
+    "    movw r6, r0\n"
     "    mul r19, r22\n"
     "    add r27, r0\n"
-    "    adc r10, r1\n"
-    "    adc r11, r26\n"
+    "    adc r6, r1\n"
+    "    adc r7, r26\n"
     "    mulsu r23, r18\n"
-    "    sbc r11, r26\n"
+    "    sbc r7, r26\n"
     "    add r27, r0\n"
-    "    adc r10, r1\n"
-    "    adc r11, r26\n"
-    "    mov r27, r11\n"
+    "    adc r6, r1\n"
+    "    adc r7, r26\n"
+    "    clr r1\n"
+    "    mov r27, r7\n"
     "    lsl r27\n"
     "    sbc r27, r27            ; 0xFF if negative\n"
-    "    add r8, r10\n"
-    "    adc r9, r11\n"
-    "    adc r12, r27\n"
-    "    adc r13, r27\n"
-    "                            ; t43 = add Q7.24 (int32)\n"
+    "    add r12, r6\n"
+    "    adc r13, r7\n"
+    "    adc r8, r27\n"
+    "    adc r9, r27\n"
+    "                            ; t41 = add Q7.24 (int32)\n"
     "    movw r26, r24\n"
     "    adiw r26, 10\n"
     "    ld r10, X+\n"
     "    ld r11, X+\n"
     "    ld r6, X+\n"
     "    ld r7, X\n"
-    "    movw r2, r10\n"
+    "    movw r4, r10\n"
     "    movw r22, r6\n"
-    "    add r2, r8\n"
-    "    adc r3, r9\n"
-    "    adc r22, r12\n"
-    "    adc r23, r13\n"
+    "    add r4, r12\n"
+    "    adc r5, r13\n"
+    "    adc r22, r8\n"
+    "    adc r23, r9\n"
     "    asr r23\n"
     "    ror r22\n"
-    "    ror r3\n"
-    "    ror r2\n"
-    "                            ; t44 = add Q7.24 (int32)\n"
+    "    ror r5\n"
+    "    ror r4\n"
+    "                            ; t47 = sat Q7.24 (int32)\n"
+    "    movw r12, r4\n"
+    "    movw r8, r22\n"
+    "    ldi r27, 232\n"
+    "    cp r9, r27\n"
+    "    brlt 12f                ; the top byte is not above lo's\n"
+    "    ldi r27, 25\n"
+    "    cp r9, r27\n"
+    "    brlt 11f                ; below 419430400 by the top byte\n"
+    "    12:\n"
+    "    cp r12, r1\n"
+    "    cpc r13, r1\n"
+    "    cpc r8, r1\n"
+    "    ldi r27, 231\n"
+    "    cpc r9, r27\n"
+    "    brge 10f                ; >= -419430400\n"
+    "    clr r12\n"
+    "    clr r13\n"
+    "    clr r8\n"
+    "    ldi r27, 231\n"
+    "    mov r9, r27\n"
+    "    rjmp 11f\n"
+    "    10:\n"
+    "    ldi r27, 1\n"
+    "    cp r12, r27\n"
+    "    cpc r13, r1\n"
+    "    cpc r8, r1\n"
+    "    ldi r27, 25\n"
+    "    cpc r9, r27\n"
+    "    brlt 11f                ; <= 419430400\n"
+    "    clr r12\n"
+    "    clr r13\n"
+    "    clr r8\n"
+    "    ldi r27, 25\n"
+    "    mov r9, r27\n"
+    "    11:\n"
+    "    std Y+4, r12\n"
+    "    std Y+5, r13\n"
+    "    std Y+6, r8\n"
+    "    std Y+7, r9\n"
+    "                            ; t42 = add Q7.24 (int32)\n"
     "    asr r7\n"
     "    ror r6\n"
     "    ror r11\n"
     "    ror r10\n"
-    "    add r10, r2\n"
-    "    adc r11, r3\n"
+    "    add r10, r4\n"
+    "    adc r11, r5\n"
     "    adc r6, r22\n"
     "    adc r7, r23\n"
-    "                            ; t46 = mul m32x16 Q4.27 (int32)\n"
-    "    ldd r18, Z+16\n"
-    "    ldd r19, Z+17\n"
-    "    movw r20, r6\n"
+    "                            ; t44 = mul m32x16 Q4.27 (int32)\n"
+    "    ldd r22, Z+16\n"
+    "    ldd r23, Z+17\n"
+    "    movw r18, r6\n"
     "    clr r26\n"
-    "    mul r20, r18\n"
+    "    mul r18, r22\n"
     "    movw r12, r0\n"
-    "    muls r21, r19\n"
+    "    muls r19, r23\n"
     "    movw r8, r0\n"
-    "    mulsu r21, r18\n"
+    "    mulsu r19, r22\n"
     "    sbc r9, r26\n"
     "    add r13, r0\n"
     "    adc r8, r1\n"
     "    adc r9, r26\n"
-    "    mulsu r19, r20\n"
+    "    mulsu r23, r18\n"
     "    sbc r9, r26\n"
     "    add r13, r0\n"
     "    adc r8, r1\n"
     "    adc r9, r26\n"
-    "    movw r20, r10\n"
-    "    mul r20, r18\n"
+    "    movw r18, r10\n"
+    "    mul r18, r22\n"
     "    mov r27, r1\n"
-    "    mulsu r19, r21\n"
-    "    movw r16, r0\n"
-    "    mul r21, r18\n"
+    "    mulsu r23, r19\n"
+    "    movw r4, r0\n"
+    "    mul r19, r22\n"
     "    add r27, r0\n"
-    "    adc r16, r1\n"
-    "    adc r17, r26\n"
-    "    mulsu r19, r20\n"
-    "    sbc r17, r26\n"
+    "    adc r4, r1\n"
+    "    adc r5, r26\n"
+    "    mulsu r23, r18\n"
+    "    sbc r5, r26\n"
     "    add r27, r0\n"
-    "    adc r16, r1\n"
-    "    adc r17, r26\n"
+    "    adc r4, r1\n"
+    "    adc r5, r26\n"
     "    clr r1\n"
-    "    mov r27, r17\n"
+    "    mov r27, r5\n"
     "    lsl r27\n"
     "    sbc r27, r27            ; 0xFF if negative\n"
-    "    add r12, r16\n"
-    "    adc r13, r17\n"
+    "    add r12, r4\n"
+    "    adc r13, r5\n"
     "    adc r8, r27\n"
     "    adc r9, r27\n"
-    "                            ; t47 = add Q6.25 (int32)\n"
+    "                            ; t45 = add Q4.27 (int32)\n"
     "    add r14, r12\n"
     "    adc r15, r13\n"
-    "    adc r4, r8\n"
-    "    adc r5, r9\n"
-    "    asr r5\n"
-    "    ror r4\n"
-    "    ror r15\n"
-    "    ror r14\n"
-    "    asr r5\n"
-    "    ror r4\n"
-    "    ror r15\n"
-    "    ror r14\n"
-    "                            ; t48 = sat Q8.23 (int32)\n"
-    "    movw r26, r24\n"
-    "    adiw r26, 14\n"
-    "    ld r12, X+\n"
-    "    ld r13, X+\n"
-    "    ld r10, X+\n"
-    "    ld r11, X\n"
-    "    ldi r27, 255\n"
-    "    cp r11, r27\n"
-    "    brlt 9f                 ; the top byte is not above lo's\n"
-    "    ldi r27, 1\n"
-    "    cp r11, r27\n"
-    "    brlt 8f                 ; below 24431820 by the top byte\n"
-    "    9:\n"
-    "    ldi r27, 52\n"
-    "    cp r12, r27\n"
-    "    ldi r27, 51\n"
-    "    cpc r13, r27\n"
-    "    ldi r27, 139\n"
-    "    cpc r10, r27\n"
-    "    ldi r27, 254\n"
-    "    cpc r11, r27\n"
-    "    brge 7f                 ; >= -24431820\n"
-    "    ldi r27, 52\n"
-    "    mov r12, r27\n"
-    "    ldi r27, 51\n"
-    "    mov r13, r27\n"
-    "    ldi r27, 139\n"
-    "    mov r10, r27\n"
-    "    ldi r27, 254\n"
-    "    mov r11, r27\n"
-    "    rjmp 8f\n"
-    "    7:\n"
-    "    ldi r27, 205\n"
-    "    cp r12, r27\n"
-    "    ldi r27, 204\n"
-    "    cpc r13, r27\n"
-    "    ldi r27, 116\n"
-    "    cpc r10, r27\n"
-    "    ldi r27, 1\n"
-    "    cpc r11, r27\n"
-    "    brlt 8f                 ; <= 24431820\n"
-    "    ldi r27, 204\n"
-    "    mov r12, r27\n"
-    "    ldi r27, 204\n"
-    "    mov r13, r27\n"
-    "    ldi r27, 116\n"
-    "    mov r10, r27\n"
-    "    ldi r27, 1\n"
-    "    mov r11, r27\n"
-    "    8:\n"
-    "    std Y+8, r12\n"
-    "    std Y+9, r13\n"
-    "    std Y+10, r10\n"
-    "    std Y+11, r11\n"
-    "                            ; t49 = sat Q7.24 (int32)\n"
-    "    cpi r23, 232\n"
-    "    brlt 12f                ; the top byte is not above lo's\n"
-    "    cpi r23, 25\n"
-    "    brlt 11f                ; below 419430400 by the top byte\n"
-    "    12:\n"
-    "    cp r2, r1\n"
-    "    cpc r3, r1\n"
-    "    cpc r22, r1\n"
-    "    ldi r27, 231\n"
-    "    cpc r23, r27\n"
-    "    brge 10f                ; >= -419430400\n"
-    "    clr r2\n"
-    "    clr r3\n"
-    "    clr r22\n"
-    "    ldi r23, 231\n"
-    "    rjmp 11f\n"
-    "    10:\n"
-    "    ldi r27, 1\n"
-    "    cp r2, r27\n"
-    "    cpc r3, r1\n"
-    "    cpc r22, r1\n"
-    "    ldi r27, 25\n"
-    "    cpc r23, r27\n"
-    "    brlt 11f                ; <= 419430400\n"
-    "    clr r2\n"
-    "    clr r3\n"
-    "    clr r22\n"
-    "    ldi r23, 25\n"
-    "    11:\n"
-    "    std Y+4, r2\n"
-    "    std Y+5, r3\n"
-    "    std Y+6, r22\n"
-    "    std Y+7, r23\n"
-    "                            ; t50 = sat Q6.25 (int32)\n"
-    "    ldi r27, 249\n"
-    "    cp r5, r27\n"
+    "    adc r2, r8\n"
+    "    adc r3, r9\n"
+    "                            ; t48 = sat Q4.27 (int32)\n"
+    "    ldi r27, 225\n"
+    "    cp r3, r27\n"
     "    brlt 15f                ; the top byte is not above lo's\n"
-    "    ldi r27, 7\n"
-    "    cp r5, r27\n"
-    "    brlt 14f                ; below 131767946 by the top byte\n"
+    "    ldi r27, 31\n"
+    "    cp r3, r27\n"
+    "    brlt 14f                ; below 527071785 by the top byte\n"
     "    15:\n"
-    "    ldi r27, 118\n"
+    "    ldi r27, 215\n"
     "    cp r14, r27\n"
-    "    ldi r27, 97\n"
+    "    ldi r27, 133\n"
     "    cpc r15, r27\n"
-    "    ldi r27, 37\n"
-    "    cpc r4, r27\n"
-    "    ldi r27, 248\n"
-    "    cpc r5, r27\n"
-    "    brge 13f                ; >= -131767946\n"
-    "    ldi r27, 118\n"
+    "    ldi r27, 149\n"
+    "    cpc r2, r27\n"
+    "    ldi r27, 224\n"
+    "    cpc r3, r27\n"
+    "    brge 13f                ; >= -527071785\n"
+    "    ldi r27, 215\n"
     "    mov r14, r27\n"
-    "    ldi r27, 97\n"
+    "    ldi r27, 133\n"
     "    mov r15, r27\n"
-    "    ldi r27, 37\n"
-    "    mov r4, r27\n"
-    "    ldi r27, 248\n"
-    "    mov r5, r27\n"
+    "    ldi r27, 149\n"
+    "    mov r2, r27\n"
+    "    ldi r27, 224\n"
+    "    mov r3, r27\n"
     "    rjmp 14f\n"
     "    13:\n"
-    "    ldi r27, 139\n"
+    "    ldi r27, 42\n"
     "    cp r14, r27\n"
-    "    ldi r27, 158\n"
+    "    ldi r27, 122\n"
     "    cpc r15, r27\n"
-    "    ldi r27, 218\n"
-    "    cpc r4, r27\n"
-    "    ldi r27, 7\n"
-    "    cpc r5, r27\n"
-    "    brlt 14f                ; <= 131767946\n"
-    "    ldi r27, 138\n"
+    "    ldi r27, 106\n"
+    "    cpc r2, r27\n"
+    "    ldi r27, 31\n"
+    "    cpc r3, r27\n"
+    "    brlt 14f                ; <= 527071785\n"
+    "    ldi r27, 41\n"
     "    mov r14, r27\n"
-    "    ldi r27, 158\n"
+    "    ldi r27, 122\n"
     "    mov r15, r27\n"
-    "    ldi r27, 218\n"
-    "    mov r4, r27\n"
-    "    ldi r27, 7\n"
-    "    mov r5, r27\n"
+    "    ldi r27, 106\n"
+    "    mov r2, r27\n"
+    "    ldi r27, 31\n"
+    "    mov r3, r27\n"
     "    14:\n"
     "    std Y+0, r14\n"
     "    std Y+1, r15\n"
-    "    std Y+2, r4\n"
-    "    std Y+3, r5\n"
+    "    std Y+2, r2\n"
+    "    std Y+3, r3\n"
     "    \n"
     "    movw r26, r24\n"
     "    ld r24, X+\n"
@@ -1382,80 +1303,75 @@ __asm__ (
 #else
 int16_t kappa_step_q(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_q_t *in, kappa_output_q_t *out)
 {
-    const int32_t t2 = kappa_shl32_12((int32_t)in->y) - s->x1;
+    const int32_t t2 = kappa_shl32_14h((int32_t)in->y) - s->x1;
     const int32_t x4 = t2;
-    const int32_t y4 = kappa_shl32_8((int32_t)((int16_t)-6554));
+    const int32_t y4 = kappa_shl32_10((int32_t)((int16_t)-6554));
     const int32_t t4 = ((x4 > y4) ? x4 : y4);
     const int32_t x6 = t4;
-    const int32_t y6 = kappa_shl32_8((int32_t)((int16_t)6554));
+    const int32_t y6 = kappa_shl32_10((int32_t)((int16_t)6554));
     const int32_t w6 = ((x6 < y6) ? x6 : y6);
-    const int16_t t6 = (int16_t)(kappa_asr32_7h(w6));
+    const int16_t t6 = (int16_t)(kappa_asr32_8(w6));
     const int32_t t8 = kappa_m16(d->obs_lc2, t6);
-    const int32_t t10 = kappa_shl32_1(s->x2) + t8;
+    const int32_t t10 = kappa_shl32_1(s->x2) + kappa_asr32_1(t8);
     /* ESO estimate the law used at this sample (eq. 41-45) */
     out->xh2 = t10;
     const int32_t t12 = kappa_m16(d->obs_lc3_over_b, t6);
-    const int32_t t14 = s->x3 + kappa_shl32_1(t12);
+    const int32_t t14 = s->x3 + t12;
     out->xh3 = t14;
-    const int32_t w16 = t10 - kappa_shl32_15h((int32_t)in->rd);
+    const int32_t w16 = kappa_shl32_15h((int32_t)in->rd) - t10;
     const int16_t t16 = (int16_t)(kappa_asr32_16(w16));
     const int32_t t18 = kappa_m16(d->law_k_v, t16);
-    const int16_t t20 = (int16_t)(kappa_asr16_1(in->y) - kappa_asr16_1(in->r));
+    const int16_t t20 = (int16_t)(kappa_asr16_1(in->r) - kappa_asr16_1(in->y));
     const int32_t t22 = kappa_m16(d->law_k_e, t20);
     const int32_t t23 = kappa_shl32_1(t22) + kappa_asr32_1(t18);
-    const int32_t w24 = t23 + kappa_asr32_2(t14);
-    const int32_t t24 = kappa_asr32_1(w24);
-    const int32_t w27 = kappa_m16(d->law_k_a, in->rdd);
-    const int16_t t27 = (int16_t)(kappa_asr32_16(w27));
-    const int32_t t28 = t24 - kappa_shl32_9((int32_t)t27);
+    const int32_t t26 = kappa_m16(d->law_k_a, in->rdd);
+    const int32_t t27 = kappa_shl32_1(t26) - t14;
+    const int32_t t28 = t23 + kappa_asr32_4(t27);
+    /* eq. 12: unconstrained torque (u = clamp(kappa_w u_unc)) */
+    out->u_unc = t28;
     int32_t t30;
-    if (d->law_kappa_w == ((int32_t)268435456L)) {   /* exactly 1: x * 1 = x */
-        t30 = (int32_t)(kappa_asr32_4(t28));
+    if (d->law_kappa_w == ((int32_t)67108864L)) {   /* exactly 1: x * 1 = x */
+        t30 = (int32_t)(kappa_asr32_6(t28));
     } else {
         const int32_t w30 = kappa_m32x32(d->law_kappa_w, t28);
         t30 = (int32_t)(w30);
     }
-    const int32_t t31 = (int32_t)-t30;
-    const int32_t x33 = kappa_asr32_1(t31);
-    const int32_t y33 = (int32_t)d->u_lo;
-    const int32_t t33 = ((x33 > y33) ? x33 : y33);
-    const int32_t x35 = t33;
-    const int32_t y35 = (int32_t)d->u_hi;
-    const int32_t w35 = ((x35 < y35) ? x35 : y35);
-    const int16_t t35 = (int16_t)(kappa_asr32_1((w35 + ((int32_t)1L))));
+    const int32_t x32 = t30;
+    const int32_t y32 = (int32_t)d->u_lo;
+    const int32_t t32 = ((x32 > y32) ? x32 : y32);
+    const int32_t x34 = t32;
+    const int32_t y34 = (int32_t)d->u_hi;
+    const int32_t w34 = ((x34 < y34) ? x34 : y34);
+    const int16_t t34 = (int16_t)(kappa_asr32_1((w34 + ((int32_t)1L))));
     /* eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi) */
-    out->u = t35;
-    const int32_t t36 = (int32_t)-t28;
-    /* eq. 12: unconstrained torque (-S; u = clamp(-kappa_w S)) */
-    out->u_unc = t36;
-    const int32_t t38 = kappa_m16(d->obs_lc1, t6);
-    const int32_t t39 = kappa_shl32_2(s->x1) + t38;
-    out->xh1 = t39;
-    const int32_t w40 = t14 + kappa_shl32_9((int32_t)t35);
-    const int32_t t40 = kappa_shl32_3(w40);
-    const int32_t t42 = kappa_m32x16(t40, d->obs_ts_b);
-    const int32_t w43 = t10 + t42;
-    const int32_t t43 = kappa_asr32_1(w43);
-    const int32_t t44 = kappa_asr32_1(t10) + t43;
-    const int32_t t46 = kappa_m32x16(t44, d->obs_half_ts);
-    const int32_t w47 = t39 + t46;
-    const int32_t t47 = kappa_asr32_2(w47);
-    int32_t s48 = t14;
-    if (s48 < ((int32_t)-24431820L)) s48 = ((int32_t)-24431820L);
-    if (s48 > ((int32_t)24431820L)) s48 = ((int32_t)24431820L);
-    const int32_t t48 = (int32_t)s48;
+    out->u = t34;
+    const int32_t t36 = kappa_m16(d->obs_lc1, t6);
+    const int32_t t37 = s->x1 + t36;
+    out->xh1 = t37;
+    const int32_t w38 = t14 + kappa_shl32_11((int32_t)t34);
+    const int32_t t38 = kappa_shl32_1(w38);
+    const int32_t t40 = kappa_m32x16(t38, d->obs_ts_b);
+    const int32_t w41 = t10 + t40;
+    const int32_t t41 = kappa_asr32_1(w41);
+    const int32_t t42 = kappa_asr32_1(t10) + t41;
+    const int32_t t44 = kappa_m32x16(t42, d->obs_half_ts);
+    const int32_t t45 = t37 + t44;
+    int32_t s46 = t14;
+    if (s46 < ((int32_t)-97727283L)) s46 = ((int32_t)-97727283L);
+    if (s46 > ((int32_t)97727283L)) s46 = ((int32_t)97727283L);
+    const int32_t t46 = (int32_t)s46;
     /* ESO update for the next sample (eq. 41, discretised), saturated to the state box */
-    s->x3 = t48;
-    int32_t s49 = t43;
-    if (s49 < ((int32_t)-419430400L)) s49 = ((int32_t)-419430400L);
-    if (s49 > ((int32_t)419430400L)) s49 = ((int32_t)419430400L);
-    const int32_t t49 = (int32_t)s49;
-    s->x2 = t49;
-    int32_t s50 = t47;
-    if (s50 < ((int32_t)-131767946L)) s50 = ((int32_t)-131767946L);
-    if (s50 > ((int32_t)131767946L)) s50 = ((int32_t)131767946L);
-    const int32_t t50 = (int32_t)s50;
-    s->x1 = t50;
+    s->x3 = t46;
+    int32_t s47 = t41;
+    if (s47 < ((int32_t)-419430400L)) s47 = ((int32_t)-419430400L);
+    if (s47 > ((int32_t)419430400L)) s47 = ((int32_t)419430400L);
+    const int32_t t47 = (int32_t)s47;
+    s->x2 = t47;
+    int32_t s48 = t45;
+    if (s48 < ((int32_t)-527071785L)) s48 = ((int32_t)-527071785L);
+    if (s48 > ((int32_t)527071785L)) s48 = ((int32_t)527071785L);
+    const int32_t t48 = (int32_t)s48;
+    s->x1 = t48;
     return out->u;
 }
 #endif
@@ -1476,10 +1392,10 @@ bool kappa_input_to_q(const kappa_input_t *in, kappa_input_q_t *q)
 float kappa_output_from_q(const kappa_output_q_t *o, kappa_output_t *out)
 {
     out->u = kappa_q_to_float(o->u, 14);
-    out->u_unc = kappa_q_to_float(o->u_unc, 20);
+    out->u_unc = kappa_q_to_float(o->u_unc, 21);
     out->xh[0] = kappa_q_to_float(o->xh1, 27);
     out->xh[1] = kappa_q_to_float(o->xh2, 25);
-    out->xh[2] = kappa_q_to_float(o->xh3, 23);
+    out->xh[2] = kappa_q_to_float(o->xh3, 25);
     return out->u;
 }
 
@@ -1490,9 +1406,9 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     if (!kappa_input_to_q(in, &q)) {
         out->u = 0.0f;
         out->u_unc = 0.0f;
-        out->xh[0] = kappa_q_to_float(s->x1, 25);
+        out->xh[0] = kappa_q_to_float(s->x1, 27);
         out->xh[1] = kappa_q_to_float(s->x2, 24);
-        out->xh[2] = kappa_q_to_float(s->x3, 23);
+        out->xh[2] = kappa_q_to_float(s->x3, 25);
         return 0.0f;
     }
     kappa_step_q(s, d, &q, &o);
@@ -1510,7 +1426,7 @@ float kappa_reduction_factor(float u, float u_unc, const kappa_derived_t *d)
     const float t8 = t7 + t6;
     const float t10 = u / t8;
     const float t11 = t3 ? t10 : 0.0f;
-    const float t13 = t4 ? ((float)d->law_kappa_w * 3.7252903e-09f) : 0.0f;
+    const float t13 = t4 ? ((float)d->law_kappa_w * 1.4901161e-08f) : 0.0f;
     const float t14 = t11 + t13;
     /* eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0 */
     kappa = t14;
