@@ -95,6 +95,8 @@ def test_dead_instructions_go_and_everything_read_stays():
     # the returned registers are read at the return: r22:23 only for a 32-bit result
     loads = ["ld r22, X+", "ld r23, X", "ret"]
     assert drop_dead(loads) == ["ret"] and drop_dead(loads, ("r22", "r23", "r24", "r25")) == loads
+    with pytest.raises(ValueError, match="does not branch forward"):   # the pass assumes it
+        drop_dead(["1:", "cp r4, r1", "brge 1b", "ret"])
 
 
 def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build):

@@ -170,7 +170,10 @@ def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str
 
     def target(k: int, ref: str) -> int:
         name = ref[:-1]
-        return next(j for j in range(k + 1, len(lines)) if labels.get(j) == name)
+        found = next((j for j in range(k + 1, len(lines)) if labels.get(j) == name), None)
+        if not ref.endswith("f") or found is None:
+            raise ValueError(f"drop_dead: {lines[k].strip()!r} does not branch forward to a local label")
+        return found
 
     everything = {f"r{n}" for n in range(32)} | {SREG}
     live_at: dict[int, set[str]] = {}
