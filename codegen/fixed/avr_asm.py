@@ -846,8 +846,9 @@ class _Emitter:
             if self.p.nodes[self.root(a)].kind not in ("state", "in", "const"):
                 self.value(a)
         # nothing may move inside the two paths, so room is made first: six pairs hold the
-        # result, the factor tested, a shifted copy, then a product's operands and partial sums
-        # (more only costs read-backs: eight gave the lever arm 10 cycles more)
+        # result, a shifted copy (with a sign byte), then a product's operands and partial sums
+        # (more only costs read-backs: eight gave the lever arm 10 cycles more; four or five
+        # measured the same as six for both plants)
         while len(self.regs.free) < 6 and self.evictable(False):
             self.evict(False)
         while not set(MUL_PAIRS) <= self.regs.free and self.relocate():
@@ -855,7 +856,7 @@ class _Emitter:
         final, final_pairs = self.owned(w)
         self.branching = True
         product, done = self.new_label(), self.new_label()
-        self.unit_test(n.args[j], one, product)
+        self.branch_unless_one(n.args[j], one, product)
         other = self.root(n.args[1 - j])
         o = self.p.nodes[other]
         shift = n.fmt.f - o.fmt.f
@@ -879,7 +880,7 @@ class _Emitter:
         self.branching = False
         self.vals[i] = _Value(final, final_pairs)
 
-    def unit_test(self, i: int, one: int, product: int) -> None:
+    def branch_unless_one(self, i: int, one: int, product: int) -> None:
         """Branch to product unless node i's integer is `one`. A derived constant (in d) is
         tested byte by byte from memory through the scratch register: no pair is held across
         the two paths, and the first byte that differs decides."""
