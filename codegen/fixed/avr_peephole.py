@@ -22,62 +22,7 @@ def _operands(line: str) -> tuple[str, list[str]]:
     return op, [x.strip() for x in rest.split(",") if x.strip()]
 
 
-def _writes(op: str, args: list[str]) -> set[str]:
-    """Registers an instruction of this back end writes (X+ moves r26:27; products r0:1)."""
-    out = set()
-    if op in ("mul", "muls", "mulsu"):
-        out |= {"r0", "r1"}
-    if op in ("st", "ld") and any(a.startswith("X") for a in args):
-        out |= {"r26", "r27"}
-    if op in ("movw", "adiw", "sbiw") and args:
-        n = int(args[0][1:])
-        out |= {f"r{n}", f"r{n + 1}"}
-    elif args and op not in ("st", "std", "cp", "cpc", "cpi", "out", "push") and args[0].startswith("r"):
-        out.add(args[0])
-    return out
-
-
-def peephole(lines: list[str]) -> list[str]:
-    """Drop a `clr r26` that finds r26 still zero from the last product, and a `clr r1` whose r1
-    is next written by a product before anything reads it (straight-line code only)."""
-    out: list[str] = []
-    r26_zero = False
-    for line in lines:
-        op, args = _operands(line)
-        if not op:
-            if line.strip().endswith(":") or line.strip().startswith("."):
-                r26_zero = False
-            out.append(line)
-            continue
-        if op == "clr" and args == ["r26"] and r26_zero:
-            continue
-        if op.startswith("br") or op in ("rjmp", "ret"):
-            r26_zero = False
-        elif "r26" in _writes(op, args):
-            r26_zero = op == "clr" and args == ["r26"]
-        out.append(line)
-    kept: list[str] = []
-    for k, line in enumerate(out):
-        op, args = _operands(line)
-        if op == "clr" and args == ["r1"]:
-            for later in out[k + 1:]:
-                lop, largs = _operands(later)
-                if not lop:
-                    if later.strip().endswith(":") or later.strip().startswith("."):
-                        break
-                    continue
-                reads_r1 = "r1" in largs or (lop == "movw" and largs[1:] == ["r0"])   # movw reads r1:r0
-                if lop.startswith("br") or lop in ("rjmp", "ret") or reads_r1:
-                    break
-                if lop in ("mul", "muls", "mulsu"):
-                    line = None
-                    break
-        if line is not None:
-            kept.append(line)
-    return kept
-
-
-# ------------------------------------------------------------------ dead instructions
+# ------------------------------------------------------------------ what instructions read and write
 #: the status register (one resource: an instruction that writes any flag writes "SREG")
 SREG = "SREG"
 #: read at the return: avr-gcc's zero register r1, and the result (r24:25 for 16 bits)
@@ -154,6 +99,47 @@ def effects(op: str, args: list[str]) -> tuple[set[str], set[str]] | None:
     return None
 
 
+def peephole(lines: list[str]) -> list[str]:
+    """Drop a `clr r26` that finds r26 still zero from the last product, and a `clr r1` whose r1
+    is next written by a product before anything reads it (straight-line code only)."""
+    out: list[str] = []
+    r26_zero = False
+    for line in lines:
+        op, args = _operands(line)
+        if not op:
+            if line.strip().endswith(":") or line.strip().startswith("."):
+                r26_zero = False
+            out.append(line)
+            continue
+        if op == "clr" and args == ["r26"] and r26_zero:
+            continue
+        if op.startswith("br") or op in ("rjmp", "ret"):
+            r26_zero = False
+        elif "r26" in (effects(op, args) or (set(), {"r26"}))[1]:   # unknown: may write it
+            r26_zero = op == "clr" and args == ["r26"]
+        out.append(line)
+    kept: list[str] = []
+    for k, line in enumerate(out):
+        op, args = _operands(line)
+        if op == "clr" and args == ["r1"]:
+            for later in out[k + 1:]:
+                lop, largs = _operands(later)
+                if not lop:
+                    if later.strip().endswith(":") or later.strip().startswith("."):
+                        break
+                    continue
+                reads_r1 = "r1" in largs or (lop == "movw" and largs[1:] == ["r0"])   # movw reads r1:r0
+                if lop.startswith("br") or lop in ("rjmp", "ret") or reads_r1:
+                    break
+                if lop in ("mul", "muls", "mulsu"):
+                    line = None
+                    break
+        if line is not None:
+            kept.append(line)
+    return kept
+
+
+# ------------------------------------------------------------------ dead instructions
 def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
     """Remove instructions whose every result (registers and flags) is overwritten or never
     read on any path to the return, e.g. the sign byte of a value whose shift did not need
