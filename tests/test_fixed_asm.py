@@ -15,10 +15,9 @@ import numpy as np
 import pytest
 
 from codegen.controller import ControllerOptions
-from codegen.fixed import avr_asm
+from codegen.fixed import avr_asm, int_model
 from codegen.fixed.avr_peephole import drop_dead, peephole
 from codegen.fixed.avr_bench import RANDOM_CASES, SIGNALS, fixed_benchmark, parameter_sets, random_boxes
-from codegen.fixed import int_model
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
 from codegen.specs import load_spec
