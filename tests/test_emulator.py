@@ -120,8 +120,12 @@ def test_realtime_board_runs_at_wire_speed(fw: dict[str, Path]) -> None:
             got = read_exactly(ser, len(data))
             elapsed_s = time.monotonic() - t0
     assert got == data.upper()
-    # 500 bytes out at 1496 cycles each cannot take less wall time than 46.75 ms
-    assert elapsed_s >= 0.95 * len(data) * UART_CYCLES_PER_BYTE / F_CPU_HZ
+    # 500 bytes out at 1496 cycles each take 46.75 ms of emulated time. The harness lets the AVR
+    # fall up to 20 ms behind the wall clock before its time base slips, and races to catch up
+    # within that (firmware/emulator/harness.c, realtime_wait), so the wall time is at least
+    # 46.75 - 20 ms; without --realtime the same echo takes a few ms.
+    catch_up_s = 0.020
+    assert elapsed_s >= len(data) * UART_CYCLES_PER_BYTE / F_CPU_HZ - catch_up_s
 
 
 def test_two_boards_in_parallel(fw: dict[str, Path]) -> None:

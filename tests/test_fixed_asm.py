@@ -16,7 +16,7 @@ import pytest
 
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_peephole import drop_dead, peephole
+from codegen.fixed.avr_peephole import drop_dead, peephole, zero_once
 from codegen.fixed.avr_bench import RANDOM_CASES, SIGNALS, fixed_benchmark, parameter_sets, random_boxes
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
@@ -36,7 +36,7 @@ def test_default_step_is_assembly_on_the_avr_and_c_elsewhere(build):
     assert build.report["avr_step"].startswith("AVR assembly")
     assert ".pushsection .text.kappa_step_q" in source
     guard = source.index("#if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(KAPPA_STEP_C)")
-    c_step = source.index("int16_t kappa_step_q(kappa_state_t *s")
+    c_step = source.index("int16_t kappa_step_q(kappa_q_t *q")
     assert guard < source.index("#else", guard) < c_step < source.index("#endif", c_step)
     # every struct offset the assembly relies on is checked by the compiler
     for struct, field, offset in step_layout(build.design, build.design.chosen.program,
@@ -70,6 +70,31 @@ def test_peephole_drops_only_redundant_clears():
     assert out[-1] == "clr r1" and out[out.index("1:") - 1] == "clr r1"
 
 
+def test_one_clear_of_the_product_zero_serves_every_product():
+    """zero_once: when only clears write r26, one at the start does (labels or not); another
+    write of r26, or a clear whose flags something reads, keeps them all."""
+    lines = ["ldd r18, Y+0", "clr r26", "mul r16, r18", "sbc r3, r26", "1:", "clr r26", "muls r16, r17",
+             "adc r4, r26"]
+    assert zero_once(lines) == ["clr r26"] + [x for x in lines if x != "clr r26"]
+    assert zero_once(lines + ["movw r26, r30"]) == lines + ["movw r26, r30"]
+    assert zero_once(["clr r26", "adc r4, r1"]) == ["clr r26", "adc r4, r1"]
+    assert zero_once(["clr r26", "2:", "mul r16, r18"]) == ["clr r26", "2:", "mul r16, r18"]   # flags unknown there
+    assert zero_once(["mul r16, r18"]) == ["mul r16, r18"]   # no product zero: no clear added
+
+
+def test_default_step_reads_every_field_from_y_or_z_and_clears_r26_once(build):
+    """kappa_q_t puts the state, inputs and outputs behind one pointer: no X address is set up,
+    r26 is the products' zero from the entry, the torque clamp tests the torque's sign before
+    it loads a bound, and the exactly-1 test of kappa_w reads one byte."""
+    lines = [x.split(";")[0].strip() for x in assembly_step(build.design, step_layout(
+        build.design, build.design.chosen.program, derived_formats(build.design, build.design.chosen.program)))[0].lines]
+    assert not [x for x in lines if "X" in x.split(" ", 1)[-1] or x.startswith("movw r26")]
+    assert lines.count("clr r26") == 1
+    assert sum(x.startswith(("brpl", "brmi")) for x in lines) == 2
+    kappa_w = [x for x in lines if x.startswith("ldd r27, Z+")]
+    assert len(kappa_w) == 1
+
+
 def test_dead_instructions_go_and_everything_read_stays():
     """drop_dead: a result nothing reads on any path goes; a result read later, on a branch's
     taken path, through the flags or at the return stays, and so do stores."""
@@ -99,8 +124,9 @@ def test_dead_instructions_go_and_everything_read_stays():
 
 
 def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build):
-    """The stored x3 = sat(xh3) follows xh3 (still in registers), and the reordered program
-    computes the same integers as the original on 2000 random cases inside the box."""
+    """The stored x3 = sat(xh3) follows xh3 (still in registers), or xh3's last other use,
+    and each reordered program computes the same integers as the original on 2000 random
+    cases inside the box."""
     design = build.design
     program = design.chosen.program
     moved, names = avr_asm.early_saturation(program, state_aliases(design))
@@ -118,6 +144,13 @@ def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build
     want, _ = int_model.run(program, feed, check_containers=False)
     got, _ = int_model.run(moved, feed, check_containers=False)
     assert want.keys() == got.keys() and all(np.array_equal(want[k], got[k]) for k in want)
+    # the other placement: after the argument's last other use, the same integers again
+    late, _ = avr_asm.early_saturation(program, state_aliases(design), after_last_use=True)
+    x3 = late.outputs[(design.out_port["state_next"], 2)]
+    xh3 = late.nodes[x3].args[0]
+    assert max(k for k, n in enumerate(late.nodes) if xh3 in n.args and k != x3) < x3
+    got, _ = int_model.run(late, feed, check_containers=False)
+    assert all(np.array_equal(want[k], got[k]) for k in want)
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +169,7 @@ def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
 
 @needs_avr
 def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
-    """Exact cycles on the same inputs (1059 for avr-gcc's code, 763 for the assembly when this
+    """Exact cycles on the same inputs (989 for avr-gcc's code, 681 for the assembly when this
     was written)."""
     asm, c = max(side_by_side[False]["step_cycles"]), max(side_by_side[True]["step_cycles"])
     assert asm <= 0.85 * c, (asm, c)

@@ -66,7 +66,7 @@ def test_step_profile_accounts_for_the_step(section):
     step's mean: each marker pins the code order around it, allowed 3 %."""
     sections = section["fixed_step_sections"]
     assert sections[0]["section"] == "call and entry" and sections[-1]["section"] == "return"
-    assert {"until out->u", "until s->x1"} <= {r["section"] for r in sections}
+    assert {"until q->out.u", "until q->s.x1"} <= {r["section"] for r in sections}
     assert all(r["cycles"] > 0 for r in sections), sections   # every marker is in the code that runs
     total = sum(r["cycles"] for r in sections)
     assert section["fixed_step_cycles_mean"] <= total <= 1.03 * section["fixed_step_cycles_mean"]
@@ -80,18 +80,18 @@ def test_fixed_step_is_at_most_a_quarter_of_the_float_step(section):
 def test_a_looser_budget_buys_cycles(section):
     """The torque budget is what the formats trade for cycles: designed for 20 times the budget
     (no drift or range budget) the step is faster and its bound larger, and still bit-exact
-    (measured 637 cycles against 763, |u - u_real| <= 0.106 N m against 0.0083)."""
+    (measured 567 cycles against 681, |u - u_real| <= 0.106 N m against 0.0083)."""
     assert section["fixed_loose_budget_mismatches"] == 0
     assert section["fixed_step_cycles_at_loose_budget"] < section["fixed_step_cycles"]
     assert section["fixed_u_bound_default_at_loose_budget"] > 10 * section["fixed_u_bound_default"]
 
 
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
-                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 763 cycles on the AVR as "
-                   "generated assembly (1059 as avr-gcc's code for the C step). 96 of them are the call, entry "
-                   "and return (18 saved registers: 72 cycles of PUSH/POP); the default path runs 8 products "
-                   "(40 MUL instructions), loads 56 bytes and stores 30, and 5 clamps; codegen/fixed/avr_asm.py. "
-                   "Formats alone do not reach it: designed for a 20 times looser torque budget (0.11 N m) "
-                   "the same step takes 637 cycles")
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 681 cycles on the AVR as "
+                   "generated assembly (989 as avr-gcc's code for the C step). About 90 of them are the call, "
+                   "entry and return (PUSH/POP of the saved registers the values need); the default path runs 8 "
+                   "products (40 MUL instructions), loads about 50 bytes and stores 30, and 5 clamps; "
+                   "codegen/fixed/avr_asm.py. Formats alone decide the rest: designed for a 20 times looser "
+                   "torque budget (0.11 N m) the same step takes 567 cycles")
 def test_fixed_step_meets_the_issue_cycle_target(section):
     assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES

@@ -13,7 +13,9 @@ import pytest
 from codegen.controller import ControllerOptions
 from codegen.fixed import int_model
 from codegen.fixed.avr_bench import to_q
+from codegen.fixed.backend import derived_formats, derived_signs
 from codegen.fixed.design import FixedOptions
+from codegen.fixed.program import unit_q
 from codegen.fixed.sil import FixedLibrary, cached_build
 from codegen.host_library import CFLAGS
 from test_fixed_support import build_and_library, model_outputs, random_cases, random_tunables, scales, signal_scales
@@ -236,3 +238,31 @@ def test_float_api_conversions_are_exact(built):
         frac = formats[f"KAPPA_Q_{o['field'].upper()}"]
         want = np.ldexp(q[:, e].astype(np.float32), -frac).astype(np.float32)
         assert np.array_equal(got[:, e].view(np.uint32), want.view(np.uint32)), o["field"]
+
+
+def test_setter_gives_what_the_assembly_relies_on(built):
+    """Beyond the formats the AVR step relies on two facts about the C setter's integers, here
+    over 2000 random tunables with the box corners (and weights w near 0, where 1 / (1 + t)
+    rounds to 1 in float): kappa_w (eq. 11) is never above its integer of 1, so the top byte
+    alone tells 1 (the exactly-1 bypass), and u_lo <= 0 <= u_hi (eq. 21), so the torque's
+    sign decides one side of its clamp (`derived_signs`)."""
+    build, lib = built
+    design = build.design
+    rng = np.random.default_rng(7)
+    tunables = random_tunables(design, 2000, rng)
+    names = design.controller.tunable_names
+    if "control_weight" in names:
+        tunables[-100:, names.index("control_weight")] = np.float32(np.geomspace(1e-12, 1e-3, 100))
+    derived = lib.derived_of(tunables)
+    d = design.port["derived"]
+    derived_names = design.controller.derived_names
+    fmts = derived_formats(design, design.chosen.program)
+    (unit,) = [e for (i, e) in design.unit_ports if i == d]
+    one = unit_q(fmts[unit])
+    assert derived_names[unit] == "law_kappa_w"
+    assert derived[0, unit] == one and np.all(derived[:, unit] <= one) and np.any(derived[1:, unit] == one)
+    lo, hi = derived_names.index("u_lo"), derived_names.index("u_hi")
+    assert np.all(derived[:, lo] <= 0) and np.all(derived[:, hi] >= 0)
+    assert np.any(derived[:, lo] == 0) and np.any(derived[:, hi] == 0)   # torque_limit = 0 at a corner
+    signs = derived_signs(design, fmts)
+    assert signs[(d, lo)] == -1 and signs[(d, hi)] == 1

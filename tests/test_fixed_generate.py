@@ -69,7 +69,7 @@ def test_header_has_the_float_api_and_the_integer_entry_point(report_and_dir):
         assert name in h
     c = (out / "kappa_controller_fixed.c").read_text()
     assert "int64_t" not in c and "long long" not in c
-    start = c.index("kappa_step_q(kappa_state_t")
+    start = c.index("kappa_step_q(kappa_q_t")
     step = c[start:c.index("\n}\n", start)]
     assert "float" not in step  # no float in the integer step
 

@@ -1,8 +1,7 @@
 """The fixed-point step as AVR assembly: `kappa_step_q` for the ATmega328P, from the same program.
 
-avr-gcc compiles the generated C step (codegen.fixed.fixed_c) to about 1050 cycles: with four
-struct pointers and a dozen 32-bit values live it runs out of registers, spills to the stack and
-rebuilds addresses. `emit_step(program, layout, aliases)` lowers the same `FixedProgram`
+avr-gcc compiles the generated C step (codegen.fixed.fixed_c) to about 1000 cycles: with a
+dozen 32-bit values live it runs out of registers, spills to the stack and rebuilds addresses. `emit_step(program, layout, aliases)` lowers the same `FixedProgram`
 straight to AVR instructions, node by node, with the integer semantics of codegen.fixed.program
 (the C and this assembly compute the same integers; the bench compares the AVR's results with
 codegen.fixed.int_model bit for bit). What it does differently from the compiler:
@@ -12,15 +11,21 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
   the node's scratch; under pressure a value already stored to the output struct leaves the
   registers and is read back when needed, and failing that a value waits in a field of out or
   s that is free meanwhile (an output not written yet, a state field read for the last time);
+- every field is one LDD/STD from Y (kappa_q_t: state, inputs and outputs) or Z (d);
 - a clamp first compares the top byte alone, which decides it for values far from the bounds;
+  against a bound of proven sign (u_lo <= 0 <= u_hi) the value's sign decides one side, and
+  only the other loads the bound (`extremum_by_sign`);
 - the products are the MUL/MULS/MULSU sequences of codegen.fixed.primitives, with their
   operands copied into r16-r23 only when they are not there;
-- the exactly-1 test of a product's factor (kappa_w) reads the factor byte by byte from d
-  through the scratch register, holding no pair across the two paths;
-- a stored state's saturation runs right after its argument (`early_saturation`), while the
-  argument is still in registers;
+- the exactly-1 test of a product's factor (kappa_w, which the setter caps at 1) reads its
+  top byte from d through the scratch register, holding no pair across the two paths;
+- a stored state's saturation runs right after its argument or after the argument's last
+  other use (`early_saturation`), while the argument is still in registers;
 - what no path reads is removed at the end (codegen.fixed.avr_peephole.drop_dead), e.g. a
-  sign byte made for a shift that did not need it.
+  sign byte made for a shift that did not need it;
+- the step is emitted for both placements of the saturations and with fewer and fewer of the
+  saved register pairs (each costs a PUSH and a POP per byte); the variant with the fewest
+  cycles (codegen.fixed.avr_peephole.static_cycles) is kept.
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
 fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat, and sin, cos and
@@ -31,12 +36,11 @@ and says why.
 Registers (avr-gcc ABI: r18-r27, r30, r31 may be clobbered; r2-r17, r28, r29 are saved here;
 r1 is zero where an instruction reads it):
 
-    Y (r28:29) = s (state)        Z (r30:31) = d (derived constants)
-    r20:21 = in, r24:25 = out     X (r26:27): the address of one load or store from in / out,
-                                  else the zero of a product (r1 holds its high byte) and the
-                                  scratch of immediates
-    r0, r1: products              values: register pairs r2:3 ... r22:23 (r20:21 after the
-                                  last input is read); MUL/MULS/MULSU read r16-r23
+    Y (r28:29) = q (kappa_q_t: state, inputs and outputs, every field at Y+k)
+    Z (r30:31) = d (derived constants)
+    r26: zero for the products (r1 holds their high byte), cleared once at the entry
+    r27: scratch of immediates    r0, r1: products
+    values: register pairs r2:3 ... r24:25; MUL/MULS/MULSU read r16-r23
 """
 
 from __future__ import annotations
@@ -44,17 +48,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Mapping
 
-from codegen.fixed.avr_peephole import drop_dead, peephole
+from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
 from codegen.fixed.fixed_c import headroom, last_reads, store_ready
 from codegen.fixed.primitives import M16_SEQUENCE, MUS_SEQUENCE, render_sequence
 from codegen.fixed.program import FixedProgram, FNode
 
-IN_POINTER = 20  # r20:21 = in, free for values after the last read of an input
 ZERO = 1  # r1 reads as 0 outside the product sequences
 ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its high byte
 SCRATCH = 27  # r27: immediates (LDI needs r16-r31)
-MUL_PAIRS = (22, 18, 20, 16)  # r20:21 once the last input is read
-OTHER_PAIRS = (14, 12, 10, 8, 6, 4, 2)
+MUL_PAIRS = (22, 18, 20, 16)
+OTHER_PAIRS = (24, 14, 12, 10, 8, 6, 4, 2)
 SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat", "sin", "cos",
              "tanh")
 
@@ -69,13 +72,15 @@ class Layout:
 
     inputs : (input index, element) -> (base, offset, bytes); base "s", "d" or "in".
     outputs : (output index, element) -> (base, offset, bytes); base "s" or "out".
+    The offsets of s, in and out are in kappa_q_t (one struct, from Y); d's from Z.
     """
 
     inputs: Mapping[tuple[int, int], tuple[str, int, int]]
     outputs: Mapping[tuple[int, int], tuple[str, int, int]]
-    returns: tuple[int, int]  # (offset, bytes) of u in the output struct: the return value
+    returns: tuple[int, int]  # (offset, bytes) of u in kappa_q_t: the return value
     fields: tuple[tuple[str, str, int], ...] = ()  # (C struct, field, offset): checked by the C
-    names: Mapping[tuple[str, int], str] = field(default_factory=dict)  # (base, offset) -> "out->u"
+    names: Mapping[tuple[str, int], str] = field(default_factory=dict)  # (base, offset) -> "q->out.u"
+    signs: Mapping[tuple[int, int], int] = field(default_factory=dict)  # input -> +1 never negative, -1 never positive
 
 
 @dataclass(frozen=True)
@@ -122,8 +127,8 @@ class _Memory:
 class _Registers:
     """Register pairs: which are free, which saved registers the step used."""
 
-    def __init__(self) -> None:
-        self.free = (set(MUL_PAIRS) - {IN_POINTER}) | set(OTHER_PAIRS)
+    def __init__(self, pairs=MUL_PAIRS + OTHER_PAIRS) -> None:
+        self.free = set(pairs)
         self.saved: set[int] = set()
 
     def take(self, mul: bool = False) -> int | None:
@@ -163,13 +168,13 @@ def _bytes(x: int, n: int) -> list[int]:
 class _Emitter:
     def __init__(self, program: FixedProgram, layout: Layout, order: list[tuple[int, int]],
                  ready: Mapping[tuple[int, int], int], marker: int | None = None,
-                 names: tuple[int, ...] | None = None) -> None:
+                 names: tuple[int, ...] | None = None, pairs: tuple[int, ...] = MUL_PAIRS + OTHER_PAIRS) -> None:
         self.p = program
         self.names = names or tuple(range(len(program.nodes)))  # node -> k of its name t<k>
         self.marker = marker
         self.stores: list[str] = []
         self.layout = layout
-        self.regs = _Registers()
+        self.regs = _Registers(pairs)
         self.lines: list[str] = []
         self.vals: dict[int, _Value] = {}
         self.label = 0
@@ -206,8 +211,6 @@ class _Emitter:
                     last_read[where] = max(last_read.get(where, -1), i)
         self.slots = [(base, offset, size, last_read.get((base, offset), -1), ready[port])
                       for port, (base, offset, size) in layout.outputs.items()]
-        # after it, r20:21 (the in pointer) holds values
-        self.last_input_read = max((i for (base, _), i in last_read.items() if base == "in"), default=-1)
         self.spilled: dict[int, int] = {}  # node -> the slot its value waits in
 
     # ------------------------------------------------------------ helpers
@@ -331,35 +334,24 @@ class _Emitter:
         self.regs.give(v.pairs)
         v.pairs, v.regs = [], []
 
-    def address(self, base: str, offset: int) -> str:
-        """The operand that reaches base + offset: Y+k / Z+k, or X (set here) for in / out."""
-        if base in ("s", "d"):
-            if offset > 63:
-                raise AsmUnsupported(f"field at offset {offset} is out of LDD/STD reach")
-            return f"{'Y' if base == 's' else 'Z'}+{offset}"
-        pointer = "r20" if base == "in" else "r24"
-        self.op(f"movw r26, {pointer}")
-        if offset:
-            self.op(f"adiw r26, {offset}")
-        return "X"
+    @staticmethod
+    def pointer(base: str, offset: int, nbytes: int) -> str:
+        """The pointer that reaches the field: Z for d, Y for the parts of kappa_q_t."""
+        if offset + nbytes > 64:
+            raise AsmUnsupported(f"field at offset {offset} is out of LDD/STD reach")
+        return "Z" if base == "d" else "Y"
 
     def load(self, base: str, offset: int, nbytes: int, mul: bool = False, into: list[int] | None = None) -> list[int]:
         regs = into if into is not None else self.temp(nbytes, mul)
-        where = self.address(base, offset)
+        p = self.pointer(base, offset, nbytes)
         for k, r in enumerate(regs):
-            if where == "X":
-                self.op(f"ld r{r}, X+" if k < nbytes - 1 else f"ld r{r}, X")
-            else:
-                self.op(f"ldd r{r}, {where[0]}+{offset + k}")
+            self.op(f"ldd r{r}, {p}+{offset + k}")
         return regs
 
     def store(self, base: str, offset: int, regs: list[int]) -> None:
-        where = self.address(base, offset)
+        p = self.pointer(base, offset, len(regs))
         for k, r in enumerate(regs):
-            if where == "X":
-                self.op(f"st X+, r{r}" if k < len(regs) - 1 else f"st X, r{r}")
-            else:
-                self.op(f"std {where[0]}+{offset + k}, r{r}")
+            self.op(f"std {p}+{offset + k}, r{r}")
 
     def value(self, i: int, mul: bool = False) -> list[int]:
         """The registers of node i's value (loaded, or read back, as needed), pinned until the
@@ -451,13 +443,16 @@ class _Emitter:
         self.copy(out, regs)
         return out
 
-    def shifted(self, regs: list[int], s: int, nbytes: int, spare: int = 0) -> list[int]:
+    def shifted(self, regs: list[int], s: int, nbytes: int, spare: int = 0, dst: list[int] | None = None
+                ) -> list[int]:
         """regs (a signed value) times 2^s (s < 0: floor of the division), as nbytes.
 
         Whole bytes are renaming; the remaining bits are shifted in a fresh copy. spare: proven
         spare high bits of the result (left) or of the value (right), which lets a shift by
         8 k + b with b >= 5 be 8 (k + 1) bytes and 8 - b bits the other way (exact).
-        A right shift reads the bytes of regs above nbytes; a left shift does not need them."""
+        A right shift reads the bytes of regs above nbytes; a left shift does not need them.
+        dst: registers a right shift by bits may shift in (with the scratch register for the
+        byte that falls off) instead of a copy; the caller copies what comes back if not dst."""
         if s == 0:
             return self.extended(regs, nbytes)
         k, b = divmod(abs(s), 8)
@@ -487,14 +482,41 @@ class _Emitter:
         # pays where it saves more bit steps than that
         above = len(x) > k + nbytes
         if b >= 5 and not trick and (above or (8 - b) * (nbytes + 1) + 3 < b * nbytes):
+            if dst is not None:   # the sign byte above is made in dst, then shifted with it
+                return self.shift_into(dst, x[k:k + nbytes + 1], 8 - b, sign_first=True)
             x, trick = self.extended(x, k + nbytes + 1), True
         if trick:   # (x << (8 - b)) >> 8 (k + 1): x has 8 - b spare bits, or a byte above
+            if dst is not None:
+                return self.shift_into(dst, x[k:k + nbytes + 1], 8 - b, sign_first=False)
             w = self.writable(x[k:k + nbytes + 1])
             self.shift_bits(w, 8 - b, left=True)
             return self.extended(w[1:], nbytes)
         w = self.writable(x[k:k + nbytes + 1])
         self.shift_bits(w, b, left=False)
         return self.extended(w, nbytes)
+
+    def shift_into(self, dst: list[int], window: list[int], bits: int, sign_first: bool) -> list[int]:
+        """dst = bytes 1.. of window << bits (the right-shift trick of `shifted`), the byte
+        that falls off in the scratch register. Missing bytes of window above are its sign:
+        made before the shift if sign_first (the bits come in from there), else after."""
+        target = [SCRATCH] + dst
+        n = min(len(window), len(target))
+        self.copy(target[:n], window[:n])
+        if sign_first and n < len(target):
+            self.fill_sign(target[n:], target[n - 1])
+            n = len(target)
+        self.shift_bits(target[:n], bits, left=True)
+        if n < len(target):
+            self.fill_sign(target[n:], target[n - 1])
+        return dst
+
+    def fill_sign(self, regs: list[int], of: int) -> None:
+        """regs = 0x00 or 0xFF each, the sign of register of."""
+        self.op(f"mov r{regs[0]}, r{of}")
+        self.op(f"lsl r{regs[0]}")
+        self.op(f"sbc r{regs[0]}, r{regs[0]}", "0xFF if negative")
+        for r in regs[1:]:
+            self.op(f"mov r{r}, r{regs[0]}")
 
     def operand(self, i: int, s: int, nbytes: int, mul: bool = False) -> list[int] | int:
         """Node i aligned by s in nbytes: registers, or the integer if node i is a constant."""
@@ -685,7 +707,22 @@ class _Emitter:
     _add = _additive
     _sub = _additive
 
+    def bound_by_sign(self, n: FNode) -> int | None:
+        """The argument of fmax / fmin n that the sign of the other decides against: a bound
+        never positive for fmax (x >= 0 is the maximum), never negative for fmin (x < 0 is the
+        minimum); the torque clamp's u_lo <= 0 <= u_hi (eq. 21). None if neither is."""
+        want = -1 if n.kind == "fmax" else 1
+        for j in (1, 0):
+            a, b = (self.p.nodes[self.root(k)] for k in (n.args[j], n.args[1 - j]))
+            if a.kind == "in" and self.layout.signs.get(a.port) == want and b.kind != "const":
+                return j
+        return None
+
     def _extremum(self, i, n):
+        j = self.bound_by_sign(n)
+        if j is not None:
+            self.extremum_by_sign(i, n, j)
+            return
         regs, pairs, y = self.two_operands(n)
         w = n.work // 8
         keep = self.new_label()
@@ -697,6 +734,30 @@ class _Emitter:
             self.set_const(regs, y)
         else:
             self.copy(regs, y)
+        self.op(f"{keep}:")
+        self.result(i, n, regs, pairs)
+
+    def extremum_by_sign(self, i: int, n: FNode, j: int) -> None:
+        """fmax / fmin of x with the bound argument j (`bound_by_sign`): x's sign alone decides
+        for one half of the values; only the other half loads the bound and compares."""
+        w = n.work // 8
+        regs, pairs = self.work_copy(self.operand(n.args[1 - j], n.align[1 - j], w), w)
+        while len(self.regs.free) < 2 and self.evictable(False):   # the bound loads on one path only:
+            self.evict(False)                                        # nothing may move there
+        keep = self.new_label()
+        self.op(f"tst r{regs[-1]}")
+        self.op(f"{'brpl' if n.kind == 'fmax' else 'brmi'} {keep}f",
+                "x >= 0 >= the bound" if n.kind == "fmax" else "x < 0 <= the bound")
+        self.branching = True
+        nb = self.p.nodes[self.root(n.args[j])].fmt.w // 8
+        if n.kind == "fmin" and n.align[j] == 0 and nb < w:   # never negative: zero bytes above
+            y = self.value(n.args[j]) + [ZERO] * (w - nb)
+        else:
+            y = self.operand(n.args[j], n.align[j], w)
+        self.compare(regs, y)
+        self.op(f"{'brlt' if n.kind == 'fmin' else 'brge'} {keep}f")
+        self.copy(regs, y)
+        self.branching = False
         self.op(f"{keep}:")
         self.result(i, n, regs, pairs)
 
@@ -845,11 +906,10 @@ class _Emitter:
         for a in n.args:   # in registers before the branch: no value moves inside it
             if self.p.nodes[self.root(a)].kind not in ("state", "in", "const"):
                 self.value(a)
-        # nothing may move inside the two paths, so room is made first: six pairs hold the
-        # result, a shifted copy (with a sign byte), then a product's operands and partial sums
-        # (more only costs read-backs: eight gave the lever arm 10 cycles more; four or five
-        # measured the same as six for both plants)
-        while len(self.regs.free) < 6 and self.evictable(False):
+        # nothing may move inside the two paths, so room is made first: four pairs hold the
+        # result, then a product's operands and partial sums (the bypass shifts into the
+        # result; six measured 2 cycles more for the lever arm, 3 fewer for the pendulum)
+        while len(self.regs.free) < 4 and self.evictable(False):
             self.evict(False)
         while not set(MUL_PAIRS) <= self.regs.free and self.relocate():
             pass
@@ -865,7 +925,9 @@ class _Emitter:
         if shift < 0 and n.rounding == "nearest":
             x = self.writable(self.extended(x, nb))
             self.add_const(x, 1 << (-shift - 1))
-        self.copy(final, self.shifted(x, shift, nb)[:w])
+        bypass = self.shifted(x, shift, nb, dst=final)
+        if bypass is not final:
+            self.copy(final, bypass[:w])
         self.op(f"rjmp {done}f")
         self.op(f"{product}:")
         self.end_node()   # the paths exclude each other: the product reuses the registers
@@ -883,14 +945,17 @@ class _Emitter:
     def branch_unless_one(self, i: int, one: int, product: int) -> None:
         """Branch to product unless node i's integer is `one`. A derived constant (in d) is
         tested byte by byte from memory through the scratch register: no pair is held across
-        the two paths, and the first byte that differs decides."""
+        the two paths, and the first byte that differs decides. Only the bytes from the one
+        holding one's bit up are read: the setter caps a unit port at one (program.unit_q), and
+        an integer no greater than one with those bytes equal to one's is one."""
         node = self.p.nodes[self.root(i)]
         base, offset, nbytes = self.layout.inputs[node.port] if node.kind == "in" else ("", 0, 0)
         if base != "d":
             self.compare(self.value(i), one)
             self.op(f"brne {product}f", "the factor is not exactly 1")
             return
-        for k in reversed(range(nbytes)):   # the top byte first, where a factor below 1 differs most often
+        assert one & (one - 1) == 0, "one is a power of two (program.unit_q)"
+        for k in reversed(range((one.bit_length() - 1) // 8, nbytes)):   # the top byte first
             self.op(f"ldd r{SCRATCH}, Z+{offset + k}")
             self.op(f"cpi r{SCRATCH}, {_bytes(one, nbytes)[k]}")
             self.op(f"brne {product}f", "the factor is not exactly 1")
@@ -932,7 +997,8 @@ class _Emitter:
         frac, idx = phase
         y0 = self.temp(2, avoid_mul=True)
         y1 = self.temp(2, mul=True)   # becomes T[idx + 1] - T[idx], whose high byte MULSU reads
-        self.op("movw r26, r30", "keep d while Z reads the table")
+        keep = self.temp(2)
+        self.op(f"movw r{keep[0]}, r30", "keep d while Z reads the table")
         self.op(f"ldi r30, lo8({table})")
         self.op(f"ldi r31, hi8({table})")
         for _ in range(2):   # + 2 idx: int16 entries
@@ -940,7 +1006,8 @@ class _Emitter:
             self.op(f"adc r31, r{ZERO}")
         for k, r in enumerate(y0 + y1):
             self.op(f"lpm r{r}, Z+" if k < 3 else f"lpm r{r}, Z")
-        self.op("movw r30, r26")
+        self.op(f"movw r30, r{keep[0]}")
+        self.release(keep)
         self.op(f"sub r{y1[0]}, r{y0[0]}")
         self.op(f"sbc r{y1[1]}, r{y0[1]}", "T[idx + 1] - T[idx]")
         d_hi, f = y1[1], frac
@@ -1031,19 +1098,19 @@ class _Emitter:
             self.flush_stores(i)
             self.end_node()
             self.free_dead(i)
-            if i == self.last_input_read:
-                self.regs.give([IN_POINTER])
         self.flush_stores(10**9)
         return self.lines
 
 
-def early_saturation(program: FixedProgram, aliases: Mapping[tuple[int, int], tuple[int, int]]
-                     ) -> tuple[FixedProgram, tuple[int, ...]]:
+def early_saturation(program: FixedProgram, aliases: Mapping[tuple[int, int], tuple[int, int]],
+                     after_last_use: bool = False) -> tuple[FixedProgram, tuple[int, ...]]:
     """The same program with each saturation of a stored state moved up to just after its
     argument and the last read of the state field it overwrites, where the argument is still
     in registers (the lever arm's x3 = sat(xh3) otherwise reads xh3 back from memory at the
-    end). Same integers: a node's value depends only on its arguments. Also returns, for each
-    new position, the node's position in `program` (its name t<k> in the C)."""
+    end); after_last_use: after the argument's last other use instead, where the saturation
+    may overwrite it rather than copy it. Same integers: a node's value depends only on its
+    arguments. Also returns, for each new position, the node's position in `program` (its
+    name t<k> in the C)."""
     last = last_reads(program)
     users: dict[int, int] = {}
     for n in program.nodes:
@@ -1054,7 +1121,10 @@ def early_saturation(program: FixedProgram, aliases: Mapping[tuple[int, int], tu
         n = program.nodes[node]
         if n.kind != "sat" or port not in aliases or users.get(node, 0):
             continue
-        after = max(n.args[0], last.get(aliases[port], -1))
+        arg = n.args[0]
+        if after_last_use:
+            arg = max([k for k, m in enumerate(program.nodes) if arg in m.args and k != node], default=arg)
+        after = max(arg, last.get(aliases[port], -1))
         order.remove(node)
         order.insert(order.index(after) + 1, node)
     new = {old: k for k, old in enumerate(order)}
@@ -1066,7 +1136,7 @@ def early_saturation(program: FixedProgram, aliases: Mapping[tuple[int, int], tu
 def emit_step(program: FixedProgram, layout: Layout,
               aliases: Mapping[tuple[int, int], tuple[int, int]] | None = None,
               name: str = "kappa_step_q", marker: int | None = None) -> AsmStep:
-    """The assembly of `name` (avr-gcc ABI: s, d, in, out in r24, r22, r20, r18; u returned).
+    """The assembly of `name` (avr-gcc ABI: q, d in r24, r22; u returned).
 
     Every output in layout.outputs is stored as soon as it exists, but not before the last read
     of the input it overwrites (aliases: output -> input, as codegen.fixed.fixed_c.emit).
@@ -1074,9 +1144,27 @@ def emit_step(program: FixedProgram, layout: Layout,
     profile of where the cycles go; codegen.fixed.avr_bench.step_profile).
     Raises AsmUnsupported if the program needs what this back end does not emit.
     """
-    program, names = early_saturation(program, aliases or {})
-    e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker, names)
-    body = peephole(e.body())
+    best, chosen, error = None, None, None
+    for late in (False, True):
+        ordered, names = early_saturation(program, aliases or {}, late)
+        for k in range(len(OTHER_PAIRS)):   # a saved pair costs a PUSH and POP: fewer may be faster
+            pairs = MUL_PAIRS + OTHER_PAIRS[:len(OTHER_PAIRS) - k]
+            try:
+                step = _emit(ordered, layout, aliases, name, None, names, pairs)
+            except AsmUnsupported as e:
+                error = error or e
+                break
+            if best is None or static_cycles(step.lines) < static_cycles(best.lines):
+                best, chosen = step, (ordered, names, pairs)
+    if best is None:
+        raise error
+    return best if marker is None else _emit(chosen[0], layout, aliases, name, marker, *chosen[1:])
+
+
+def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int | None,
+          names: tuple[int, ...], pairs: tuple[int, ...]) -> AsmStep:
+    e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker, names, pairs)
+    body = zero_once(peephole(e.body()), f"r{ZERO_OF_PRODUCT}")
     if marker is not None:
         body = [f"ldi r{SCRATCH}, {marker}", f"out 0x1e, r{SCRATCH}      ; marker: entry"] + body
     saved = sorted(e.regs.saved | {28, 29})
@@ -1084,9 +1172,9 @@ def emit_step(program: FixedProgram, layout: Layout,
     ret = [24, 25] if nbytes == 2 else [22, 23, 24, 25]
     lines = [f".global {name}", f".type {name}, @function", f"{name}:"]
     lines += [f"push r{r}" for r in saved]
-    lines += ["movw r28, r24      ; Y = s", "movw r30, r22      ; Z = d", "movw r24, r18      ; out"]
+    lines += ["movw r28, r24      ; Y = q", "movw r30, r22      ; Z = d"]
     lines += body
-    lines += ["", "movw r26, r24"] + ([f"adiw r26, {offset}"] if offset else [])
-    lines += [f"ld r{r}, X+" for r in ret[:-1]] + [f"ld r{ret[-1]}, X      ; return u"]
+    lines += [""] + [f"ldd r{r}, Y+{offset + k}" for k, r in enumerate(ret)]
+    lines[-1] += "      ; return u"
     lines += [f"pop r{r}" for r in reversed(saved)] + ["ret", f".size {name}, .-{name}"]
     return AsmStep(tuple(drop_dead(lines, tuple(f"r{r}" for r in ret))), tuple(e.stores))

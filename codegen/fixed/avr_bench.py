@@ -301,7 +301,7 @@ def instrument_step(source: str, build=None) -> tuple[str, list[str]]:
     for line in lines:
         body.append(line)
         text = line.strip()
-        if text.startswith(("out->", "s->")) and "=" in text:
+        if text.startswith(("q->out.", "q->s.")) and "=" in text:
             body.append(f"    GPIOR0 = {PROFILE_MARK_BASE + len(labels)};")
             labels.append(f"until {text.split('=')[0].strip()}")
     labels.append("return")

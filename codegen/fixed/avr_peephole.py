@@ -6,6 +6,8 @@ passes over the straight-line text (`peephole`) remove the clears nothing needs;
 branch or return ends what a pass assumes. Interrupt handlers do not rely on r1 on entry
 (avr-gcc's ISR prologue clears it), and the step returns with r1 cleared.
 
+`zero_once` replaces the clears of r26 by one at the entry when nothing else writes r26.
+
 `drop_dead` then removes, over the whole function, every instruction whose results no path
 reads (a liveness pass over registers and the status flags; the step's branches all go
 forward).
@@ -192,3 +194,41 @@ def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str
             continue
         live = (after - writes) | reads
     return [line for line, kept in zip(lines, keep) if kept]
+
+
+def zero_once(lines: list[str], reg: str = "r26") -> list[str]:
+    """One `clr reg` first instead of every one in lines, if nothing else writes reg and no
+    instruction reads the flags a removed clear set (the next to touch them writes them)."""
+    clears = [k for k, line in enumerate(lines) if _operands(line) == ("clr", [reg])]
+    for k, line in enumerate(lines):
+        op, args = _operands(line)
+        e = effects(op, args) if op else None
+        if op and (e is None or reg in e[1]) and k not in clears:
+            return lines
+    for k in clears:
+        for later in lines[k + 1:]:
+            op, args = _operands(later)
+            if not op:
+                if later.strip().endswith(":") or later.strip().startswith("."):
+                    return lines
+                continue
+            reads, writes = effects(op, args) or ({SREG}, set())
+            if SREG in reads:
+                return lines
+            if SREG in writes:
+                break
+    if not clears:
+        return lines
+    return [f"clr {reg}"] + [line for k, line in enumerate(lines) if k not in clears]
+
+
+#: cycles of the ATmega328P's multi-cycle instructions this back end emits (the rest take 1;
+#: a branch 1 when not taken)
+_CYCLES = {"ld": 2, "ldd": 2, "st": 2, "std": 2, "mul": 2, "muls": 2, "mulsu": 2, "adiw": 2, "sbiw": 2,
+           "push": 2, "pop": 2, "rjmp": 2, "lpm": 3, "ret": 4}
+
+
+def static_cycles(lines: list[str]) -> int:
+    """Every instruction's cycles once, branches not taken: not a path's time, but variants of
+    one step differ in straight-line code (moves, loads, pushes), which this ranks."""
+    return sum(_CYCLES.get(op, 1) for op, _ in map(_operands, lines) if op)

@@ -29,7 +29,7 @@ from codegen.fixed import avr_asm, fixed_c
 from codegen.fixed.design import FixedDesign, FixedOptions
 from codegen.fixed.formats import Fmt, frac_bits
 from codegen.fixed.primitives import primitive_sources
-from codegen.fixed.program import TABLE_N
+from codegen.fixed.program import TABLE_N, unit_q
 from codegen.spec import PlantSpec
 from codegen.sx_ops import from_function
 
@@ -72,7 +72,8 @@ def assembly_step(design: FixedDesign, layout: avr_asm.Layout, marker: int | Non
 
 
 def step_layout(design: FixedDesign, program, dfmt: list[Fmt]) -> avr_asm.Layout:
-    """Where kappa_step_q's assembly finds each field (the structs of kappa_controller_fixed.h)."""
+    """Where kappa_step_q's assembly finds each field (the structs of kappa_controller_fixed.h):
+    d's from Z, the rest at their offsets in kappa_q_t (bases s, in, out name the part)."""
     names = design.controller.derived_names
     ou = design.out_port
     out_ports = {"u": (ou["u"], 0), "u_unc": (ou["u_unc"], 0),
@@ -84,15 +85,35 @@ def step_layout(design: FixedDesign, program, dfmt: list[Fmt]) -> avr_asm.Layout
         "out": ("kappa_output_q_t", [(f, program.nodes[program.outputs[p]].fmt.w // 8) for f, p in out_ports.items()]),
     }
     at = {base: avr_asm.struct_offsets(fields) for base, (_, fields) in structs.items()}
+    q, start = {}, 0
+    for base in ("s", "in", "out"):   # kappa_q_t: the three one after the other, all reached from Y
+        q[base] = {name: (start + off, nb) for name, (off, nb) in at[base].items()}
+        start += sum(nb for _, nb in structs[base][1])
     sp, dp = design.port["state"], design.port["derived"]
-    inputs = {(sp, e): ("s", *at["s"][f]) for e, f in enumerate(STATE_FIELDS)}
+    inputs = {(sp, e): ("s", *q["s"][f]) for e, f in enumerate(STATE_FIELDS)}
     inputs.update({(dp, e): ("d", *at["d"][n]) for e, n in enumerate(names)})
-    inputs.update({(design.port[n], 0): ("in", *at["in"][n]) for n in SIGNALS})
-    outputs = {port: ("out", *at["out"][f]) for f, port in out_ports.items()}
-    outputs.update({(ou["state_next"], e): ("s", *at["s"][f]) for e, f in enumerate(STATE_FIELDS)})
-    fields = tuple((structs[base][0], name, off) for base in structs for name, (off, _) in at[base].items())
-    names = {(base, off): f"{base}->{name}" for base in ("s", "out") for name, (off, _) in at[base].items()}
-    return avr_asm.Layout(inputs, outputs, at["out"]["u"], fields, names)
+    inputs.update({(design.port[n], 0): ("in", *q["in"][n]) for n in SIGNALS})
+    outputs = {port: ("out", *q["out"][f]) for f, port in out_ports.items()}
+    outputs.update({(ou["state_next"], e): ("s", *q["s"][f]) for e, f in enumerate(STATE_FIELDS)})
+    fields = (tuple(("kappa_derived_t", name, off) for name, (off, _) in at["d"].items()) +
+              tuple(("kappa_q_t", f"{base}.{name}", off) for base in q for name, (off, _) in q[base].items()))
+    names = {(base, off): f"q->{base}.{name}" for base in ("s", "out") for name, (off, _) in q[base].items()}
+    return avr_asm.Layout(inputs, outputs, q["out"]["u"], fields, names, derived_signs(design, dfmt))
+
+
+def derived_signs(design: FixedDesign, dfmt: list[Fmt]) -> dict[tuple[int, int], int]:
+    """Derived constants whose quantised integer has a proven sign: +1 never negative, -1 never
+    positive. The setter's float value is within its error of the real range, and rounds to
+    0 within half a step of it (nearest; the torque bounds round toward zero)."""
+    ranges, errors = design.derived_ranges
+    out = {}
+    for e, (iv, fmt) in enumerate(zip(ranges, dfmt)):
+        err, half = float(np.max(errors[e])), 0.5 * fmt.lsb
+        if float(np.max(iv.hi)) + err < half:
+            out[(design.port["derived"], e)] = -1
+        elif float(np.min(iv.lo)) - err > -half:
+            out[(design.port["derived"], e)] = 1
+    return out
 
 
 def _drift_by_node(design: FixedDesign, program) -> list[dict]:
@@ -169,20 +190,20 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
             continue
         if saturate:
             m = f"KAPPA_Q_{gen.c_macro(name)}"
-            pre_lines.append(f"const int16_t {name} = (in->{name} < {m}_MIN_Q) ? (int16_t){m}_MIN_Q :"
-                             f" ((in->{name} > {m}_MAX_Q) ? (int16_t){m}_MAX_Q : in->{name});")
+            pre_lines.append(f"const int16_t {name} = (q->in.{name} < {m}_MIN_Q) ? (int16_t){m}_MIN_Q :"
+                             f" ((q->in.{name} > {m}_MAX_Q) ? (int16_t){m}_MAX_Q : q->in.{name});")
             inputs[(i, 0)] = name
         else:
-            inputs[(i, 0)] = f"in->{name}"
+            inputs[(i, 0)] = f"q->in.{name}"
     for e in range(3):
-        inputs[(sp, e)] = f"s->{STATE_FIELDS[e]}"
+        inputs[(sp, e)] = f"q->s.{STATE_FIELDS[e]}"
     for e, n in enumerate(names):
         inputs[(dp, e)] = f"d->{n}"
     ou = design.out_port
-    outputs = {(ou["u"], 0): "out->u", (ou["u_unc"], 0): "out->u_unc"}
+    outputs = {(ou["u"], 0): "q->out.u", (ou["u_unc"], 0): "q->out.u_unc"}
     for e in range(3):
-        outputs[(ou["estimate"], e)] = f"out->xh{e + 1}"
-        outputs[(ou["state_next"], e)] = f"s->{STATE_FIELDS[e]}"
+        outputs[(ou["estimate"], e)] = f"q->out.xh{e + 1}"
+        outputs[(ou["state_next"], e)] = f"q->s.{STATE_FIELDS[e]}"
     comments = {ou["u"]: "eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi)",
                 ou["state_next"]: "ESO update for the next sample (eq. 41, discretised), saturated to the state box",
                 ou["u_unc"]: "eq. 12: unconstrained torque (u = clamp(kappa_w u_unc))",
@@ -207,6 +228,10 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         if n not in ("u_lo", "u_hi"):
             quantise.append(f"d->{n} = ({fmt.ctype})kappa_quantise(c[{e}], {_scale(fmt)}, {fmt.qmax}L);"
                             f"   /* {_q(fmt)} */")
+            if (design.port["derived"], e) in design.unit_ports and unit_q(fmt) is not None:
+                one = unit_q(fmt)
+                quantise.append(f"if (d->{n} > {one}L) {{ d->{n} = {one}L; }}   /* never above 1, as proven:"
+                                " 1 is then its top bytes alone */")
             continue
         # toward zero, in whole steps of the torque output: |u| never passes the limit (eq. 21)
         bound_step = design.torque_bound_step(program, fmt)  # 2^shift

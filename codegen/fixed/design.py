@@ -375,11 +375,16 @@ class FixedDesign:
 
     @cached_property
     def unit_ports(self) -> frozenset:
-        """Derived constants that are exactly 1 at the defaults (kappa_w with w = 0): products
-        with them get a bypass when the quantised constant is exactly 1 (x * 1 = x, exact)."""
+        """Derived constants that are exactly 1 at the defaults and never above 1 over the
+        tunable box (kappa_w with w = 0, eq. 11): products with them get a bypass when the
+        quantised constant is exactly 1 (x * 1 = x, exact). The setter caps them at 1, which
+        only moves them toward their real value; the cap lets the AVR test the top byte alone.
+        (The tolerance is the interval arithmetic's outward rounding of 1.)"""
         d = self.port["derived"]
         values = self.controller.derived_values()
-        return frozenset((d, e) for e, v in enumerate(values) if float(v) == 1.0)
+        ranges, _ = self.derived_ranges
+        return frozenset((d, e) for e, v in enumerate(values)
+                         if float(v) == 1.0 and float(np.max(ranges[e].hi)) <= 1.0 + 1e-12)
 
     def input_errors(self, program: prog.FixedProgram, float_api: bool) -> dict:
         """Errors of the integer inputs: derived constants always, signals with the float API."""
@@ -401,8 +406,10 @@ class FixedDesign:
                 r = self.derived_ranges[0][e]
                 c = 0.5 * (r.lo + r.hi)
                 width = 0.5 * (r.hi - r.lo)
-                q_lo = np.array([fmt.quantise(v) for v in (c - derr[e] - width)])
-                q_hi = np.array([fmt.quantise(v) for v in (c + derr[e] + width)])
+                cap = prog.unit_q(fmt) if port in self.unit_ports else None
+                cap = fmt.qmax if cap is None else cap   # the setter's cap of a unit port
+                q_lo = np.array([min(fmt.quantise(v), cap) for v in (c - derr[e] - width)])
+                q_hi = np.array([min(fmt.quantise(v), cap) for v in (c + derr[e] + width)])
                 name = self.controller.derived_names[e]
                 exact = (q_lo == q_hi) & (width <= 1e-9 * np.maximum(np.abs(c), 1e-300)) & \
                     (name not in ("u_lo", "u_hi"))

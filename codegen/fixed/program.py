@@ -154,7 +154,14 @@ class Plan:
     state_output: int | None = None
     state_rounding: str = "nearest"
     state_frac_cap: dict[int, int] = field(default_factory=dict)  # no finer than the value stored
-    unit_ports: frozenset = frozenset()  # derived inputs that may be exactly 1: products bypass them
+    unit_ports: frozenset = frozenset()  # derived inputs in [.., 1] that may be exactly 1: products bypass them
+
+
+def unit_q(fmt: Fmt) -> int | None:
+    """The integer of the value 1 in fmt (None if 1 does not fit). A unit port is quantised
+    with this as its maximum (it is never above 1), so an integer equal to it in its bytes
+    from the one holding its bit up is exactly 1."""
+    return 1 << fmt.f if 0 <= fmt.f < fmt.w - 1 else None
 
 
 def _sh_cost_free(s: int) -> bool:
@@ -377,8 +384,8 @@ class _Lowering:
         f_res = self.result_f(k, w, natural)
         unit = None
         for j, (x, y) in enumerate(((B, A), (A, B))):  # j = index of the operand that may be 1
-            if x.kind == "in" and x.port in self.plan.unit_ports and 0 <= x.fmt.f < x.fmt.w - 1:
-                unit = (1 - j, 1 << x.fmt.f)
+            if x.kind == "in" and x.port in self.plan.unit_ports and unit_q(x.fmt) is not None:
+                unit = (1 - j, unit_q(x.fmt))
                 break
         return self.add(FNode("mul", Fmt(w, f_res), (na, nb), op=k, prim=prim, work=32, work_f=natural,
                               align=(sa, sb), narrow=(xa, xb), post=f_res - natural,

@@ -27,10 +27,9 @@
 
 static kappa_params_t params;
 static kappa_derived_t derived;
-static kappa_state_t state, state_f;
-static kappa_input_q_t in_q;
+static kappa_q_t step;   /* the integer step's state, Q inputs and Q outputs */
+static kappa_state_t state_f;
 static kappa_input_t in_f;
-static kappa_output_q_t out_q;
 static kappa_output_t out_f;
 static volatile uint16_t t0, t1;
 
@@ -53,12 +52,12 @@ static void put_results(void)
 {
     int32_t s[3];
     uint8_t k;
-    put32(out_q.u);
-    put32(out_q.u_unc);
-    put32(out_q.xh1);
-    put32(out_q.xh2);
-    put32(out_q.xh3);
-    BENCH_STATE_GET(s, state);
+    put32(step.out.u);
+    put32(step.out.u_unc);
+    put32(step.out.xh1);
+    put32(step.out.xh2);
+    put32(step.out.xh3);
+    BENCH_STATE_GET(s, step.s);
     for (k = 0; k < 3; k++) {
         put32(s[k]);
     }
@@ -109,9 +108,9 @@ static void random_cases(void)
             for (j = 0; j < 5; j++) {
                 q[j] = (int16_t)bench_draw(bench_random_lo[3 + j], bench_random_hi[3 + j]);
             }
-            BENCH_STATE_PUT(state, s);
-            memcpy(&in_q, q, sizeof in_q);
-            kappa_step_q(&state, &derived, &in_q, &out_q);
+            BENCH_STATE_PUT(step.s, s);
+            memcpy(&step.in, q, sizeof step.in);
+            kappa_step_q(&step, &derived);
             put_results();
         }
     }
@@ -130,7 +129,7 @@ int main(void)
     for (k = 0; k < BENCH_DERIVED_COUNT; k++) {
         put32(d[k]);
     }
-    kappa_state_init(&state, BENCH_Y0);
+    kappa_state_init(&step.s, BENCH_Y0);
     kappa_state_init(&state_f, BENCH_Y0);
 
     t0 = TCNT1; MARK(1);
@@ -138,10 +137,10 @@ int main(void)
     put_timer();
 
     for (i = 0; i < BENCH_SAMPLES; i++) {
-        memcpy_P(&in_q, &bench_inputs_q[i], sizeof in_q);
+        memcpy_P(&step.in, &bench_inputs_q[i], sizeof step.in);
         memcpy_P(&in_f, &bench_inputs_f[i], sizeof in_f);
         t0 = TCNT1; MARK(3);
-        kappa_step_q(&state, &derived, &in_q, &out_q);
+        kappa_step_q(&step, &derived);
         MARK(4); t1 = TCNT1;
         put_timer();
         put_results();
@@ -152,9 +151,9 @@ int main(void)
     for (i = 0; i < BENCH_CHECKS; i++) {
         int32_t s[3];
         memcpy_P(s, &bench_check_state[i], sizeof s);
-        BENCH_STATE_PUT(state, s);
-        memcpy_P(&in_q, &bench_check_inputs[i], sizeof in_q);
-        kappa_step_q(&state, &derived, &in_q, &out_q);
+        BENCH_STATE_PUT(step.s, s);
+        memcpy_P(&step.in, &bench_check_inputs[i], sizeof step.in);
+        kappa_step_q(&step, &derived);
         put_results();
     }
     random_cases();

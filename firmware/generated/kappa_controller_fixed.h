@@ -118,6 +118,15 @@ typedef struct {
     int32_t xh3;   /* Q6.25 (int32): ESO estimate x3 */
 } kappa_output_q_t;
 
+/* one sample of the integer step: the ESO state it carries, this sample's Q inputs (the caller
+ * writes them) and its Q outputs, in one struct so that the AVR step reaches every field from
+ * one pointer (Y+k) */
+typedef struct {
+    kappa_state_t s;
+    kappa_input_q_t in;
+    kappa_output_q_t out;
+} kappa_q_t;
+
 typedef enum {
     KAPPA_OK = 0,
     KAPPA_ERR_UNKNOWN_PARAM = 1,
@@ -134,8 +143,9 @@ kappa_status_t kappa_param_set(kappa_params_t *p, kappa_derived_t *d, uint8_t id
 /* ESO prior at start-up: at the first measurement y0, at rest, no perturbation */
 void kappa_state_init(kappa_state_t *s, float y0);
 
-/* one control period in integers: ESO update + law + clamp. Returns u (KAPPA_Q_U_FRAC). */
-int16_t kappa_step_q(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_q_t *in, kappa_output_q_t *out);
+/* one control period in integers: ESO update + law + clamp, from q->in and q->s into q->out and
+ * q->s. Returns u (KAPPA_Q_U_FRAC). */
+int16_t kappa_step_q(kappa_q_t *q, const kappa_derived_t *d);
 
 /* the float inputs rounded to their Q formats (saturated to the declared ranges); false, and *q
  * untouched, if an input the controller reads is not finite */

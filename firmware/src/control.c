@@ -29,7 +29,13 @@ static uint16_t us_acc, period_us, heartbeat_ticks, stamp_overhead;
 static uint8_t decimation, decim_count, gyro_on, gyro_ok;
 static float period_s, applied_ts, rad_per_count;
 static motor_model_t motor;
-static kappa_state_t state;
+#if defined(KAPPA_USE_FIXED) && KAPPA_USE_FIXED
+static kappa_q_t step_q;             /* the ESO state with one sample's Q inputs and outputs */
+static kappa_state_t *const state = &step_q.s;
+#else
+static kappa_state_t state_storage;
+static kappa_state_t *const state = &state_storage;
+#endif
 static reference_t ref;
 static telemetry_record_t snap;      /* kappa: filled in by control_take_telemetry */
 static uint8_t snap_reduced;
@@ -76,19 +82,17 @@ static void record_cycles(hal_stamp_t a, hal_stamp_t b)
  * update) and reports 0 cycles. */
 static float timed_step(const kappa_input_t *in, kappa_output_t *out)
 {
-    kappa_input_q_t q;
-    kappa_output_q_t o;
-    if (!kappa_input_to_q(in, &q)) {
+    if (!kappa_input_to_q(in, &step_q.in)) {
         cycles_last = 0;
-        return kappa_step(&state, &params.derived, in, out);
+        return kappa_step(state, &params.derived, in, out);
     }
     hal_uart_tx_hold(1);
     hal_stamp_t a = stamp_begin();
-    kappa_step_q(&state, &params.derived, &q, &o);
+    kappa_step_q(&step_q, &params.derived);
     hal_stamp_t b = stamp_end();
     hal_uart_tx_hold(0);
     record_cycles(a, b);
-    return kappa_output_from_q(&o, out);
+    return kappa_output_from_q(&step_q.out, out);
 }
 #else
 /* The timed step; interrupts stay on, transmission waits. Returns the clamped torque. */
@@ -96,7 +100,7 @@ static float timed_step(const kappa_input_t *in, kappa_output_t *out)
 {
     hal_uart_tx_hold(1);
     hal_stamp_t a = stamp_begin();
-    float u = kappa_step(&state, &params.derived, in, out);
+    float u = kappa_step(state, &params.derived, in, out);
     hal_stamp_t b = stamp_end();
     hal_uart_tx_hold(0);
     record_cycles(a, b);
@@ -292,7 +296,7 @@ uint8_t control_arm(void)
         return KAPPA_STATUS_POSITION_OUT_OF_RANGE;
     }
     if (!armed) {
-        kappa_state_init(&state, y0);
+        kappa_state_init(state, y0);
         reference_start(&ref);
         last_heard = tick16;
         armed = 1;
@@ -379,7 +383,7 @@ void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *r
     kappa_output_t out;
     hal_control_irq_mask(1);         /* the step is timed alone: no tick in between */
     if (req->flags & KAPPA_PIL_RESET)
-        kappa_state_init(&state, req->y);
+        kappa_state_init(state, req->y);
     float u = timed_step(&in, &out);
     hal_control_irq_mask(0);
     if (!all_finite(&in, &out, u)) {
