@@ -1,9 +1,10 @@
 """The fixed-point step as AVR assembly: `kappa_step_q` for the ATmega328P, from the same program.
 
 avr-gcc compiles the generated C step (codegen.fixed.fixed_c) to about 1000 cycles: with a
-dozen 32-bit values live it runs out of registers, spills to the stack and rebuilds addresses. `emit_step(program, layout, aliases)` lowers the same `FixedProgram`
-straight to AVR instructions, node by node, with the integer semantics of codegen.fixed.program
-(the C and this assembly compute the same integers; the bench compares the AVR's results with
+dozen 32-bit values live it runs out of registers, spills to the stack and rebuilds addresses.
+`emit_step(program, layout, aliases)` lowers the same `FixedProgram` straight to AVR
+instructions, node by node, with the integer semantics of codegen.fixed.program (the C and this
+assembly compute the same integers; the bench compares the AVR's results with
 codegen.fixed.int_model bit for bit). What it does differently from the compiler:
 
 - byte shifts are register renaming (x >> 16 is the upper two registers of x, no code);
@@ -451,8 +452,9 @@ class _Emitter:
         spare high bits of the result (left) or of the value (right), which lets a shift by
         8 k + b with b >= 5 be 8 (k + 1) bytes and 8 - b bits the other way (exact).
         A right shift reads the bytes of regs above nbytes; a left shift does not need them.
-        dst: registers a right shift by bits may shift in (with the scratch register for the
-        byte that falls off) instead of a copy; the caller copies what comes back if not dst."""
+        dst: where a right shift by the trick may leave its result instead of a fresh copy (the
+        byte that falls off goes through the scratch register); the caller copies what comes
+        back if it is not dst."""
         if s == 0:
             return self.extended(regs, nbytes)
         k, b = divmod(abs(s), 8)
@@ -742,8 +744,9 @@ class _Emitter:
         for one half of the values; only the other half loads the bound and compares."""
         w = n.work // 8
         regs, pairs = self.work_copy(self.operand(n.args[1 - j], n.align[1 - j], w), w)
-        while len(self.regs.free) < 2 and self.evictable(False):   # the bound loads on one path only:
-            self.evict(False)                                        # nothing may move there
+        # the bound is loaded on one path only, where nothing may move: room is made first
+        while len(self.regs.free) < 2 and self.evictable(False):
+            self.evict(False)
         keep = self.new_label()
         self.op(f"tst r{regs[-1]}")
         self.op(f"{'brpl' if n.kind == 'fmax' else 'brmi'} {keep}f",

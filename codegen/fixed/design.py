@@ -58,6 +58,10 @@ DEFAULT_SPLITS = {"prediction_time": 8, "observer_eps": 8, "sample_time": 8, "co
 FINE_SPLITS = 6  # extra split of each box along a derived constant's own tunables
 
 
+#: word length of the signal inputs y, gyro, r, rd, rdd (kappa_input_q_t holds them as int16)
+SIGNAL_WORD = 16
+
+
 @dataclass(frozen=True)
 class FixedOptions:
     """Choices of the fixed-point design (not of the controller); the defaults are the design
@@ -70,7 +74,6 @@ class FixedOptions:
         whole tunable box is reported) or "all" (the budget holds over the whole box).
     splits : cells per tunable in the partition of the tunable box.
     words : forced word lengths, op position -> 16/32 (after the greedy choice).
-    input_words : word length of the signal inputs y, gyro, r, rd, rdd.
     greedy : search word lengths (False: all 32 bits, then `words`).
     search_width : feasible narrowings compared per step of the search.
     align : move fraction lengths for byte-aligned shifts (`FixedDesign.align`).
@@ -102,7 +105,6 @@ class FixedOptions:
     budget_scope: str = "default"
     splits: dict = field(default_factory=lambda: dict(DEFAULT_SPLITS))
     words: dict = field(default_factory=dict)
-    input_words: int = 16
     greedy: bool = True
     search_width: int = 3
     align: bool = True
@@ -718,7 +720,7 @@ class FixedDesign:
             if op.kind == "input" and op.port[0] == s:
                 continue
             if op.kind == "input" and op.port[0] != self.port["derived"]:
-                continue  # signals: fixed.input_words
+                continue  # signals: SIGNAL_WORD
             out.append(k)
         return out
 
@@ -740,7 +742,7 @@ class FixedDesign:
     def _top_down(self, words: dict | None, state_words: tuple | None, scope: np.ndarray):
         cands = self.candidates()
         n_state = self.step_ops.inputs[self.port["state"]].size
-        signal_words = {k: self.fixed.input_words for k, op in enumerate(self.step_ops.ops)
+        signal_words = {k: SIGNAL_WORD for k, op in enumerate(self.step_ops.ops)
                         if op.kind == "input" and op.port[0] not in (self.port["state"], self.port["derived"])}
         if words is None:
             words = {k: 32 for k in cands} | signal_words
