@@ -16,7 +16,7 @@ import pytest
 
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_peephole import drop_dead, peephole, zero_once
+from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
 from codegen.fixed.avr_bench import RANDOM_CASES, SIGNALS, fixed_benchmark, parameter_sets, random_boxes
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
@@ -80,6 +80,14 @@ def test_one_clear_of_the_product_zero_serves_every_product():
     assert zero_once(["clr r26", "adc r4, r1"]) == ["clr r26", "adc r4, r1"]
     assert zero_once(["clr r26", "2:", "mul r16, r18"]) == ["clr r26", "2:", "mul r16, r18"]   # flags unknown there
     assert zero_once(["mul r16, r18"]) == ["mul r16, r18"]   # no product zero: no clear added
+
+
+def test_static_cycles_count_each_instruction_once_by_the_datasheet():
+    """ATmega328P datasheet, instruction set summary: LDD/STD/MUL/PUSH/POP/ADIW/RJMP 2, LPM 3,
+    RET 4, the rest 1; a branch 1 (not taken). Labels, comments and directives are free."""
+    lines = ["push r2", "ldd r18, Y+3", "mul r18, r19", "add r2, r0", "adiw r26, 2", "brne 1f", "rjmp 2f",
+             "1:", "lpm r0, Z+", "std Z+1, r2", "2:", "; a comment", ".size f, .-f", "pop r2", "ret"]
+    assert static_cycles(lines) == 2 + 2 + 2 + 1 + 2 + 1 + 2 + 3 + 2 + 2 + 4
 
 
 def test_default_step_reads_every_field_from_y_or_z_and_clears_r26_once(build):
