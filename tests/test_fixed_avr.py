@@ -80,14 +80,14 @@ def test_fixed_step_is_at_most_a_quarter_of_the_float_step(section):
 def test_a_looser_budget_buys_cycles(section):
     """The torque budget is what the formats trade for cycles: designed for 20 times the budget
     (no drift or range budget) the step is faster and its bound larger, and still bit-exact
-    (measured 567 cycles against 681, |u - u_real| <= 0.106 N m against 0.0083)."""
+    (measured 567 cycles against 674, |u - u_real| <= 0.106 N m against 0.0083)."""
     assert section["fixed_loose_budget_mismatches"] == 0
     assert section["fixed_step_cycles_at_loose_budget"] < section["fixed_step_cycles"]
     assert section["fixed_u_bound_default_at_loose_budget"] > 10 * section["fixed_u_bound_default"]
 
 
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
-                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 681 cycles on the AVR as "
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 674 cycles on the AVR as "
                    "generated assembly (989 as avr-gcc's code for the C step). About 90 of them are the call, "
                    "entry and return (PUSH/POP of the saved registers the values need); the default path runs 8 "
                    "products (40 MUL instructions), loads about 50 bytes and stores 30, and 5 clamps; "

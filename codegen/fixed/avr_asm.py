@@ -658,22 +658,30 @@ class _Emitter:
 
     def clamp(self, regs: list[int], lo: int, hi: int) -> None:
         """regs = min(max(regs, lo), hi) in place (lo <= hi). Inside, where the top byte lies
-        strictly between those of lo and hi, two byte compares decide it (the usual case)."""
+        strictly between those of lo and hi, two byte compares decide it (the usual case); a
+        top byte at or above hi's is above lo, and one at or below lo's below hi, so then one
+        full compare does."""
         n = len(regs)
-        low, done = self.new_label(), self.new_label()
-        if (hi >> (8 * (n - 1))) - (lo >> (8 * (n - 1))) >= 2:
-            full = self.new_label()
-            self.byte_compare(regs[-1], (lo >> (8 * (n - 1))) + 1, "brlt", full, "the top byte is not above lo's")
+        other, done = self.new_label(), self.new_label()   # other: the lo side (split), else past it
+        split = (hi >> (8 * (n - 1))) - (lo >> (8 * (n - 1))) >= 2
+        if split:
+            self.byte_compare(regs[-1], (lo >> (8 * (n - 1))) + 1, "brlt", other, "the top byte is not above lo's")
             self.top_byte_test(regs[-1], hi, n, "below", done)
-            self.op(f"{full}:")
-        self.compare(regs, lo)
-        self.op(f"brge {low}f", f">= {lo}")
-        self.set_const(regs, lo)
-        self.op(f"rjmp {done}f")
-        self.op(f"{low}:")
-        self.compare(regs, hi + 1)
+        else:
+            self.compare(regs, lo)
+            self.op(f"brge {other}f", f">= {lo}")
+            self.set_const(regs, lo)
+            self.op(f"rjmp {done}f")
+            self.op(f"{other}:")
+        self.compare(regs, hi + 1)   # here the value is at least lo
         self.op(f"brlt {done}f", f"<= {hi}")
         self.set_const(regs, hi)
+        if split:   # the top byte at or below lo's: below hi
+            self.op(f"rjmp {done}f")
+            self.op(f"{other}:")
+            self.compare(regs, lo)
+            self.op(f"brge {done}f", f">= {lo}")
+            self.set_const(regs, lo)
         self.op(f"{done}:")
 
     # ------------------------------------------------------------ nodes
