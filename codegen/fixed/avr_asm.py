@@ -15,7 +15,7 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
 - every field is one LDD/STD from Y (kappa_q_t: state, inputs and outputs) or Z (d);
 - a clamp first compares the top byte alone, which decides it for values far from the bounds;
   against a bound of proven sign (u_lo <= 0 <= u_hi) the value's sign decides one side, and
-  only the other loads the bound (`extremum_by_sign`);
+  only the other loads the bound (`bound_after_sign_test`);
 - the products are the MUL/MULS/MULSU sequences of codegen.fixed.primitives, with their
   operands copied into r16-r23 only when they are not there;
 - the exactly-1 test of a product's factor (kappa_w, which the setter caps at 1) reads its
@@ -384,9 +384,7 @@ class _Emitter:
         if reg == ZERO:
             return ZERO
         s = self.temp(1)[0]
-        self.op(f"mov r{s}, r{reg}")
-        self.op(f"lsl r{s}")
-        self.op(f"sbc r{s}, r{s}", "0xFF if negative")
+        self.fill_sign([s], reg)
         return s
 
     def extended(self, regs: list[int], nbytes: int) -> list[int]:
@@ -729,48 +727,42 @@ class _Emitter:
         return None
 
     def _extremum(self, i, n):
-        j = self.bound_by_sign(n)
-        if j is not None:
-            self.extremum_by_sign(i, n, j)
-            return
-        regs, pairs, y = self.two_operands(n)
         w = n.work // 8
         keep = self.new_label()
-        if isinstance(y, int):   # most values are far from the bound: the top byte decides
-            self.top_byte_test(regs[-1], y, w, "below" if n.kind == "fmin" else "above", keep)
+        j = self.bound_by_sign(n)
+        if j is None:
+            regs, pairs, y = self.two_operands(n)
+            if isinstance(y, int):   # most values are far from the bound: the top byte decides
+                self.top_byte_test(regs[-1], y, w, "below" if n.kind == "fmin" else "above", keep)
+        else:
+            regs, pairs = self.work_copy(self.operand(n.args[1 - j], n.align[1 - j], w), w)
+            y = self.bound_after_sign_test(n, j, regs[-1], keep)
         self.compare(regs, y)
         self.op(f"{'brlt' if n.kind == 'fmin' else 'brge'} {keep}f")
         if isinstance(y, int):
             self.set_const(regs, y)
         else:
             self.copy(regs, y)
+        self.branching = False
         self.op(f"{keep}:")
         self.result(i, n, regs, pairs)
 
-    def extremum_by_sign(self, i: int, n: FNode, j: int) -> None:
-        """fmax / fmin of x with the bound argument j (`bound_by_sign`): x's sign alone decides
-        for one half of the values; only the other half loads the bound and compares."""
+    def bound_after_sign_test(self, n: FNode, j: int, top: int, keep: int) -> list[int]:
+        """For fmax / fmin n with the bound argument j (`bound_by_sign`): branch to keep where
+        the sign of the other (its top byte in top) decides, then load the bound, which only
+        the other half of the values compares with. Leaves `branching` on (nothing may move
+        until keep); returns the bound's registers."""
         w = n.work // 8
-        regs, pairs = self.work_copy(self.operand(n.args[1 - j], n.align[1 - j], w), w)
-        # the bound is loaded on one path only, where nothing may move: room is made first
-        while len(self.regs.free) < 2 and self.evictable(False):
+        while len(self.regs.free) < 2 and self.evictable(False):   # room for the bound, first
             self.evict(False)
-        keep = self.new_label()
-        self.op(f"tst r{regs[-1]}")
+        self.op(f"tst r{top}")
         self.op(f"{'brpl' if n.kind == 'fmax' else 'brmi'} {keep}f",
                 "x >= 0 >= the bound" if n.kind == "fmax" else "x < 0 <= the bound")
         self.branching = True
         nb = self.p.nodes[self.root(n.args[j])].fmt.w // 8
         if n.kind == "fmin" and n.align[j] == 0 and nb < w:   # never negative: zero bytes above
-            y = self.value(n.args[j]) + [ZERO] * (w - nb)
-        else:
-            y = self.operand(n.args[j], n.align[j], w)
-        self.compare(regs, y)
-        self.op(f"{'brlt' if n.kind == 'fmin' else 'brge'} {keep}f")
-        self.copy(regs, y)
-        self.branching = False
-        self.op(f"{keep}:")
-        self.result(i, n, regs, pairs)
+            return self.value(n.args[j]) + [ZERO] * (w - nb)
+        return self.operand(n.args[j], n.align[j], w)
 
     _fmin = _extremum
     _fmax = _extremum
