@@ -29,7 +29,7 @@ from codegen.fixed import avr_asm, fixed_c
 from codegen.fixed.design import FixedDesign, FixedOptions
 from codegen.fixed.formats import Fmt, frac_bits
 from codegen.fixed.primitives import primitive_sources
-from codegen.fixed.program import TABLE_N, unit_q
+from codegen.fixed.program import TABLE_N
 from codegen.spec import PlantSpec
 from codegen.sx_ops import from_function
 
@@ -228,8 +228,8 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         if n not in ("u_lo", "u_hi"):
             quantise.append(f"d->{n} = ({fmt.ctype})kappa_quantise(c[{e}], {_scale(fmt)}, {fmt.qmax}L);"
                             f"   /* {_q(fmt)} */")
-            if (design.port["derived"], e) in design.unit_ports and unit_q(fmt) is not None:
-                one = unit_q(fmt)
+            one = design.unit_cap((design.port["derived"], e), fmt)
+            if one is not None:
                 quantise.append(f"if (d->{n} > {one}L) {{ d->{n} = {one}L; }}   /* never above 1, as proven:"
                                 " 1 is then its top bytes alone */")
             continue

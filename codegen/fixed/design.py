@@ -389,6 +389,11 @@ class FixedDesign:
         return frozenset((d, e) for e, v in enumerate(values)
                          if float(v) == 1.0 and float(np.max(ranges[e].hi)) <= 1.0 + 1e-12)
 
+    def unit_cap(self, port: tuple[int, int], fmt) -> int | None:
+        """The setter's cap of a unit port in fmt: its integer of 1 (None for other ports, or
+        where 1 does not fit fmt and the product has no bypass)."""
+        return prog.unit_q(fmt) if port in self.unit_ports else None
+
     def input_errors(self, program: prog.FixedProgram, float_api: bool) -> dict:
         """Errors of the integer inputs: derived constants always, signals with the float API."""
         _, derr = self.derived_ranges
@@ -409,8 +414,8 @@ class FixedDesign:
                 r = self.derived_ranges[0][e]
                 c = 0.5 * (r.lo + r.hi)
                 width = 0.5 * (r.hi - r.lo)
-                cap = prog.unit_q(fmt) if port in self.unit_ports else None
-                cap = fmt.qmax if cap is None else cap   # the setter's cap of a unit port
+                cap = self.unit_cap(port, fmt)
+                cap = fmt.qmax if cap is None else cap
                 q_lo = np.array([min(fmt.quantise(v), cap) for v in (c - derr[e] - width)])
                 q_hi = np.array([min(fmt.quantise(v), cap) for v in (c + derr[e] + width)])
                 name = self.controller.derived_names[e]
