@@ -21,7 +21,9 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
 - the exactly-1 test of a product's factor (kappa_w, which the setter caps at 1) reads its
   top byte from d through the scratch register, holding no pair across the two paths;
 - a stored state's saturation runs right after its argument or after the argument's last
-  other use (`early_saturation`), while the argument is still in registers;
+  other use (`early_saturation`), while the argument is still in registers, and makes no copy
+  of it: inside the box it stores the argument's registers, outside it the bound's bytes
+  (`saturated_store`);
 - what no path reads is removed at the end (codegen.fixed.avr_peephole.drop_dead), e.g. a
   sign byte made for a shift that did not need it;
 - the step is emitted for both placements of the saturations and with fewer and fewer of the
@@ -1050,6 +1052,10 @@ class _Emitter:
             self._negate(i, n)
 
     def _sat(self, i, n):
+        port = self.store_only(i, n)
+        if port is not None:
+            self.saturated_store(port, self.value(n.args[0]), n.lo_q, n.hi_q)
+            return
         x = self.operand(n.args[0], 0, 4)
         regs, pairs = self.work_copy(x, 4)
         if n.post > 0:   # clamp first, in the source's units, so the left shift cannot overflow
@@ -1063,7 +1069,61 @@ class _Emitter:
         self.clamp(regs, n.lo_q, n.hi_q)
         self.define(i, regs[: n.fmt.w // 8], pairs)
 
+    def store_only(self, i: int, n: FNode) -> tuple[int, int] | None:
+        """The output port of a saturation that is only stored, and may be stored now, in its
+        argument's format (then `saturated_store`); else None."""
+        ports = [port for port, node in self.p.outputs.items() if self.root(node) == i]
+        if n.post != 0 or len(ports) != 1 or ports[0] not in self.pending or self.ready[ports[0]] > i:
+            return None
+        if any(i in m.args for m in self.p.nodes) or self.p.nodes[self.root(n.args[0])].fmt.w != 32:
+            return None
+        return ports[0]
+
+    def saturated_store(self, port: tuple[int, int], regs: list[int], lo: int, hi: int) -> None:
+        """Store min(max(regs, lo), hi) to the port's field without a copy of regs: inside,
+        where the top byte lies strictly between those of lo and hi, two byte compares branch
+        to the store of regs; a bound is stored as its bytes (through r27, or r1 for 0)."""
+        base, offset, nbytes = self.layout.outputs[port]
+        if nbytes != len(regs):
+            raise AsmUnsupported(f"output {port}: field width differs from its format")
+        self.pending.remove(port)
+        low, keep, done = self.new_label(), self.new_label(), self.new_label()
+        top, shift = regs[-1], 8 * (nbytes - 1)
+        if (hi >> shift) - (lo >> shift) >= 2:
+            self.byte_compare(top, (lo >> shift) + 1, "brlt", low, "the top byte is not above lo's")
+            self.byte_compare(top, hi >> shift, "brlt", keep, "inside by the top byte")
+        else:
+            self.compare(regs, lo)
+            self.op(f"brlt {low}f", f"< {lo}")
+        self.compare(regs, hi + 1)   # here the value is above lo
+        self.op(f"brlt {keep}f", f"<= {hi}")
+        for bound, label in ((hi, low), (lo, keep)):
+            self.store_const(base, offset, bound, nbytes)
+            self.op(f"rjmp {done}f")
+            self.op(f"{label}:")
+            if bound == hi:   # the lo side: the top byte at or below lo's, so below hi
+                self.compare(regs, lo)
+                self.op(f"brge {keep}f", f">= {lo}")
+        self.store(base, offset, regs)
+        self.op(f"{done}:")
+        self.stored(port, base, offset)
+
+    def store_const(self, base: str, offset: int, q: int, nbytes: int) -> None:
+        p, held = self.pointer(base, offset, nbytes), None
+        for k, b in enumerate(_bytes(q, nbytes)):
+            if b and b != held:
+                self.op(f"ldi r{SCRATCH}, {b}")
+                held = b
+            self.op(f"std {p}+{offset + k}, r{SCRATCH if b else ZERO}")
+
     # ------------------------------------------------------------ the step
+    def stored(self, port: tuple[int, int], base: str, offset: int) -> None:
+        """Bookkeeping after the store of an output: its name, and the profile's marker."""
+        self.stores.append(self.layout.names.get((base, offset), f"{base}+{offset}"))
+        if self.marker is not None:   # a profile: GPIOR0 (I/O 0x1E) after each store
+            self.op(f"ldi r{SCRATCH}, {self.marker + len(self.stores)}")
+            self.op(f"out 0x1e, r{SCRATCH}", f"marker: until {self.stores[-1]}")
+
     def flush_stores(self, upto: int) -> None:
         while self.pending and self.ready[self.pending[0]] <= upto:
             port = self.pending.pop(0)
@@ -1073,10 +1133,7 @@ class _Emitter:
                 raise AsmUnsupported(f"output {port}: field width differs from its format")
             regs = self.value(node)
             self.store(base, offset, regs)
-            self.stores.append(self.layout.names.get((base, offset), f"{base}+{offset}"))
-            if self.marker is not None:   # a profile: GPIOR0 (I/O 0x1E) after each store
-                self.op(f"ldi r{SCRATCH}, {self.marker + len(self.stores)}")
-                self.op(f"out 0x1e, r{SCRATCH}", f"marker: until {self.stores[-1]}")
+            self.stored(port, base, offset)
             v = self.vals.get(node)
             if v is not None and base == "out":
                 v.home = (base, offset)
