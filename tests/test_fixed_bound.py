@@ -14,6 +14,8 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from codegen.fixed import error_bound, int_model
+from codegen.fixed.backend import SIGNALS
 from codegen.fixed.sil import FixedLibrary, cached_build
 from test_fixed_support import random_cases, random_tunables, real_outputs, scales, signal_scales, state_scales
 
@@ -144,6 +146,35 @@ def test_no_overflow_is_proved_over_the_whole_box(setup):
     assert checks and all(c.ok for c in checks), [c for c in checks if not c.ok][:3]
     assert build.report["overflow"]["proved"]
     assert build.report["overflow"]["containers_checked"] == len(checks)
+
+
+def test_every_value_lies_in_its_proven_interval(setup):
+    """error_bound.value_intervals (what the formats and the overflow proof use; a clamp's
+    interval is its bounds', tighter than real + error) holds every node's integer value at
+    random points and box corners, each in its own tunable box."""
+    build, lib, design, _ = setup
+    program = design.chosen.program
+    rng = np.random.default_rng(21)
+    tunables = random_tunables(design, 32, rng)
+    states, inputs = random_cases(build, 32 * 60, rng, corner_fraction=0.5)
+    which = np.repeat(np.arange(32), 60)
+    derived = lib.derived_of(tunables)[which]
+    feed = {(design.port["state"], e): states[:, e] for e in range(3)}
+    feed.update({(design.port[n], 0): inputs[:, j] for j, n in enumerate(SIGNALS)})
+    feed.update({(design.port["derived"], e): derived[:, e] for e in range(derived.shape[1])})
+    _, values = int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})
+    names = design.controller.tunable_names
+    boxes = np.array([design.box_index(dict(zip(names, t))) for t in tunables])[which]
+    intervals = error_bound.value_intervals(program, design.chosen.errors)
+    clamp = [i for i, n in enumerate(program.nodes) if n.kind in ("fmin", "fmax")]
+    assert clamp
+    for i, n in enumerate(program.nodes):
+        v = values[i] * 2.0 ** -n.fmt.f
+        lo, hi = (np.broadcast_to(x, (design.n_boxes,))[boxes] for x in intervals[i])
+        assert np.all(v >= lo - 1e-12) and np.all(v <= hi + 1e-12), (i, n.kind)
+    u = program.outputs[(design.out_port["u"], 0)]
+    real_plus_error = np.max(np.abs(design.chosen.errors.real[u].hi + design.chosen.errors.hi[u]))
+    assert np.max(np.abs(intervals[u][1])) < real_plus_error   # the clamp's interval is the tighter
 
 
 def test_state_bound_splits_arithmetic_and_saturation(setup):

@@ -88,9 +88,12 @@ def test_overflow_found_is_raised_outside_the_box(built):
     build, _ = built
     design = build.design
     program = design.chosen.program
+    rng = np.random.default_rng(5)
     feed = {}
     for port, fmt in program.input_formats.items():
-        feed[port] = np.array([fmt.qmax])  # far outside the declared ranges and derived values
+        # +-qmax: far outside the declared ranges and derived values (all at +qmax happens to
+        # fit, so 256 sign patterns)
+        feed[port] = rng.choice([-fmt.qmax, fmt.qmax], size=256)
     with pytest.raises(int_model.OverflowFound, match="node"):
         int_model.run(program, feed)
 

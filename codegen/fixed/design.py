@@ -350,9 +350,9 @@ class FixedDesign:
             if iv is not None:
                 mags[k] = float(np.max(iv.mag))
         if errors is not None and program is not None:
+            values = error_bound.value_intervals(program, errors)
             for k, i in program.node_of_op().items():
-                r = errors.real[i]
-                peak = float(np.max(np.maximum(np.abs(r.lo + errors.lo[i]), np.abs(r.hi + errors.hi[i]))))
+                peak = float(np.max(np.maximum(np.abs(values[i][0]), np.abs(values[i][1]))))
                 mags[k] = max(mags[k], peak) * (1.0 + 2.0**-20)
         return mags
 

@@ -360,13 +360,34 @@ class ContainerCheck:
         return math.log2(self.limit / self.peak) if self.peak > 0 else math.inf
 
 
+def value_intervals(program: FixedProgram, errors: NodeErrors) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per node, (lo, hi) over the boxes holding its fixed-point value: its real range plus its
+    error interval, and for fmin / fmax also the min / max of its operands' intervals (then its
+    own rounding), whichever is tighter. A clamp's fixed value never leaves its fixed bounds,
+    while real + error can: the error's extremes come with real values away from the bound
+    (the torque clamp: +-0.98 + the 0.038 N m bound over the box, against +-0.98 + 2^-15)."""
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for i, n in enumerate(program.nodes):
+        r = errors.real[i]
+        lo, hi = r.lo + errors.lo[i], r.hi + errors.hi[i]
+        if n.kind in ("fmin", "fmax"):
+            pick = np.minimum if n.kind == "fmin" else np.maximum
+            (alo, ahi), (blo, bhi) = (out[a] for a in n.args)
+            sa, sb = (_shift_error(program.nodes[a].fmt.f, n.work_f, "floor", i) for a in n.args)
+            s = _shift_error(n.work_f, n.fmt.f, n.rounding, i)
+            lo = np.maximum(lo, _down(pick(alo + sa[0], blo + sb[0]) + s[0]))
+            hi = np.minimum(hi, _up(pick(ahi, bhi) + s[1]))
+        out.append((lo, hi))
+    return out
+
+
 def overflow_checks(program: FixedProgram, errors: NodeErrors) -> list[ContainerCheck]:
     """Integer range of every value / working value / aligned operand vs its container."""
     checks: list[ContainerCheck] = []
+    values = value_intervals(program, errors)
 
     def peak(i: int, f: int) -> float:
-        r = errors.real[i]
-        vlo, vhi = r.lo + errors.lo[i], r.hi + errors.hi[i]
+        vlo, vhi = values[i]
         if program.nodes[i].kind == "sat":
             n = program.nodes[i]
             return float(max(abs(n.lo_q), abs(n.hi_q)))

@@ -126,13 +126,13 @@ KAPPA_INLINE int32_t kappa_asr32_16(int32_t x)
     return x >> 16;
 }
 
-KAPPA_INLINE int32_t kappa_asr32_4(int32_t x)
+KAPPA_INLINE int32_t kappa_asr32_5(int32_t x)
 {
 #if defined(__AVR__)
-    __asm__ (".rept 4\n\tasr %D0\n\tror %C0\n\tror %B0\n\tror %A0\n\t.endr" : "+r" (x));
+    __asm__ (".rept 5\n\tasr %D0\n\tror %C0\n\tror %B0\n\tror %A0\n\t.endr" : "+r" (x));
     return x;
 #else
-    return x >> 4;
+    return x >> 5;
 #endif
 }
 
@@ -161,17 +161,6 @@ KAPPA_INLINE int32_t kappa_shl32_1(int32_t x)
 #endif
 }
 
-KAPPA_INLINE int32_t kappa_shl32_10(int32_t x)
-{
-#if defined(__AVR__)
-    x = (int32_t)((uint32_t)x << 8);
-    __asm__ (".rept 2\n\tlsl %A0\n\trol %B0\n\trol %C0\n\trol %D0\n\t.endr" : "+r" (x));
-    return x;
-#else
-    return (int32_t)((uint32_t)x << 10);
-#endif
-}
-
 KAPPA_INLINE int32_t kappa_shl32_11(int32_t x)
 {
 #if defined(__AVR__)
@@ -180,17 +169,6 @@ KAPPA_INLINE int32_t kappa_shl32_11(int32_t x)
     return x;
 #else
     return (int32_t)((uint32_t)x << 11);
-#endif
-}
-
-KAPPA_INLINE int32_t kappa_shl32_14h(int32_t x)
-{
-#if defined(__AVR__)
-    x = (int32_t)((uint32_t)x << 16);
-    __asm__ (".rept 2\n\tasr %D0\n\tror %C0\n\tror %B0\n\tror %A0\n\t.endr" : "+r" (x));
-    return x;
-#else
-    return (int32_t)((uint32_t)x << 14);
 #endif
 }
 
@@ -203,6 +181,11 @@ KAPPA_INLINE int32_t kappa_shl32_15h(int32_t x)
 #else
     return (int32_t)((uint32_t)x << 15);
 #endif
+}
+
+KAPPA_INLINE int32_t kappa_shl32_8(int32_t x)
+{
+    return (int32_t)((uint32_t)x << 8);
 }
 
 /* false for NaN and +-inf: exponent bits all ones (IEEE 754 binary32) */
@@ -409,17 +392,17 @@ static void kappa_derive(const kappa_params_t *p, kappa_derived_t *d)
     c[10] = t56;
     d->law_k_e = (int16_t)kappa_quantise(c[0], 256.0f, 32767L);   /* Q7.8 (int16) */
     d->law_k_v = (int16_t)kappa_quantise(c[1], 8192.0f, 32767L);   /* Q2.13 (int16) */
-    d->law_k_a = (int16_t)kappa_quantise(c[2], 65536.0f, 32767L);   /* Q-1.16 (int16) */
+    d->law_k_a = (int16_t)kappa_quantise(c[2], 262144.0f, 32767L);   /* Q-3.18 (int16) */
     d->law_kappa_w = (int32_t)kappa_quantise(c[3], 6.7108864e+07f, 2147483647L);   /* Q5.26 (int32) */
     if (d->law_kappa_w > 67108864L) { d->law_kappa_w = 67108864L; }   /* never above 1, as proven: 1 is then its top bytes alone */
-    d->u_lo = (int16_t)(kappa_quantise_inward(c[4], 16384.0f, 16383L) * 2L);   /* Q0.15 (int16), a multiple of 2 */
+    d->u_lo = (int16_t)(kappa_quantise_inward(c[4], 32768.0f, 32767L));   /* Q0.15 (int16), a multiple of 1 */
     if (d->u_lo < -32112L) { d->u_lo = (int16_t)(-32112L); }   /* eq. 3: never below U_min */
-    d->u_hi = (int16_t)(kappa_quantise_inward(c[5], 16384.0f, 16383L) * 2L);   /* Q0.15 (int16), a multiple of 2 */
+    d->u_hi = (int16_t)(kappa_quantise_inward(c[5], 32768.0f, 32767L));   /* Q0.15 (int16), a multiple of 1 */
     if (d->u_hi > 32112L) { d->u_hi = (int16_t)32112L; }   /* eq. 3: never above U_max */
     d->obs_ts_b = (int16_t)kappa_quantise(c[6], 32768.0f, 32767L);   /* Q0.15 (int16) */
-    d->obs_half_ts = (int16_t)kappa_quantise(c[7], 524288.0f, 32767L);   /* Q-4.19 (int16) */
-    d->obs_lc1 = (int16_t)kappa_quantise(c[8], 256.0f, 32767L);   /* Q7.8 (int16) */
-    d->obs_lc2 = (int16_t)kappa_quantise(c[9], 128.0f, 32767L);   /* Q8.7 (int16) */
+    d->obs_half_ts = (int16_t)kappa_quantise(c[7], 1.048576e+06f, 32767L);   /* Q-5.20 (int16) */
+    d->obs_lc1 = (int16_t)kappa_quantise(c[8], 512.0f, 32767L);   /* Q6.9 (int16) */
+    d->obs_lc2 = (int16_t)kappa_quantise(c[9], 64.0f, 32767L);   /* Q9.6 (int16) */
     d->obs_lc3_over_b = (int16_t)kappa_quantise(c[10], 64.0f, 32767L);   /* Q9.6 (int16) */
 }
 
@@ -490,12 +473,12 @@ kappa_status_t kappa_param_set(kappa_params_t *p, kappa_derived_t *d, uint8_t id
 void kappa_state_init(kappa_state_t *s, float y0)
 {
     const float y = kappa_finite(y0) ? y0 : 0.0f;
-    { const int32_t q = kappa_quantise(y, 1.3421773e+08f, 2147483647L);
-      s->x1 = (int32_t)((q < -527071785L) ? -527071785L : ((q > 527071785L) ? 527071785L : q)); }
-    { const int32_t q = kappa_quantise(0.0f, 1.6777216e+07f, 2147483647L);
-      s->x2 = (int32_t)((q < -419430400L) ? -419430400L : ((q > 419430400L) ? 419430400L : q)); }
+    { const int32_t q = kappa_quantise(y, 2.6843546e+08f, 2147483647L);
+      s->x1 = (int32_t)((q < -1054143570L) ? -1054143570L : ((q > 1054143570L) ? 1054143570L : q)); }
     { const int32_t q = kappa_quantise(0.0f, 3.3554432e+07f, 2147483647L);
-      s->x3 = (int32_t)((q < -97727283L) ? -97727283L : ((q > 97727283L) ? 97727283L : q)); }
+      s->x2 = (int32_t)((q < -838860800L) ? -838860800L : ((q > 838860800L) ? 838860800L : q)); }
+    { const int32_t q = kappa_quantise(0.0f, 6.7108864e+07f, 2147483647L);
+      s->x3 = (int32_t)((q < -195454566L) ? -195454566L : ((q > 195454566L) ? 195454566L : q)); }
 }
 
 #if defined(__AVR__) && defined(__AVR_HAVE_MUL__) && !defined(KAPPA_STEP_C)
@@ -557,9 +540,6 @@ __asm__ (
     "    asr r20\n"
     "    ror r19\n"
     "    ror r18\n"
-    "    asr r20\n"
-    "    ror r19\n"
-    "    ror r18\n"
     "    ldd r14, Y+0\n"
     "    ldd r15, Y+1\n"
     "    ldd r12, Y+2\n"
@@ -569,11 +549,15 @@ __asm__ (
     "    sbc r18, r15\n"
     "    sbc r19, r12\n"
     "    sbc r20, r13\n"
+    "    asr r20\n"
+    "    ror r19\n"
+    "    ror r18\n"
+    "    ror r21\n"
     "                            ; t4 = fmax Q4.27 (int32)\n"
     "    cpi r20, 0\n"
-    "    brge 1f                 ; above -6711296 by the top byte\n"
+    "    brge 1f                 ; above -6710784 by the top byte\n"
     "    cp r21, r1\n"
-    "    ldi r27, 152\n"
+    "    ldi r27, 154\n"
     "    cpc r18, r27\n"
     "    ldi r27, 153\n"
     "    cpc r19, r27\n"
@@ -581,24 +565,24 @@ __asm__ (
     "    cpc r20, r27\n"
     "    brge 1f\n"
     "    clr r21\n"
-    "    ldi r18, 152\n"
+    "    ldi r18, 154\n"
     "    ldi r19, 153\n"
     "    ldi r20, 255\n"
     "    1:\n"
     "                            ; t6 = fmin Q-4.19 (int16)\n"
     "    cpi r20, 0\n"
-    "    brlt 2f                 ; below 6711296 by the top byte\n"
+    "    brlt 2f                 ; below 6710784 by the top byte\n"
     "    cp r21, r1\n"
-    "    ldi r27, 104\n"
+    "    ldi r27, 102\n"
     "    cpc r18, r27\n"
     "    ldi r27, 102\n"
     "    cpc r19, r27\n"
     "    cpc r20, r1\n"
     "    brlt 2f\n"
-    "    ldi r18, 104\n"
+    "    ldi r18, 102\n"
     "    ldi r19, 102\n"
     "    2:\n"
-    "                            ; t8 = mul m16 Q5.26 (int32)\n"
+    "                            ; t8 = mul m16 Q6.25 (int32)\n"
     "    ldd r22, Z+20\n"
     "    ldd r23, Z+21\n"
     "    mul r22, r18\n"
@@ -620,14 +604,6 @@ __asm__ (
     "    ldd r13, Y+5\n"
     "    ldd r22, Y+6\n"
     "    ldd r23, Y+7\n"
-    "    lsl r12\n"
-    "    rol r13\n"
-    "    rol r22\n"
-    "    rol r23\n"
-    "    asr r15\n"
-    "    ror r14\n"
-    "    ror r25\n"
-    "    ror r24\n"
     "    add r12, r24\n"
     "    adc r13, r25\n"
     "    adc r22, r14\n"
@@ -653,11 +629,15 @@ __asm__ (
     "    add r25, r0\n"
     "    adc r14, r1\n"
     "    adc r15, r26\n"
-    "                            ; t14 = add Q6.25 (int32)\n"
+    "                            ; t14 = add Q5.26 (int32)\n"
     "    ldd r20, Y+8\n"
     "    ldd r21, Y+9\n"
     "    ldd r10, Y+10\n"
     "    ldd r11, Y+11\n"
+    "    lsl r24\n"
+    "    rol r25\n"
+    "    rol r14\n"
+    "    rol r15\n"
     "    add r20, r24\n"
     "    adc r21, r25\n"
     "    adc r10, r14\n"
@@ -666,45 +646,45 @@ __asm__ (
     "    std Y+37, r21\n"
     "    std Y+38, r10\n"
     "    std Y+39, r11\n"
-    "                            ; t46 = sat Q6.25 (int32)\n"
-    "    ldi r27, 251\n"
+    "                            ; t46 = sat Q5.26 (int32)\n"
+    "    ldi r27, 245\n"
     "    cp r11, r27\n"
     "    brlt 3f                 ; the top byte is not above lo's\n"
-    "    ldi r27, 5\n"
+    "    ldi r27, 11\n"
     "    cp r11, r27\n"
     "    brlt 4f                 ; inside by the top byte\n"
-    "    cpi r20, 52\n"
-    "    ldi r27, 51\n"
+    "    cpi r20, 103\n"
+    "    ldi r27, 102\n"
     "    cpc r21, r27\n"
-    "    ldi r27, 211\n"
+    "    ldi r27, 166\n"
     "    cpc r10, r27\n"
-    "    ldi r27, 5\n"
+    "    ldi r27, 11\n"
     "    cpc r11, r27\n"
-    "    brlt 4f                 ; <= 97727283\n"
-    "    ldi r27, 51\n"
+    "    brlt 4f                 ; <= 195454566\n"
+    "    ldi r27, 102\n"
     "    std Y+8, r27\n"
     "    std Y+9, r27\n"
-    "    ldi r27, 211\n"
+    "    ldi r27, 166\n"
     "    std Y+10, r27\n"
-    "    ldi r27, 5\n"
+    "    ldi r27, 11\n"
     "    std Y+11, r27\n"
     "    rjmp 5f\n"
     "    3:\n"
-    "    cpi r20, 205\n"
-    "    ldi r27, 204\n"
+    "    cpi r20, 154\n"
+    "    ldi r27, 153\n"
     "    cpc r21, r27\n"
-    "    ldi r27, 44\n"
+    "    ldi r27, 89\n"
     "    cpc r10, r27\n"
-    "    ldi r27, 250\n"
+    "    ldi r27, 244\n"
     "    cpc r11, r27\n"
-    "    brge 4f                 ; >= -97727283\n"
-    "    ldi r27, 205\n"
+    "    brge 4f                 ; >= -195454566\n"
+    "    ldi r27, 154\n"
     "    std Y+8, r27\n"
-    "    ldi r27, 204\n"
+    "    ldi r27, 153\n"
     "    std Y+9, r27\n"
-    "    ldi r27, 44\n"
+    "    ldi r27, 89\n"
     "    std Y+10, r27\n"
-    "    ldi r27, 250\n"
+    "    ldi r27, 244\n"
     "    std Y+11, r27\n"
     "    rjmp 5f\n"
     "    4:\n"
@@ -791,7 +771,7 @@ __asm__ (
     "    adc r13, r25\n"
     "    adc r10, r8\n"
     "    adc r11, r9\n"
-    "                            ; t26 = mul m16 Q7.24 (int32)\n"
+    "                            ; t26 = mul m16 Q5.26 (int32)\n"
     "    ldd r22, Z+4\n"
     "    ldd r23, Z+5\n"
     "    ldd r18, Y+20\n"
@@ -811,11 +791,7 @@ __asm__ (
     "    adc r8, r1\n"
     "    adc r9, r26\n"
     "    clr r1\n"
-    "                            ; t27 = sub Q6.25 (int32)\n"
-    "    lsl r24\n"
-    "    rol r25\n"
-    "    rol r8\n"
-    "    rol r9\n"
+    "                            ; t27 = sub Q5.26 (int32)\n"
     "    ldd r6, Y+36\n"
     "    ldd r7, Y+37\n"
     "    ldd r22, Y+38\n"
@@ -825,26 +801,28 @@ __asm__ (
     "    sbc r8, r22\n"
     "    sbc r9, r23\n"
     "                            ; t28 = add Q10.21 (int32)\n"
-    "    asr r9\n"
-    "    ror r8\n"
-    "    ror r25\n"
-    "    ror r24\n"
-    "    asr r9\n"
-    "    ror r8\n"
-    "    ror r25\n"
-    "    ror r24\n"
-    "    asr r9\n"
-    "    ror r8\n"
-    "    ror r25\n"
-    "    ror r24\n"
-    "    asr r9\n"
-    "    ror r8\n"
-    "    ror r25\n"
-    "    ror r24\n"
-    "    add r12, r24\n"
-    "    adc r13, r25\n"
-    "    adc r10, r8\n"
-    "    adc r11, r9\n"
+    "    mov r18, r9\n"
+    "    lsl r18\n"
+    "    sbc r18, r18            ; 0xFF if negative\n"
+    "    lsl r24\n"
+    "    rol r25\n"
+    "    rol r8\n"
+    "    rol r9\n"
+    "    rol r18\n"
+    "    lsl r24\n"
+    "    rol r25\n"
+    "    rol r8\n"
+    "    rol r9\n"
+    "    rol r18\n"
+    "    lsl r24\n"
+    "    rol r25\n"
+    "    rol r8\n"
+    "    rol r9\n"
+    "    rol r18\n"
+    "    add r12, r25\n"
+    "    adc r13, r8\n"
+    "    adc r10, r9\n"
+    "    adc r11, r18\n"
     "    std Y+24, r12\n"
     "    std Y+25, r13\n"
     "    std Y+26, r10\n"
@@ -953,7 +931,7 @@ __asm__ (
     "    mov r22, r10\n"
     "    mov r23, r10\n"
     "    8:\n"
-    "                            ; t34 = fmin Q1.14 (int16)\n"
+    "                            ; t34 = fmin Q0.15 (int16)\n"
     "    tst r23\n"
     "    brmi 9f                 ; x < 0 <= the bound\n"
     "    ldd r12, Z+12\n"
@@ -964,18 +942,10 @@ __asm__ (
     "    cpc r23, r1\n"
     "    brlt 9f\n"
     "    movw r24, r12\n"
-    "    clr r22\n"
     "    9:\n"
-    "    ldi r27, 1\n"
-    "    add r24, r27\n"
-    "    adc r25, r1\n"
-    "    adc r22, r1\n"
-    "    asr r22\n"
-    "    ror r25\n"
-    "    ror r24\n"
     "    std Y+22, r24\n"
     "    std Y+23, r25\n"
-    "                            ; t36 = mul m16 Q4.27 (int32)\n"
+    "                            ; t36 = mul m16 Q3.28 (int32)\n"
     "    ldd r22, Z+18\n"
     "    ldd r23, Z+19\n"
     "    movw r18, r14\n"
@@ -993,7 +963,7 @@ __asm__ (
     "    add r13, r0\n"
     "    adc r10, r1\n"
     "    adc r11, r26\n"
-    "                            ; t37 = add Q4.27 (int32)\n"
+    "                            ; t37 = add Q3.28 (int32)\n"
     "    ldd r14, Y+0\n"
     "    ldd r15, Y+1\n"
     "    ldd r22, Y+2\n"
@@ -1022,10 +992,6 @@ __asm__ (
     "    add r7, r24\n"
     "    adc r8, r25\n"
     "    adc r9, r12\n"
-    "    lsl r6\n"
-    "    rol r7\n"
-    "    rol r8\n"
-    "    rol r9\n"
     "                            ; t40 = mul m32x16 Q6.25 (int32)\n"
     "    ldd r18, Z+14\n"
     "    ldd r19, Z+15\n"
@@ -1066,7 +1032,7 @@ __asm__ (
     "    adc r25, r11\n"
     "    adc r12, r27\n"
     "    adc r13, r27\n"
-    "                            ; t41 = add Q7.24 (int32)\n"
+    "                            ; t41 = add Q6.25 (int32)\n"
     "    ldd r10, Y+32\n"
     "    ldd r11, Y+33\n"
     "    ldd r8, Y+34\n"
@@ -1077,39 +1043,35 @@ __asm__ (
     "    adc r7, r25\n"
     "    adc r18, r12\n"
     "    adc r19, r13\n"
-    "    asr r19\n"
-    "    ror r18\n"
-    "    ror r7\n"
-    "    ror r6\n"
-    "                            ; t47 = sat Q7.24 (int32)\n"
-    "    cpi r19, 232\n"
+    "                            ; t47 = sat Q6.25 (int32)\n"
+    "    cpi r19, 207\n"
     "    brlt 10f                ; the top byte is not above lo's\n"
-    "    cpi r19, 25\n"
+    "    cpi r19, 50\n"
     "    brlt 11f                ; inside by the top byte\n"
     "    ldi r27, 1\n"
     "    cp r6, r27\n"
     "    cpc r7, r1\n"
     "    cpc r18, r1\n"
-    "    ldi r27, 25\n"
+    "    ldi r27, 50\n"
     "    cpc r19, r27\n"
-    "    brlt 11f                ; <= 419430400\n"
+    "    brlt 11f                ; <= 838860800\n"
     "    std Y+4, r1\n"
     "    std Y+5, r1\n"
     "    std Y+6, r1\n"
-    "    ldi r27, 25\n"
+    "    ldi r27, 50\n"
     "    std Y+7, r27\n"
     "    rjmp 12f\n"
     "    10:\n"
     "    cp r6, r1\n"
     "    cpc r7, r1\n"
     "    cpc r18, r1\n"
-    "    ldi r27, 231\n"
+    "    ldi r27, 206\n"
     "    cpc r19, r27\n"
-    "    brge 11f                ; >= -419430400\n"
+    "    brge 11f                ; >= -838860800\n"
     "    std Y+4, r1\n"
     "    std Y+5, r1\n"
     "    std Y+6, r1\n"
-    "    ldi r27, 231\n"
+    "    ldi r27, 206\n"
     "    std Y+7, r27\n"
     "    rjmp 12f\n"
     "    11:\n"
@@ -1123,11 +1085,15 @@ __asm__ (
     "    ror r8\n"
     "    ror r11\n"
     "    ror r10\n"
+    "    asr r19\n"
+    "    ror r18\n"
+    "    ror r7\n"
+    "    ror r6\n"
     "    add r10, r6\n"
     "    adc r11, r7\n"
     "    adc r8, r18\n"
     "    adc r9, r19\n"
-    "                            ; t44 = mul m32x16 Q4.27 (int32)\n"
+    "                            ; t44 = mul m32x16 Q3.28 (int32)\n"
     "    ldd r18, Z+16\n"
     "    ldd r19, Z+17\n"
     "    movw r20, r8\n"
@@ -1167,51 +1133,51 @@ __asm__ (
     "    adc r25, r7\n"
     "    adc r12, r27\n"
     "    adc r13, r27\n"
-    "                            ; t45 = add Q4.27 (int32)\n"
+    "                            ; t45 = add Q3.28 (int32)\n"
     "    add r14, r24\n"
     "    adc r15, r25\n"
     "    adc r22, r12\n"
     "    adc r23, r13\n"
-    "                            ; t48 = sat Q4.27 (int32)\n"
-    "    cpi r23, 225\n"
+    "                            ; t48 = sat Q3.28 (int32)\n"
+    "    cpi r23, 194\n"
     "    brlt 13f                ; the top byte is not above lo's\n"
-    "    cpi r23, 31\n"
+    "    cpi r23, 62\n"
     "    brlt 14f                ; inside by the top byte\n"
-    "    ldi r27, 42\n"
+    "    ldi r27, 83\n"
     "    cp r14, r27\n"
-    "    ldi r27, 122\n"
+    "    ldi r27, 244\n"
     "    cpc r15, r27\n"
-    "    ldi r27, 106\n"
+    "    ldi r27, 212\n"
     "    cpc r22, r27\n"
-    "    ldi r27, 31\n"
+    "    ldi r27, 62\n"
     "    cpc r23, r27\n"
-    "    brlt 14f                ; <= 527071785\n"
-    "    ldi r27, 41\n"
+    "    brlt 14f                ; <= 1054143570\n"
+    "    ldi r27, 82\n"
     "    std Y+0, r27\n"
-    "    ldi r27, 122\n"
+    "    ldi r27, 244\n"
     "    std Y+1, r27\n"
-    "    ldi r27, 106\n"
+    "    ldi r27, 212\n"
     "    std Y+2, r27\n"
-    "    ldi r27, 31\n"
+    "    ldi r27, 62\n"
     "    std Y+3, r27\n"
     "    rjmp 15f\n"
     "    13:\n"
-    "    ldi r27, 215\n"
+    "    ldi r27, 174\n"
     "    cp r14, r27\n"
-    "    ldi r27, 133\n"
+    "    ldi r27, 11\n"
     "    cpc r15, r27\n"
-    "    ldi r27, 149\n"
+    "    ldi r27, 43\n"
     "    cpc r22, r27\n"
-    "    ldi r27, 224\n"
+    "    ldi r27, 193\n"
     "    cpc r23, r27\n"
-    "    brge 14f                ; >= -527071785\n"
-    "    ldi r27, 215\n"
+    "    brge 14f                ; >= -1054143570\n"
+    "    ldi r27, 174\n"
     "    std Y+0, r27\n"
-    "    ldi r27, 133\n"
+    "    ldi r27, 11\n"
     "    std Y+1, r27\n"
-    "    ldi r27, 149\n"
+    "    ldi r27, 43\n"
     "    std Y+2, r27\n"
-    "    ldi r27, 224\n"
+    "    ldi r27, 193\n"
     "    std Y+3, r27\n"
     "    rjmp 15f\n"
     "    14:\n"
@@ -1243,20 +1209,21 @@ __asm__ (
 #else
 int16_t kappa_step_q(kappa_q_t *q, const kappa_derived_t *d)
 {
-    const int32_t t2 = kappa_shl32_14h((int32_t)q->in.y) - q->s.x1;
+    const int32_t w2 = kappa_shl32_15h((int32_t)q->in.y) - q->s.x1;
+    const int32_t t2 = kappa_asr32_1(w2);
     const int32_t x4 = t2;
-    const int32_t y4 = kappa_shl32_10((int32_t)((int16_t)-6554));
+    const int32_t y4 = kappa_shl32_8((int32_t)((int16_t)-26214));
     const int32_t t4 = ((x4 > y4) ? x4 : y4);
     const int32_t x6 = t4;
-    const int32_t y6 = kappa_shl32_10((int32_t)((int16_t)6554));
+    const int32_t y6 = kappa_shl32_8((int32_t)((int16_t)26214));
     const int32_t w6 = ((x6 < y6) ? x6 : y6);
     const int16_t t6 = (int16_t)(kappa_asr32_8(w6));
     const int32_t t8 = kappa_m16(d->obs_lc2, t6);
-    const int32_t t10 = kappa_shl32_1(q->s.x2) + kappa_asr32_1(t8);
+    const int32_t t10 = q->s.x2 + t8;
     /* ESO estimate the law used at this sample (eq. 41-45) */
     q->out.xh2 = t10;
     const int32_t t12 = kappa_m16(d->obs_lc3_over_b, t6);
-    const int32_t t14 = q->s.x3 + t12;
+    const int32_t t14 = q->s.x3 + kappa_shl32_1(t12);
     q->out.xh3 = t14;
     const int32_t w16 = kappa_shl32_15h((int32_t)q->in.rd) - t10;
     const int16_t t16 = (int16_t)(kappa_asr32_16(w16));
@@ -1265,8 +1232,8 @@ int16_t kappa_step_q(kappa_q_t *q, const kappa_derived_t *d)
     const int32_t t22 = kappa_m16(d->law_k_e, t20);
     const int32_t t23 = kappa_shl32_1(t22) + kappa_asr32_1(t18);
     const int32_t t26 = kappa_m16(d->law_k_a, q->in.rdd);
-    const int32_t t27 = kappa_shl32_1(t26) - t14;
-    const int32_t t28 = t23 + kappa_asr32_4(t27);
+    const int32_t t27 = t26 - t14;
+    const int32_t t28 = t23 + kappa_asr32_5(t27);
     /* eq. 12: unconstrained torque (u = clamp(kappa_w u_unc)) */
     q->out.u_unc = t28;
     int32_t t30;
@@ -1281,35 +1248,32 @@ int16_t kappa_step_q(kappa_q_t *q, const kappa_derived_t *d)
     const int32_t t32 = ((x32 > y32) ? x32 : y32);
     const int32_t x34 = t32;
     const int32_t y34 = (int32_t)d->u_hi;
-    const int32_t w34 = ((x34 < y34) ? x34 : y34);
-    const int16_t t34 = (int16_t)(kappa_asr32_1((w34 + ((int32_t)1L))));
+    const int16_t t34 = (int16_t)(((x34 < y34) ? x34 : y34));
     /* eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi) */
     q->out.u = t34;
     const int32_t t36 = kappa_m16(d->obs_lc1, t6);
     const int32_t t37 = q->s.x1 + t36;
     q->out.xh1 = t37;
-    const int32_t w38 = t14 + kappa_shl32_11((int32_t)t34);
-    const int32_t t38 = kappa_shl32_1(w38);
+    const int32_t t38 = t14 + kappa_shl32_11((int32_t)t34);
     const int32_t t40 = kappa_m32x16(t38, d->obs_ts_b);
-    const int32_t w41 = t10 + t40;
-    const int32_t t41 = kappa_asr32_1(w41);
-    const int32_t t42 = kappa_asr32_1(t10) + t41;
+    const int32_t t41 = t10 + t40;
+    const int32_t t42 = kappa_asr32_1(t10) + kappa_asr32_1(t41);
     const int32_t t44 = kappa_m32x16(t42, d->obs_half_ts);
     const int32_t t45 = t37 + t44;
     int32_t s46 = t14;
-    if (s46 < ((int32_t)-97727283L)) s46 = ((int32_t)-97727283L);
-    if (s46 > ((int32_t)97727283L)) s46 = ((int32_t)97727283L);
+    if (s46 < ((int32_t)-195454566L)) s46 = ((int32_t)-195454566L);
+    if (s46 > ((int32_t)195454566L)) s46 = ((int32_t)195454566L);
     const int32_t t46 = (int32_t)s46;
     /* ESO update for the next sample (eq. 41, discretised), saturated to the state box */
     q->s.x3 = t46;
     int32_t s47 = t41;
-    if (s47 < ((int32_t)-419430400L)) s47 = ((int32_t)-419430400L);
-    if (s47 > ((int32_t)419430400L)) s47 = ((int32_t)419430400L);
+    if (s47 < ((int32_t)-838860800L)) s47 = ((int32_t)-838860800L);
+    if (s47 > ((int32_t)838860800L)) s47 = ((int32_t)838860800L);
     const int32_t t47 = (int32_t)s47;
     q->s.x2 = t47;
     int32_t s48 = t45;
-    if (s48 < ((int32_t)-527071785L)) s48 = ((int32_t)-527071785L);
-    if (s48 > ((int32_t)527071785L)) s48 = ((int32_t)527071785L);
+    if (s48 < ((int32_t)-1054143570L)) s48 = ((int32_t)-1054143570L);
+    if (s48 > ((int32_t)1054143570L)) s48 = ((int32_t)1054143570L);
     const int32_t t48 = (int32_t)s48;
     q->s.x1 = t48;
     return q->out.u;
@@ -1331,11 +1295,11 @@ bool kappa_input_to_q(const kappa_input_t *in, kappa_input_q_t *q)
 
 float kappa_output_from_q(const kappa_output_q_t *o, kappa_output_t *out)
 {
-    out->u = kappa_q_to_float(o->u, 14);
+    out->u = kappa_q_to_float(o->u, 15);
     out->u_unc = kappa_q_to_float(o->u_unc, 21);
-    out->xh[0] = kappa_q_to_float(o->xh1, 27);
+    out->xh[0] = kappa_q_to_float(o->xh1, 28);
     out->xh[1] = kappa_q_to_float(o->xh2, 25);
-    out->xh[2] = kappa_q_to_float(o->xh3, 25);
+    out->xh[2] = kappa_q_to_float(o->xh3, 26);
     return out->u;
 }
 
@@ -1345,9 +1309,9 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     if (!kappa_input_to_q(in, &q.in)) {
         out->u = 0.0f;
         out->u_unc = 0.0f;
-        out->xh[0] = kappa_q_to_float(s->x1, 27);
-        out->xh[1] = kappa_q_to_float(s->x2, 24);
-        out->xh[2] = kappa_q_to_float(s->x3, 25);
+        out->xh[0] = kappa_q_to_float(s->x1, 28);
+        out->xh[1] = kappa_q_to_float(s->x2, 25);
+        out->xh[2] = kappa_q_to_float(s->x3, 26);
         return 0.0f;
     }
     q.s = *s;

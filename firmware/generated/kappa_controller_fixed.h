@@ -13,8 +13,8 @@
  * converted; it is what the cycle budget is measured on.
  *
  * Proven over the declared box (every input range, the ESO state box, every tunable in range):
- *   |u - u_real| <= 0.0381 N m with kappa_step_q (0.00834 at the defaults),
- *   0.0946 N m with kappa_step (float inputs rounded to their Q formats);
+ *   |u - u_real| <= 0.037 N m with kappa_step_q (0.00829 at the defaults),
+ *   0.0951 N m with kappa_step (float inputs rounded to their Q formats);
  *   no value overflows its container. See kappa_fixed.json for every bound and format.
  */
 #ifndef KAPPA_CONTROLLER_FIXED_H
@@ -30,8 +30,8 @@ extern "C" {
 
 #define KAPPA_FIXED 1
 #define KAPPA_FIXED_SPEC_HASH 0x4FD4778FUL
-#define KAPPA_FIXED_U_BOUND 0.0381486f   /* proven |u - u_real| [N m], kappa_step_q */
-#define KAPPA_FIXED_U_BOUND_FLOAT_API 0.0946345f   /* the same with kappa_step */
+#define KAPPA_FIXED_U_BOUND 0.0369515f   /* proven |u - u_real| [N m], kappa_step_q */
+#define KAPPA_FIXED_U_BOUND_FLOAT_API 0.0950597f   /* the same with kappa_step */
 
 /* Q formats: a value x is the integer round(x * 2^FRAC) (FRAC may be negative) */
 #define KAPPA_Q_Y_FRAC 13   /* input y: Q2.13 (int16) */
@@ -39,14 +39,14 @@ extern "C" {
 #define KAPPA_Q_R_FRAC 13   /* input r: Q2.13 (int16) */
 #define KAPPA_Q_RD_FRAC 10   /* input rd: Q5.10 (int16) */
 #define KAPPA_Q_RDD_FRAC 8   /* input rdd: Q7.8 (int16) */
-#define KAPPA_Q_U_FRAC 14   /* output u: Q1.14 (int16) */
+#define KAPPA_Q_U_FRAC 15   /* output u: Q0.15 (int16) */
 #define KAPPA_Q_U_UNC_FRAC 21   /* output u_unc: Q10.21 (int32) */
-#define KAPPA_Q_XH1_FRAC 27   /* output xh1: Q4.27 (int32) */
+#define KAPPA_Q_XH1_FRAC 28   /* output xh1: Q3.28 (int32) */
 #define KAPPA_Q_XH2_FRAC 25   /* output xh2: Q6.25 (int32) */
-#define KAPPA_Q_XH3_FRAC 25   /* output xh3: Q6.25 (int32) */
-#define KAPPA_Q_X1_FRAC 27   /* ESO state x1: Q4.27 (int32) */
-#define KAPPA_Q_X2_FRAC 24   /* ESO state x2: Q7.24 (int32) */
-#define KAPPA_Q_X3_FRAC 25   /* ESO state x3: Q6.25 (int32) */
+#define KAPPA_Q_XH3_FRAC 26   /* output xh3: Q5.26 (int32) */
+#define KAPPA_Q_X1_FRAC 28   /* ESO state x1: Q3.28 (int32) */
+#define KAPPA_Q_X2_FRAC 25   /* ESO state x2: Q6.25 (int32) */
+#define KAPPA_Q_X3_FRAC 26   /* ESO state x3: Q5.26 (int32) */
 /* declared input ranges in Q units (kappa_step_q requires its inputs inside them) */
 #define KAPPA_Q_Y_MIN_Q -25735
 #define KAPPA_Q_Y_MAX_Q 25735
@@ -68,22 +68,22 @@ typedef struct {
 typedef struct {
     int16_t law_k_e;   /* Q7.8 (int16): 2 / (b h^2): gain on e = y - r (eq. 12) */
     int16_t law_k_v;   /* Q2.13 (int16): 2 / (b h): gain on x2 - r' (eq. 12) */
-    int16_t law_k_a;   /* Q-1.16 (int16): 1 / b: gain on r'' (eq. 12; eta / b is the ESO's third state) */
+    int16_t law_k_a;   /* Q-3.18 (int16): 1 / b: gain on r'' (eq. 12; eta / b is the ESO's third state) */
     int32_t law_kappa_w;   /* Q5.26 (int32): 1 / (1 + 4 w / (h^4 b^2)) (eq. 11) */
     int16_t u_lo;   /* Q0.15 (int16): lower torque bound max(U_min, -limit) (eq. 21) */
     int16_t u_hi;   /* Q0.15 (int16): upper torque bound min(U_max, limit) (eq. 21) */
     int16_t obs_ts_b;   /* Q0.15 (int16): ESO discretisation constant (eq. 41-45) */
-    int16_t obs_half_ts;   /* Q-4.19 (int16): ESO discretisation constant (eq. 41-45) */
-    int16_t obs_lc1;   /* Q7.8 (int16): ESO discretisation constant (eq. 41-45) */
-    int16_t obs_lc2;   /* Q8.7 (int16): ESO discretisation constant (eq. 41-45) */
+    int16_t obs_half_ts;   /* Q-5.20 (int16): ESO discretisation constant (eq. 41-45) */
+    int16_t obs_lc1;   /* Q6.9 (int16): ESO discretisation constant (eq. 41-45) */
+    int16_t obs_lc2;   /* Q9.6 (int16): ESO discretisation constant (eq. 41-45) */
     int16_t obs_lc3_over_b;   /* Q9.6 (int16): ESO discretisation constant (eq. 41-45) */
 } kappa_derived_t;
 
 /* ESO state carried from one sample to the next (eq. 40-45), saturated to the declared box */
 typedef struct {
-    int32_t x1;   /* Q4.27 (int32) in [-3.92699, 3.92699] rad */
-    int32_t x2;   /* Q7.24 (int32) in [-25, 25] rad/s */
-    int32_t x3;   /* Q6.25 (int32) in [-2.9125, 2.9125] rad/s^2 */
+    int32_t x1;   /* Q3.28 (int32) in [-3.92699, 3.92699] rad */
+    int32_t x2;   /* Q6.25 (int32) in [-25, 25] rad/s */
+    int32_t x3;   /* Q5.26 (int32) in [-2.9125, 2.9125] rad/s^2 */
 } kappa_state_t;
 
 /* one sample's measurement and reference (float API) */
@@ -111,11 +111,11 @@ typedef struct {
 } kappa_input_q_t;
 
 typedef struct {
-    int16_t u;   /* Q1.14 (int16): applied torque (eq. 21) */
+    int16_t u;   /* Q0.15 (int16): applied torque (eq. 21) */
     int32_t u_unc;   /* Q10.21 (int32): unconstrained torque (eq. 12) */
-    int32_t xh1;   /* Q4.27 (int32): ESO estimate x1 */
+    int32_t xh1;   /* Q3.28 (int32): ESO estimate x1 */
     int32_t xh2;   /* Q6.25 (int32): ESO estimate x2 */
-    int32_t xh3;   /* Q6.25 (int32): ESO estimate x3 */
+    int32_t xh3;   /* Q5.26 (int32): ESO estimate x3 */
 } kappa_output_q_t;
 
 /* one sample of the integer step: the ESO state it carries, this sample's Q inputs (the caller
