@@ -17,7 +17,7 @@ import pytest
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
 from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
-from codegen.fixed.avr_bench import RANDOM_CASES, SIGNALS, fixed_benchmark, parameter_sets, random_boxes
+from codegen.fixed.avr_bench import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets, random_boxes
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
 from codegen.specs import load_spec
@@ -159,6 +159,39 @@ def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build
     assert max(k for k, n in enumerate(late.nodes) if xh3 in n.args and k != x3) < x3
     got, _ = int_model.run(late, feed, check_containers=False)
     assert all(np.array_equal(want[k], got[k]) for k in want)
+
+
+def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build):
+    """A saturation that is only stored (each ESO state) stores its argument's registers or a
+    bound's bytes, with no copy of the argument; and the bench's check cases (codegen.fixed.
+    avr_bench.check_cases) take each one to both bounds and inside (int_model at the defaults),
+    so the target's zero mismatches cover all three stores."""
+    design = build.design
+    program = design.chosen.program
+    lines = assembly_step(design, step_layout(design, program, derived_formats(design, program)))[0].lines
+    sections, current = {}, None
+    for line in lines:
+        code, _, comment = line.partition(";")
+        if not code.strip() and " = " in comment:
+            current = comment.split("=")[0].strip()
+            sections[current] = (comment.split("=")[1].split()[0], [])
+        elif current and code.strip():
+            sections[current][1].append(code.strip())
+    sats = {name: body for name, (kind, body) in sections.items() if kind == "sat"}
+    assert len(sats) == 3
+    for name, body in sats.items():
+        assert not [x for x in body if x.startswith(("mov ", "movw "))], name
+        assert sum(x.startswith("std ") for x in body) == 3 * 4, name   # argument, lo, hi
+    states, inputs = check_cases(build, CHECKS)
+    feed = {(design.port["state"], e): states[:, e] for e in range(3)}
+    feed.update({(design.port[n], 0): inputs[:, j] for j, n in enumerate(SIGNALS)})
+    derived = design.controller.derived_values()
+    for e, fmt in enumerate(derived_formats(design, program)):
+        feed[(design.port["derived"], e)] = np.full(len(states), fmt.quantise(float(derived[e])))
+    _, values = int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})
+    for i in design.state_nodes(program):
+        n, v = program.nodes[i], values[i]
+        assert np.any(v == n.lo_q) and np.any(v == n.hi_q) and np.any((v > n.lo_q) & (v < n.hi_q)), i
 
 
 @pytest.fixture(scope="module")
