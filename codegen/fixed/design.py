@@ -93,9 +93,9 @@ class FixedOptions:
         lever arm at h = 0.2 s, while a one-step error is not repeated. (With the torque
         rounding left out of this budget, a design with a Q7.8 torque met the one-step budget
         and tracked fig. 12 25 % worse than float. With the innovation limit, measured on fig. 12:
-        the fixed trajectory is 4.5 % of the float run's tracking error from it at 0.001 (and
-        at 0.0015, 4 cycles faster), 11.2 % at 0.002 (20 cycles faster), and without this
-        budget (56 cycles faster) the loop is lost; the closed-loop test allows 5 %.)
+        the fixed trajectory is 4.4 % of the float run's tracking error from it at 0.001 (and
+        at 0.0015: the same design), 11.2 % at 0.002 (25 cycles faster), and without this
+        budget (68 cycles faster) the loop is lost; the closed-loop test allows 5 %.)
     range_budget_fraction : target of the torque bound over the whole tunable box (every
         sub-box), as a fraction of the largest torque limit; None: only reported.
     """

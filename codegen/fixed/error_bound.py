@@ -365,7 +365,7 @@ def value_intervals(program: FixedProgram, errors: NodeErrors) -> list[tuple[np.
     error interval, and for fmin / fmax also the min / max of its operands' intervals (then its
     own rounding), whichever is tighter. A clamp's fixed value never leaves its fixed bounds,
     while real + error can: the error's extremes come with real values away from the bound
-    (the torque clamp: +-0.98 + the 0.038 N m bound over the box, against +-0.98 + 2^-15)."""
+    (the torque clamp: +-0.98 + the 0.037 N m error bound over the box, against +-0.98 + 2^-15)."""
     out: list[tuple[np.ndarray, np.ndarray]] = []
     for i, n in enumerate(program.nodes):
         r = errors.real[i]
