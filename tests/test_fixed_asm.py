@@ -17,7 +17,8 @@ import pytest
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
 from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
-from codegen.fixed.avr_bench import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets, random_boxes
+from codegen.fixed.avr_bench import (CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets,
+                                     random_boxes)
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
 from codegen.specs import load_spec
@@ -192,6 +193,36 @@ def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build
     for i in design.state_nodes(program):
         n, v = program.nodes[i], values[i]
         assert np.any(v == n.lo_q) and np.any(v == n.hi_q) and np.any((v > n.lo_q) & (v < n.hi_q)), i
+
+
+def test_clamps_test_one_sign_and_the_bench_reaches_both_bounds(build):
+    """fmax(x, lo) then fmin(., hi) with lo <= 0 <= hi (the innovation limit, the torque
+    clamp): one sign test of x, and each path compares x with one bound only; the bench's
+    check cases take both clamps to both bounds and inside (int_model at the defaults)."""
+    design = build.design
+    program = design.chosen.program
+    lines = [x.split(";")[0].strip() for x in assembly_step(
+        design, step_layout(design, program, derived_formats(design, program)))[0].lines]
+    pairs = [(i, k) for k, m in enumerate(program.nodes) if m.kind == "fmin"
+             for i in m.args if program.nodes[i].kind == "fmax"]
+    assert len(pairs) == 2
+    assert sum(x.startswith("tst ") for x in lines) == 2 and sum(x.startswith("brmi ") for x in lines) == 2
+    assert not [x for x in lines if x.startswith("brpl ")]
+    states, inputs = check_cases(build, CHECKS)
+    feed = {(design.port["state"], e): states[:, e] for e in range(3)}
+    feed.update({(design.port[n], 0): inputs[:, j] for j, n in enumerate(SIGNALS)})
+    derived = design.controller.derived_values()
+    for e, fmt in enumerate(derived_formats(design, program)):
+        feed[(design.port["derived"], e)] = np.full(len(states), fmt.quantise(float(derived[e])))
+    _, values = int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})
+    for i, k in pairs:
+        n, m = program.nodes[i], program.nodes[k]
+        a = next(j for j, x in enumerate(n.args) if program.nodes[x].kind in ("const", "in"))   # lo
+        b = 1 - m.args.index(i)   # hi
+        lo = int_model.sh(values[n.args[a]], n.align[a])
+        hi = int_model.sh(int_model.sh(values[m.args[b]], m.align[b]), m.post, m.rounding)
+        inside = (values[i] > lo) & (int_model.sh(values[i], m.post, m.rounding) < hi)
+        assert np.any(values[i] == lo) and np.any(values[k] == hi) and np.any(inside), (i, k)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,9 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
 - every field is one LDD/STD from Y (kappa_q_t: state, inputs and outputs) or Z (d);
 - a clamp first compares the top byte alone, which decides it for values far from the bounds;
   against a bound of proven sign (u_lo <= 0 <= u_hi) the value's sign decides one side, and
-  only the other loads the bound (`bound_after_sign_test`);
+  only the other loads the bound (`bound_after_sign_test`); fmax(x, lo) then fmin(., hi) with
+  lo <= 0 <= hi (the innovation limit, the torque clamp) is one sign test, after which x is
+  compared with one bound only (`clamp_pair`);
 - the products are the MUL/MULS/MULSU sequences of codegen.fixed.primitives, with their
   operands copied into r16-r23 only when they are not there;
 - the exactly-1 test of a product's factor (kappa_w, which the setter caps at 1) reads its
@@ -215,6 +217,7 @@ class _Emitter:
         self.slots = [(base, offset, size, last_read.get((base, offset), -1), ready[port])
                       for port, (base, offset, size) in layout.outputs.items()]
         self.spilled: dict[int, int] = {}  # node -> the slot its value waits in
+        self.fused: set[int] = set()  # nodes emitted with the one before (clamp_pair)
 
     # ------------------------------------------------------------ helpers
     def root(self, i: int) -> int:
@@ -729,6 +732,8 @@ class _Emitter:
         return None
 
     def _extremum(self, i, n):
+        if self.clamp_pair(i, n):
+            return
         w = n.work // 8
         keep = self.new_label()
         j = self.bound_by_sign(n)
@@ -768,6 +773,73 @@ class _Emitter:
 
     _fmin = _extremum
     _fmax = _extremum
+
+    def sign_bound(self, n: FNode, want: int) -> int | None:
+        """The argument of fmax (want -1) / fmin (want +1) n that is a bound of that proven
+        sign (a constant, or a derived constant in `Layout.signs`) against a non-constant."""
+        for j in (1, 0):
+            a, b = (self.p.nodes[self.root(k)] for k in (n.args[j], n.args[1 - j]))
+            if b.kind == "const":
+                continue
+            if a.kind == "const" and (a.q << n.align[j] if n.align[j] >= 0 else a.q >> -n.align[j]) * want >= 0:
+                return j
+            if a.kind == "in" and self.layout.signs.get(a.port) == want:
+                return j
+        return None
+
+    def clamp_pair(self, i: int, n: FNode) -> bool:
+        """fmax(x, lo) read only by the next node that computes, fmin(., hi), with
+        lo <= 0 <= hi: x's sign picks the one bound that can bind, and only that one is loaded
+        and compared (one sign test for the two). Emits both nodes (the fmin's result); False
+        where it does not apply."""
+        k = next((k for k in range(i + 1, len(self.p.nodes)) if self.p.nodes[k].kind not in ("state", "in", "const")),
+                 None)   # the next node that emits code
+        if n.kind != "fmax" or n.post != 0 or k is None or self.uses.get(i) != [k]:
+            return False
+        m = self.p.nodes[k]
+        lo_j, hi_j = self.sign_bound(n, -1), self.sign_bound(m, 1) if m.kind == "fmin" else None
+        if (lo_j is None or hi_j is None or self.root(m.args[1 - hi_j]) != i or m.align[1 - hi_j] != 0
+                or m.work != n.work or self.branching):
+            return False
+        w = n.work // 8
+        regs, pairs = self.work_copy(self.operand(n.args[1 - lo_j], n.align[1 - lo_j], w), w)
+        while len(self.regs.free) < 2 and self.evictable(False):   # room for a bound, first
+            self.evict(False)
+        negative, done = self.new_label(), self.new_label()
+        self.op(f"tst r{regs[-1]}")
+        self.op(f"brmi {negative}f", f"x < 0: only lo can bind (t{self.names[k]} = fmin of it)")
+        self.branching = True
+        for node, j, label in ((m, hi_j, negative), (n, lo_j, done)):
+            temps, halves = list(self.temps), list(self.halves)
+            y = self.bound_operand(node, j)
+            if isinstance(y, int):   # the top byte decides values far from the bound
+                top = y >> (8 * (w - 1))
+                if (node is m and top > 0) or (node is n and top < -1):
+                    self.top_byte_test(regs[-1], y, w, "below" if node is m else "above", done)
+            self.compare(regs, y)
+            self.op(f"{'brlt' if node is m else 'brge'} {done}f")
+            if isinstance(y, int):
+                self.set_const(regs, y)
+            else:
+                self.copy(regs, y)
+            if node is m:
+                self.op(f"rjmp {done}f")
+            self.op(f"{label}:")
+            self.regs.give([p for p in self.temps if p not in temps])   # the other path's room
+            self.temps, self.halves = temps, halves
+        self.branching = False
+        self.result(k, m, regs, pairs)
+        self.fused.add(k)
+        return True
+
+    def bound_operand(self, n: FNode, j: int) -> list[int] | int:
+        """Bound argument j of fmin / fmax n in the working width (a never negative bound of
+        fmin: zero bytes above, no sign byte)."""
+        w = n.work // 8
+        b = self.p.nodes[self.root(n.args[j])]
+        if b.kind != "const" and n.kind == "fmin" and n.align[j] == 0 and b.fmt.w // 8 < w:
+            return self.value(n.args[j]) + [ZERO] * (w - b.fmt.w // 8)
+        return self.operand(n.args[j], n.align[j], w)
 
     def free_mul(self) -> int:
         return sum(p in self.regs.free for p in MUL_PAIRS)
@@ -1151,9 +1223,10 @@ class _Emitter:
     def body(self) -> list[str]:
         for i, n in enumerate(self.p.nodes):
             self.now = i
-            if n.kind not in ("state", "in", "const") and not (n.kind == "scale" and n.sign > 0):
-                self.op("", f"t{self.names[i]} = {n.kind} {n.prim} {n.fmt.describe()}".replace("  ", " "))
-            getattr(self, f"_{n.kind}")(i, n)
+            if i not in self.fused:   # (a node another emitted with its own: clamp_pair)
+                if n.kind not in ("state", "in", "const") and not (n.kind == "scale" and n.sign > 0):
+                    self.op("", f"t{self.names[i]} = {n.kind} {n.prim} {n.fmt.describe()}".replace("  ", " "))
+                getattr(self, f"_{n.kind}")(i, n)
             self.end_node()
             self.flush_stores(i)
             self.end_node()
