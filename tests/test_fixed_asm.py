@@ -162,6 +162,20 @@ def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build
     assert all(np.array_equal(want[k], got[k]) for k in want)
 
 
+def check_case_values(build) -> list[np.ndarray]:
+    """int_model's value of every node on the bench's check cases (codegen.fixed.avr_bench.
+    check_cases), the derived constants at the defaults."""
+    design = build.design
+    program = design.chosen.program
+    states, inputs = check_cases(build, CHECKS)
+    feed = {(design.port["state"], e): states[:, e] for e in range(3)}
+    feed.update({(design.port[n], 0): inputs[:, j] for j, n in enumerate(SIGNALS)})
+    derived = design.controller.derived_values()
+    for e, fmt in enumerate(derived_formats(design, program)):
+        feed[(design.port["derived"], e)] = np.full(len(states), fmt.quantise(float(derived[e])))
+    return int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})[1]
+
+
 def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build):
     """A saturation that is only stored (each ESO state) stores its argument's registers or a
     bound's bytes, with no copy of the argument; and the bench's check cases (codegen.fixed.
@@ -183,13 +197,7 @@ def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build
     for name, body in sats.items():
         assert not [x for x in body if x.startswith(("mov ", "movw "))], name
         assert sum(x.startswith("std ") for x in body) == 3 * 4, name   # argument, lo, hi
-    states, inputs = check_cases(build, CHECKS)
-    feed = {(design.port["state"], e): states[:, e] for e in range(3)}
-    feed.update({(design.port[n], 0): inputs[:, j] for j, n in enumerate(SIGNALS)})
-    derived = design.controller.derived_values()
-    for e, fmt in enumerate(derived_formats(design, program)):
-        feed[(design.port["derived"], e)] = np.full(len(states), fmt.quantise(float(derived[e])))
-    _, values = int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})
+    values = check_case_values(build)
     for i in design.state_nodes(program):
         n, v = program.nodes[i], values[i]
         assert np.any(v == n.lo_q) and np.any(v == n.hi_q) and np.any((v > n.lo_q) & (v < n.hi_q)), i
@@ -208,13 +216,7 @@ def test_clamps_test_one_sign_and_the_bench_reaches_both_bounds(build):
     assert len(pairs) == 2
     assert sum(x.startswith("tst ") for x in lines) == 2 and sum(x.startswith("brmi ") for x in lines) == 2
     assert not [x for x in lines if x.startswith("brpl ")]
-    states, inputs = check_cases(build, CHECKS)
-    feed = {(design.port["state"], e): states[:, e] for e in range(3)}
-    feed.update({(design.port[n], 0): inputs[:, j] for j, n in enumerate(SIGNALS)})
-    derived = design.controller.derived_values()
-    for e, fmt in enumerate(derived_formats(design, program)):
-        feed[(design.port["derived"], e)] = np.full(len(states), fmt.quantise(float(derived[e])))
-    _, values = int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})
+    values = check_case_values(build)
     for i, k in pairs:
         n, m = program.nodes[i], program.nodes[k]
         a = next(j for j, x in enumerate(n.args) if program.nodes[x].kind in ("const", "in"))   # lo

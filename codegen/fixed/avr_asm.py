@@ -744,15 +744,20 @@ class _Emitter:
         else:
             regs, pairs = self.work_copy(self.operand(n.args[1 - j], n.align[1 - j], w), w)
             y = self.bound_after_sign_test(n, j, regs[-1], keep)
+        self.bound_unless(n.kind, regs, y, keep)
+        self.branching = False
+        self.op(f"{keep}:")
+        self.result(i, n, regs, pairs)
+
+    def bound_unless(self, kind: str, regs: list[int], y: list[int] | int, keep: int) -> None:
+        """fmin / fmax against the bound y: branch to keep where regs is on its side of y
+        (below for fmin, at or above for fmax), else regs = y."""
         self.compare(regs, y)
-        self.op(f"{'brlt' if n.kind == 'fmin' else 'brge'} {keep}f")
+        self.op(f"{'brlt' if kind == 'fmin' else 'brge'} {keep}f")
         if isinstance(y, int):
             self.set_const(regs, y)
         else:
             self.copy(regs, y)
-        self.branching = False
-        self.op(f"{keep}:")
-        self.result(i, n, regs, pairs)
 
     def bound_after_sign_test(self, n: FNode, j: int, top: int, keep: int) -> list[int]:
         """For fmax / fmin n with the bound argument j (`bound_by_sign`): branch to keep where
@@ -816,12 +821,7 @@ class _Emitter:
                 top = y >> (8 * (w - 1))
                 if (node is m and top > 0) or (node is n and top < -1):
                     self.top_byte_test(regs[-1], y, w, "below" if node is m else "above", done)
-            self.compare(regs, y)
-            self.op(f"{'brlt' if node is m else 'brge'} {done}f")
-            if isinstance(y, int):
-                self.set_const(regs, y)
-            else:
-                self.copy(regs, y)
+            self.bound_unless(node.kind, regs, y, done)
             if node is m:
                 self.op(f"rjmp {done}f")
             self.op(f"{label}:")
