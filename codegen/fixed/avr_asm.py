@@ -1161,7 +1161,8 @@ class _Emitter:
         self.pending.remove(port)
         low, keep, done = self.new_label(), self.new_label(), self.new_label()
         top, shift = regs[-1], 8 * (nbytes - 1)
-        if (hi >> shift) - (lo >> shift) >= 2:
+        split = (hi >> shift) - (lo >> shift) >= 2
+        if split:
             self.byte_compare(top, (lo >> shift) + 1, "brlt", low, "the top byte is not above lo's")
             self.byte_compare(top, hi >> shift, "brlt", keep, "inside by the top byte")
         else:
@@ -1173,7 +1174,7 @@ class _Emitter:
             self.store_const(base, offset, bound, nbytes)
             self.op(f"rjmp {done}f")
             self.op(f"{label}:")
-            if bound == hi:   # the lo side: the top byte at or below lo's, so below hi
+            if bound == hi and split:   # the top byte at or below lo's: below hi, maybe not lo
                 self.compare(regs, lo)
                 self.op(f"brge {keep}f", f">= {lo}")
         self.store(base, offset, regs)
