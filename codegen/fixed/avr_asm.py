@@ -724,12 +724,7 @@ class _Emitter:
         """The argument of fmax / fmin n that the sign of the other decides against: a bound
         never positive for fmax (x >= 0 is the maximum), never negative for fmin (x < 0 is the
         minimum); the torque clamp's u_lo <= 0 <= u_hi (eq. 21). None if neither is."""
-        want = -1 if n.kind == "fmax" else 1
-        for j in (1, 0):
-            a, b = (self.p.nodes[self.root(k)] for k in (n.args[j], n.args[1 - j]))
-            if a.kind == "in" and self.layout.signs.get(a.port) == want and b.kind != "const":
-                return j
-        return None
+        return self.sign_bound(n, -1 if n.kind == "fmax" else 1, constants=False)
 
     def _extremum(self, i, n):
         if self.clamp_pair(i, n):
@@ -759,14 +754,19 @@ class _Emitter:
         else:
             self.copy(regs, y)
 
+    def room_for_bound(self) -> None:
+        """Two free pairs before a sign test, for the bound its branch loads (nothing may be
+        evicted inside the branch)."""
+        while len(self.regs.free) < 2 and self.evictable(False):
+            self.evict(False)
+
     def bound_after_sign_test(self, n: FNode, j: int, top: int, keep: int) -> list[int]:
         """For fmax / fmin n with the bound argument j (`bound_by_sign`): branch to keep where
         the sign of the other (its top byte in top) decides, then load the bound, which only
         the other half of the values compares with. Leaves `branching` on (nothing may move
         until keep); returns the bound's registers."""
         w = n.work // 8
-        while len(self.regs.free) < 2 and self.evictable(False):   # room for the bound, first
-            self.evict(False)
+        self.room_for_bound()
         self.op(f"tst r{top}")
         self.op(f"{'brpl' if n.kind == 'fmax' else 'brmi'} {keep}f",
                 "x >= 0 >= the bound" if n.kind == "fmax" else "x < 0 <= the bound")
@@ -779,14 +779,16 @@ class _Emitter:
     _fmin = _extremum
     _fmax = _extremum
 
-    def sign_bound(self, n: FNode, want: int) -> int | None:
+    def sign_bound(self, n: FNode, want: int, constants: bool = True) -> int | None:
         """The argument of fmax (want -1) / fmin (want +1) n that is a bound of that proven
-        sign (a constant, or a derived constant in `Layout.signs`) against a non-constant."""
+        sign (a constant, unless not constants, or a derived constant in `Layout.signs`)
+        against a non-constant."""
         for j in (1, 0):
             a, b = (self.p.nodes[self.root(k)] for k in (n.args[j], n.args[1 - j]))
             if b.kind == "const":
                 continue
-            if a.kind == "const" and (a.q << n.align[j] if n.align[j] >= 0 else a.q >> -n.align[j]) * want >= 0:
+            if (constants and a.kind == "const"
+                    and (a.q << n.align[j] if n.align[j] >= 0 else a.q >> -n.align[j]) * want >= 0):
                 return j
             if a.kind == "in" and self.layout.signs.get(a.port) == want:
                 return j
@@ -808,8 +810,7 @@ class _Emitter:
             return False
         w = n.work // 8
         regs, pairs = self.work_copy(self.operand(n.args[1 - lo_j], n.align[1 - lo_j], w), w)
-        while len(self.regs.free) < 2 and self.evictable(False):   # room for a bound, first
-            self.evict(False)
+        self.room_for_bound()
         negative, done = self.new_label(), self.new_label()
         self.op(f"tst r{regs[-1]}")
         self.op(f"brmi {negative}f", f"x < 0: only lo can bind (t{self.names[k]} = fmin of it)")
