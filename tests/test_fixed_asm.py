@@ -176,11 +176,9 @@ def check_case_values(build) -> list[np.ndarray]:
     return int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})[1]
 
 
-def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build):
-    """A saturation that is only stored (each ESO state) stores its argument's registers or a
-    bound's bytes, with no copy of the argument; and the bench's check cases (codegen.fixed.
-    avr_bench.check_cases) take each one to both bounds and inside (int_model at the defaults),
-    so the target's zero mismatches cover all three stores."""
+def node_sections(build) -> dict[str, tuple[str, list[str]]]:
+    """The default step's instructions by node: name -> (what the node is, e.g. "mul m16
+    Q6.25 (int32)", its instructions), from the "; t8 = ..." comment that opens each node."""
     design = build.design
     program = design.chosen.program
     lines = assembly_step(design, step_layout(design, program, derived_formats(design, program)))[0].lines
@@ -189,10 +187,20 @@ def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build
         code, _, comment = line.partition(";")
         if not code.strip() and " = " in comment:
             current = comment.split("=")[0].strip()
-            sections[current] = (comment.split("=")[1].split()[0], [])
+            sections[current] = (comment.split("=", 1)[1].strip(), [])
         elif current and code.strip():
             sections[current][1].append(code.strip())
-    sats = {name: body for name, (kind, body) in sections.items() if kind == "sat"}
+    return sections
+
+
+def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build):
+    """A saturation that is only stored (each ESO state) stores its argument's registers or a
+    bound's bytes, with no copy of the argument; and the bench's check cases (codegen.fixed.
+    avr_bench.check_cases) take each one to both bounds and inside (int_model at the defaults),
+    so the target's zero mismatches cover all three stores."""
+    design = build.design
+    program = design.chosen.program
+    sats = {name: body for name, (what, body) in node_sections(build).items() if what.startswith("sat ")}
     assert len(sats) == 3
     for name, body in sats.items():
         assert not [x for x in body if x.startswith(("mov ", "movw "))], name
@@ -225,6 +233,27 @@ def test_clamps_test_one_sign_and_the_bench_reaches_both_bounds(build):
         hi = int_model.sh(int_model.sh(values[m.args[b]], m.align[b]), m.post, m.rounding)
         inside = (values[i] > lo) & (int_model.sh(values[i], m.post, m.rounding) < hi)
         assert np.any(values[i] == lo) and np.any(values[k] == hi) and np.any(inside), (i, k)
+
+
+def test_a_24_bit_factor_multiplies_its_top_byte_alone(build):
+    """x3 + u is stored a byte coarser for its product with ts b (the drift budget allows it), so
+    that 32 x 16 product's wide factor is proven to fit 24 bits: its top byte is only a sign,
+    and the assembly multiplies the third byte alone (one MULSU and one MULS, M8X16_SEQUENCE)
+    where the other 32 x 16 product takes four. The overflow proof checks the 24-bit container,
+    and the bench's check cases give that byte both signs and more than a sign, so the target's
+    zero mismatches cover the sequence."""
+    design = build.design
+    program = design.chosen.program
+    wide = [i for i, n in enumerate(program.nodes) if n.kind == "mul" and any(n.fits24)]
+    assert len(wide) == 1 and program.nodes[wide[0]].prim == "m32x16"
+    i = wide[0]
+    check = next(c for c in design.chosen.checks if c.node == i and c.what == "product operand 0 (24 bits)")
+    assert check.ok and check.limit == 2**23 - 1
+    products = sorted(sum(x.split()[0] in ("mul", "muls", "mulsu") for x in body)
+                      for what, body in node_sections(build).values() if what.startswith("mul m32x16"))
+    assert products == [6, 8]
+    third = check_case_values(build)[program.nodes[i].args[0]] >> 16
+    assert np.any(third >= 1) and np.any(third <= -2)
 
 
 @pytest.fixture(scope="module")

@@ -140,6 +140,40 @@ def test_drift_follows_each_rounding_along_its_own_path(setup):
     assert design.accumulated_u_error(design.chosen) <= lumped * (1 + 1e-9)
 
 
+def test_the_velocity_error_rounds_to_nearest_where_its_floor_is_the_largest_drift(setup):
+    """rd - xh2, narrowed from 32 bits to Q6.9, is the one value the design rounds to nearest
+    besides the torque (FixedDesign.nearest_roundings): its floor alone is more than a quarter
+    of the drift bound (the rule's share; checked here without the byte alignment, where the
+    rule looks). Its integer is the operands' exact difference rounded to nearest (|error| <=
+    half an LSB, against the same difference from the operands' own integers; a floor would be
+    off by up to one LSB and half an LSB on average), and the error analysis counts half an LSB
+    for it."""
+    build, lib, design, _ = setup
+    a = design.chosen
+    program = a.program
+    nearest = [i for i, n in enumerate(program.nodes) if n.op in a.nearest]
+    assert len(nearest) == 1
+    i = nearest[0]
+    n = program.nodes[i]
+    assert (n.kind, n.fmt.w, n.work, n.post, n.rounding) == ("sub", 16, 32, -16, "nearest")
+    assert {program.nodes[j].kind for j in n.args} == {"in", "add"}   # rd, and xh2 = x2 + lc2 e
+    floor, rounded = (design.analyse(a.words, a.state_words, design.scope(), nearest=x)
+                      for x in (a.nearest - {n.op}, a.nearest))
+    assert design.accumulated_u_error(rounded) <= (1 - design.fixed.nearest_share) * design.accumulated_u_error(floor)
+    assert design.local_rounding(program)[i] == pytest.approx(0.5 * n.fmt.lsb, rel=1e-6)
+    rng = np.random.default_rng(8)
+    states, inputs = random_cases(build, 4000, rng, corner_fraction=0.2)
+    derived = lib.derived_of(random_tunables(design, 1, rng))[0]
+    feed = {(design.port["state"], e): states[:, e] for e in range(3)}
+    feed.update({(design.port[s], 0): inputs[:, j] for j, s in enumerate(SIGNALS)})
+    feed.update({(design.port["derived"], e): np.full(len(states), derived[e]) for e in range(len(derived))})
+    _, values = int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})
+    x, y = (values[j].astype(float) * 2.0 ** n.align[k] for k, j in enumerate(n.args))
+    exact = (x - y) * 2.0 ** n.post
+    error = values[i] - exact
+    assert np.all(np.abs(error) <= 0.5) and abs(np.mean(error)) < 0.05
+
+
 def test_no_overflow_is_proved_over_the_whole_box(setup):
     build, _, design, _ = setup
     checks = design.chosen.checks

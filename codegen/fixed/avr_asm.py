@@ -55,7 +55,7 @@ from typing import Mapping
 
 from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
 from codegen.fixed.fixed_c import headroom, last_reads, store_ready
-from codegen.fixed.primitives import M16_SEQUENCE, MUS_SEQUENCE, render_sequence
+from codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
 from codegen.fixed.program import FixedProgram, FNode
 
 ZERO = 1  # r1 reads as 0 outside the product sequences
@@ -581,12 +581,15 @@ class _Emitter:
         self.vals[i] = _Value(list(regs), keep)
 
     def add_const(self, regs: list[int], q: int, subtract: bool = False) -> None:
-        for k, (r, b) in enumerate(zip(regs, _bytes(q, len(regs)))):
-            src = ZERO
-            if b or k == 0:
+        """regs += q (or -= q); q's low zero bytes change nothing and carry nothing: skipped."""
+        qbytes = _bytes(q, len(regs))
+        first = next((k for k, b in enumerate(qbytes) if b), len(regs))
+        for k in range(first, len(regs)):
+            r, b, src = regs[k], qbytes[k], ZERO
+            if b or k == first:
                 self.op(f"ldi r{SCRATCH}, {b}")
                 src = SCRATCH
-            self.op(f"{('sub' if k == 0 else 'sbc') if subtract else ('add' if k == 0 else 'adc')} r{r}, r{src}")
+            self.op(f"{('sub' if k == first else 'sbc') if subtract else ('add' if k == first else 'adc')} r{r}, r{src}")
 
     def work_copy(self, x: list[int] | int, nbytes: int, keep: list[int] | int = ()) -> tuple[list[int], list[int]]:
         """Registers the node owns holding x: x's own if they are temporaries, else a copy.
@@ -882,9 +885,11 @@ class _Emitter:
             self.staging.discard(p)
             self.release(regs)
 
-    def product(self, a: list[int], b: list[int], out: list[int], unsigned_a: bool = False) -> None:
-        """out (4 fresh registers) = a b, 16 x 16 -> 32 exact; a unsigned if unsigned_a."""
-        sequence = MUS_SEQUENCE if unsigned_a else M16_SEQUENCE
+    def product(self, a: list[int], b: list[int], out: list[int], unsigned_a: bool = False,
+                sign_byte: bool = False) -> None:
+        """out (4 fresh registers) = a b, 16 x 16 -> 32 exact; a unsigned if unsigned_a; with
+        sign_byte, a's high byte is only the sign of its low byte, which alone is multiplied."""
+        sequence = MUS_SEQUENCE if unsigned_a else M8X16_SEQUENCE if sign_byte else M16_SEQUENCE
         names = {"a0": a[0], "a1": a[1], "b0": b[0], "b1": b[1], "z": ZERO_OF_PRODUCT,
                  **{f"o{k}": r for k, r in enumerate(out)}}
         for line in render_sequence(sequence, {k: f"r{v}" for k, v in names.items()}):
@@ -936,11 +941,13 @@ class _Emitter:
             a, b = b, a
         if isinstance(a, int):
             raise AsmUnsupported(f"node {self.names[self.now]}: a literal as the 32-bit factor")
-        return self.product_of(n.prim, a, b, out)
+        return self.product_of(n.prim, a, b, out, fits24=bool(n.fits24 and n.fits24[0]))
 
-    def product_of(self, prim: str, a, b, out: list[int] | None = None) -> tuple[list[int], list[int]]:
+    def product_of(self, prim: str, a, b, out: list[int] | None = None,
+                   fits24: bool = False) -> tuple[list[int], list[int]]:
         """The working value of `prim` (codegen.fixed.program) of a and b (registers, a
-        _Memory or, for b, an integer), in out or in registers taken here: (registers, pairs)."""
+        _Memory or, for b, an integer), in out or in registers taken here: (registers, pairs).
+        fits24: a's integer fits 24 bits (m32x16), so hi(a) b is its third byte times b."""
         pairs: list[int] = []
         if out is None:   # r16-r23 must keep two pairs for the operands (a third is spare)
             out, pairs = self.owned(4, avoid_mul=self.free_mul() < 4)
@@ -953,7 +960,7 @@ class _Emitter:
             self.unstage(sb)
         elif prim == "m32x16":
             bs, ah = self.staged(b), self.staged(a[2:])
-            self.product(ah, bs, out)
+            self.product(ah, bs, out, sign_byte=fits24)
             self.unstage(ah)
             al = self.staged(a[:2])
             self.add_high_half(out, al, bs)

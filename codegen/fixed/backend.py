@@ -428,7 +428,8 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
         r = errors.real[i]
         nodes.append({"node": i, "kind": n.kind + (f" {n.prim}" if n.prim else ""), "op": n.op,
                       "format": _q(n.fmt), "range": [_r(float(np.min(r.lo))), _r(float(np.max(r.hi)))],
-                      "error": _r(float(np.max(errors.bound(i))))})
+                      "error": _r(float(np.max(errors.bound(i)))),
+                      **({"rounding": n.rounding} if n.post < 0 else {})})
     invariant = all(s["invariant"] for s in state)
     saturating = [{"where": f"stored ESO state {s['name']}", "why":
                    f"one step from the box can reach {s['one_step_image']} (declared {s['declared_box']})"}
@@ -503,7 +504,8 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
             "derived": {n: _q(f) for n, f in zip(design.controller.derived_names, dfmt)},
             "nodes": nodes,
         },
-        "products": {p: program.count("mul", p) for p in ("m16", "m32x16", "m32x32")},
+        "products": {p: program.count("mul", p) for p in ("m16", "m32x16", "m32x32")}
+        | {"m32x16 with a 24-bit factor": sum(1 for n in program.nodes if n.kind == "mul" and any(n.fits24))},
         "tables": {n.kind: {"entries": TABLE_N + 1, "format": "Q1.14"} for n in program.nodes
                    if n.kind in ("sin", "cos", "tanh")},
         "cost_model_cycles": round(analysis.cost, 1),

@@ -92,10 +92,17 @@ class FixedOptions:
         moves the tracking error by about b du h^2 / 2 (eq. 14): 0.86 mrad per mN m for the
         lever arm at h = 0.2 s, while a one-step error is not repeated. (With the torque
         rounding left out of this budget, a design with a Q7.8 torque met the one-step budget
-        and tracked fig. 12 25 % worse than float. With the innovation limit, measured on fig. 12:
-        the fixed trajectory is 4.4 % of the float run's tracking error from it at 0.001 (and
-        at 0.0015: the same design), 11.2 % at 0.002 (25 cycles faster), and without this
-        budget (68 cycles faster) the loop is lost; the closed-loop test allows 5 %.)
+        and tracked fig. 12 25 % worse than float. With the innovation limit and `nearest_share`,
+        measured on fig. 12: the fixed trajectory is 2.1 % of the float run's tracking error
+        from it at 0.001 (636 cycles), 3.0 % at 0.0015 (625), 5.3 % at 0.002 (611), and without
+        this budget (574) the loop is lost; the closed-loop test allows 5 %.)
+    nearest_share : a 16-bit value narrowed from 32 bits by a byte or more rounds to nearest
+        instead of down when that alone takes this share off the drift bound
+        (`nearest_roundings`); None: only the torque rounds to nearest. For the lever arm it is
+        the velocity error rd - xh2 (Q6.9, LSB 2 mrad/s): its floor's bias is k_v 2^-10 N m, the
+        largest term of the drift bound. Measured on fig. 12 with it (5 cycles): 2.1 % instead
+        of 5.2 % of the float run's tracking error, at a drift bound of 0.00066 instead of
+        0.00089.
     range_budget_fraction : target of the torque bound over the whole tunable box (every
         sub-box), as a fraction of the largest torque limit; None: only reported.
     """
@@ -112,6 +119,7 @@ class FixedOptions:
     avr_asm: bool = True
     step_asm: bool = True
     drift_budget_fraction: float | None = 0.001
+    nearest_share: float | None = 0.25
     range_budget_fraction: float | None = 0.05
 
 
@@ -126,6 +134,9 @@ class Analysis:
     cost: float
     boxes: np.ndarray | None = None  # the tunable boxes analysed (None: all)
     drops: dict = field(default_factory=dict)  # fraction bits dropped per op (byte alignment)
+    nearest: frozenset = frozenset()  # ops whose result rounds to nearest (`nearest_roundings`)
+    words: dict = field(default_factory=dict)  # the word lengths analysed (op -> 16/32)
+    state_words: tuple = ()
 
 
 class FixedDesign:
@@ -357,7 +368,8 @@ class FixedDesign:
         return mags
 
     def plan(self, words: dict[int, int], state_words: tuple[int, ...], mags: dict[int, float],
-             drops: dict[int, int] | None = None, caps: dict[int, int] | None = None) -> prog.Plan:
+             drops: dict[int, int] | None = None, caps: dict[int, int] | None = None,
+             nearest: frozenset = frozenset()) -> prog.Plan:
         ops = self.step_ops
         input_mag, input_word = {}, {}
         for k, op in enumerate(ops.ops):
@@ -368,6 +380,7 @@ class FixedDesign:
         for k, op in enumerate(ops.ops):
             if op.kind == "output" and op.port[0] in (self.out_port["u"],):
                 rounding[op.args[0]] = "nearest"
+        rounding.update({k: "nearest" for k in nearest})
         return prog.Plan(
             magnitude=mags, word=dict(words), state_ranges=self.state_ranges, state_words=state_words,
             input_magnitude=input_mag, input_word=input_word, rounding=rounding,
@@ -430,14 +443,15 @@ class FixedDesign:
                 out[port] = (np.full(self.n_boxes, -h), np.full(self.n_boxes, h))
         return out
 
-    def quick_lower(self, words: dict, state_words: tuple, drops: dict | None = None):
+    def quick_lower(self, words: dict, state_words: tuple, drops: dict | None = None,
+                    nearest: frozenset = frozenset()):
         """Lower with formats from the real ranges and the stored state no finer than the value
         stored into it (no error analysis): what `analyse` starts from, and what the word-length
         search ranks by. Returns (program, state fraction caps)."""
         mags = self.magnitudes()
         caps: dict[int, int] = {}
         for _ in range(3):
-            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps), self.context)
+            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest), self.context)
             src = {e: program.nodes[program.nodes[n].args[0]].fmt.f for e, n in enumerate(self.state_nodes(program))}
             if all(program.state_formats[e].f <= src[e] for e in src):
                 break
@@ -457,7 +471,8 @@ class FixedDesign:
                 for p, (lo, hi) in errs.items()}
 
     def analyse(self, words: dict[int, int], state_words: tuple[int, ...], boxes: np.ndarray | None = None,
-                iterations: int = 4, drops: dict[int, int] | None = None) -> Analysis:
+                iterations: int = 4, drops: dict[int, int] | None = None,
+                nearest: frozenset = frozenset()) -> Analysis:
         """Lower with these word lengths, formats from the ranges (+ errors), and bound it.
 
         boxes : analyse these tunable boxes only (a quick look during the word-length search);
@@ -465,16 +480,17 @@ class FixedDesign:
         """
         mags = self.magnitudes()
         intervals = self.intervals_of(boxes)
-        program, caps = self.quick_lower(words, state_words, drops)
+        program, caps = self.quick_lower(words, state_words, drops, nearest)
         for _ in range(iterations):
-            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps), self.context)
+            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest), self.context)
             errors = error_bound.propagate(program, intervals, self.input_errors_of(program, False, boxes))
             checks = error_bound.overflow_checks(program, errors)
             if all(c.ok for c in checks):
                 break
             mags = self.magnitudes(errors, program, boxes)
         errors_f = error_bound.propagate(program, intervals, self.input_errors_of(program, True, boxes))
-        return Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}))
+        return Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}), nearest,
+                        dict(words), tuple(state_words))
 
     # ----------------------------------------------------------------- cost and budget
     def cost(self, program: prog.FixedProgram) -> float:
@@ -488,7 +504,7 @@ class FixedDesign:
             if k in ("state", "in"):
                 total += c.load(n.fmt.w)
             elif k == "mul":
-                a, b = (16 if (n.narrow[j] or program.nodes[x].fmt.w == 16) else 32 for j, x in enumerate(n.args))
+                a, b = (prog.operand_bits(program, n, j) for j in range(2))
                 total += c.mul(a, b) + sum(c.shift(s, 32) for s in n.align)
                 if not (n.fmt.w == 16 and n.post == -16):  # the high word of a product is free
                     total += c.shift(n.post, 32, headroom(n, n.work_f, 32))
@@ -741,8 +757,32 @@ class FixedDesign:
         scope = self.scope()
         words, state_words, _ = self._top_down(None, None, scope)
         words = words | dict(self.fixed.words)
-        drops = self.align(words, state_words, scope) if self.fixed.align else {}
-        return self.analyse(words, state_words, drops=drops)
+        nearest = self.nearest_roundings(words, state_words, scope)
+        drops = self.align(words, state_words, scope, nearest) if self.fixed.align else {}
+        return self.analyse(words, state_words, drops=drops, nearest=nearest)
+
+    def nearest_roundings(self, words: dict, state_words: tuple, scope: np.ndarray) -> frozenset:
+        """Ops whose narrowing to 16 bits (a right shift by a byte or more) rounds to nearest.
+
+        A floor is biased by half an LSB, and where a slowly moving value is rounded coarsely
+        that bias is a torque offset repeated every step (`accumulated_u_error` counts it).
+        Rounding to nearest costs an addition of 2^(s-1) before the shift, so it is used where
+        it alone takes at least `FixedOptions.nearest_share` off that drift bound.
+        """
+        if self.fixed.nearest_share is None:
+            return frozenset()
+        base = self.analyse(words, state_words, scope)
+        if not self.meets_budget(base)[0]:
+            return frozenset()
+        drift = self.accumulated_u_error(base)
+        chosen = set()
+        for n in base.program.nodes:
+            if n.op is None or n.kind == "sat" or n.fmt.w != 16 or n.post > -8 or n.rounding == "nearest":
+                continue
+            trial = self.analyse(words, state_words, scope, nearest=frozenset(chosen | {n.op}))
+            if self.meets_budget(trial)[0] and self.accumulated_u_error(trial) <= (1 - self.fixed.nearest_share) * drift:
+                chosen.add(n.op)
+        return frozenset(chosen)
 
     def _top_down(self, words: dict | None, state_words: tuple | None, scope: np.ndarray):
         cands = self.candidates()
@@ -812,15 +852,17 @@ class FixedDesign:
             return words, state_words, current.cost
         return words, state_words, 0.0
 
-    def align(self, words: dict, state_words: tuple, scope: np.ndarray, sweeps: int = 2) -> dict[int, int]:
-        """Fraction bits to drop per value (0-7) so that shifts move whole bytes.
+    def align(self, words: dict, state_words: tuple, scope: np.ndarray, nearest: frozenset = frozenset(),
+              sweeps: int = 2) -> dict[int, int]:
+        """Fraction bits to drop per value (0-7, 0-8 for a 32 x 16 product's wide factor) so that
+        shifts move whole bytes.
 
         Coordinate descent: for each value, the drop that lowers the CostModel cycles most while
         the budget still holds on the scope; two sweeps. The torque and its bounds are left as
         they are (a coarser torque could round past U_max).
         """
         drops: dict[int, int] = {}
-        current = self.analyse(words, state_words, scope, drops=drops)
+        current = self.analyse(words, state_words, scope, drops=drops, nearest=nearest)
         if not self.meets_budget(current)[0]:
             return drops
         keys = [k for k, op in enumerate(self.step_ops.ops)
@@ -832,20 +874,24 @@ class FixedDesign:
         bound_ops = {k for k, op in enumerate(self.step_ops.ops) if op.kind == "input" and
                      op.port[0] == self.port["derived"] and names[op.port[1]] in ("u_lo", "u_hi")}
         keys = [k for k in keys if k != u_op and k not in bound_ops]
+        # the 32-bit factor of a 32 x 16 product may also drop a whole byte: it then fits 24 bits,
+        # and the product is two MULs shorter (prog.operand_bits)
+        p = current.program
+        wide_factors = {p.nodes[n.args[0]].op for n in p.nodes if n.kind == "mul" and n.prim == "m32x16"}
         for _ in range(sweeps):
             changed = False
             for k in keys:
                 options = []
-                for dbits in range(8):
+                for dbits in range(9 if k in wide_factors else 8):
                     if dbits == drops.get(k, 0):
                         continue
                     trial = drops | {k: dbits}
-                    options.append((self.cost(self.quick_lower(words, state_words, trial)[0]), dbits, trial))
+                    options.append((self.cost(self.quick_lower(words, state_words, trial, nearest)[0]), dbits, trial))
                 options.sort(key=lambda o: o[0])
                 for cost, dbits, trial in options:
                     if cost >= current.cost:
                         break
-                    a = self.analyse(words, state_words, scope, drops=trial)
+                    a = self.analyse(words, state_words, scope, drops=trial, nearest=nearest)
                     if self.meets_budget(a)[0]:
                         drops, current, changed = trial, a, True
                         break

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from codegen.fixed.program import PHASE_BITS, TABLE_FRAC, TABLE_N, TANH_LIMIT, FixedProgram
+from codegen.fixed.program import PHASE_BITS, TABLE_FRAC, TABLE_N, TANH_LIMIT, FixedProgram, operand_bits
 from codegen.fixed.ranges import Interval
 from codegen.sx_ops import OpList
 
@@ -404,8 +404,8 @@ def overflow_checks(program: FixedProgram, errors: NodeErrors) -> list[Container
             checks.append(ContainerCheck(i, "working value", peak(i, n.work_f) + 1, (1 << (n.work - 1)) - 1))
         if n.kind == "mul":
             for j, a in enumerate(n.args):
-                wj = 16 if (n.narrow[j] or program.nodes[a].fmt.w == 16) else 32
-                checks.append(ContainerCheck(i, f"product operand {j}",
+                wj = operand_bits(program, n, j)
+                checks.append(ContainerCheck(i, f"product operand {j}" + (" (24 bits)" if wj == 24 else ""),
                                              peak(a, program.nodes[a].fmt.f + n.align[j]), (1 << (wj - 1)) - 1))
             checks.append(ContainerCheck(i, f"product ({n.prim})", peak(i, n.work_f) + 4, (1 << 31) - 1))
         if n.kind == "div":

@@ -88,6 +88,7 @@ class CostModel:
 
     m16: float = 22.0
     m32x16: float = 56.0
+    m24x16: float = 49.0  # m32x16 whose 32-bit factor fits 24 bits (the AVR assembly's count)
     m32x32: float = 130.0
     add16: float = 3.0
     add32: float = 6.0
@@ -102,7 +103,8 @@ class CostModel:
     table: float = 30.0
 
     def mul(self, wa: int, wb: int) -> float:
-        return {(16, 16): self.m16, (32, 16): self.m32x16, (16, 32): self.m32x16, (32, 32): self.m32x32}[(wa, wb)]
+        return {(16, 16): self.m16, (32, 16): self.m32x16, (16, 32): self.m32x16, (24, 16): self.m24x16,
+                (32, 32): self.m32x32}[(wa, wb)]
 
     def shift(self, s: int, w: int, headroom: int = 0) -> float:
         """Cost of a shift by s bits (s < 0: right) on a w-bit value (whole bytes are moves).

@@ -17,7 +17,7 @@ from typing import Mapping
 
 import numpy as np
 
-from codegen.fixed.program import FixedProgram, FNode
+from codegen.fixed.program import FixedProgram, FNode, operand_bits
 
 
 class OverflowFound(AssertionError):
@@ -132,8 +132,7 @@ def run(
         elif kind == "mul":
             x, y = sh(a, n.align[0]), sh(b, n.align[1])
             for j, v in enumerate((x, y)):
-                chk.fits(i, f"product operand {j}", v, 16 if (n.narrow[j] or program.nodes[n.args[j]].fmt.w == 16)
-                         else 32)
+                chk.fits(i, f"product operand {j}", v, operand_bits(program, n, j))
             work = mul_prim(n.prim, x, y)
             if n.unit is not None:
                 j, one = n.unit

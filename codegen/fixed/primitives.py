@@ -40,6 +40,13 @@ MUS_SEQUENCE = (
     "mulsu b1, a0", "sbc o3, z", "add o1, r0", "adc o2, r1", "adc o3, z", "clr r1",
 )
 
+#: a one signed byte (a0), b signed, o0-o3 = a b sign-extended (the top of a 24 x 16 product;
+#: only codegen.fixed.avr_asm prints it)
+M8X16_SEQUENCE = (
+    "clr z", "mulsu a0, b0", "movw o0, r0", "sbc o2, o2", "mov o3, o2",
+    "muls a0, b1", "sbc o3, z", "add o1, r0", "adc o2, r1", "adc o3, z", "clr r1",
+)
+
 
 def render_sequence(sequence, names) -> list[str]:
     """The instructions of a sequence with each named operand replaced by names[operand]."""

@@ -98,6 +98,7 @@ class FNode:
     hi_q: int = 0
     table: TableSpec | None = None
     narrow: tuple[bool, ...] = ()  # mul: operand read as int16 (a 32-bit value that fits 16 bits)
+    fits24: tuple[bool, ...] = ()  # mul m32x16: the 32-bit operand's integer fits 24 bits (`operand_bits`)
     unit: tuple[int, int] | None = None  # mul: (j, q): if operand j's integer is q (the value 1), q = sh(other)
     mag: float = 0.0  # bound on |value| the format was chosen for
     name: str = ""
@@ -155,6 +156,16 @@ class Plan:
     state_rounding: str = "nearest"
     state_frac_cap: dict[int, int] = field(default_factory=dict)  # no finer than the value stored
     unit_ports: frozenset = frozenset()  # derived inputs in [.., 1] that may be exactly 1: products bypass them
+
+
+def operand_bits(program: "FixedProgram", n: FNode, j: int) -> int:
+    """The bits product n's operand j is proven to fit (the overflow check's container): 16 for
+    an int16 or a narrowed int32; 24 for an int32 whose top byte is only its sign (`fits24`: the
+    same integer product, but the AVR assembly multiplies the top byte out, codegen.fixed.avr_asm);
+    else 32."""
+    if n.narrow[j] or program.nodes[n.args[j]].fmt.w == 16:
+        return 16
+    return 24 if n.fits24 and n.fits24[j] else 32
 
 
 def unit_q(fmt: Fmt) -> int | None:
@@ -379,6 +390,9 @@ class _Lowering:
         if (wa, wb) == (16, 16):
             sa = sb = 0  # the 16 x 16 product is exact at any alignment
         prim, drop = {(16, 16): ("m16", 0), (32, 16): ("m32x16", 16), (32, 32): ("m32x32", 32)}[(wa, wb)]
+        # a 32 x 16 product whose 32-bit factor has a spare top byte (e.g. a sum stored 8 bits
+        # coarser for this product) is a 24 x 16 product on the AVR: two MULs fewer
+        fits24 = (prim == "m32x16" and A.mag > 0 and frac_bits(A.mag, 24) >= A.fmt.f, False)
         natural = A.fmt.f + sa + B.fmt.f + sb - drop
         w = self.word(k)
         f_res = self.result_f(k, w, natural)
@@ -388,7 +402,7 @@ class _Lowering:
                 unit = (1 - j, unit_q(x.fmt))
                 break
         return self.add(FNode("mul", Fmt(w, f_res), (na, nb), op=k, prim=prim, work=32, work_f=natural,
-                              align=(sa, sb), narrow=(xa, xb), post=f_res - natural,
+                              align=(sa, sb), narrow=(xa, xb), fits24=fits24, post=f_res - natural,
                               rounding=self.rounding(k), mag=self.plan.magnitude[k], unit=unit))
 
     def _mul(self, k, op):

@@ -13,8 +13,8 @@
  * converted; it is what the cycle budget is measured on.
  *
  * Proven over the declared box (every input range, the ESO state box, every tunable in range):
- *   |u - u_real| <= 0.037 N m with kappa_step_q (0.00829 at the defaults),
- *   0.0951 N m with kappa_step (float inputs rounded to their Q formats);
+ *   |u - u_real| <= 0.0359 N m with kappa_step_q (0.00806 at the defaults),
+ *   0.094 N m with kappa_step (float inputs rounded to their Q formats);
  *   no value overflows its container. See kappa_fixed.json for every bound and format.
  */
 #ifndef KAPPA_CONTROLLER_FIXED_H
@@ -30,8 +30,8 @@ extern "C" {
 
 #define KAPPA_FIXED 1
 #define KAPPA_FIXED_SPEC_HASH 0x4FD4778FUL
-#define KAPPA_FIXED_U_BOUND 0.0369515f   /* proven |u - u_real| [N m], kappa_step_q */
-#define KAPPA_FIXED_U_BOUND_FLOAT_API 0.0950597f   /* the same with kappa_step */
+#define KAPPA_FIXED_U_BOUND 0.0359299f   /* proven |u - u_real| [N m], kappa_step_q */
+#define KAPPA_FIXED_U_BOUND_FLOAT_API 0.0940406f   /* the same with kappa_step */
 
 /* Q formats: a value x is the integer round(x * 2^FRAC) (FRAC may be negative) */
 #define KAPPA_Q_Y_FRAC 13   /* input y: Q2.13 (int16) */
