@@ -469,9 +469,12 @@ class _Emitter:
             if b == 0:
                 return [ZERO] * k + x[:nbytes - k]
             if trick:   # (x << 8 (k + 1)) >> (8 - b): the byte below starts at zero
-                w = self.temp(nbytes - k)
+                if self.fresh(x[:nbytes - k - 1]):   # x's own registers, under a cleared one
+                    w = self.temp(1) + x[:nbytes - k - 1]
+                else:
+                    w = self.temp(nbytes - k)
+                    self.copy(w[1:], x[:nbytes - k - 1])
                 self.op(f"clr r{w[0]}")
-                self.copy(w[1:], x[:nbytes - k - 1])
                 self.shift_bits(w, 8 - b, left=False)
             else:
                 w = self.writable(x[:nbytes - k])
