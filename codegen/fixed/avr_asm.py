@@ -19,7 +19,9 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
   lo <= 0 <= hi (the innovation limit, the torque clamp) is one sign test, after which x is
   compared with one bound only (`clamp_pair`);
 - the products are the MUL/MULS/MULSU sequences of codegen.fixed.primitives, with their
-  operands copied into r16-r23 only when they are not there;
+  operands copied into r16-r23 only when they are not there; a 32 x 16 product whose wide
+  factor is proven to fit 24 bits (`FNode.fits24`) multiplies that factor's third byte alone
+  (M8X16_SEQUENCE: 6 MUL instructions instead of 8);
 - the exactly-1 test of a product's factor (kappa_w, which the setter caps at 1) reads its
   top byte from d through the scratch register, holding no pair across the two paths;
 - a stored state's saturation runs right after its argument or after the argument's last

@@ -16,7 +16,8 @@ floor(x / 2^-s) for s < 0; "nearest" adds 2^(-s-1) before a right shift):
     add, sub          work = sh(A, align[0]) +- sh(B, align[1])   (in `work` bits)
     mul  m16          work = A * B                                 (16 x 16 -> 32, exact)
          (with `unit` = (j, one): if operand j is exactly 1, q = sh(other, f - f_other), exact)
-         m32x16       work = hi(A) * B + floor(lo(A) * B / 2^16)   (= floor(A B / 2^16), exact)
+         m32x16       work = hi(A) * B + floor(lo(A) * B / 2^16)   (= floor(A B / 2^16), exact;
+                      `fits24`: A is proven to fit 24 bits, which only the AVR assembly uses)
          m32x32       work = hi(A) hi(B) + floor(hi(A) lo(B) / 2^16) + floor(lo(A) hi(B) / 2^16)
                       (= floor(A B / 2^32) - d, d in [0, 3))
          (hi(A) = floor(A / 2^16) as int16, lo(A) = A mod 2^16 as uint16; the operands are
