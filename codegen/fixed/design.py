@@ -15,8 +15,11 @@
    budgets at the default tunables, minimising `CostModel` cycles: the one-step torque bound,
    and the torque drift the stored state's rounding can build up over time through the ESO's
    error dynamics (`accumulation_gains`: a rounded integrator drifts, and the ESO turns a
-   velocity bias into a perturbation estimate). Fraction lengths follow from the proven ranges
-   (`codegen.fixed.formats`), then move by up to 7 bits where that makes shifts byte-aligned;
+   velocity bias into a perturbation estimate). A coarse narrowing whose floor is a large part
+   of that drift rounds to nearest instead (`nearest_roundings`). Fraction lengths follow from
+   the proven ranges (`codegen.fixed.formats`), then move by up to 7 bits where that makes
+   shifts byte-aligned, or by a whole byte where a 32 x 16 product's wide factor then fits 24
+   bits (`align`);
 5. the rounding-error bound and the overflow proof over every box (`codegen.fixed.error_bound`).
 
 The ESO state box is declared here, from the spec's ranges widened by `state_margin`: x1 in the
