@@ -175,7 +175,8 @@ def _bytes(x: int, n: int) -> list[int]:
 class _Emitter:
     def __init__(self, program: FixedProgram, layout: Layout, order: list[tuple[int, int]],
                  ready: Mapping[tuple[int, int], int], marker: int | None = None,
-                 names: tuple[int, ...] | None = None, pairs: tuple[int, ...] = MUL_PAIRS + OTHER_PAIRS) -> None:
+                 names: tuple[int, ...] | None = None, pairs: tuple[int, ...] = MUL_PAIRS + OTHER_PAIRS,
+                 keep_return: bool = False) -> None:
         self.p = program
         self.names = names or tuple(range(len(program.nodes)))  # node -> k of its name t<k>
         self.marker = marker
@@ -207,6 +208,12 @@ class _Emitter:
         for port, node in program.outputs.items():
             self.uses.setdefault(self.root(node), []).append(ready[port])
             self.stored_at[self.root(node)] = max(self.stored_at.get(self.root(node), -1), ready[port])
+        # keep_return: the returned value stays in registers to the end unless evicted (it is
+        # stored, so it may leave them), and is returned from there instead of read back
+        self.returned = next(self.root(node) for port, node in program.outputs.items()
+                             if layout.outputs[port][0] == "out" and layout.outputs[port][1] == layout.returns[0])
+        if keep_return:
+            self.uses[self.returned].append(len(program.nodes))
         # spill slots (base, offset, bytes, free after node, free until node): the output fields
         # until their store; the state fields from their last read until their store
         last_read: dict[tuple[str, int], int] = {}
@@ -1292,25 +1299,26 @@ def emit_step(program: FixedProgram, layout: Layout,
     Raises AsmUnsupported if the program needs what this back end does not emit.
     """
     best, chosen, error = None, None, None
-    for late in (False, True):
+    for late, keep_return in ((False, False), (True, False), (False, True), (True, True)):
         ordered, names = early_saturation(program, aliases or {}, late)
         for k in range(len(OTHER_PAIRS)):   # a saved pair costs a PUSH and POP: fewer may be faster
             pairs = MUL_PAIRS + OTHER_PAIRS[:len(OTHER_PAIRS) - k]
             try:
-                step = _emit(ordered, layout, aliases, name, None, names, pairs)
+                step = _emit(ordered, layout, aliases, name, None, names, pairs, keep_return)
             except AsmUnsupported as e:
                 error = error or e
                 break
             if best is None or static_cycles(step.lines) < static_cycles(best.lines):
-                best, chosen = step, (ordered, names, pairs)
+                best, chosen = step, (ordered, names, pairs, keep_return)
     if best is None:
         raise error
     return best if marker is None else _emit(chosen[0], layout, aliases, name, marker, *chosen[1:])
 
 
 def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int | None,
-          names: tuple[int, ...], pairs: tuple[int, ...]) -> AsmStep:
-    e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker, names, pairs)
+          names: tuple[int, ...], pairs: tuple[int, ...], keep_return: bool = False) -> AsmStep:
+    e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker, names, pairs,
+                 keep_return)
     body = zero_once(peephole(e.body()), f"r{ZERO_OF_PRODUCT}")
     if marker is not None:
         body = [f"ldi r{SCRATCH}, {marker}", f"out 0x1e, r{SCRATCH}      ; marker: entry"] + body
@@ -1320,8 +1328,14 @@ def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int
     lines = [f".global {name}", f".type {name}, @function", f"{name}:"]
     lines += [f"push r{r}" for r in saved]
     lines += ["movw r28, r24      ; Y = q", "movw r30, r22      ; Z = d"]
-    lines += body
-    lines += [""] + [f"ldd r{r}, Y+{offset + k}" for k, r in enumerate(ret)]
+    lines += body + [""]
+    kept = e.vals.get(e.returned)
+    if kept is not None and kept.regs:   # still in registers: a copy, not a read back
+        e.lines = []
+        e.copy(ret, kept.regs)
+        lines += e.lines or [""]
+    else:
+        lines += [f"ldd r{r}, Y+{offset + k}" for k, r in enumerate(ret)]
     lines[-1] += "      ; return u"
     lines += [f"pop r{r}" for r in reversed(saved)] + ["ret", f".size {name}, .-{name}"]
     return AsmStep(tuple(drop_dead(lines, tuple(f"r{r}" for r in ret))), tuple(e.stores))
