@@ -30,9 +30,11 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
   (`saturated_store`);
 - what no path reads is removed at the end (codegen.fixed.avr_peephole.drop_dead), e.g. a
   sign byte made for a shift that did not need it;
-- the step is emitted for both placements of the saturations and with fewer and fewer of the
-  saved register pairs (each costs a PUSH and a POP per byte); the variant with the fewest
-  cycles (codegen.fixed.avr_peephole.static_cycles) is kept.
+- the step is emitted for both placements of the saturations, with and without keeping the
+  returned torque in registers to the end (`keep_return`: a copy then replaces the read back,
+  but the value holds a pair meanwhile), and with fewer and fewer of the saved register pairs
+  (each costs a PUSH and a POP per byte); the variant with the fewest cycles
+  (codegen.fixed.avr_peephole.static_cycles) is kept.
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
 fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat, and sin, cos and
