@@ -88,8 +88,8 @@ def test_a_looser_budget_buys_cycles(section):
 
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
                    "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 633 cycles on the AVR as "
-                   "generated assembly (992 as avr-gcc's code for the C step). About 74 of them are the call, "
-                   "entry and return (PUSH/POP of the 14 saved registers the values need); the default path runs "
+                   "generated assembly (992 as avr-gcc's code for the C step). About 78 of them are the call, "
+                   "entry and return (PUSH/POP of the 16 saved registers the values need); the default path runs "
                    "8 products (38 MUL instructions), loads about 55 bytes and stores 30, and 5 clamps; "
                    "codegen/fixed/avr_asm.py. Formats alone decide the rest: designed for a 20 times looser "
                    "torque budget (bound 0.16 N m) the same step takes 504 cycles")
