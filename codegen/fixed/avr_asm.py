@@ -212,9 +212,9 @@ class _Emitter:
             self.stored_at[self.root(node)] = max(self.stored_at.get(self.root(node), -1), ready[port])
         # keep_return: the returned value stays in registers to the end unless evicted (it is
         # stored, so it may leave them), and is returned from there instead of read back
-        self.returned = next(self.root(node) for port, node in program.outputs.items()
-                             if layout.outputs[port][0] == "out" and layout.outputs[port][1] == layout.returns[0])
-        if keep_return:
+        self.returned = next((self.root(node) for port, node in program.outputs.items()
+                              if layout.outputs[port][:2] == ("out", layout.returns[0])), None)
+        if keep_return and self.returned is not None:
             self.uses[self.returned].append(len(program.nodes))
         # spill slots (base, offset, bytes, free after node, free until node): the output fields
         # until their store; the state fields from their last read until their store
@@ -1332,7 +1332,9 @@ def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int
     lines += ["movw r28, r24      ; Y = q", "movw r30, r22      ; Z = d"]
     lines += body + [""]
     kept = e.vals.get(e.returned)
-    if kept is not None and kept.regs:   # still in registers: a copy, not a read back
+    # still in registers: a copy, not a read back (byte by byte only where no byte is
+    # overwritten before it is read)
+    if kept is not None and kept.regs and (kept.regs == ret or not set(kept.regs) & set(ret)):
         e.lines = []
         e.copy(ret, kept.regs)
         lines += e.lines or [""]
