@@ -104,6 +104,15 @@ def test_default_step_reads_every_field_from_y_or_z_and_clears_r26_once(build):
     assert len(kappa_w) == 1
 
 
+def test_the_return_copy_reads_each_byte_before_it_overwrites_it():
+    """The returned value kept in registers is copied to r22-r25 byte 0 first (movw where
+    pairs align); a byte that an earlier move overwrites falls back to the read back."""
+    assert avr_asm._copy_in_order([22, 23, 24, 25], [24, 25, 14, 15])   # movw r22, r24 first
+    assert avr_asm._copy_in_order([24, 25], [24, 25])
+    assert not avr_asm._copy_in_order([24, 25], [23, 24])   # mov r24, r23 would lose r24
+    assert not avr_asm._copy_in_order([24, 25], [25, 24])
+
+
 def test_dead_instructions_go_and_everything_read_stays():
     """drop_dead: a result nothing reads on any path goes; a result read later, on a branch's
     taken path, through the flags or at the return stays, and so do stores."""

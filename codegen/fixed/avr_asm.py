@@ -1317,6 +1317,17 @@ def emit_step(program: FixedProgram, layout: Layout,
     return best if marker is None else _emit(chosen[0], layout, aliases, name, marker, *chosen[1:])
 
 
+def _copy_in_order(dst: list[int], src: list[int]) -> bool:
+    """Whether `_Emitter.copy` (byte 0 first) reads every source byte before it overwrites it."""
+    written: set[int] = set()
+    for d, s in zip(dst, src):
+        if s in written:
+            return False
+        if d != s:
+            written.add(d)
+    return True
+
+
 def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int | None,
           names: tuple[int, ...], pairs: tuple[int, ...], keep_return: bool = False) -> AsmStep:
     e = _Emitter(program, layout, list(layout.outputs), store_ready(program, aliases), marker, names, pairs,
@@ -1332,11 +1343,10 @@ def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int
     lines += ["movw r28, r24      ; Y = q", "movw r30, r22      ; Z = d"]
     lines += body + [""]
     kept = e.vals.get(e.returned)
-    # still in registers: a copy, not a read back (byte by byte only where no byte is
-    # overwritten before it is read)
-    if kept is not None and kept.regs and (kept.regs == ret or not set(kept.regs) & set(ret)):
+    src = kept.regs[:len(ret)] if kept is not None else []
+    if src and _copy_in_order(ret, src):   # still in registers: a copy, not a read back
         e.lines = []
-        e.copy(ret, kept.regs)
+        e.copy(ret, src)
         lines += e.lines or [""]
     else:
         lines += [f"ldd r{r}, Y+{offset + k}" for k, r in enumerate(ret)]
