@@ -782,16 +782,12 @@ class _Emitter:
         the sign of the other (its top byte in top) decides, then load the bound, which only
         the other half of the values compares with. Leaves `branching` on (nothing may move
         until keep); returns the bound's registers."""
-        w = n.work // 8
         self.room_for_bound()
         self.op(f"tst r{top}")
         self.op(f"{'brpl' if n.kind == 'fmax' else 'brmi'} {keep}f",
                 "x >= 0 >= the bound" if n.kind == "fmax" else "x < 0 <= the bound")
         self.branching = True
-        nb = self.p.nodes[self.root(n.args[j])].fmt.w // 8
-        if n.kind == "fmin" and n.align[j] == 0 and nb < w:   # never negative: zero bytes above
-            return self.value(n.args[j]) + [ZERO] * (w - nb)
-        return self.operand(n.args[j], n.align[j], w)
+        return self.bound_operand(n, j)
 
     _fmin = _extremum
     _fmax = _extremum
