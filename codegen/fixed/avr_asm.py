@@ -60,7 +60,7 @@ from typing import Mapping
 from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
 from codegen.fixed.fixed_c import headroom, last_reads, store_ready
 from codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
-from codegen.fixed.program import FixedProgram, FNode
+from codegen.fixed.program import FixedProgram, FNode, operand_bits
 
 ZERO = 1  # r1 reads as 0 outside the product sequences
 ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its high byte
@@ -931,7 +931,7 @@ class _Emitter:
         first operands sit in r16-r23; returns (registers, pairs taken)."""
         ops = []
         for j, arg in enumerate(n.args):
-            w = 2 if (n.narrow[j] or self.p.nodes[self.root(arg)].fmt.w == 16) else 4
+            w = 2 if operand_bits(self.p, n, j) == 16 else 4
             src = self.p.nodes[self.root(arg)]
             if src.kind in ("state", "in") and w == 4 and n.align[j] == 0:
                 ops.append(_Memory(*self.layout.inputs[src.port][:2]))   # halves loaded when staged

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Mapping
 
 from codegen.fixed.primitives import shift_source
-from codegen.fixed.program import FixedProgram, FNode
+from codegen.fixed.program import FixedProgram, FNode, operand_bits
 
 PRIMITIVES = ("m16", "m32x16", "m32x32")
 
@@ -158,7 +158,7 @@ class _Emitter:
         a, b = n.args
         ops = []
         for j, arg in enumerate((a, b)):
-            w = 16 if (n.narrow[j] or self.width(arg) == 16) else 32
+            w = 16 if operand_bits(self.p, n, j) == 16 else 32   # a 24-bit factor is an int32 in C
             x = self.expr[arg]
             if n.narrow[j]:
                 x = f"(int16_t){x}"
