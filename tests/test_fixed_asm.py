@@ -99,7 +99,9 @@ def test_default_step_reads_every_field_from_y_or_z_and_clears_r26_once(build):
         build.design, build.design.chosen.program, derived_formats(build.design, build.design.chosen.program)))[0].lines]
     assert not [x for x in lines if "X" in x.split(" ", 1)[-1] or x.startswith("movw r26")]
     assert lines.count("clr r26") == 1
-    assert sum(x.startswith(("brpl", "brmi")) for x in lines) == 2
+    sign_tests = [x for what, body in node_sections(build).values() if what.startswith(("fmax", "fmin"))
+                  for x in body if x.startswith(("brpl", "brmi"))]
+    assert len(sign_tests) == 2
     kappa_w = [x for x in lines if x.startswith("ldd r27, Z+")]
     assert len(kappa_w) == 1
 
@@ -204,15 +206,19 @@ def node_sections(build) -> dict[str, tuple[str, list[str]]]:
 
 def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build):
     """A saturation that is only stored (each ESO state) stores its argument's registers or a
-    bound's bytes, with no copy of the argument; and the bench's check cases (codegen.fixed.
-    avr_bench.check_cases) take each one to both bounds and inside (int_model at the defaults),
-    so the target's zero mismatches cover all three stores."""
+    bound's bytes, with no copy of the argument (only its top byte goes to r27, for the one
+    unsigned compare); its bounds are whole steps of the top byte (program.
+    aligned_saturation), so it compares no other byte; and the bench's check cases (codegen.
+    fixed.avr_bench.check_cases) take each one to both bounds and inside (int_model at the
+    defaults), so the target's zero mismatches cover all three stores."""
     design = build.design
     program = design.chosen.program
     sats = {name: body for name, (what, body) in node_sections(build).items() if what.startswith("sat ")}
     assert len(sats) == 3
     for name, body in sats.items():
-        assert not [x for x in body if x.startswith(("mov ", "movw "))], name
+        assert [x for x in body if x.startswith(("mov ", "movw "))] == [body[0]], name
+        assert body[0].startswith("mov r27, ") and body[1].startswith("subi r27, "), name
+        assert not [x for x in body if x.startswith(("cp ", "cpc "))], name
         assert sum(x.startswith("std ") for x in body) == 3 * 4, name   # argument, lo, hi
     values = check_case_values(build)
     for i in design.state_nodes(program):
@@ -231,7 +237,10 @@ def test_clamps_test_one_sign_and_the_bench_reaches_both_bounds(build):
     pairs = [(i, k) for k, m in enumerate(program.nodes) if m.kind == "fmin"
              for i in m.args if program.nodes[i].kind == "fmax"]
     assert len(pairs) == 2
-    assert sum(x.startswith("tst ") for x in lines) == 2 and sum(x.startswith("brmi ") for x in lines) == 2
+    sections = node_sections(build)
+    for i, k in pairs:
+        body = sections[f"t{i}"][1]
+        assert sum(x.startswith("tst ") for x in body) == 1 and sum(x.startswith("brmi ") for x in body) == 1
     assert not [x for x in lines if x.startswith("brpl ")]
     values = check_case_values(build)
     for i, k in pairs:
@@ -281,7 +290,7 @@ def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
 
 @needs_avr
 def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
-    """Exact cycles on the same inputs (992 for avr-gcc's code, 633 for the assembly when this
+    """Exact cycles on the same inputs (982 for avr-gcc's code, 617 for the assembly when this
     was written)."""
     asm, c = max(side_by_side[False]["step_cycles"]), max(side_by_side[True]["step_cycles"])
     assert asm <= 0.85 * c, (asm, c)

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from codegen.fixed import error_bound, int_model
-from codegen.fixed.backend import SIGNALS
+from codegen.fixed.backend import SIGNALS, saturation_box
 from codegen.fixed.sil import FixedLibrary, cached_build
 from test_fixed_support import random_cases, random_tunables, real_outputs, scales, signal_scales, state_scales
 
@@ -212,7 +212,8 @@ def test_every_value_lies_in_its_proven_interval(setup):
 
 
 def test_state_bound_splits_arithmetic_and_saturation(setup):
-    """Where the real next state stays in the declared box only the arithmetic part applies."""
+    """Where the real next state stays in the box the state saturates to, only the arithmetic part
+    of its bound applies."""
     build, lib, design, _ = setup
     analysis = design.chosen
     rng = np.random.default_rng(9)
@@ -223,7 +224,9 @@ def test_state_bound_splits_arithmetic_and_saturation(setup):
     real = real_outputs(build, np.repeat(tunables, len(states), axis=0), states * state_scales(build),
                         inputs * signal_scales(build))
     for e, node in enumerate(design.state_nodes(analysis.program)):
-        lo, hi = design.state_ranges[e]
+        # the box the stored state saturates to (inside the state box: program.aligned_saturation)
+        f = analysis.program.state_formats[e].f
+        lo, hi = (q * 2.0**-f for q in saturation_box(design, analysis.program, e))
         inside = (real[:, 5 + e] >= lo) & (real[:, 5 + e] <= hi)
         arithmetic = analysis.errors.arithmetic_bound(node)[design.default_box]
         assert inside.any()

@@ -27,14 +27,19 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
 - a stored state's saturation runs right after its argument or after the argument's last
   other use (`early_saturation`), while the argument is still in registers, and makes no copy
   of it: inside the box it stores the argument's registers, outside it the bound's bytes
-  (`saturated_store`);
+  (`saturated_store`); one unsigned compare of the top byte decides "inside", and where the
+  bounds are whole steps of the top byte (codegen.fixed.program.aligned_saturation) no other
+  byte is compared;
+- a compare with an integer skips its low zero bytes (x - 0 never borrows);
 - what no path reads is removed at the end (codegen.fixed.avr_peephole.drop_dead), e.g. a
   sign byte made for a shift that did not need it;
 - the step is emitted for both placements of the saturations, with and without keeping the
   returned torque in registers to the end (`keep_return`: a copy then replaces the read back,
   but the value holds a pair meanwhile), and with fewer and fewer of the saved register pairs
-  (each costs a PUSH and a POP per byte); the variant with the fewest cycles
-  (codegen.fixed.avr_peephole.static_cycles) is kept.
+  (each costs a PUSH and a POP per byte); the best variant's node order is then searched
+  (codegen.fixed.avr_schedule: the spec's order keeps values in registers longer than they
+  need), and the step ranked best is kept (`rank`: its worst case at the defaults, by
+  codegen.fixed.avr_peephole.path_cycles, then its static count).
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
 fmax, mul with its three products and the exactly-1 bypass, scale, neg, sat, and sin, cos and
@@ -54,10 +59,12 @@ r1 is zero where an instruction reads it):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field
 from typing import Mapping
 
-from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
+from codegen.fixed.avr_peephole import drop_dead, path_cycles, peephole, static_cycles, zero_once
+from codegen.fixed.avr_schedule import improve_order, reordered
 from codegen.fixed.fixed_c import headroom, last_reads, store_ready
 from codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
 from codegen.fixed.program import FixedProgram, FNode, operand_bits
@@ -65,6 +72,7 @@ from codegen.fixed.program import FixedProgram, FNode, operand_bits
 ZERO = 1  # r1 reads as 0 outside the product sequences
 ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its high byte
 SCRATCH = 27  # r27: immediates (LDI needs r16-r31)
+NOT_ONE = "the factor is not exactly 1"  # the comment of the branch a unit factor (kappa_w = 1) skips
 MUL_PAIRS = (22, 18, 20, 16)
 OTHER_PAIRS = (24, 14, 12, 10, 8, 6, 4, 2)
 SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat", "sin", "cos",
@@ -642,15 +650,23 @@ class _Emitter:
         spare = sorted({p + h for p in {r - r % 2 for r in used} for h in (0, 1)} - set(used) - set(keep))
         return spare if len(spare) >= nbytes - len(used) else None
 
-    def compare(self, regs: list[int], y: list[int] | int) -> None:
-        """cp / cpc of regs with y (registers or an integer): then brlt / brge are signed."""
+    def compare(self, regs: list[int], y: list[int] | int, zero_flag: bool = False) -> None:
+        """cp / cpc of regs with y (registers or an integer): then brlt / brge are signed. The
+        low bytes where an integer y is 0 are not compared (x - 0 never borrows, so the carry,
+        sign and overflow are those of the rest), unless zero_flag: Z (breq / brne) is wanted."""
+        first = 0
+        if isinstance(y, int) and not zero_flag:
+            while first < len(regs) - 1 and _bytes(y, len(regs))[first] == 0:
+                first += 1
         for k, r in enumerate(regs):
-            ins = "cp" if k == 0 else "cpc"
+            if k < first:
+                continue
+            ins = "cp" if k == first else "cpc"
             if isinstance(y, int):
                 b = _bytes(y, len(regs))[k]
                 if b == 0:
                     self.op(f"{ins} r{r}, r{ZERO}")
-                elif k == 0 and r >= 16:
+                elif k == first and r >= 16:
                     self.op(f"cpi r{r}, {b}")
                 else:
                     self.op(f"ldi r{SCRATCH}, {b}")
@@ -1046,14 +1062,14 @@ class _Emitter:
         node = self.p.nodes[self.root(i)]
         base, offset, nbytes = self.layout.inputs[node.port] if node.kind == "in" else ("", 0, 0)
         if base != "d":
-            self.compare(self.value(i), one)
-            self.op(f"brne {product}f", "the factor is not exactly 1")
+            self.compare(self.value(i), one, zero_flag=True)
+            self.op(f"brne {product}f", NOT_ONE)
             return
         assert one & (one - 1) == 0, "one is a power of two (program.unit_q)"
         for k in reversed(range((one.bit_length() - 1) // 8, nbytes)):   # the top byte first
             self.op(f"ldd r{SCRATCH}, Z+{offset + k}")
             self.op(f"cpi r{SCRATCH}, {_bytes(one, nbytes)[k]}")
-            self.op(f"brne {product}f", "the factor is not exactly 1")
+            self.op(f"brne {product}f", NOT_ONE)
 
     def _periodic(self, i, n):
         """sin / cos by the table in flash (codegen.fixed.program.TableSpec, kind periodic):
@@ -1170,34 +1186,61 @@ class _Emitter:
         return ports[0]
 
     def saturated_store(self, port: tuple[int, int], regs: list[int], lo: int, hi: int) -> None:
-        """Store min(max(regs, lo), hi) to the port's field without a copy of regs: inside,
-        where the top byte lies strictly between those of lo and hi, two byte compares branch
-        to the store of regs; a bound is stored as its bytes (through r27, or r1 for 0)."""
+        """Store min(max(regs, lo), hi) to the port's field without a copy of regs; a bound is
+        stored as its bytes (through r27, or r1 for 0). Inside, where the top byte lies
+        strictly between those of lo and hi, one unsigned compare of it branches to the store
+        of regs (`inside_by_top_byte`); a top byte on a bound's compares the whole value with
+        that bound, unless the bound's lower bytes are all 0 or all 1 (whole multiples of the
+        top byte's step: program.aligned_saturation): then the top byte has decided it."""
         base, offset, nbytes = self.layout.outputs[port]
         if nbytes != len(regs):
             raise AsmUnsupported(f"output {port}: field width differs from its format")
         self.pending.remove(port)
         low, keep, done = self.new_label(), self.new_label(), self.new_label()
         top, shift = regs[-1], 8 * (nbytes - 1)
-        split = (hi >> shift) - (lo >> shift) >= 2
-        if split:
-            self.byte_compare(top, (lo >> shift) + 1, "brlt", low, "the top byte is not above lo's")
-            self.byte_compare(top, hi >> shift, "brlt", keep, "inside by the top byte")
+        # a bound whose lower bytes are all 0 or all 1 is decided by the top byte: x <= lo (which
+        # stores lo either way) is top < lo_top, or top <= lo_top; x >= hi the same way up
+        lo_top, hi_top, low = lo >> shift, hi >> shift, (1 << shift) - 1
+        lo_whole, hi_whole = (lo & low) in (0, low), (hi & low) in (0, low)
+        inside = (lo_top + ((lo & low) != 0), hi_top - ((hi & low) != low))
+        by_top = inside[0] <= inside[1]
+        if inside[1] - inside[0] >= 255:   # every top byte is inside: nothing to saturate
+            self.store(base, offset, regs)
+            self.stored(port, base, offset)
+            return
+        if by_top:
+            self.inside_by_top_byte(top, inside, keep)
+            if inside[0] <= 0 <= inside[1] + 1:   # outside, the sign tells the side
+                self.op(f"tst r{top}")
+                self.op(f"brmi {low}f", "below lo's top byte")
+            else:
+                self.byte_compare(top, inside[0], "brlt", low, "below lo's top byte")
         else:
             self.compare(regs, lo)
             self.op(f"brlt {low}f", f"< {lo}")
-        self.compare(regs, hi + 1)   # here the value is above lo
-        self.op(f"brlt {keep}f", f"<= {hi}")
-        for bound, label in ((hi, low), (lo, keep)):
-            self.store_const(base, offset, bound, nbytes)
-            self.op(f"rjmp {done}f")
-            self.op(f"{label}:")
-            if bound == hi and split:   # the top byte at or below lo's: below hi, maybe not lo
-                self.compare(regs, lo)
-                self.op(f"brge {keep}f", f">= {lo}")
+        if not (by_top and hi_whole):
+            self.compare(regs, hi + 1)
+            self.op(f"brlt {keep}f", f"<= {hi}")
+        self.store_const(base, offset, hi, nbytes)
+        self.op(f"rjmp {done}f")
+        self.op(f"{low}:")
+        if by_top and not lo_whole:
+            self.compare(regs, lo)
+            self.op(f"brge {keep}f", f">= {lo}")
+        self.store_const(base, offset, lo, nbytes)
+        self.op(f"rjmp {done}f")
+        self.op(f"{keep}:")
         self.store(base, offset, regs)
         self.op(f"{done}:")
         self.stored(port, base, offset)
+
+    def inside_by_top_byte(self, top: int, inside: tuple[int, int], label: int) -> None:
+        """Branch to label if the signed byte in top is in [inside[0], inside[1]]: one unsigned
+        compare of top - inside[0] (in r27) with the interval's length."""
+        self.op(f"mov r{SCRATCH}, r{top}")
+        self.op(f"subi r{SCRATCH}, {inside[0] & 0xFF}")
+        self.op(f"cpi r{SCRATCH}, {inside[1] - inside[0] + 1}")
+        self.op(f"brlo {label}f", "inside by the top byte")
 
     def store_const(self, base: str, offset: int, q: int, nbytes: int) -> None:
         p, held = self.pointer(base, offset, nbytes), None
@@ -1279,10 +1322,7 @@ def early_saturation(program: FixedProgram, aliases: Mapping[tuple[int, int], tu
         after = max(arg, last.get(aliases[port], -1))
         order.remove(node)
         order.insert(order.index(after) + 1, node)
-    new = {old: k for k, old in enumerate(order)}
-    nodes = tuple(replace(program.nodes[old], args=tuple(new[a] for a in program.nodes[old].args)) for old in order)
-    outputs = {port: new[node] for port, node in program.outputs.items()}
-    return replace(program, nodes=nodes, outputs=outputs), tuple(order)
+    return reordered(program, order), tuple(order)
 
 
 def emit_step(program: FixedProgram, layout: Layout,
@@ -1296,21 +1336,66 @@ def emit_step(program: FixedProgram, layout: Layout,
     profile of where the cycles go; codegen.fixed.avr_bench.step_profile).
     Raises AsmUnsupported if the program needs what this back end does not emit.
     """
+    aliases = aliases or {}
     best, chosen, error = None, None, None
     for late, keep_return in ((False, False), (True, False), (False, True), (True, True)):
-        ordered, names = early_saturation(program, aliases or {}, late)
-        for k in range(len(OTHER_PAIRS)):   # a saved pair costs a PUSH and POP: fewer may be faster
-            pairs = MUL_PAIRS + OTHER_PAIRS[:len(OTHER_PAIRS) - k]
-            try:
-                step = _emit(ordered, layout, aliases, name, None, names, pairs, keep_return)
-            except AsmUnsupported as e:
-                error = error or e
-                break
-            if best is None or static_cycles(step.lines) < static_cycles(best.lines):
-                best, chosen = step, (ordered, names, pairs, keep_return)
+        ordered, names = early_saturation(program, aliases, late)
+        try:
+            step, pairs = _fewest_pairs(ordered, layout, aliases, name, names, keep_return)
+        except AsmUnsupported as e:
+            error = error or e
+            continue
+        if best is None or rank(step) < rank(best):
+            best, chosen = step, (ordered, names, pairs, keep_return)
     if best is None:
         raise error
+    # then the chosen variant's node order (codegen.fixed.avr_schedule), searched once with its
+    # saved pairs and once with all of them (a move may free a pair, or need one; the two
+    # searches end in different local optima), each followed by its saved pairs again
+    ordered, names, pairs, keep_return = chosen
+    for search_pairs in dict.fromkeys((pairs, MUL_PAIRS + OTHER_PAIRS)):
+        order = improve_order(ordered, _ranked_with(layout, aliases, name, search_pairs, keep_return))
+        moved, moved_names = reordered(ordered, order), tuple(names[k] for k in order)
+        step, moved_pairs = _fewest_pairs(moved, layout, aliases, name, moved_names, keep_return)
+        if rank(step) < rank(best):
+            best, chosen = step, (moved, moved_names, moved_pairs, keep_return)
     return best if marker is None else _emit(chosen[0], layout, aliases, name, marker, *chosen[1:])
+
+
+def _ranked_with(layout: Layout, aliases, name: str, pairs: tuple[int, ...], keep_return: bool):
+    """program -> rank of its step emitted with these pairs (math.inf where it cannot be)."""
+    def cycles(program: FixedProgram) -> float:
+        try:
+            return rank(_emit(program, layout, aliases, name, None, None, pairs, keep_return))
+        except AsmUnsupported:
+            return math.inf
+    return cycles
+
+
+def rank(step: AsmStep) -> float:
+    """What the variants of a step are ranked by: the cycles of its longest path with the unit
+    factors at 1 (the worst case at the default tunables, kappa_w = 1), the static count of
+    all its instructions (the other paths too) breaking ties."""
+    return path_cycles(list(step.lines), never=NOT_ONE)[1] + 1e-4 * static_cycles(step.lines)
+
+
+def _fewest_pairs(program: FixedProgram, layout: Layout, aliases, name: str, names: tuple[int, ...],
+                  keep_return: bool) -> tuple[AsmStep, tuple[int, ...]]:
+    """The step emitted with fewer and fewer saved register pairs (a saved pair costs a PUSH and
+    a POP per byte, a spill its loads and stores): the one with the fewest cycles, and its pairs.
+    Raises AsmUnsupported if not even all pairs suffice."""
+    best = None
+    for k in range(len(OTHER_PAIRS)):
+        pairs = MUL_PAIRS + OTHER_PAIRS[:len(OTHER_PAIRS) - k]
+        try:
+            step = _emit(program, layout, aliases, name, None, names, pairs, keep_return)
+        except AsmUnsupported:
+            if best is None:
+                raise
+            break
+        if best is None or rank(step) < rank(best[0]):
+            best = (step, pairs)
+    return best
 
 
 def _copy_in_order(dst: list[int], src: list[int]) -> bool:

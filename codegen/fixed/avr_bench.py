@@ -31,7 +31,7 @@ import numpy as np
 from codegen import generate as gen
 from codegen.controller import ControllerOptions
 from codegen.fixed import int_model
-from codegen.fixed.backend import SIGNALS, STATE_FIELDS, signal_formats
+from codegen.fixed.backend import SIGNALS, STATE_FIELDS, saturation_box, signal_formats
 from codegen.fixed.design import FixedOptions
 from codegen.fixed.sil import cached_build, host_sources
 from codegen.spec import PlantSpec
@@ -390,13 +390,13 @@ def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, f
         random_values += int(got.size)
     # the model from the same initial state (kappa_state_init on the AVR = quantised y0)
     init = build.design.controller.initial_state(float(np.float32(inputs_f[0][0])))
-    sf = build.design.chosen.program.state_formats
+    program = build.design.chosen.program
     y0_state = []
-    for e, f in enumerate(sf):
-        lo, hi = build.design.state_ranges[e]
+    for e, f in enumerate(program.state_formats):
+        lo_q, hi_q = saturation_box(build.design, program, e)
         v = float(np.float32(init[e])) * 2.0**f.f
         q = math.floor(v + 0.5) if v >= 0 else -math.floor(-v + 0.5)
-        y0_state.append(min(max(q, math.ceil(lo * 2.0**f.f)), math.floor(hi * 2.0**f.f)))
+        y0_state.append(min(max(q, lo_q), hi_q))
     seq_model = model_sequence(build, np.array(y0_state), q_rows, derived)
     check_model = model_outputs(build, states, inputs_q_check, derived)
     mismatches = int(np.sum(seq_avr != seq_model) + np.sum(check_avr != check_model))

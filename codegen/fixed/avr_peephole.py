@@ -11,17 +11,29 @@ branch or return ends what a pass assumes. Interrupt handlers do not rely on r1 
 `drop_dead` then removes, over the whole function, every instruction whose results no path
 reads (a liveness pass over registers and the status flags; the step's branches all go
 forward).
+
+`static_cycles` and `path_cycles` count the result by the datasheet: every instruction once,
+or along the shortest and the longest path.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 
 def _operands(line: str) -> tuple[str, list[str]]:
+    op, args = _parsed(line)
+    return op, list(args)
+
+
+@lru_cache(maxsize=4096)
+def _parsed(line: str) -> tuple[str, tuple[str, ...]]:
+    """(mnemonic, operands) of a line; the emitter's variants repeat most lines, so cached."""
     code = line.split(";")[0].strip()
     if not code or code.endswith(":") or code.startswith("."):
-        return "", []
+        return "", ()
     op, _, rest = code.partition(" ")
-    return op, [x.strip() for x in rest.split(",") if x.strip()]
+    return op, tuple(x.strip() for x in rest.split(",") if x.strip())
 
 
 # ------------------------------------------------------------------ what instructions read and write
@@ -51,8 +63,18 @@ def _pointer(arg: str) -> tuple[set[str], bool]:
     return regs, arg.endswith("+") or arg.startswith("-")
 
 
-def effects(op: str, args: list[str]) -> tuple[set[str], set[str]] | None:
+def effects(op: str, args: list[str]) -> tuple[frozenset[str], frozenset[str]] | None:
     """(reads, writes) of an instruction this back end emits, flags as SREG; None if unknown."""
+    return _frozen_effects(op, tuple(args))
+
+
+@lru_cache(maxsize=4096)
+def _frozen_effects(op: str, args: tuple[str, ...]) -> tuple[frozenset[str], frozenset[str]] | None:
+    known = _effects(op, args)   # the emitter's variants repeat most lines: cached
+    return None if known is None else (frozenset(known[0]), frozenset(known[1]))
+
+
+def _effects(op: str, args: tuple[str, ...]) -> tuple[set[str], set[str]] | None:
     r = [a for a in args if a.startswith("r") and a[1:].isdigit()]
     if op == "mov":
         return {args[1]}, {args[0]}
@@ -232,3 +254,34 @@ def static_cycles(lines: list[str]) -> int:
     """Every instruction's cycles once, branches not taken: not a path's time, but variants of
     one step differ in straight-line code (moves, loads, pushes), which this ranks."""
     return sum(_CYCLES.get(op, 1) for op, _ in map(_operands, lines) if op)
+
+
+def path_cycles(lines: list[str], never: str | None = None) -> tuple[int, int]:
+    """(shortest, longest) cycles of a path from the first line to the end: a branch takes 2
+    cycles taken and 1 not, RJMP 2; a branch whose comment contains `never` is taken as not
+    taken. The step's branches all go forward (`Nf`), so one backward pass gives both."""
+    parsed = [_operands(line) for line in lines]
+    label_at = {}
+    for k, line in enumerate(lines):
+        text = line.split(";")[0].strip()
+        if text.endswith(":") and text[:-1].isdigit():
+            label_at[k] = text[:-1]
+
+    def target(k: int, ref: str) -> int:
+        return next(j for j in range(k + 1, len(lines)) if label_at.get(j) == ref[:-1])
+
+    short, long_ = [0] * (len(lines) + 1), [0] * (len(lines) + 1)
+    for k in range(len(lines) - 1, -1, -1):
+        op, args = parsed[k]
+        if not op:
+            short[k], long_[k] = short[k + 1], long_[k + 1]
+        elif op == "rjmp":
+            t = target(k, args[0])
+            short[k], long_[k] = 2 + short[t], 2 + long_[t]
+        elif op.startswith("br") and not (never and never in lines[k]):
+            t = target(k, args[-1])
+            short[k], long_[k] = min(1 + short[k + 1], 2 + short[t]), max(1 + long_[k + 1], 2 + long_[t])
+        else:
+            c = _CYCLES.get(op, 1)
+            short[k], long_[k] = c + short[k + 1], c + long_[k + 1]
+    return short[0], long_[0]

@@ -71,6 +71,17 @@ def assembly_step(design: FixedDesign, layout: avr_asm.Layout, marker: int | Non
     return step, "AVR assembly generated from the same program (codegen.fixed.avr_asm)"
 
 
+def saturation_box(design: FixedDesign, program, e: int) -> tuple[int, int]:
+    """(lo_q, hi_q) the stored state element e is saturated to (program.aligned_saturation:
+    inside the state box, which the proof assumes): kappa_state_init clamps to it too."""
+    node = program.nodes[design.state_nodes(program)[e]]
+    if node.kind == "sat":
+        return node.lo_q, node.hi_q
+    lo, hi = design.state_ranges[e]
+    fmt = program.state_formats[e]
+    return math.ceil(lo * 2.0 ** fmt.f), math.floor(hi * 2.0 ** fmt.f)
+
+
 def step_layout(design: FixedDesign, program, dfmt: list[Fmt]) -> avr_asm.Layout:
     """Where kappa_step_q's assembly finds each field (the structs of kappa_controller_fixed.h):
     d's from Z, the rest at their offsets in kappa_q_t (bases s, in, out name the part)."""
@@ -251,8 +262,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     y0_offset = controller.initial_state(0.0)
     state_init = []
     for e, fmt in enumerate(state_fmt):
-        lo, hi = design.state_ranges[e]
-        lo_q, hi_q = math.ceil(lo * 2.0 ** fmt.f), math.floor(hi * 2.0 ** fmt.f)
+        lo_q, hi_q = saturation_box(design, program, e)
         expr = "y" if y0_slope[e] == 1.0 else f"{_lit(y0_slope[e])} * y"
         if y0_slope[e] == 0.0:
             expr = "0.0f"

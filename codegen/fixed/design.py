@@ -97,17 +97,22 @@ class FixedOptions:
         rounding left out of this budget, a design with a Q7.8 torque met the one-step budget
         and tracked fig. 12 25 % worse than float. With the innovation limit and `nearest_share`,
         measured on fig. 12: the fixed trajectory is 2.1 % of the float run's tracking error
-        from it at 0.001 (633 cycles), 3.0 % at 0.0015 (622), 5.3 % at 0.002 (608), and without
-        this budget (575) the loop is lost; the closed-loop test allows 5 %.)
+        from it at 0.001 (617 cycles), 3.0 % at 0.0015 (608), 5.3 % at 0.002 (591), and without
+        this budget (555) the loop is lost; the closed-loop test allows 5 %.)
     nearest_share : a 16-bit value narrowed from 32 bits by a byte or more rounds to nearest
         instead of down when that alone takes this share off the drift bound
         (`nearest_roundings`); None: only the torque rounds to nearest. For the lever arm it is
         the velocity error rd - xh2 (Q6.9, LSB 2 mrad/s): its floor's bias is k_v 2^-10 N m, the
-        largest term of the drift bound. Measured on fig. 12 with it (5 cycles): 2.1 % instead
+        largest term of the drift bound. Measured on fig. 12 with it (6 cycles): 2.1 % instead
         of 5.2 % of the float run's tracking error, at a drift bound of 0.00066 instead of
         0.00089.
     range_budget_fraction : target of the torque bound over the whole tunable box (every
         sub-box), as a fraction of the largest torque limit; None: only reported.
+    saturation_give : a stored 32-bit state saturates to the largest box inside its state box
+        whose bounds are whole multiples of its top byte's step, if that gives up at most this
+        share of the box's half-width (program.aligned_saturation); None: to the state box
+        itself. The top byte alone then decides the saturation. For the lever arm: x1 to
+        +-3.875 rad (box +-3.93), x2 to +-25 rad/s (the box), x3 to +-2.75 N m (box +-2.91).
     """
 
     state_margin: float = 0.25
@@ -124,6 +129,7 @@ class FixedOptions:
     drift_budget_fraction: float | None = 0.001
     nearest_share: float | None = 0.25
     range_budget_fraction: float | None = 0.05
+    saturation_give: float | None = 0.1
 
 
 @dataclass
@@ -389,7 +395,7 @@ class FixedDesign:
             input_magnitude=input_mag, input_word=input_word, rounding=rounding,
             state_port=self.port["state"], state_output=self.out_port["state_next"],
             state_frac_cap=dict(caps or {}), unit_ports=self.unit_ports,
-            frac_drop=dict(drops or {}),
+            frac_drop=dict(drops or {}), saturation_give=self.fixed.saturation_give,
         )
 
     @cached_property

@@ -157,6 +157,7 @@ class Plan:
     state_rounding: str = "nearest"
     state_frac_cap: dict[int, int] = field(default_factory=dict)  # no finer than the value stored
     unit_ports: frozenset = frozenset()  # derived inputs in [.., 1] that may be exactly 1: products bypass them
+    saturation_give: float | None = None  # see `aligned_saturation`
 
 
 def operand_bits(program: "FixedProgram", n: FNode, j: int) -> int:
@@ -478,10 +479,25 @@ class _Lowering:
         lo, hi = self.plan.state_ranges[element]
         src = self.nodes[node].fmt
         post = target.f - src.f
-        lo_q = math.ceil(lo * 2.0 ** target.f)
-        hi_q = math.floor(hi * 2.0 ** target.f)
+        lo_q, hi_q = aligned_saturation(math.ceil(lo * 2.0 ** target.f), math.floor(hi * 2.0 ** target.f),
+                                        target.w, self.plan.saturation_give)
         return self.add(FNode("sat", target, (node,), op=op_k, work=32, work_f=target.f, post=post,
                               rounding=self.plan.state_rounding, lo_q=lo_q, hi_q=hi_q))
+
+
+def aligned_saturation(lo_q: int, hi_q: int, word: int, give: float | None) -> tuple[int, int]:
+    """The saturation bounds of a stored state: [lo_q, hi_q], or the largest box inside it whose
+    bounds are whole multiples of the top byte's step (2^(w-8) LSB), if that gives up at most
+    `give` of the box's half-width on either side. Then the top byte alone decides the
+    saturation (the assembly compares one byte, not the whole word), and the state stays
+    inside the declared box, which is what the error analysis assumes of it."""
+    if give is None or word <= 8:
+        return lo_q, hi_q
+    step = 1 << (word - 8)
+    a_lo, a_hi = -((-lo_q) // step) * step, (hi_q // step) * step
+    if not a_lo < a_hi or max(a_lo - lo_q, hi_q - a_hi) > give * (hi_q - lo_q) / 2:
+        return lo_q, hi_q
+    return a_lo, a_hi
 
 
 def lower(ops: OpList, plan: Plan, context: str = "") -> FixedProgram:
