@@ -13,7 +13,7 @@ import pytest
 from codegen.controller import ControllerOptions
 from codegen.fixed import int_model
 from codegen.fixed.avr_bench import to_q
-from codegen.fixed.backend import derived_formats, derived_signs
+from codegen.fixed.backend import derived_formats, derived_signs, saturation_box
 from codegen.fixed.design import FixedOptions
 from codegen.fixed.program import unit_q
 from codegen.fixed.sil import FixedLibrary, cached_build
@@ -149,6 +149,25 @@ def test_non_finite_input_gives_zero_torque_and_no_update(built):
     after = np.zeros(3, dtype=np.int32)
     lib.lib.kappa_fx_state_get(state, after.ctypes.data)
     assert np.array_equal(before, after)
+
+
+def test_state_init_clamps_to_the_box_the_step_saturates_to(built):
+    """kappa_state_init at a first measurement beyond the lever arm's x1 saturation box
+    (+-3.875 rad, inside the declared +-3.93) starts at that box's edge, as the step would store
+    it; inside the box it starts at the measurement (rounded to Q3.28)."""
+    import ctypes
+
+    build, lib = built
+    program = build.design.chosen.program
+    lo_q, hi_q = saturation_box(build.design, program, 0)
+    f = program.state_formats[0].f
+    assert hi_q * 2.0**-f < 3.9 < build.design.state_ranges[0][1]
+    state = lib.new(2)
+    got = np.zeros(3, dtype=np.int32)
+    for y0, want in ((3.9, hi_q), (-3.9, lo_q), (1.25, round(1.25 * 2**f))):
+        lib.lib.kappa_state_init(state, ctypes.c_float(y0))
+        lib.lib.kappa_fx_state_get(state, got.ctypes.data)
+        assert got[0] == want, y0
 
 
 @pytest.mark.parametrize("spec_name,options", [

@@ -320,9 +320,13 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                         "lo_q": max(math.ceil(lo * 2.0 ** f.f), -f.qmax), "hi_q": min(math.floor(hi * 2.0 ** f.f), f.qmax)})
     derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": gen.c_comment(gen.derived_doc(n))}
                    for n, f in zip(names, dfmt)]
-    state_ctx = [{"field": STATE_FIELDS[e], "ctype": f.ctype, "q": _q(f),
-                  "lo": f"{design.state_ranges[e][0]:.6g}", "hi": f"{design.state_ranges[e][1]:.6g}",
-                  "unit": spec.ranges[STATE_UNITS[e]].unit} for e, f in enumerate(state_fmt)]
+    state_ctx = []
+    for e, f in enumerate(state_fmt):
+        lo_q, hi_q = saturation_box(design, program, e)
+        state_ctx.append({"field": STATE_FIELDS[e], "ctype": f.ctype, "q": _q(f),
+                          "lo": f"{f.value(lo_q):.6g}", "hi": f"{f.value(hi_q):.6g}",
+                          "box_lo": f"{design.state_ranges[e][0]:.6g}", "box_hi": f"{design.state_ranges[e][1]:.6g}",
+                          "unit": "N m (eta / b)" if e == 2 else spec.ranges[STATE_UNITS[e]].unit})
     outputs_q = [{"field": "u", "ctype": out_fmt["u"].ctype, "q": _q(out_fmt["u"]), "doc": "applied torque (eq. 21)"},
                  {"field": "u_unc", "ctype": out_fmt["u_unc"].ctype, "q": _q(out_fmt["u_unc"]),
                   "doc": "unconstrained torque (eq. 12)"}]
@@ -470,9 +474,12 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
                           "u_budget_fraction": design.fixed.u_budget_fraction,
                           "budget_scope": design.fixed.budget_scope, "splits": dict(design.fixed.splits),
                           "drift_budget_fraction": design.fixed.drift_budget_fraction,
-                          "saturate_inputs": design.fixed.saturate_inputs, "avr_asm": design.fixed.avr_asm},
+                          "saturate_inputs": design.fixed.saturate_inputs, "avr_asm": design.fixed.avr_asm,
+                          "saturation_give": design.fixed.saturation_give},
         "box": {"signals": {n: list(design.signal_range(n)) for n in SIGNALS},
                 "state": {STATE_FIELDS[e]: list(b) for e, b in enumerate(design.state_ranges)},
+                "state_saturation": {STATE_FIELDS[e]: [fmt.value(q) for q in saturation_box(design, program, e)]
+                                     for e, fmt in enumerate(program.state_formats)},
                 "tunables": tunables, "tunable_boxes": design.n_boxes - 1,
                 "default_tunables": {n: spec.tunable(n).default for n in design.tunable_dims}},
         "bounds": {

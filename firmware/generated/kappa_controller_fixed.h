@@ -79,11 +79,13 @@ typedef struct {
     int16_t obs_lc3_over_b;   /* Q9.6 (int16): ESO discretisation constant (eq. 41-45) */
 } kappa_derived_t;
 
-/* ESO state carried from one sample to the next (eq. 40-45), saturated to the declared box */
+/* ESO state carried from one sample to the next (eq. 40-45), saturated to a box inside the
+ * declared one the proof covers (its bounds whole steps of the top byte where that gives up
+ * little: FixedOptions.saturation_give) */
 typedef struct {
-    int32_t x1;   /* Q3.28 (int32) in [-3.92699, 3.92699] rad */
-    int32_t x2;   /* Q6.25 (int32) in [-25, 25] rad/s */
-    int32_t x3;   /* Q5.26 (int32) in [-2.9125, 2.9125] rad/s^2 */
+    int32_t x1;   /* Q3.28 (int32) in [-3.875, 3.875] rad (box [-3.92699, 3.92699]) */
+    int32_t x2;   /* Q6.25 (int32) in [-25, 25] rad/s (box [-25, 25]) */
+    int32_t x3;   /* Q5.26 (int32) in [-2.75, 2.75] N m (eta / b) (box [-2.9125, 2.9125]) */
 } kappa_state_t;
 
 /* one sample's measurement and reference (float API) */
