@@ -164,15 +164,10 @@ def peephole(lines: list[str]) -> list[str]:
 
 
 # ------------------------------------------------------------------ dead instructions
-def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
-    """Remove instructions whose every result (registers and flags) is overwritten or never
-    read on any path to the return, e.g. the sign byte of a value whose shift did not need
-    it. One backward pass: the code's branches all go forward (`Nf` to the next `N:`), so what
-    is live after an instruction is known when it is reached. Memory, I/O, stack and control
-    flow stay; an instruction this table does not know stays and is taken to read everything.
-    result: the registers of the returned value (read at `ret`, with r1)."""
-    parsed = [_operands(line) for line in lines]
-    labels: dict[int, str] = {}   # line index -> local label number
+def _forward_targets(lines: list[str]):
+    """(line index -> local label number, target(k, ref): the line of the label that the
+    branch or jump at line k, to `ref` ("3f"), lands on). Raises ValueError for any other ref."""
+    labels: dict[int, str] = {}
     for k, line in enumerate(lines):
         text = line.split(";")[0].strip()
         if text.endswith(":") and text[:-1].isdigit():
@@ -182,9 +177,21 @@ def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str
         name = ref[:-1]
         found = next((j for j in range(k + 1, len(lines)) if labels.get(j) == name), None)
         if not ref.endswith("f") or found is None:
-            raise ValueError(f"drop_dead: {lines[k].strip()!r} does not branch forward to a local label")
+            raise ValueError(f"{lines[k].strip()!r} does not branch forward to a local label")
         return found
 
+    return labels, target
+
+
+def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
+    """Remove instructions whose every result (registers and flags) is overwritten or never
+    read on any path to the return, e.g. the sign byte of a value whose shift did not need
+    it. One backward pass: the code's branches all go forward (`Nf` to the next `N:`), so what
+    is live after an instruction is known when it is reached. Memory, I/O, stack and control
+    flow stay; an instruction this table does not know stays and is taken to read everything.
+    result: the registers of the returned value (read at `ret`, with r1)."""
+    parsed = [_operands(line) for line in lines]
+    labels, target = _forward_targets(lines)
     everything = {f"r{n}" for n in range(32)} | {SREG}
     live_at: dict[int, set[str]] = {}
     at_return = {ZERO_REGISTER, *result}
@@ -261,15 +268,7 @@ def path_cycles(lines: list[str], never: str | None = None) -> tuple[int, int]:
     cycles taken and 1 not, RJMP 2; a branch whose comment contains `never` is taken as not
     taken. The step's branches all go forward (`Nf`), so one backward pass gives both."""
     parsed = [_operands(line) for line in lines]
-    label_at = {}
-    for k, line in enumerate(lines):
-        text = line.split(";")[0].strip()
-        if text.endswith(":") and text[:-1].isdigit():
-            label_at[k] = text[:-1]
-
-    def target(k: int, ref: str) -> int:
-        return next(j for j in range(k + 1, len(lines)) if label_at.get(j) == ref[:-1])
-
+    _, target = _forward_targets(lines)
     short, long_ = [0] * (len(lines) + 1), [0] * (len(lines) + 1)
     for k in range(len(lines) - 1, -1, -1):
         op, args = parsed[k]
