@@ -16,7 +16,7 @@ import pytest
 
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_peephole import drop_dead, peephole, static_cycles, zero_once
+from codegen.fixed.avr_peephole import compare_with_zero, drop_dead, peephole, static_cycles, zero_once
 from codegen.fixed.avr_bench import (CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets,
                                      random_boxes)
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
@@ -141,6 +141,23 @@ def test_dead_instructions_go_and_everything_read_stays():
     assert drop_dead(loads) == ["ret"] and drop_dead(loads, ("r22", "r23", "r24", "r25")) == loads
     with pytest.raises(ValueError, match="does not branch forward"):   # the pass assumes it
         drop_dead(["1:", "cp r4, r1", "brge 1b", "ret"])
+
+
+def test_a_borrow_only_subtraction_becomes_a_compare_with_the_zero():
+    """The low byte of 0 - x that only lends its borrow to the next byte: the SUB whose
+    difference nothing reads becomes CP (same flags), CP of a just-cleared register compares
+    with r26 (zero from the entry on), and the clear goes; with another writer of r26, or a
+    difference that is read, everything stays."""
+    lines = ["clr r26", "ldd r18, Y+0", "ldd r19, Y+1", "clr r22", "sub r22, r18", "sbc r23, r19",
+             "adc r23, r26", "std Y+2, r23", "ret"]   # r26 read as a product sequence reads it
+    out = drop_dead(compare_with_zero(drop_dead(lines)))
+    assert out == ["clr r26", "ldd r18, Y+0", "ldd r19, Y+1", "cp r26, r18", "sbc r23, r19", "adc r23, r26",
+                   "std Y+2, r23", "ret"]
+    assert lines[4] == "sub r22, r18"   # the input is not changed
+    read = lines[:7] + ["std Y+3, r22"] + lines[7:]
+    assert drop_dead(compare_with_zero(drop_dead(read))) == read
+    written = lines[:7] + ["mov r26, r23", "std Y+4, r26"] + lines[7:]   # r26 no longer only zero
+    assert drop_dead(compare_with_zero(drop_dead(written))) == (written[:4] + ["cp r22, r18"] + written[5:])
 
 
 def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build):
@@ -290,7 +307,7 @@ def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
 
 @needs_avr
 def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
-    """Exact cycles on the same inputs (982 for avr-gcc's code, 617 for the assembly when this
+    """Exact cycles on the same inputs (982 for avr-gcc's code, 615 for the assembly when this
     was written)."""
     asm, c = max(side_by_side[False]["step_cycles"]), max(side_by_side[True]["step_cycles"])
     assert asm <= 0.85 * c, (asm, c)

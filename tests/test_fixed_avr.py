@@ -80,19 +80,19 @@ def test_fixed_step_is_at_most_a_quarter_of_the_float_step(section):
 def test_a_looser_budget_buys_cycles(section):
     """The torque budget is what the formats trade for cycles: designed for 20 times the budget
     (no drift or range budget) the step is faster and its bound larger, and still bit-exact
-    (measured 495 cycles against 617, |u - u_real| <= 0.16 N m against 0.0081)."""
+    (measured 494 cycles against 615, |u - u_real| <= 0.16 N m against 0.0081)."""
     assert section["fixed_loose_budget_mismatches"] == 0
     assert section["fixed_step_cycles_at_loose_budget"] < section["fixed_step_cycles"]
     assert section["fixed_u_bound_default_at_loose_budget"] > 10 * section["fixed_u_bound_default"]
 
 
 @pytest.mark.xfail(strict=True, reason="not met: the sound design (torque bound <= 1 % at the defaults and "
-                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 617 cycles on the AVR as "
+                   "<= 5 % over every tunable, bounded drift of the rounded ESO) takes 615 cycles on the AVR as "
                    "generated assembly (982 as avr-gcc's code for the C step), with its operations in the order "
                    "the scheduler found. About 86 of them are the call, entry and return (PUSH/POP of the 18 "
                    "saved registers the values need, pointers to q and d); the default path runs 8 products "
                    "(38 MUL instructions), loads about 50 bytes and stores 30, and 5 clamps; "
                    "codegen/fixed/avr_asm.py. Formats alone decide the rest: designed for a 20 times looser "
-                   "torque budget (bound 0.16 N m) the same step takes 495 cycles")
+                   "torque budget (bound 0.16 N m) the same step takes 494 cycles")
 def test_fixed_step_meets_the_issue_cycle_target(section):
     assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES

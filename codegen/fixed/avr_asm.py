@@ -63,7 +63,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Mapping
 
-from codegen.fixed.avr_peephole import drop_dead, path_cycles, peephole, static_cycles, zero_once
+from codegen.fixed.avr_peephole import (compare_with_zero, drop_dead, path_cycles, peephole, static_cycles,
+                                       zero_once)
 from codegen.fixed.avr_schedule import improve_order, reordered
 from codegen.fixed.fixed_c import headroom, last_reads, store_ready
 from codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
@@ -1433,4 +1434,6 @@ def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int
         lines += [f"ldd r{r}, Y+{offset + k}" for k, r in enumerate(ret)]
     lines[-1] += "      ; return u"
     lines += [f"pop r{r}" for r in reversed(saved)] + ["ret", f".size {name}, .-{name}"]
-    return AsmStep(tuple(drop_dead(lines, tuple(f"r{r}" for r in ret))), tuple(e.stores))
+    result = tuple(f"r{r}" for r in ret)
+    lines = drop_dead(compare_with_zero(drop_dead(lines, result), f"r{ZERO_OF_PRODUCT}"), result)
+    return AsmStep(tuple(lines), tuple(e.stores))

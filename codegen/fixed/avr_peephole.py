@@ -186,7 +186,7 @@ def _forward_targets(lines: list[str]):
 def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
     """Remove instructions whose every result (registers and flags) is overwritten or never
     read on any path to the return, e.g. the sign byte of a value whose shift did not need
-    it. One backward pass: the code's branches all go forward (`Nf` to the next `N:`), so what
+    it; a SUB / SBC whose difference is never read becomes the CP / CPC of its flags. One backward pass: the code's branches all go forward (`Nf` to the next `N:`), so what
     is live after an instruction is known when it is reached. Memory, I/O, stack and control
     flow stay; an instruction this table does not know stays and is taken to read everything.
     result: the registers of the returned value (read at `ret`, with r1)."""
@@ -197,6 +197,7 @@ def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str
     at_return = {ZERO_REGISTER, *result}
     live: set[str] = set(at_return)
     keep = [True] * len(lines)
+    compares: dict[int, str] = {}   # line -> the compare that replaces a subtraction
     for k in range(len(lines) - 1, -1, -1):
         op, args = parsed[k]
         if k in labels:
@@ -221,8 +222,36 @@ def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str
             keep[k] = False
             live = after
             continue
+        if op in _COMPARE_OF and args[0] not in after:   # only the flags are read: compare
+            compares[k] = f"{_COMPARE_OF[op]} {', '.join(args)}"
+            writes = {SREG}
         live = (after - writes) | reads
-    return [line for line, kept in zip(lines, keep) if kept]
+    return [compares.get(k, line) for k, (line, kept) in enumerate(zip(lines, keep)) if kept]
+
+
+#: a subtraction whose difference no path reads is the compare that sets the same flags
+_COMPARE_OF = {"sub": "cp", "sbc": "cpc"}
+
+
+def compare_with_zero(lines: list[str], zero: str = "r26") -> list[str]:
+    """`clr rA` then `cp rA, rB` compares rB with zero: read `zero` instead (a register nothing
+    but one clear at the entry writes), so that the clear goes if nothing else reads rA
+    (drop_dead after this). Unchanged if `zero` is written anywhere else."""
+    def writes(line: str) -> bool:
+        op, args = _operands(line)
+        known = effects(op, args) if op and op != "ret" else (set(), set())
+        return known is None or zero in known[1]   # an instruction this table does not know may
+
+    writers = [k for k, line in enumerate(lines) if writes(line)]
+    if len(writers) != 1 or _operands(lines[writers[0]]) != ("clr", [zero]):
+        return lines
+    out = list(lines)
+    for k in range(writers[0] + 1, len(lines) - 1):
+        op, args = _operands(lines[k])
+        nop, nargs = _operands(lines[k + 1])
+        if op == "clr" and nop == "cp" and nargs[0] == args[0]:
+            out[k + 1] = f"cp {zero}, {nargs[1]}"
+    return out
 
 
 def zero_once(lines: list[str], reg: str = "r26") -> list[str]:

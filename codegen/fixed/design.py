@@ -97,8 +97,8 @@ class FixedOptions:
         rounding left out of this budget, a design with a Q7.8 torque met the one-step budget
         and tracked fig. 12 25 % worse than float. With the innovation limit and `nearest_share`,
         measured on fig. 12: the fixed trajectory is 2.1 % of the float run's tracking error
-        from it at 0.001 (617 cycles), 3.0 % at 0.0015 (608), 5.3 % at 0.002 (591), and without
-        this budget (555) the loop is lost; the closed-loop test allows 5 %.)
+        from it at 0.001 (615 cycles), 3.0 % at 0.0015 (606), 5.3 % at 0.002 (589), and without
+        this budget (554) the loop is lost; the closed-loop test allows 5 %.)
     nearest_share : a 16-bit value narrowed from 32 bits by a byte or more rounds to nearest
         instead of down when that alone takes this share off the drift bound
         (`nearest_roundings`); None: only the torque rounds to nearest. For the lever arm it is
