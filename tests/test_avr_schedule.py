@@ -13,31 +13,17 @@ import numpy as np
 import pytest
 
 from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_bench import SIGNALS, random_boxes
 from codegen.fixed.avr_peephole import path_cycles
 from codegen.fixed.avr_schedule import improve_order, reordered
 from codegen.fixed.backend import cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.fixed_c import store_ready
 from codegen.fixed.program import aligned_saturation
+from test_fixed_support import model_feed
 
 
 @pytest.fixture(scope="module")
 def build(spec):
     return cached_build(spec)
-
-
-def _feed(build, n: int, seed: int) -> dict:
-    """Random states and signals in the bench's boxes, derived constants at the defaults."""
-    design = build.design
-    program = design.chosen.program
-    rng = np.random.default_rng(seed)
-    lo, hi = random_boxes(build)
-    ports = [(design.port["state"], e) for e in range(3)] + [(design.port[s], 0) for s in SIGNALS]
-    feed = {port: rng.integers(a, b + 1, n) for port, a, b in zip(ports, lo, hi)}
-    derived = design.controller.derived_values()
-    for e, fmt in enumerate(derived_formats(design, program)):
-        feed[(design.port["derived"], e)] = np.full(n, fmt.quantise(float(derived[e])))
-    return {k: v for k, v in feed.items() if k in program.input_formats}
 
 
 def test_improve_order_keeps_arguments_first_and_never_ends_worse(build):
@@ -59,7 +45,7 @@ def test_improve_order_keeps_arguments_first_and_never_ends_worse(build):
     moved = reordered(program, order)
     assert all(a < k for k, n in enumerate(moved.nodes) for a in n.args)
     assert spread(moved) < spread(program)
-    feed = _feed(build, 2000, 5)
+    feed = model_feed(build, 2000, 5)
     want, _ = int_model.run(program, feed, check_containers=False)
     got, _ = int_model.run(moved, feed, check_containers=False)
     assert want.keys() == got.keys() and all(np.array_equal(want[k], got[k]) for k in want)
@@ -70,7 +56,7 @@ def test_improve_order_keeps_arguments_first_and_never_ends_worse(build):
 
 def test_the_scheduled_step_ranks_below_the_spec_order(build):
     """emit_step searches the node order after the placements of the saturations: for the lever
-    arm the step it keeps has a shorter worst case at the defaults (avr_asm.rank) than the best
+    arm the step it keeps has a shorter worst case at the defaults (AsmStep.rank) than the best
     step in the spec's order."""
     design = build.design
     program = design.chosen.program
@@ -81,8 +67,8 @@ def test_the_scheduled_step_ranks_below_the_spec_order(build):
         ordered, names = avr_asm.early_saturation(program, aliases, late)
         for keep_return in (False, True):
             step, _ = avr_asm._fewest_pairs(ordered, layout, aliases, "kappa_step_q", names, keep_return)
-            unscheduled = min(unscheduled, avr_asm.rank(step))
-    scheduled = avr_asm.rank(avr_asm.emit_step(program, layout, aliases))
+            unscheduled = min(unscheduled, step.rank)
+    scheduled = avr_asm.emit_step(program, layout, aliases).rank
     assert scheduled < unscheduled - 1   # at least two cycles shorter
 
 

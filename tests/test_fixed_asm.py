@@ -17,11 +17,11 @@ import pytest
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
 from codegen.fixed.avr_peephole import compare_with_zero, drop_dead, peephole, static_cycles, zero_once
-from codegen.fixed.avr_bench import (CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets,
-                                     random_boxes)
+from codegen.fixed.avr_bench import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
 from codegen.specs import load_spec
+from test_fixed_support import model_feed
 from host import emulator
 
 needs_avr = pytest.mark.skipif(bool(emulator.missing_tools()), reason="avr-gcc / simavr not installed")
@@ -170,14 +170,7 @@ def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build
     assert sorted(names) == list(range(len(program.nodes))) and names != tuple(range(len(program.nodes)))
     x3 = moved.outputs[(design.out_port["state_next"], 2)]
     assert moved.nodes[x3].kind == "sat" and moved.nodes[x3].args[0] == x3 - 1
-    rng = np.random.default_rng(3)
-    lo, hi = random_boxes(build)   # the 3 states and 5 signals, as the bench draws them
-    ports = [(design.port["state"], e) for e in range(3)] + [(design.port[n], 0) for n in SIGNALS]
-    feed = {port: rng.integers(a, b + 1, 2000) for port, a, b in zip(ports, lo, hi)}
-    derived = design.controller.derived_values()
-    for e, fmt in enumerate(derived_formats(design, program)):
-        feed[(design.port["derived"], e)] = np.full(2000, fmt.quantise(float(derived[e])))
-    feed = {k: v for k, v in feed.items() if k in program.input_formats}
+    feed = model_feed(build, 2000, 3)
     want, _ = int_model.run(program, feed, check_containers=False)
     got, _ = int_model.run(moved, feed, check_containers=False)
     assert want.keys() == got.keys() and all(np.array_equal(want[k], got[k]) for k in want)

@@ -11,6 +11,25 @@ from codegen.fixed.backend import SIGNALS, signal_formats
 from codegen.fixed.sil import FixedLibrary, cached_build
 
 
+def model_feed(build, n: int, seed: int) -> dict:
+    """int_model's input feed for n random cases: the 3 states and 5 signals drawn as the
+    bench draws them (codegen.fixed.avr_bench.random_boxes), the derived constants at the
+    defaults."""
+    from codegen.fixed.avr_bench import random_boxes
+    from codegen.fixed.backend import derived_formats
+
+    design = build.design
+    program = design.chosen.program
+    rng = np.random.default_rng(seed)
+    lo, hi = random_boxes(build)
+    ports = [(design.port["state"], e) for e in range(3)] + [(design.port[s], 0) for s in SIGNALS]
+    feed = {port: rng.integers(a, b + 1, n) for port, a, b in zip(ports, lo, hi)}
+    derived = design.controller.derived_values()
+    for e, fmt in enumerate(derived_formats(design, program)):
+        feed[(design.port["derived"], e)] = np.full(n, fmt.quantise(float(derived[e])))
+    return {k: v for k, v in feed.items() if k in program.input_formats}
+
+
 def build_and_library(spec, options=None, fixed=None):
     build = cached_build(spec, options, fixed)
     return build, FixedLibrary(build)

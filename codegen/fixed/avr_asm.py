@@ -38,7 +38,7 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
   but the value holds a pair meanwhile), and with fewer and fewer of the saved register pairs
   (each costs a PUSH and a POP per byte); the best variant's node order is then searched
   (codegen.fixed.avr_schedule: the spec's order keeps values in registers longer than they
-  need), and the step ranked best is kept (`rank`: its worst case at the defaults, by
+  need), and the step ranked best is kept (`AsmStep.rank`: its worst case at the defaults, by
   codegen.fixed.avr_peephole.path_cycles, then its static count).
 
 It handles the node kinds a step of ESO + law + clamp needs (state, in, const, add, sub, fmin,
@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Mapping
 
 from codegen.fixed.avr_peephole import (compare_with_zero, drop_dead, path_cycles, peephole, static_cycles,
@@ -107,6 +108,13 @@ class AsmStep:
 
     lines: tuple[str, ...]
     stores: tuple[str, ...]
+
+    @cached_property
+    def rank(self) -> float:
+        """What the variants of a step are ranked by: the cycles of its longest path with the
+        unit factors at 1 (the worst case at the default tunables, kappa_w = 1), the static
+        count of all its instructions (the other paths too) breaking ties. Computed once."""
+        return path_cycles(list(self.lines), never=NOT_ONE)[1] + 1e-4 * static_cycles(self.lines)
 
     def c_strings(self) -> list[str]:
         """The lines as C string literals for a top-level __asm__ statement."""
@@ -1346,7 +1354,7 @@ def emit_step(program: FixedProgram, layout: Layout,
         except AsmUnsupported as e:
             error = error or e
             continue
-        if best is None or rank(step) < rank(best):
+        if best is None or step.rank < best.rank:
             best, chosen = step, (ordered, names, pairs, keep_return)
     if best is None:
         raise error
@@ -1358,7 +1366,7 @@ def emit_step(program: FixedProgram, layout: Layout,
         order = improve_order(ordered, _ranked_with(layout, aliases, name, search_pairs, keep_return))
         moved, moved_names = reordered(ordered, order), tuple(names[k] for k in order)
         step, moved_pairs = _fewest_pairs(moved, layout, aliases, name, moved_names, keep_return)
-        if rank(step) < rank(best):
+        if step.rank < best.rank:
             best, chosen = step, (moved, moved_names, moved_pairs, keep_return)
     return best if marker is None else _emit(chosen[0], layout, aliases, name, marker, *chosen[1:])
 
@@ -1367,17 +1375,10 @@ def _ranked_with(layout: Layout, aliases, name: str, pairs: tuple[int, ...], kee
     """program -> rank of its step emitted with these pairs (math.inf where it cannot be)."""
     def cycles(program: FixedProgram) -> float:
         try:
-            return rank(_emit(program, layout, aliases, name, None, None, pairs, keep_return))
+            return _emit(program, layout, aliases, name, None, None, pairs, keep_return).rank
         except AsmUnsupported:
             return math.inf
     return cycles
-
-
-def rank(step: AsmStep) -> float:
-    """What the variants of a step are ranked by: the cycles of its longest path with the unit
-    factors at 1 (the worst case at the default tunables, kappa_w = 1), the static count of
-    all its instructions (the other paths too) breaking ties."""
-    return path_cycles(list(step.lines), never=NOT_ONE)[1] + 1e-4 * static_cycles(step.lines)
 
 
 def _fewest_pairs(program: FixedProgram, layout: Layout, aliases, name: str, names: tuple[int, ...],
@@ -1394,7 +1395,7 @@ def _fewest_pairs(program: FixedProgram, layout: Layout, aliases, name: str, nam
             if best is None:
                 raise
             break
-        if best is None or rank(step) < rank(best[0]):
+        if best is None or step.rank < best[0].rank:
             best = (step, pairs)
     return best
 
