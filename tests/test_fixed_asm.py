@@ -16,7 +16,8 @@ import pytest
 
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_peephole import compare_with_zero, drop_dead, peephole, static_cycles, zero_once
+from codegen.fixed.avr_peephole import (compare_with_zero, drop_dead, forward_copies, path_cycles, peephole,
+                                       static_cycles, zero_once)
 from codegen.fixed.avr_bench import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
@@ -160,6 +161,75 @@ def test_a_borrow_only_subtraction_becomes_a_compare_with_the_zero():
     assert drop_dead(compare_with_zero(drop_dead(written))) == (written[:4] + ["cp r22, r18"] + written[5:])
 
 
+def code(lines: list[str]) -> list[str]:
+    """The instructions without their comments."""
+    return [x.split(";")[0].strip() for x in lines]
+
+
+def test_a_copy_of_a_dying_register_is_computed_in_it():
+    """forward_copies: `mov rC, rA` where rA dies, after a straight run that makes rA afresh and
+    never touches rC: the run computes in rC instead and the MOV goes (one cycle). It stays
+    where rC is read in the run, rA is read after the MOV, a label is in the run, an instruction
+    of the run cannot take rC (LDI into r2-r15) or the run's first write may be skipped."""
+    run = ["mov r14, r25", "lsl r14", "sbc r14, r14            ; 0xFF if negative", "movw r12, r24",
+           "mov r18, r14", "rol r18", "std Y+0, r18", "ret"]
+    assert code(forward_copies(run)) == ["mov r18, r25", "lsl r18", "sbc r18, r18", "movw r12, r24", "rol r18",
+                                         "std Y+0, r18", "ret"]
+    assert forward_copies(run)[2].endswith("; 0xFF if negative")
+    kept = [run[:4] + ["add r12, r18"] + run[4:],            # r18 read before the copy
+            run[:5] + ["std Y+1, r14"] + run[5:],            # r14 read after it
+            run[:1] + ["1:"] + run[1:],                      # not one straight run
+            ["ldi r20, 3", "add r20, r2", "mov r8, r20", "std Y+0, r8", "ret"],   # no LDI r8
+            ["ldi r20, 3", "sbrc r2, 7", "ldi r20, 4", "mov r16, r20", "std Y+0, r16", "ret"]]
+    for lines in kept:
+        assert forward_copies(lines) == lines, lines
+    assert forward_copies(["ldi r20, 3", "add r20, r2", "mov r16, r20", "std Y+0, r16", "ret"]) == \
+        ["ldi r16, 3", "add r16, r2", "std Y+0, r16", "ret"]
+
+
+def test_a_skipped_instruction_may_not_run():
+    """SBRC / SBRS: the next instruction (one word here) runs or not, so what it writes does not
+    end what was there before, and it stays. The skip takes 1 cycle and the next instruction's,
+    or 2 (datasheet)."""
+    lines = ["ldi r27, 11", "sbrc r9, 7", "ldi r27, 245", "std Y+11, r27", "ret"]
+    assert drop_dead(lines) == lines
+    assert drop_dead(lines[:1] + lines[2:]) == lines[2:]   # without the skip the first LDI is dead
+    assert path_cycles(lines) == (1 + 2 + 2 + 4, 1 + 2 + 2 + 4)
+    assert path_cycles(["sbrc r9, 7", "lpm", "ret"]) == (2 + 4, 1 + 3 + 4)
+
+
+def test_rounding_to_nearest_at_a_byte_lends_bit_7_as_the_carry(build):
+    """A value rounded to nearest and narrowed by whole bytes (rd - xh2 into Q6.9): of x +
+    2^(8k - 1) the byte that falls off only lends its bit 7, so LSL puts that in the carry and
+    ADC r1 adds it to the kept bytes; no immediate is loaded (3 cycles for two bytes, not 4)."""
+    program = build.design.chosen.program
+    rounded = [i for i, n in enumerate(program.nodes)
+               if n.kind in ("add", "sub") and n.rounding == "nearest" and n.post < 0 and n.post % 8 == 0]
+    assert rounded
+    sections = node_sections(build)
+    for i in rounded:
+        body = sections[f"t{i}"][1]
+        k = next(k for k, x in enumerate(body) if x.startswith("lsl "))
+        kept = program.nodes[i].fmt.w // 8
+        assert [x.split(",")[1].strip() for x in body[k + 1:k + 1 + kept]] == ["r1"] * kept, body
+        assert all(x.startswith("adc ") for x in body[k + 1:k + 1 + kept]), body
+        assert not [x for x in body if x.startswith("ldi ")], body
+
+
+def test_the_unit_bypass_shifts_its_dying_operand_in_place(build):
+    """kappa_w = 1 skips its product: u_unc, which nothing reads after it, is shifted in its own
+    registers and its kept bytes copied to the result's; the byte that falls off is never
+    copied (the scratch register r27 is not used on that path)."""
+    full = default_step(build).lines
+    lines = code(full)
+    start = next(k for k, x in enumerate(full) if avr_asm.NOT_ONE in x)
+    end = next(k for k in range(start, len(lines)) if lines[k].startswith("rjmp "))
+    bypass = lines[start + 1:end]
+    assert bypass and not [x for x in bypass if "r27" in x], bypass
+    moves = [x for x in bypass if x.startswith("mov ")]
+    assert len(moves) == 4, bypass   # the sign byte's, and three kept bytes
+
+
 def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build):
     """The stored x3 = sat(xh3) follows xh3 (still in registers), or xh3's last other use,
     and each reordered program computes the same integers as the original on 2000 random
@@ -197,12 +267,17 @@ def check_case_values(build) -> list[np.ndarray]:
     return int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})[1]
 
 
+def default_step(build) -> avr_asm.AsmStep:
+    """The assembly step of the build's design (the one its C file holds)."""
+    design = build.design
+    program = design.chosen.program
+    return assembly_step(design, step_layout(design, program, derived_formats(design, program)))[0]
+
+
 def node_sections(build) -> dict[str, tuple[str, list[str]]]:
     """The default step's instructions by node: name -> (what the node is, e.g. "mul m16
     Q6.25 (int32)", its instructions), from the "; t8 = ..." comment that opens each node."""
-    design = build.design
-    program = design.chosen.program
-    lines = assembly_step(design, step_layout(design, program, derived_formats(design, program)))[0].lines
+    lines = default_step(build).lines
     sections, current = {}, None
     for line in lines:
         code, _, comment = line.partition(";")
@@ -218,9 +293,11 @@ def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build
     """A saturation that is only stored (each ESO state) stores its argument's registers or a
     bound's bytes, with no copy of the argument (only its top byte goes to r27, for the one
     unsigned compare); its bounds are whole steps of the top byte (program.
-    aligned_saturation), so it compares no other byte; and the bench's check cases (codegen.
-    fixed.avr_bench.check_cases) take each one to both bounds and inside (int_model at the
-    defaults), so the target's zero mismatches cover all three stores."""
+    aligned_saturation), so it compares no other byte; lo and hi differ in the top byte alone,
+    so one store of the bound serves both sides, the argument's sign bit picking its top byte
+    (SBRC); and the bench's check cases (codegen.fixed.avr_bench.check_cases) take each one to
+    both bounds and inside (int_model at the defaults), so the target's zero mismatches cover
+    all three stores."""
     design = build.design
     program = design.chosen.program
     sats = {name: body for name, (what, body) in node_sections(build).items() if what.startswith("sat ")}
@@ -229,7 +306,9 @@ def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build
         assert [x for x in body if x.startswith(("mov ", "movw "))] == [body[0]], name
         assert body[0].startswith("mov r27, ") and body[1].startswith("subi r27, "), name
         assert not [x for x in body if x.startswith(("cp ", "cpc "))], name
-        assert sum(x.startswith("std ") for x in body) == 3 * 4, name   # argument, lo, hi
+        assert sum(x.startswith("std ") for x in body) == 2 * 4, name   # the argument, the bound
+        top = body[0].split(", ")[1]
+        assert [x for x in body if x.startswith("sbrc ")] == [f"sbrc {top}, 7"], name
     values = check_case_values(build)
     for i in design.state_nodes(program):
         n, v = program.nodes[i], values[i]
@@ -300,7 +379,7 @@ def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
 
 @needs_avr
 def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
-    """Exact cycles on the same inputs (982 for avr-gcc's code, 615 for the assembly when this
+    """Exact cycles on the same inputs (982 for avr-gcc's code, 600 for the assembly when this
     was written)."""
     asm, c = max(side_by_side[False]["step_cycles"]), max(side_by_side[True]["step_cycles"])
     assert asm <= 0.85 * c, (asm, c)
@@ -320,13 +399,18 @@ def test_model_assisted_laws_read_their_tables_in_assembly(spec_name):
     """The law with the model's cos (lever arm) or sin and tanh (pendulum), tables in flash
     with linear interpolation: the assembly equals the model on the target and beats avr-gcc's
     code for the C step. The pendulum's needs more registers than the AVR has at some node, so
-    values wait in output fields not written yet (spills) and are read back: this covers them."""
+    values wait in output fields not written yet (spills) and are read back: this covers them.
+    The lever arm's product path (kappa_w < 1, which the bench's first two parameter sets run)
+    uses the registers of values already stored and reads them back before the two paths join
+    (avr_asm `_Emitter.restore`): this covers that."""
     spec = load_spec(spec_name)
     options = ControllerOptions(model_assisted=True)
     build = cached_build(spec, options)
     assert build.report["avr_step"].startswith("AVR assembly")
     if spec_name == "damped_pendulum":
         assert "until it is needed" in build.files["kappa_controller_fixed.c"]   # a spill
+    else:   # the product that kappa_w = 1 skips takes stored values' registers, then reads them back
+        assert "back in its registers" in build.files["kappa_controller_fixed.c"]
     asm, c = (fixed_benchmark(spec, options, c_step=c_step) for c_step in (False, True))
     assert asm["mismatches"] == 0 and c["mismatches"] == 0 and asm["random_cases"] > 0
     assert max(asm["step_cycles"]) <= 0.85 * max(c["step_cycles"])

@@ -23,16 +23,23 @@ codegen.fixed.int_model bit for bit). What it does differently from the compiler
   factor is proven to fit 24 bits (`FNode.fits24`) multiplies that factor's third byte alone
   (M8X16_SEQUENCE: 6 MUL instructions instead of 8);
 - the exactly-1 test of a product's factor (kappa_w, which the setter caps at 1) reads its
-  top byte from d through the scratch register, holding no pair across the two paths;
+  top byte from d through the scratch register, holding no pair across the two paths; the
+  bypass shifts the other factor in its own registers when nothing reads it after; the
+  product path (not the defaults') may take the registers of values already stored and reads
+  them back before the paths join (`restore`), so the registers the bypass needs decide how
+  many are saved;
 - a stored state's saturation runs right after its argument or after the argument's last
   other use (`early_saturation`), while the argument is still in registers, and makes no copy
   of it: inside the box it stores the argument's registers, outside it the bound's bytes
   (`saturated_store`); one unsigned compare of the top byte decides "inside", and where the
   bounds are whole steps of the top byte (codegen.fixed.program.aligned_saturation) no other
-  byte is compared;
-- a compare with an integer skips its low zero bytes (x - 0 never borrows);
+  byte is compared; bounds that differ in the top byte alone are one store, the argument's
+  sign bit picking the top byte (SBRC);
+- a compare with an integer skips its low zero bytes (x - 0 never borrows); rounding to
+  nearest before a shift by whole bytes adds the dropped byte's bit 7 (LSL, then ADC r1);
 - what no path reads is removed at the end (codegen.fixed.avr_peephole.drop_dead), e.g. a
-  sign byte made for a shift that did not need it;
+  sign byte made for a shift that did not need it, and a value computed only to be copied is
+  computed in the copy's register (`forward_copies`);
 - the step is emitted for both placements of the saturations, with and without keeping the
   returned torque in registers to the end (`keep_return`: a copy then replaces the read back,
   but the value holds a pair meanwhile), and with fewer and fewer of the saved register pairs
@@ -64,8 +71,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Mapping
 
-from codegen.fixed.avr_peephole import (compare_with_zero, drop_dead, path_cycles, peephole, static_cycles,
-                                       zero_once)
+from codegen.fixed.avr_peephole import (compare_with_zero, drop_dead, forward_copies, path_cycles, peephole,
+                                       static_cycles, zero_once)
 from codegen.fixed.avr_schedule import improve_order, reordered
 from codegen.fixed.fixed_c import headroom, last_reads, store_ready
 from codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
@@ -77,6 +84,11 @@ SCRATCH = 27  # r27: immediates (LDI needs r16-r31)
 NOT_ONE = "the factor is not exactly 1"  # the comment of the branch a unit factor (kappa_w = 1) skips
 MUL_PAIRS = (22, 18, 20, 16)
 OTHER_PAIRS = (24, 14, 12, 10, 8, 6, 4, 2)
+#: free pairs made before the two paths of a unit factor (nothing moves on the bypass): the
+#: 32-bit result's two and one for the bypass's shift; the product path makes its own room
+#: (`_Emitter.restore`). Four, with values moved out of r16-r23 beforehand, measured 603
+#: cycles for the lever arm where three measure 600 (the product path is not the default's).
+ROOM_BEFORE_UNIT = 3
 SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat", "sin", "cos",
              "tanh")
 
@@ -207,6 +219,7 @@ class _Emitter:
         self.label = 0
         self.now = -1
         self.branching = False  # inside the two paths of a product with 1: nothing may move
+        self.restoring: list[tuple[int, list[int], list[int]]] | None = None  # product path: `restore`
         self.pinned: set[int] = set()  # registers the current node reads: never evicted or moved
         self.staging: set[int] = set()  # pairs holding a copy of a product operand
         self.temps: list[int] = []  # pairs to give back after the current node
@@ -316,7 +329,7 @@ class _Emitter:
     def evictable(self, mul: bool, spill: bool = True) -> tuple[int, int] | None:
         """(next read, node) of the live value to drop from the registers: a stored one needed
         last, else (if spill) one needed last that a free spill slot can hold (`spill_slot`)."""
-        for need_home in (True, False) if spill else (True,):
+        for need_home in (True, False) if spill and self.restoring is None else (True,):
             best = None
             for i, v in self.vals.items():
                 if not v.pairs or (mul and not set(v.pairs) & set(MUL_PAIRS)):
@@ -345,7 +358,7 @@ class _Emitter:
 
     def evict(self, mul: bool) -> None:
         """Drop from the registers the live stored value needed last (read back from memory)."""
-        if self.branching:
+        if self.branching and self.restoring is None:
             raise AsmUnsupported(f"node {self.names[self.now]}: out of registers inside a branch")
         best = self.evictable(mul)
         if best is None:
@@ -353,9 +366,12 @@ class _Emitter:
         self.evict_node(best[1])
 
     def evict_node(self, i: int) -> None:
-        if self.branching:
-            raise AsmUnsupported(f"node {self.names[self.now]}: out of registers inside a branch")
         v = self.vals[i]
+        if self.branching and (self.restoring is None or v.home is None):
+            raise AsmUnsupported(f"node {self.names[self.now]}: out of registers inside a branch")
+        if (self.restoring is not None and max(self.uses[i]) > self.now
+                and all(k != i for k, _, _ in self.restoring)):
+            self.restoring.append((i, list(v.regs), list(v.pairs)))
         if v.home is None:   # spilled: the value waits in a field that is free meanwhile
             k = self.spill_slot(i)
             base, offset = self.slots[k][:2]
@@ -406,7 +422,7 @@ class _Emitter:
             raise AsmUnsupported(f"node {self.names[i]}: a constant used as a value")
         v = self.vals[i]
         if not v.regs:
-            if self.branching:
+            if self.branching and self.restoring is None:
                 raise AsmUnsupported(f"node {self.names[self.now]}: a value read back inside a branch")
             v.regs, v.pairs = self.owned(n.fmt.w // 8)
             self.load(v.home[0], v.home[1], n.fmt.w // 8, into=v.regs)
@@ -475,8 +491,8 @@ class _Emitter:
         self.copy(out, regs)
         return out
 
-    def shifted(self, regs: list[int], s: int, nbytes: int, spare: int = 0, dst: list[int] | None = None
-                ) -> list[int]:
+    def shifted(self, regs: list[int], s: int, nbytes: int, spare: int = 0, dst: list[int] | None = None,
+                in_place: bool = False) -> list[int]:
         """regs (a signed value) times 2^s (s < 0: floor of the division), as nbytes.
 
         Whole bytes are renaming; the remaining bits are shifted in a fresh copy. spare: proven
@@ -485,7 +501,7 @@ class _Emitter:
         A right shift reads the bytes of regs above nbytes; a left shift does not need them.
         dst: where a right shift by the trick may leave its result instead of a fresh copy (the
         byte that falls off goes through the scratch register); the caller copies what comes
-        back if it is not dst."""
+        back if it is not dst. in_place: regs may be changed there (they die on this path)."""
         if s == 0:
             return self.extended(regs, nbytes)
         k, b = divmod(abs(s), 8)
@@ -519,11 +535,11 @@ class _Emitter:
         above = len(x) > k + nbytes
         if b >= 5 and not trick and (above or (8 - b) * (nbytes + 1) + 3 < b * nbytes):
             if dst is not None:   # the sign byte above is made in dst, then shifted with it
-                return self.shift_into(dst, x[k:k + nbytes + 1], 8 - b, sign_first=True)
+                return self.shift_into(dst, x[k:k + nbytes + 1], 8 - b, sign_first=True, in_place=in_place)
             x, trick = self.extended(x, k + nbytes + 1), True
         if trick:   # (x << (8 - b)) >> 8 (k + 1): x has 8 - b spare bits, or a byte above
             if dst is not None:
-                return self.shift_into(dst, x[k:k + nbytes + 1], 8 - b, sign_first=False)
+                return self.shift_into(dst, x[k:k + nbytes + 1], 8 - b, sign_first=False, in_place=in_place)
             w = self.writable(x[k:k + nbytes + 1])
             self.shift_bits(w, 8 - b, left=True)
             return self.extended(w[1:], nbytes)
@@ -531,12 +547,22 @@ class _Emitter:
         self.shift_bits(w, b, left=False)
         return self.extended(w, nbytes)
 
-    def shift_into(self, dst: list[int], window: list[int], bits: int, sign_first: bool) -> list[int]:
+    def shift_into(self, dst: list[int], window: list[int], bits: int, sign_first: bool,
+                   in_place: bool = False) -> list[int]:
         """dst = bytes 1.. of window << bits (the right-shift trick of `shifted`), the byte
         that falls off in the scratch register. Missing bytes of window above are its sign:
-        made before the shift if sign_first (the bits come in from there), else after."""
+        made before the shift if sign_first (the bits come in from there), else after.
+        in_place: window's registers may be changed: shifted where they are and then copied
+        to dst but for the byte that falls off (one MOV less)."""
         target = [SCRATCH] + dst
         n = min(len(window), len(target))
+        if in_place and sign_first and ZERO not in window[:n] and len(set(window[:n])) == n:
+            work = window[:n] + target[n:]
+            if n < len(target):
+                self.fill_sign(target[n:], window[n - 1])
+            self.shift_bits(work, bits, left=True)
+            self.copy(dst[:n - 1], work[1:n])
+            return dst
         self.copy(target[:n], window[:n])
         if sign_first and n < len(target):
             self.fill_sign(target[n:], target[n - 1])
@@ -584,7 +610,7 @@ class _Emitter:
         self.temps += pairs   # shifted in place; `define` keeps the pairs the result lies in
         pairs = []
         if n.post < 0 and n.rounding == "nearest":   # only the bytes the shift below reads
-            self.add_const(regs[: (-n.post) // 8 + n.fmt.w // 8 + 1], 1 << (-n.post - 1))
+            self.add_half(regs[: (-n.post) // 8 + n.fmt.w // 8 + 1], -n.post)
         if n.post != 0:
             spare = headroom(n, n.work_f, n.work)
             if n.post < 0 and n.rounding == "nearest":
@@ -621,6 +647,20 @@ class _Emitter:
                 self.op(f"ldi r{SCRATCH}, {b}")
                 src = SCRATCH
             self.op(f"{('sub' if k == first else 'sbc') if subtract else ('add' if k == first else 'adc')} r{r}, r{src}")
+
+    def add_half(self, regs: list[int], s: int) -> None:
+        """regs += 2^(s - 1): rounding to nearest before a right shift by s drops the low s
+        bits. Where s is whole bytes, the byte below the kept ones only lends its bit 7 as the
+        carry (LSL; it is dropped), so no immediate is loaded."""
+        j = s // 8 - 1
+        if s % 8:
+            self.add_const(regs, 1 << (s - 1))
+            return
+        if regs[j] == ZERO:   # 0 + 0x80 carries nothing
+            return
+        self.op(f"lsl r{regs[j]}", "its bit 7 rounds (the byte is dropped)")
+        for r in regs[j + 1:]:
+            self.op(f"adc r{r}, r{ZERO}")
 
     def work_copy(self, x: list[int] | int, nbytes: int, keep: list[int] | int = ()) -> tuple[list[int], list[int]]:
         """Registers the node owns holding x: x's own if they are temporaries, else a copy.
@@ -1026,13 +1066,10 @@ class _Emitter:
         for a in n.args:   # in registers before the branch: no value moves inside it
             if self.p.nodes[self.root(a)].kind not in ("state", "in", "const"):
                 self.value(a)
-        # nothing may move inside the two paths, so room is made first: four pairs hold the
-        # result, then a product's operands and partial sums (the bypass shifts into the
-        # result; six measured 2 cycles more for the lever arm, 3 fewer for the pendulum)
-        while len(self.regs.free) < 4 and self.evictable(False):
+        # nothing moves on the bypass, so its room is made first (ROOM_BEFORE_UNIT); the
+        # product path may take the registers of stored values and reads them back at its end
+        while len(self.regs.free) < ROOM_BEFORE_UNIT and self.evictable(False):
             self.evict(False)
-        while not set(MUL_PAIRS) <= self.regs.free and self.relocate():
-            pass
         final, final_pairs = self.owned(w)
         self.branching = True
         product, done = self.new_label(), self.new_label()
@@ -1044,13 +1081,16 @@ class _Emitter:
         nb = max(w, o.fmt.w // 8)
         if shift < 0 and n.rounding == "nearest":
             x = self.writable(self.extended(x, nb))
-            self.add_const(x, 1 << (-shift - 1))
-        bypass = self.shifted(x, shift, nb, dst=final)
+            self.add_half(x, -shift)
+        dies = (max(self.uses[other]) == self.now and self.stored_at.get(other, -1) < self.now
+                and [self.root(a) for a in n.args].count(other) == 1)   # read by this node's paths alone
+        bypass = self.shifted(x, shift, nb, dst=final, in_place=dies)
         if bypass is not final:
             self.copy(final, bypass[:w])
         self.op(f"rjmp {done}f")
         self.op(f"{product}:")
         self.end_node()   # the paths exclude each other: the product reuses the registers
+        self.restoring = []
         if n.post == 0 and w == 4:
             self.multiply(n, final)
         else:
@@ -1058,9 +1098,26 @@ class _Emitter:
             v = self.vals.pop(-1)
             self.copy(final, v.regs)
             self.regs.give(v.pairs)
+        self.end_node()
+        self.restore()
         self.op(f"{done}:")
         self.branching = False
         self.vals[i] = _Value(final, final_pairs)
+
+    def restore(self) -> None:
+        """End of the product path of a unit factor: the stored values it took the registers of
+        are read back into them, so that both paths join with the same registers."""
+        taken, self.restoring = self.restoring, None
+        for i, _, _ in taken:
+            v = self.vals[i]
+            self.regs.give(v.pairs)
+        for i, regs, pairs in taken:
+            v = self.vals[i]
+            for p in pairs:
+                self.regs.free.remove(p)
+            self.op("", f"t{self.names[i]} back in its registers")
+            self.load(v.home[0], v.home[1], len(regs), into=regs)
+            v.regs, v.pairs = regs, pairs
 
     def branch_unless_one(self, i: int, one: int, product: int) -> None:
         """Branch to product unless node i's integer is `one`. A derived constant (in d) is
@@ -1176,7 +1233,7 @@ class _Emitter:
         if n.post > 0:   # clamp first, in the source's units, so the left shift cannot overflow
             self.clamp(regs, n.lo_q >> n.post, -((-n.hi_q) >> n.post))
         if n.post < 0 and n.rounding == "nearest":
-            self.add_const(regs, 1 << (-n.post - 1))
+            self.add_half(regs, -n.post)
         if n.post:
             moved, moved_pairs = self.work_copy(self.shifted(regs, n.post, 4), 4)
             self.regs.give(pairs)
@@ -1209,17 +1266,21 @@ class _Emitter:
         top, shift = regs[-1], 8 * (nbytes - 1)
         # a bound whose lower bytes are all 0 or all 1 is decided by the top byte: x <= lo (which
         # stores lo either way) is top < lo_top, or top <= lo_top; x >= hi the same way up
-        lo_top, hi_top, low = lo >> shift, hi >> shift, (1 << shift) - 1
-        lo_whole, hi_whole = (lo & low) in (0, low), (hi & low) in (0, low)
-        inside = (lo_top + ((lo & low) != 0), hi_top - ((hi & low) != low))
+        lo_top, hi_top, lower = lo >> shift, hi >> shift, (1 << shift) - 1
+        lo_whole, hi_whole = (lo & lower) in (0, lower), (hi & lower) in (0, lower)
+        inside = (lo_top + ((lo & lower) != 0), hi_top - ((hi & lower) != lower))
         by_top = inside[0] <= inside[1]
+        by_sign = inside[0] <= 0 <= inside[1] + 1   # outside, the sign tells the side
         if inside[1] - inside[0] >= 255:   # every top byte is inside: nothing to saturate
             self.store(base, offset, regs)
             self.stored(port, base, offset)
             return
-        if by_top:
+        if by_top and by_sign and lo_whole and hi_whole and lo & lower == hi & lower:
             self.inside_by_top_byte(top, inside, keep)
-            if inside[0] <= 0 <= inside[1] + 1:   # outside, the sign tells the side
+            self.store_bound_by_sign(base, offset, nbytes, top, lo, hi)
+        elif by_top:
+            self.inside_by_top_byte(top, inside, keep)
+            if by_sign:
                 self.op(f"tst r{top}")
                 self.op(f"brmi {low}f", "below lo's top byte")
             else:
@@ -1227,21 +1288,31 @@ class _Emitter:
         else:
             self.compare(regs, lo)
             self.op(f"brlt {low}f", f"< {lo}")
-        if not (by_top and hi_whole):
-            self.compare(regs, hi + 1)
-            self.op(f"brlt {keep}f", f"<= {hi}")
-        self.store_const(base, offset, hi, nbytes)
-        self.op(f"rjmp {done}f")
-        self.op(f"{low}:")
-        if by_top and not lo_whole:
-            self.compare(regs, lo)
-            self.op(f"brge {keep}f", f">= {lo}")
-        self.store_const(base, offset, lo, nbytes)
+        if not (by_top and by_sign and lo_whole and hi_whole and lo & lower == hi & lower):
+            if not (by_top and hi_whole):
+                self.compare(regs, hi + 1)
+                self.op(f"brlt {keep}f", f"<= {hi}")
+            self.store_const(base, offset, hi, nbytes)
+            self.op(f"rjmp {done}f")
+            self.op(f"{low}:")
+            if by_top and not lo_whole:
+                self.compare(regs, lo)
+                self.op(f"brge {keep}f", f">= {lo}")
+            self.store_const(base, offset, lo, nbytes)
         self.op(f"rjmp {done}f")
         self.op(f"{keep}:")
         self.store(base, offset, regs)
         self.op(f"{done}:")
         self.stored(port, base, offset)
+
+    def store_bound_by_sign(self, base: str, offset: int, nbytes: int, top: int, lo: int, hi: int) -> None:
+        """Store the bound on x's side where lo and hi differ in the top byte alone: their
+        lower bytes, then hi's top byte or, if x (top byte in top) is negative, lo's."""
+        self.store_const(base, offset, lo, nbytes - 1)
+        self.op(f"ldi r{SCRATCH}, {(hi >> 8 * (nbytes - 1)) & 0xFF}")
+        self.op(f"sbrc r{top}, 7", "x < 0: lo")
+        self.op(f"ldi r{SCRATCH}, {(lo >> 8 * (nbytes - 1)) & 0xFF}")
+        self.store(base, offset + nbytes - 1, [SCRATCH])
 
     def inside_by_top_byte(self, top: int, inside: tuple[int, int], label: int) -> None:
         """Branch to label if the signed byte in top is in [inside[0], inside[1]]: one unsigned
@@ -1436,5 +1507,6 @@ def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int
     lines[-1] += "      ; return u"
     lines += [f"pop r{r}" for r in reversed(saved)] + ["ret", f".size {name}, .-{name}"]
     result = tuple(f"r{r}" for r in ret)
-    lines = drop_dead(compare_with_zero(drop_dead(lines, result), f"r{ZERO_OF_PRODUCT}"), result)
+    lines = forward_copies(drop_dead(compare_with_zero(drop_dead(lines, result), f"r{ZERO_OF_PRODUCT}"), result),
+                           result)
     return AsmStep(tuple(lines), tuple(e.stores))

@@ -31,6 +31,8 @@ import numpy as np
 from codegen import generate as gen
 from codegen.controller import ControllerOptions
 from codegen.fixed import int_model
+from codegen.fixed.avr_asm import NOT_ONE
+from codegen.fixed.avr_peephole import path_cycles
 from codegen.fixed.backend import SIGNALS, STATE_FIELDS, saturation_box, signal_formats
 from codegen.fixed.design import FixedOptions
 from codegen.fixed.sil import cached_build, host_sources
@@ -433,6 +435,15 @@ def _flash(elf: Path) -> dict:
     return out
 
 
+def step_path_cycles(build) -> list[int] | None:
+    """[shortest, longest] cycles of kappa_step_q's own instructions (entry to RET, the call
+    not included) at the default tunables (kappa_w = 1: its product skipped), by the
+    datasheet (avr_peephole.path_cycles); None for the C step. Every path, also those the
+    recorded inputs do not take (all three ESO states saturating in one step)."""
+    lines = build.context["step_asm_lines"]
+    return list(path_cycles(lines, never=NOT_ONE)) if lines else None
+
+
 #: the issue's targets for the fixed step on the AVR (default configuration)
 TARGET_STEP_CYCLES = 600
 TARGET_STRETCH_CYCLES = 400
@@ -496,6 +507,7 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
         "fixed_c_step_vs_model_mismatches": c_step["mismatches"],
         "fixed_step_cycles_mean": round(float(np.mean(r["step_cycles"])), 1),
         "fixed_step_cycles_min": min(r["step_cycles"]),
+        "fixed_step_path_cycles": step_path_cycles(build),
         "fixed_float_api_step_cycles": max(r["float_api_cycles"]),
         "fixed_param_set_cycles": r["set_cycles"],
         "fixed_to_float": round(step / float_cycles, 4),

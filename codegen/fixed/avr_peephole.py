@@ -10,7 +10,9 @@ branch or return ends what a pass assumes. Interrupt handlers do not rely on r1 
 
 `drop_dead` then removes, over the whole function, every instruction whose results no path
 reads (a liveness pass over registers and the status flags; the step's branches all go
-forward).
+forward), and `forward_copies` computes a value that is made only to be copied in the copy's
+register (the MOV goes). A skip (SBRC, SBRS) makes the next instruction conditional: both
+passes and the cycle counts treat it so.
 
 `static_cycles` and `path_cycles` count the result by the datasheet: every instruction once,
 or along the shortest and the longest path.
@@ -48,6 +50,8 @@ _ALU1 = {"lsl", "lsr", "asr", "neg", "com", "inc", "dec", "swap"}   # d = op d (
 _ALU1_CARRY = {"rol", "ror"}
 _IMM = {"subi", "andi", "ori"}
 _PRODUCTS = {"mul", "muls", "mulsu"}
+#: skip the next instruction (one word here) if a register's bit is clear / set
+SKIPS = {"sbrc", "sbrs"}
 #: never removed: memory, I/O, the stack and control flow
 _EFFECTS = {"st", "std", "push", "pop", "out", "ret", "rjmp", "call", "rcall"}
 
@@ -116,6 +120,8 @@ def _effects(op: str, args: tuple[str, ...]) -> tuple[set[str], set[str]] | None
         return {args[-1]}, set()
     if op == "pop":
         return set(), {args[0]}
+    if op in SKIPS:   # the next instruction runs or not: `drop_dead`, `path_cycles`
+        return {args[0]}, set()
     if op.startswith("br"):
         return {SREG}, set()
     if op == "rjmp":
@@ -164,14 +170,17 @@ def peephole(lines: list[str]) -> list[str]:
 
 
 # ------------------------------------------------------------------ dead instructions
+@lru_cache(maxsize=4096)
+def _local_label(line: str) -> str | None:
+    """The number of a local label line ("3:"), else None."""
+    text = line.split(";")[0].strip()
+    return text[:-1] if text.endswith(":") and text[:-1].isdigit() else None
+
+
 def _forward_targets(lines: list[str]):
     """(line index -> local label number, target(k, ref): the line of the label that the
     branch or jump at line k, to `ref` ("3f"), lands on). Raises ValueError for any other ref."""
-    labels: dict[int, str] = {}
-    for k, line in enumerate(lines):
-        text = line.split(";")[0].strip()
-        if text.endswith(":") and text[:-1].isdigit():
-            labels[k] = text[:-1]
+    labels = {k: name for k, name in enumerate(map(_local_label, lines)) if name}
 
     def target(k: int, ref: str) -> int:
         name = ref[:-1]
@@ -186,11 +195,25 @@ def _forward_targets(lines: list[str]):
 def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
     """Remove instructions whose every result (registers and flags) is overwritten or never
     read on any path to the return, e.g. the sign byte of a value whose shift did not need
-    it; a SUB / SBC whose difference is never read becomes the CP / CPC of its flags. One backward pass: the code's branches all go forward (`Nf` to the next `N:`), so what
-    is live after an instruction is known when it is reached. Memory, I/O, stack and control
-    flow stay; an instruction this table does not know stays and is taken to read everything.
+    it; a SUB / SBC whose difference is never read becomes the CP / CPC of its flags. One
+    backward pass (`_liveness`). Memory, I/O, stack and control flow stay; an instruction this
+    table does not know stays and is taken to read everything.
     result: the registers of the returned value (read at `ret`, with r1)."""
-    parsed = [_operands(line) for line in lines]
+    keep, compares, _ = _liveness(lines, result, remove=True)
+    return [compares.get(k, line) for k, (line, kept) in enumerate(zip(lines, keep)) if kept]
+
+
+def live_after(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[set[str]]:
+    """What some path reads after each line before writing it (registers and SREG)."""
+    return _liveness(lines, result, remove=False)[2]
+
+
+def _liveness(lines: list[str], result: tuple[str, ...], remove: bool):
+    """The backward liveness pass: the step's branches all go forward (`Nf` to the next `N:`),
+    so what is live after an instruction is known when it is reached. remove: drop what no
+    path reads, and turn a subtraction only its flags are read of into a compare, as it goes.
+    Returns (kept per line, line -> its compare, live after each line)."""
+    parsed = [_parsed(line) for line in lines]
     labels, target = _forward_targets(lines)
     everything = {f"r{n}" for n in range(32)} | {SREG}
     live_at: dict[int, set[str]] = {}
@@ -198,8 +221,11 @@ def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str
     live: set[str] = set(at_return)
     keep = [True] * len(lines)
     compares: dict[int, str] = {}   # line -> the compare that replaces a subtraction
+    after_line: list[set[str]] = [set()] * len(lines)
     for k in range(len(lines) - 1, -1, -1):
         op, args = parsed[k]
+        if not remove:
+            after_line[k] = set(live)
         if k in labels:
             live_at[k] = set(live)
         if not op:
@@ -213,20 +239,88 @@ def drop_dead(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str
         after = set(live)
         if op.startswith("br"):
             after |= live_at[target(k, args[-1])]
-        known = effects(op, args)
+            if not remove:
+                after_line[k] = after
+        known = _frozen_effects(op, args)
         if known is None:
             live = after | everything
             continue
         reads, writes = known
-        if op not in _EFFECTS and not op.startswith("br") and writes and not writes & after:
+        if k > 0 and parsed[k - 1][0] in SKIPS:   # may not run: kept, and what it writes may stay live
+            live = after | reads
+            continue
+        if remove and op not in _EFFECTS and not op.startswith("br") and writes and not writes & after:
             keep[k] = False
             live = after
             continue
-        if op in _COMPARE_OF and args[0] not in after:   # only the flags are read: compare
+        if remove and op in _COMPARE_OF and args[0] not in after:   # only the flags are read: compare
             compares[k] = f"{_COMPARE_OF[op]} {', '.join(args)}"
             writes = {SREG}
         live = (after - writes) | reads
-    return [compares.get(k, line) for k, (line, kept) in enumerate(zip(lines, keep)) if kept]
+    return keep, compares, after_line
+
+
+#: instructions that take any register r2-r31 where they take one (not LDI, SUBI, CPI ... which
+#: need r16-r31, nor MULS / MULSU, nor the pair instructions)
+_ANY_REGISTER = _ALU2 | _ALU2_CARRY | _ALU1 | _ALU1_CARRY | {"mov", "clr", "cp", "cpc", "tst", "ldd", "ld", "std",
+                                                             "st", "mul", "push", "pop"}
+
+
+def forward_copies(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
+    """`mov rC, rA` where rA dies: if rA was computed just before from a fresh definition (a
+    straight run that neither reads nor writes rC), compute it in rC instead and drop the MOV;
+    e.g. a sign byte made in one register and copied into a work copy's. Repeated until none
+    is left."""
+    while True:
+        live = live_after(lines, result)
+        for k, line in enumerate(lines):
+            op, args = _operands(line)
+            if op != "mov" or args[1] in live[k] or {args[0], args[1]} & {"r0", "r1"}:
+                continue
+            start = _fresh_run(lines, k, args[0], args[1])
+            if start is not None:
+                lines = lines[:start] + [_renamed(x, args[1], args[0]) for x in lines[start:k]] + lines[k + 1:]
+                break
+        else:
+            return lines
+
+
+def _fresh_run(lines: list[str], k: int, dst: str, src: str) -> int | None:
+    """The first line of the straight run before line k that computes src afresh (its first
+    instruction writes src without reading it) and never touches dst; None if there is none
+    or src cannot live in dst there."""
+    high = int(dst[1:]) >= 16
+    for j in range(k - 1, -1, -1):
+        op, args = _operands(lines[j])
+        if not op:
+            if lines[j].strip():   # a label or directive: the run would not be straight
+                text = lines[j].split(";")[0].strip()
+                if text:
+                    return None
+            continue
+        known = effects(op, args)
+        if known is None or op.startswith("br") or op in SKIPS or op in ("rjmp", "ret"):
+            return None
+        if j > 0 and _operands(lines[j - 1])[0] in SKIPS:
+            return None
+        reads, writes = known
+        if dst in reads | writes:
+            return None
+        if src in reads | writes and op not in _ANY_REGISTER and not (high and op in _IMM | {"ldi", "sbci", "cpi"}):
+            return None
+        if src in writes and src not in reads:
+            return j
+    return None
+
+
+def _renamed(line: str, old: str, new: str) -> str:
+    """The line with register operand old replaced by new (its comment kept)."""
+    op, args = _operands(line)
+    if old not in args:
+        return line
+    comment = line.partition(";")[2]
+    code = f"{op} {', '.join(new if a == old else a for a in args)}"
+    return f"{code:<24}; {comment.strip()}" if comment.strip() else code
 
 
 #: a subtraction whose difference no path reads is the compare that sets the same flags
@@ -306,6 +400,8 @@ def path_cycles(lines: list[str], never: str | None = None) -> tuple[int, int]:
         elif op == "rjmp":
             t = target(k, args[0])
             short[k], long_[k] = 2 + short[t], 2 + long_[t]
+        elif op in SKIPS:   # the skipped instruction is one word: 2 cycles when skipped
+            short[k], long_[k] = min(1 + short[k + 1], 2 + short[k + 2]), max(1 + long_[k + 1], 2 + long_[k + 2])
         elif op.startswith("br") and not (never and never in lines[k]):
             t = target(k, args[-1])
             short[k], long_[k] = min(1 + short[k + 1], 2 + short[t]), max(1 + long_[k + 1], 2 + long_[t])

@@ -360,6 +360,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "finite_check": finite_check, "hold_lines": hold, "convert_in_lines": convert_in,
         "convert_out_lines": convert_out, "kappa_lines": kappa.lines,
         "step_asm": step_asm.c_strings() if step_asm else [],
+        "step_asm_lines": list(step_asm.lines) if step_asm else [],   # (for the bench's path count)
         "offset_checks": layout.fields if step_asm else [],
     }
     env = gen.template_environment()

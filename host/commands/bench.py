@@ -127,6 +127,13 @@ def print_summary(result: dict) -> None:
             print(f"    designed for a {LOOSE_BUDGET_FACTOR}x looser torque budget (formats only; |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_at_loose_budget']:.3g} N m at the defaults)"
                   f" {avr['fixed_step_cycles_at_loose_budget']} cycles: the floor of this step's structure")
+        if avr.get("fixed_step_path_cycles"):
+            shortest, longest = avr["fixed_step_path_cycles"]
+            print(f"    its paths at the defaults: {shortest} to {longest} cycles of its own instructions (the"
+                  f" longest: all three ESO states saturating in one step), measured {avr['fixed_step_cycles_min']}"
+                  f" to {avr['fixed_step_cycles']} with the call on the recorded inputs; target <= "
+                  f"{avr['fixed_targets']['fixed_step_cycles_max']}: "
+                  f"{'met' if avr['fixed_targets']['fixed_step_cycles_met'] else 'NOT met'}")
         sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
                              for r in avr["fixed_step_sections"])
         print(f"    by section: {sections}")
