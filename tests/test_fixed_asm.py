@@ -16,8 +16,8 @@ import pytest
 
 from codegen.controller import ControllerOptions
 from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_peephole import (compare_with_zero, drop_dead, forward_copies, path_cycles, peephole,
-                                       static_cycles, zero_once)
+from codegen.fixed.avr_peephole import (add_to_cleared, compare_with_zero, drop_dead, forward_copies, path_cycles,
+                                       peephole, static_cycles, zero_once)
 from codegen.fixed.avr_bench import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets
 from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from codegen.fixed.program import FNode
@@ -185,6 +185,19 @@ def test_a_copy_of_a_dying_register_is_computed_in_it():
         assert forward_copies(lines) == lines, lines
     assert forward_copies(["ldi r20, 3", "add r20, r2", "mov r16, r20", "std Y+0, r16", "ret"]) == \
         ["ldi r16, 3", "add r16, r2", "std Y+0, r16", "ret"]
+
+
+def test_an_addition_to_a_cleared_byte_is_a_copy():
+    """add_to_cleared: `clr rA; add rA, rB` is `mov rA, rB` and leaves no carry, so the next
+    ADC is an ADD (one cycle less); without an ADC after it, only where no path reads the
+    ADD's flags."""
+    lines = ["clr r13", "add r13, r14", "adc r24, r15", "adc r25, r22", "std Y+4, r13", "ret"]
+    assert add_to_cleared(lines) == ["mov r13, r14", "add r24, r15", "adc r25, r22", "std Y+4, r13", "ret"]
+    alone = ["clr r13", "add r13, r14", "std Y+4, r13"]
+    assert add_to_cleared(alone + ["ret"]) == ["mov r13, r14", "std Y+4, r13", "ret"]
+    flags = alone + ["breq 1f", "std Y+5, r1", "1:", "ret"]   # the Z flag of the sum is read
+    assert add_to_cleared(flags) == flags
+    assert add_to_cleared(["clr r13", "add r13, r13", "ret"]) == ["clr r13", "add r13, r13", "ret"]
 
 
 def test_a_skipped_instruction_may_not_run():
@@ -356,9 +369,16 @@ def test_a_24_bit_factor_multiplies_its_top_byte_alone(build):
     i = wide[0]
     check = next(c for c in design.chosen.checks if c.node == i and c.what == "product operand 0 (24 bits)")
     assert check.ok and check.limit == 2**23 - 1
+    sections = node_sections(build)
     products = sorted(sum(x.split()[0] in ("mul", "muls", "mulsu") for x in body)
-                      for what, body in node_sections(build).values() if what.startswith("mul m32x16"))
+                      for what, body in sections.values() if what.startswith("mul m32x16"))
     assert products == [6, 8]
+    # the third byte is multiplied where it is (no copy into r16-r23), and the sum with the
+    # product works in the product's registers (its other operand, xh2, is read again later)
+    body = sections[f"t{i}"][1]
+    assert not [x for x in body if x.split()[0] in ("mov", "movw") and 16 <= int(x.split()[1][1:-1]) <= 23], body
+    total = next(k for k, m in enumerate(program.nodes) if m.kind == "add" and i in m.args)
+    assert not [x for x in sections[f"t{total}"][1] if x.startswith("movw ")], sections[f"t{total}"]
     third = check_case_values(build)[program.nodes[i].args[0]] >> 16
     assert np.any(third >= 1) and np.any(third <= -2)
 

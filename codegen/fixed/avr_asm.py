@@ -71,8 +71,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Mapping
 
-from codegen.fixed.avr_peephole import (compare_with_zero, drop_dead, forward_copies, path_cycles, peephole,
-                                       static_cycles, zero_once)
+from codegen.fixed.avr_peephole import (add_to_cleared, compare_with_zero, drop_dead, forward_copies, path_cycles,
+                                       peephole, static_cycles, zero_once)
 from codegen.fixed.avr_schedule import improve_order, reordered
 from codegen.fixed.fixed_c import headroom, last_reads, store_ready
 from codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
@@ -86,8 +86,8 @@ MUL_PAIRS = (22, 18, 20, 16)
 OTHER_PAIRS = (24, 14, 12, 10, 8, 6, 4, 2)
 #: free pairs made before the two paths of a unit factor (nothing moves on the bypass): the
 #: 32-bit result's two and one for the bypass's shift; the product path makes its own room
-#: (`_Emitter.restore`). Four, with values moved out of r16-r23 beforehand, measured 603
-#: cycles for the lever arm where three measure 600 (the product path is not the default's).
+#: (`_Emitter.restore`). Four, with values moved out of r16-r23 beforehand (before `restore`),
+#: measured 3 cycles more for the lever arm.
 ROOM_BEFORE_UNIT = 3
 SUPPORTED = ("state", "in", "const", "add", "sub", "fmin", "fmax", "mul", "scale", "neg", "sat", "sin", "cos",
              "tanh")
@@ -782,7 +782,18 @@ class _Emitter:
         w = n.work // 8
         x = self.operand(n.args[0], n.align[0], w)
         y = self.operand(n.args[1], n.align[1], w)
+        if n.kind == "add" and self.cheaper_in(y, x, w):   # x + y = y + x: work in y's registers
+            x, y = y, x
         return (*self.work_copy(x, w, y), y)
+
+    def cheaper_in(self, y: list[int] | int, x: list[int] | int, w: int) -> bool:
+        """Whether a work copy of y costs less than one of x (`work_copy`): y's registers are
+        this node's to change (its last use), or but for zero bytes its pairs' unused halves
+        can take, while x's are not."""
+        def own(v, other):
+            return not isinstance(v, int) and len(v) == w and (
+                self.fresh(v) or self.spare_halves(v, w, [] if isinstance(other, int) else other) is not None)
+        return own(y, x) and not own(x, y)
 
     def _additive(self, i, n):
         regs, pairs, y = self.two_operands(n)
@@ -944,6 +955,17 @@ class _Emitter:
         self.staging.add(out[0])
         return out
 
+    def staged_byte(self, reg: int) -> list[int]:
+        """One byte in r16-r23 (the factor a product multiplies alone), copied only if not there."""
+        if 16 <= reg <= 23:
+            self.pinned.add(reg)
+            return [reg]
+        out = self.temp(1, mul=True)
+        self.op(f"mov r{out[0]}, r{reg}")
+        self.pinned |= set(out)
+        self.staging.add(out[0] - out[0] % 2)
+        return out
+
     def release(self, regs: list[int]) -> None:
         """Give back this node's temporaries among regs early: the next step may use them."""
         for p in sorted({r - r % 2 for r in regs if r != ZERO}):
@@ -1033,8 +1055,10 @@ class _Emitter:
             self.product(sa, sb, out)
             self.unstage(sa)
             self.unstage(sb)
-        elif prim == "m32x16":
-            bs, ah = self.staged(b), self.staged(a[2:])
+        elif prim == "m32x16":   # (the 24-bit factor's third byte alone is multiplied)
+            bs = self.staged(b)
+            byte = fits24 and isinstance(a, list) and a[2] != ZERO
+            ah = self.staged_byte(a[2]) + a[3:] if byte else self.staged(a[2:])
             self.product(ah, bs, out, sign_byte=fits24)
             self.unstage(ah)
             al = self.staged(a[:2])
@@ -1257,7 +1281,9 @@ class _Emitter:
         strictly between those of lo and hi, one unsigned compare of it branches to the store
         of regs (`inside_by_top_byte`); a top byte on a bound's compares the whole value with
         that bound, unless the bound's lower bytes are all 0 or all 1 (whole multiples of the
-        top byte's step: program.aligned_saturation): then the top byte has decided it."""
+        top byte's step: program.aligned_saturation): then the top byte has decided it. Bounds
+        that differ in the top byte alone, on both sides of 0, are one store whose top byte the
+        sign picks (`store_bound_by_sign`)."""
         base, offset, nbytes = self.layout.outputs[port]
         if nbytes != len(regs):
             raise AsmUnsupported(f"output {port}: field width differs from its format")
@@ -1275,20 +1301,19 @@ class _Emitter:
             self.store(base, offset, regs)
             self.stored(port, base, offset)
             return
+        if by_top:
+            self.inside_by_top_byte(top, inside, keep)
         if by_top and by_sign and lo_whole and hi_whole and lo & lower == hi & lower:
-            self.inside_by_top_byte(top, inside, keep)
-            self.store_bound_by_sign(base, offset, nbytes, top, lo, hi)
-        elif by_top:
-            self.inside_by_top_byte(top, inside, keep)
-            if by_sign:
+            self.store_bound_by_sign(base, offset, nbytes, top, lo, hi)   # one store for both
+        else:
+            if by_top and by_sign:
                 self.op(f"tst r{top}")
                 self.op(f"brmi {low}f", "below lo's top byte")
-            else:
+            elif by_top:
                 self.byte_compare(top, inside[0], "brlt", low, "below lo's top byte")
-        else:
-            self.compare(regs, lo)
-            self.op(f"brlt {low}f", f"< {lo}")
-        if not (by_top and by_sign and lo_whole and hi_whole and lo & lower == hi & lower):
+            else:
+                self.compare(regs, lo)
+                self.op(f"brlt {low}f", f"< {lo}")
             if not (by_top and hi_whole):
                 self.compare(regs, hi + 1)
                 self.op(f"brlt {keep}f", f"<= {hi}")
@@ -1507,6 +1532,6 @@ def _emit(program: FixedProgram, layout: Layout, aliases, name: str, marker: int
     lines[-1] += "      ; return u"
     lines += [f"pop r{r}" for r in reversed(saved)] + ["ret", f".size {name}, .-{name}"]
     result = tuple(f"r{r}" for r in ret)
-    lines = forward_copies(drop_dead(compare_with_zero(drop_dead(lines, result), f"r{ZERO_OF_PRODUCT}"), result),
-                           result)
+    lines = drop_dead(compare_with_zero(drop_dead(lines, result), f"r{ZERO_OF_PRODUCT}"), result)
+    lines = forward_copies(add_to_cleared(lines, result), result)
     return AsmStep(tuple(lines), tuple(e.stores))

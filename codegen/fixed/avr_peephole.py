@@ -260,6 +260,30 @@ def _liveness(lines: list[str], result: tuple[str, ...], remove: bool):
     return keep, compares, after_line
 
 
+def add_to_cleared(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
+    """`clr rA` then `add rA, rB` is `mov rA, rB`, with the carry clear (0 + rB never carries):
+    so the next `adc` becomes `add`; where no ADC follows, only if no path reads the flags the
+    ADD set. (A work copy's byte below a shifted operand starts as zero.)"""
+    live = live_after(lines, result)
+    out, k = [], 0
+    while k < len(lines):
+        op, args = _parsed(lines[k])
+        nop, nargs = _parsed(lines[k + 1]) if k + 1 < len(lines) else ("", ())
+        if op == "clr" and nop == "add" and nargs[0] == args[0] and nargs[1] != args[0]:
+            after = _parsed(lines[k + 2]) if k + 2 < len(lines) else ("", ())
+            if after[0] == "adc":
+                out += [f"mov {args[0]}, {nargs[1]}", f"add {', '.join(after[1])}"]
+                k += 3
+                continue
+            if SREG not in live[k + 1]:
+                out.append(f"mov {args[0]}, {nargs[1]}")
+                k += 2
+                continue
+        out.append(lines[k])
+        k += 1
+    return out
+
+
 #: instructions that take any register r2-r31 where they take one (not LDI, SUBI, CPI ... which
 #: need r16-r31, nor MULS / MULSU, nor the pair instructions)
 _ANY_REGISTER = _ALU2 | _ALU2_CARRY | _ALU1 | _ALU1_CARRY | {"mov", "clr", "cp", "cpc", "tst", "ldd", "ld", "std",
