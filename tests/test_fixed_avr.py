@@ -80,7 +80,7 @@ def test_fixed_step_is_at_most_a_quarter_of_the_float_step(section):
 def test_a_looser_budget_buys_cycles(section):
     """The torque budget is what the formats trade for cycles: designed for 20 times the budget
     (no drift or range budget) the step is faster and its bound larger, and still bit-exact
-    (measured 494 cycles against 615, |u - u_real| <= 0.16 N m against 0.0081)."""
+    (measured 483 cycles against 590, |u - u_real| <= 0.16 N m against 0.0081)."""
     assert section["fixed_loose_budget_mismatches"] == 0
     assert section["fixed_step_cycles_at_loose_budget"] < section["fixed_step_cycles"]
     assert section["fixed_u_bound_default_at_loose_budget"] > 10 * section["fixed_u_bound_default"]
@@ -89,15 +89,17 @@ def test_a_looser_budget_buys_cycles(section):
 def test_fixed_step_meets_the_issue_cycle_target(section):
     """The issue's 600 cycles for the full step (ESO update + law + clamp, call and return
     included), the maximum over the bench's recorded inputs at the default configuration:
-    exact simavr cycles, so no tolerance (600 when this was written, 596 with all three ESO
+    exact simavr cycles, so no tolerance (590 when this was written, 586 with all three ESO
     states inside their boxes). Not every path runs on those inputs: the longest one at the
     defaults, all three states saturating in one step, is reported beside it
-    (`fixed_step_path_cycles`, counted by avr_peephole.path_cycles: 583 to 602 for the
-    function, 6 more with the bench's call; the recorded run saturates x3 alone). The
-    emulator agrees with that count: the call's cycles (min - shortest path, at least the
-    true ones) bring the longest path above every measured step."""
+    (`fixed_step_path_cycles`, counted by avr_peephole.path_cycles: 573 to 592 for the
+    function, 6 more with the bench's call, so 598 at most; the recorded run saturates x3
+    alone). The emulator agrees with that count: the call's cycles (min - shortest path, at
+    least the true ones) bring the longest path above every measured step, and that path
+    meets the target too."""
     assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES
     shortest, longest = section["fixed_step_path_cycles"]
     call = section["fixed_step_cycles_min"] - shortest
     assert 0 <= call <= 12   # CALL (4), RET's return is in the path; argument moves
     assert section["fixed_step_cycles"] <= longest + call
+    assert longest + call <= TARGET_STEP_CYCLES   # every path at the defaults, inputs or not

@@ -97,13 +97,13 @@ class FixedOptions:
         rounding left out of this budget, a design with a Q7.8 torque met the one-step budget
         and tracked fig. 12 25 % worse than float. With the innovation limit and `nearest_share`,
         measured on fig. 12: the fixed trajectory is 2.1 % of the float run's tracking error
-        from it at 0.001 (615 cycles), 3.0 % at 0.0015 (606), 5.3 % at 0.002 (589), and without
-        this budget (554) the loop is lost; the closed-loop test allows 5 %.)
+        from it at 0.001 (590 cycles), 3.0 % at 0.0015 (581), 5.3 % at 0.002 (567), and without
+        this budget (537) the loop is lost; the closed-loop test allows 5 %.)
     nearest_share : a 16-bit value narrowed from 32 bits by a byte or more rounds to nearest
         instead of down when that alone takes this share off the drift bound
         (`nearest_roundings`); None: only the torque rounds to nearest. For the lever arm it is
         the velocity error rd - xh2 (Q6.9, LSB 2 mrad/s): its floor's bias is k_v 2^-10 N m, the
-        largest term of the drift bound. Measured on fig. 12 with it (6 cycles): 2.1 % instead
+        largest term of the drift bound. Measured on fig. 12 with it (4 cycles): 2.1 % instead
         of 5.2 % of the float run's tracking error, at a drift bound of 0.00066 instead of
         0.00089.
     range_budget_fraction : target of the torque bound over the whole tunable box (every
