@@ -170,7 +170,8 @@ def test_a_copy_of_a_dying_register_is_computed_in_it():
     """forward_copies: `mov rC, rA` where rA dies, after a straight run that makes rA afresh and
     never touches rC: the run computes in rC instead and the MOV goes (one cycle). It stays
     where rC is read in the run, rA is read after the MOV, a label is in the run, an instruction
-    of the run cannot take rC (LDI into r2-r15) or the run's first write may be skipped."""
+    of the run cannot take rC (LDI into r2-r15), reads rA as a pointer's half, or the run's first
+    write may be skipped."""
     run = ["mov r14, r25", "lsl r14", "sbc r14, r14            ; 0xFF if negative", "movw r12, r24",
            "mov r18, r14", "rol r18", "std Y+0, r18", "ret"]
     assert code(forward_copies(run)) == ["mov r18, r25", "lsl r18", "sbc r18, r18", "movw r12, r24", "rol r18",
@@ -180,7 +181,8 @@ def test_a_copy_of_a_dying_register_is_computed_in_it():
             run[:5] + ["std Y+1, r14"] + run[5:],            # r14 read after it
             run[:1] + ["1:"] + run[1:],                      # not one straight run
             ["ldi r20, 3", "add r20, r2", "mov r8, r20", "std Y+0, r8", "ret"],   # no LDI r8
-            ["ldi r20, 3", "sbrc r2, 7", "ldi r20, 4", "mov r16, r20", "std Y+0, r16", "ret"]]
+            ["ldi r20, 3", "sbrc r2, 7", "ldi r20, 4", "mov r16, r20", "std Y+0, r16", "ret"],
+            ["ldi r30, 4", "ldd r20, Z+1", "mov r18, r30", "std Y+0, r18", "std Y+1, r20", "ret"]]   # Z reads r30
     for lines in kept:
         assert forward_copies(lines) == lines, lines
     assert forward_copies(["ldi r20, 3", "add r20, r2", "mov r16, r20", "std Y+0, r16", "ret"]) == \

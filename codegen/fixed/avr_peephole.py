@@ -328,7 +328,7 @@ def _fresh_run(lines: list[str], k: int, dst: str, src: str) -> int | None:
         if j > 0 and _operands(lines[j - 1])[0] in SKIPS:
             return None
         reads, writes = known
-        if dst in reads | writes:
+        if dst in reads | writes or (src in reads | writes and src not in args):   # (a pointer's half)
             return None
         if src in reads | writes and op not in _ANY_REGISTER and not (high and op in _IMM | {"ldi", "sbci", "cpi"}):
             return None
