@@ -96,8 +96,7 @@ def test_default_step_reads_every_field_from_y_or_z_and_clears_r26_once(build):
     """kappa_q_t puts the state, inputs and outputs behind one pointer: no X address is set up,
     r26 is the products' zero from the entry, the torque clamp tests the torque's sign before
     it loads a bound, and the exactly-1 test of kappa_w reads one byte."""
-    lines = [x.split(";")[0].strip() for x in assembly_step(build.design, step_layout(
-        build.design, build.design.chosen.program, derived_formats(build.design, build.design.chosen.program)))[0].lines]
+    lines = instructions(default_step(build).lines)
     assert not [x for x in lines if "X" in x.split(" ", 1)[-1] or x.startswith("movw r26")]
     assert lines.count("clr r26") == 1
     sign_tests = [x for what, body in node_sections(build).values() if what.startswith(("fmax", "fmin"))
@@ -161,8 +160,8 @@ def test_a_borrow_only_subtraction_becomes_a_compare_with_the_zero():
     assert drop_dead(compare_with_zero(drop_dead(written))) == (written[:4] + ["cp r22, r18"] + written[5:])
 
 
-def code(lines: list[str]) -> list[str]:
-    """The instructions without their comments."""
+def instructions(lines: list[str]) -> list[str]:
+    """The lines without their comments."""
     return [x.split(";")[0].strip() for x in lines]
 
 
@@ -174,7 +173,7 @@ def test_a_copy_of_a_dying_register_is_computed_in_it():
     write may be skipped."""
     run = ["mov r14, r25", "lsl r14", "sbc r14, r14            ; 0xFF if negative", "movw r12, r24",
            "mov r18, r14", "rol r18", "std Y+0, r18", "ret"]
-    assert code(forward_copies(run)) == ["mov r18, r25", "lsl r18", "sbc r18, r18", "movw r12, r24", "rol r18",
+    assert instructions(forward_copies(run)) == ["mov r18, r25", "lsl r18", "sbc r18, r18", "movw r12, r24", "rol r18",
                                          "std Y+0, r18", "ret"]
     assert forward_copies(run)[2].endswith("; 0xFF if negative")
     kept = [run[:4] + ["add r12, r18"] + run[4:],            # r18 read before the copy
@@ -236,7 +235,7 @@ def test_the_unit_bypass_shifts_its_dying_operand_in_place(build):
     registers and its kept bytes copied to the result's; the byte that falls off is never
     copied (the scratch register r27 is not used on that path)."""
     full = default_step(build).lines
-    lines = code(full)
+    lines = instructions(full)
     start = next(k for k, x in enumerate(full) if avr_asm.NOT_ONE in x)
     end = next(k for k in range(start, len(lines)) if lines[k].startswith("rjmp "))
     bypass = lines[start + 1:end]
@@ -336,8 +335,7 @@ def test_clamps_test_one_sign_and_the_bench_reaches_both_bounds(build):
     check cases take both clamps to both bounds and inside (int_model at the defaults)."""
     design = build.design
     program = design.chosen.program
-    lines = [x.split(";")[0].strip() for x in assembly_step(
-        design, step_layout(design, program, derived_formats(design, program)))[0].lines]
+    lines = instructions(default_step(build).lines)
     pairs = [(i, k) for k, m in enumerate(program.nodes) if m.kind == "fmin"
              for i in m.args if program.nodes[i].kind == "fmax"]
     assert len(pairs) == 2

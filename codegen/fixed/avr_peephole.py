@@ -284,10 +284,11 @@ def add_to_cleared(lines: list[str], result: tuple[str, ...] = RESULT_16) -> lis
     return out
 
 
-#: instructions that take any register r2-r31 where they take one (not LDI, SUBI, CPI ... which
-#: need r16-r31, nor MULS / MULSU, nor the pair instructions)
+#: instructions that take any register r2-r31 where they take one (not those with an immediate,
+#: nor MULS / MULSU, nor the pair instructions), and those that take r16-r31 only
 _ANY_REGISTER = _ALU2 | _ALU2_CARRY | _ALU1 | _ALU1_CARRY | {"mov", "clr", "cp", "cpc", "tst", "ldd", "ld", "std",
                                                              "st", "mul", "push", "pop"}
+_HIGH_REGISTER = _IMM | {"ldi", "sbci", "cpi"}
 
 
 def forward_copies(lines: list[str], result: tuple[str, ...] = RESULT_16) -> list[str]:
@@ -317,10 +318,8 @@ def _fresh_run(lines: list[str], k: int, dst: str, src: str) -> int | None:
     for j in range(k - 1, -1, -1):
         op, args = _operands(lines[j])
         if not op:
-            if lines[j].strip():   # a label or directive: the run would not be straight
-                text = lines[j].split(";")[0].strip()
-                if text:
-                    return None
+            if lines[j].split(";")[0].strip():   # a label or directive: the run would not be straight
+                return None
             continue
         known = effects(op, args)
         if known is None or op.startswith("br") or op in SKIPS or op in ("rjmp", "ret"):
@@ -330,7 +329,7 @@ def _fresh_run(lines: list[str], k: int, dst: str, src: str) -> int | None:
         reads, writes = known
         if dst in reads | writes or (src in reads | writes and src not in args):   # (a pointer's half)
             return None
-        if src in reads | writes and op not in _ANY_REGISTER and not (high and op in _IMM | {"ldi", "sbci", "cpi"}):
+        if src in reads | writes and op not in _ANY_REGISTER and not (high and op in _HIGH_REGISTER):
             return None
         if src in writes and src not in reads:
             return j
