@@ -590,13 +590,18 @@ class _Emitter:
             spare += nbytes * 8 - n.fmt.w
         return self.shifted(self.consumed(i, mul), s, nbytes, max(spare - s, 0) if s > 0 else spare)
 
+    def read_last_here(self, root: int) -> bool:
+        """Whether the current node is the last to read node root's value, and reads it once
+        (no later node, nor a later store, needs its registers)."""
+        args = [self.root(a) for a in self.p.nodes[self.now].args]
+        return (args.count(root) == 1 and max(self.uses[root]) == self.now
+                and self.stored_at.get(root, -1) < self.now)
+
     def consumed(self, i: int, mul: bool = False) -> list[int]:
         """Node i's registers; at its last read they become this node's temporaries."""
         root = self.root(i)
-        args = [self.root(a) for a in self.p.nodes[self.now].args]
         v = self.vals.get(root)
-        if (v is None or args.count(root) != 1 or max(self.uses[root]) != self.now
-                or self.stored_at.get(root, -1) >= self.now or self.branching):
+        if v is None or not self.read_last_here(root) or self.branching:
             return self.value(i, mul)
         regs = self.value(i, mul)
         self.temps += v.pairs
@@ -1106,9 +1111,7 @@ class _Emitter:
         if shift < 0 and n.rounding == "nearest":
             x = self.writable(self.extended(x, nb))
             self.add_half(x, -shift)
-        dies = (max(self.uses[other]) == self.now and self.stored_at.get(other, -1) < self.now
-                and [self.root(a) for a in n.args].count(other) == 1)   # read by this node's paths alone
-        bypass = self.shifted(x, shift, nb, dst=final, in_place=dies)
+        bypass = self.shifted(x, shift, nb, dst=final, in_place=self.read_last_here(other))
         if bypass is not final:
             self.copy(final, bypass[:w])
         self.op(f"rjmp {done}f")

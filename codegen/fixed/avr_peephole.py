@@ -264,7 +264,7 @@ def add_to_cleared(lines: list[str], result: tuple[str, ...] = RESULT_16) -> lis
     """`clr rA` then `add rA, rB` is `mov rA, rB`, with the carry clear (0 + rB never carries):
     so the next `adc` becomes `add`; where no ADC follows, only if no path reads the flags the
     ADD set. (A work copy's byte below a shifted operand starts as zero.)"""
-    live = live_after(lines, result)
+    live: list[set[str]] | None = None   # computed only if a lone ADD needs it
     out, k = [], 0
     while k < len(lines):
         op, args = _parsed(lines[k])
@@ -275,6 +275,7 @@ def add_to_cleared(lines: list[str], result: tuple[str, ...] = RESULT_16) -> lis
                 out += [f"mov {args[0]}, {nargs[1]}", f"add {', '.join(after[1])}"]
                 k += 3
                 continue
+            live = live or live_after(lines, result)
             if SREG not in live[k + 1]:
                 out.append(f"mov {args[0]}, {nargs[1]}")
                 k += 2
