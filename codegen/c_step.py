@@ -9,7 +9,7 @@ library and set the parameters.
 
 from __future__ import annotations
 
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
+from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 
 class GeneratedStep:

@@ -23,9 +23,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from codegen import control_law, observer
-from codegen.errors import SpecError
-from codegen.spec import PlantSpec
+from kappa.codegen import control_law, observer
+from kappa.codegen.errors import SpecError
+from kappa.codegen.spec import PlantSpec
 
 VELOCITY_SOURCES = ("observer", "gyro")
 

@@ -41,9 +41,9 @@ from typing import Mapping
 
 import numpy as np
 
-from codegen import float_functions
-from codegen.errors import SpecError
-from codegen.sx_ops import KIND_BY_NAME, OpList
+from kappa.codegen import float_functions
+from kappa.codegen.errors import SpecError
+from kappa.codegen.sx_ops import KIND_BY_NAME, OpList
 
 #: float32 unit roundoff: one correctly rounded op is within UNIT * |result| of the exact value.
 UNIT = 2.0**-24

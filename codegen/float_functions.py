@@ -53,7 +53,7 @@ asin return x. tan, atan2 and pow stay libm's: a float32 tan within 4 UNIT of it
 its poles needs a more exact argument reduction than the three- or four-part one (measured 4.1
 UNIT at x = 6909.4 with four parts).
 
-Measured over every float32 argument (`python -m codegen.float_functions`, about 40 minutes;
+Measured over every float32 argument (`python -m kappa.codegen.float_functions`, about 40 minutes;
 sin, cos, tanh, atan, sinh, cosh and asin take the sign off first, so the negative half mirrors
 the positive exactly; log below 1e-37 was not swept):
 
@@ -382,7 +382,7 @@ def needed(helpers) -> list[str]:
 
 def horner(result: str, coefficients, x: str) -> list[str]:
     """C lines computing `result` = the polynomial in `x` by Horner's rule, as `_horner` does."""
-    from codegen.float_c import c_float
+    from kappa.codegen.float_c import c_float
 
     lines = [f"float {result} = {c_float(coefficients[0])};"]
     return lines + [f"{result} = {result} * {x} + {c_float(c)};" for c in coefficients[1:]]
@@ -390,7 +390,7 @@ def horner(result: str, coefficients, x: str) -> list[str]:
 
 def template_context(helpers) -> dict:
     """What codegen/templates/kappa_functions.c.j2 renders: the functions and their constants."""
-    from codegen.float_c import c_float
+    from kappa.codegen.float_c import c_float
 
     def bits(v: float) -> str:
         return f"0x{int(F32(v).view(np.uint32)):08X}UL"

@@ -32,10 +32,10 @@ from typing import Iterable
 import casadi as ca
 import jinja2
 
-from codegen import control_law, float_c, float_functions, manifest, sx_ops, templating
-from codegen.controller import Controller, ControllerOptions
-from codegen.errors import KappaError, SpecError
-from codegen.spec import PlantSpec
+from kappa.codegen import control_law, float_c, float_functions, manifest, sx_ops, templating
+from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen.errors import KappaError, SpecError
+from kappa.codegen.spec import PlantSpec
 
 GENERATOR_NAME = "kappa-codegen"
 # 0.2: the ESO's third state is eta / b [N m]; 0.3: innovation limit; 0.4: fixed point rounds the

@@ -21,8 +21,8 @@ import tempfile
 from functools import lru_cache
 from pathlib import Path
 
-from codegen import generate as gen
-from codegen.errors import KappaError
+from kappa.codegen import generate as gen
+from kappa.codegen.errors import KappaError
 
 CC = os.environ.get("KAPPA_HOST_CC", "gcc")
 CFLAGS = ("-std=c99", "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",

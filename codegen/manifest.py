@@ -14,8 +14,8 @@ import hashlib
 import json
 from typing import Mapping
 
-from codegen.controller import Controller, ControllerOptions
-from codegen.spec import PlantSpec
+from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen.spec import PlantSpec
 
 MANIFEST_VERSION = 1
 

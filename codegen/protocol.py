@@ -7,7 +7,7 @@ flag codes, and the board's own parameters (the ones that are not spec tunables)
 - `render_doc()` writes `firmware/PROTOCOL.md` (template `protocol_doc.j2`),
 - `host.protocol` builds its codec at import time from `MESSAGES` directly,
 
-so message ids and layouts are never typed twice. `python -m codegen.protocol` regenerates both
+so message ids and layouts are never typed twice. `python -m kappa.codegen.protocol` regenerates both
 files; a test fails when the committed ones differ from what this module renders.
 
 Frame format (MAVLink-like, COBS framed)::
@@ -461,7 +461,7 @@ def _c_float(x: float) -> str:
 
 
 def _environment():
-    from codegen import templating
+    from kappa.codegen import templating
 
     return templating.environment()
 

@@ -22,7 +22,7 @@ from functools import cached_property
 
 import casadi as ca
 
-from codegen.errors import ParameterError, SpecError
+from kappa.codegen.errors import ParameterError, SpecError
 
 #: Signal ranges every spec must declare (name -> what it bounds).
 REQUIRED_RANGES: dict[str, str] = {

@@ -38,7 +38,7 @@ from typing import Callable, Sequence
 import casadi as ca
 import numpy as np
 
-from codegen.errors import SpecError
+from kappa.codegen.errors import SpecError
 
 
 class UnsupportedOpError(SpecError):

@@ -31,11 +31,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from codegen import generate as gen
-from codegen.controller import Controller, ControllerOptions
-from codegen.spec import PlantSpec
-from sim.interfaces import Measurement, ReferenceSample
-from sim.kappa_controller import KappaController
+from kappa.codegen import generate as gen
+from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.interfaces import Measurement, ReferenceSample
+from kappa.sim.kappa_controller import KappaController
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 BENCH_DIR = REPO_ROOT / "firmware" / "bench"
@@ -181,7 +181,7 @@ def _casadi_sizes(spec: PlantSpec, options: ControllerOptions | None) -> dict[st
 
 def inputs_header(spec: PlantSpec, options: ControllerOptions | None, inputs: np.ndarray) -> str:
     """bench_inputs.h: the recorded inputs, the tunable defaults and casadi's work sizes."""
-    from codegen.float_c import c_float
+    from kappa.codegen.float_c import c_float
 
     controller = Controller(spec, options)
     sizes = _casadi_sizes(spec, options)
@@ -201,7 +201,7 @@ def inputs_header(spec: PlantSpec, options: ControllerOptions | None, inputs: np
 def build_elf(spec: PlantSpec, options: ControllerOptions | None = None, implementation: str = "kappa",
               build_dir: Path | str | None = None, inputs: np.ndarray | None = None) -> Path:
     """Build (or reuse) the bench ELF for one implementation; returns its path."""
-    from host import emulator
+    from kappa.host import emulator
 
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(f"implementation {implementation!r}: choose from {IMPLEMENTATIONS}")
@@ -273,7 +273,7 @@ def marker_intervals(markers: list[tuple[int, int]], begin: int, end: int) -> li
 
 
 def run_elf(elf: Path, implementation: str, options: ControllerOptions) -> BenchRun:
-    from host import emulator
+    from kappa.host import emulator
 
     run = emulator.run_cycles(elf, max_cycles=50_000_000, timeout_s=60.0, exit_on_marker=MARK_DONE)
     if run.state not in ("done",):
@@ -300,7 +300,7 @@ def bench(spec: PlantSpec, options: ControllerOptions | None = None, implementat
 
 def option_variants() -> list[ControllerOptions]:
     """Every ESO discretisation, plain and model-assisted (velocity from the observer)."""
-    from codegen import observer
+    from kappa.codegen import observer
 
     return [ControllerOptions(discretisation=d, model_assisted=m)
             for d in observer.DISCRETISATIONS for m in (False, True)]
@@ -376,11 +376,11 @@ def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0, numeric: st
     "fixed" the firmware runs the fixed-point controller and times kappa_step_q (keys
     fixed_step_*; + 9 cycles of call site, tests/test_firmware_fixed.py).
     """
-    from host.pil import pil_session
-    from sim.plant import PlantModel
-    from sim.references import Harmonic
-    from sim.sensors import SensorSuite
-    from sim.simulate import simulate
+    from kappa.host.pil import pil_session
+    from kappa.sim.plant import PlantModel
+    from kappa.sim.references import Harmonic
+    from kappa.sim.sensors import SensorSuite
+    from kappa.sim.simulate import simulate
 
     with pil_session("sim", spec_name=spec.name, numeric=numeric) as backend:
         controller = backend(spec, None, None, "bench-closed-loop")
@@ -422,10 +422,10 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
     the step (`_steps` of them); `_counted` is the firmware's own maximum over all its periods
     (COUNTERS.period_cycles_max), which must agree to the cycle.
     """
-    from host import firmware
-    from host.board import Board, load_manifest
-    from host.emulator import F_CPU_HZ
-    from host.pins import PinPlant
+    from kappa.host import firmware
+    from kappa.host.board import Board, load_manifest
+    from kappa.host.emulator import F_CPU_HZ
+    from kappa.host.pins import PinPlant
 
     ts = spec.tunable("sample_time").min
     built = firmware.build(spec=spec.name, numeric=numeric)
@@ -453,7 +453,7 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
 
 def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, steps: int = 200_000) -> dict:
     """The "host" section: ns per generated float step, timed in a C loop inside the SIL library."""
-    from host.sil import SilController
+    from kappa.host.sil import SilController
 
     controller = SilController(spec, options=options)
     inputs = recorded_inputs(spec, options)

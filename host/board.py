@@ -23,10 +23,10 @@ from typing import Callable
 
 from serial import SerialException
 
-from codegen import manifest as manifest_module, protocol as spec
-from codegen.errors import KappaError
-from host.protocol import Codec, Decoder, Frame
-from host.transport import Transport, TransportError, open_transport
+from kappa.codegen import manifest as manifest_module, protocol as spec
+from kappa.codegen.errors import KappaError
+from kappa.host.protocol import Codec, Decoder, Frame
+from kappa.host.transport import Transport, TransportError, open_transport
 
 __all__ = ["Board", "BoardError", "BoardMismatch", "BoardRefused", "BoardTimeout", "Hello", "ParamInfo",
            "TelemetryLayout", "expected_param_hash", "load_manifest", "DEFAULT_MANIFEST"]
@@ -59,7 +59,7 @@ class BoardRefused(BoardError):
 
 
 def load_manifest(path: Path | str | None = None) -> dict:
-    from codegen import manifest as manifest_module
+    from kappa.codegen import manifest as manifest_module
 
     return manifest_module.load(Path(path) if path else DEFAULT_MANIFEST)
 
@@ -127,7 +127,7 @@ class Hello:
     @property
     def options(self):
         """The ControllerOptions the board's controller was generated with."""
-        from codegen.controller import ControllerOptions
+        from kappa.codegen.controller import ControllerOptions
 
         return ControllerOptions(self.eso, bool(self.model_assisted),
                                  "gyro" if self.velocity_gyro else "observer",

@@ -29,7 +29,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.errors import KappaError
+from kappa.codegen.errors import KappaError
 
 __all__ = ["CanSimBoard", "CanSimError", "build_library", "LINK_STATS", "EEPROM_SIZE"]
 
@@ -50,7 +50,7 @@ class CanSimError(KappaError):
 def build_library(build_dir: Path | None = None, *, node: int = 1, osc_hz: int = 16_000_000,
                   generated: Path | None = None) -> Path:
     """make -C firmware/host (under the build lock); returns the library's path."""
-    from host.emulator import EmulatorError, run_make
+    from kappa.host.emulator import EmulatorError, run_make
 
     if shutil.which(os.environ.get("HOST_CC", "gcc")) is None:
         raise CanSimError("gcc not found: the CAN board simulation is C built for the host")

@@ -22,7 +22,7 @@ URLs (`open_can`)::
                                 private virtual bus and connect to it
     ...?node=N&bitrate=B        node id (default 1); bit rate for interfaces that set one
 
-python-can is imported only when a CAN URL is opened. `python -m host.can_transport --dbc FILE`
+python-can is imported only when a CAN URL is opened. `python -m kappa.host.can_transport --dbc FILE`
 writes a DBC of the two ids for CAN tools (cantools), as `firmware/kappa_can.dbc`.
 """
 
@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import parse_qsl
 
-from host.transport import Transport, TransportError
+from kappa.host.transport import Transport, TransportError
 
 __all__ = ["CanTransport", "CanStream", "CanUrl", "ChunkDecoder", "ChunkEncoder", "parse_url", "open_can",
            "can_ids", "dbc_database", "ID_BASE", "SOF", "SEQ_MASK", "CHUNK", "DEFAULT_NODE",
@@ -263,7 +263,7 @@ def open_can(url: str, timeout: float = 0.05, *, eeprom: Path | str | None = Non
         raise TransportError("CAN needs python-can: pip install python-can") from None
     board = None
     if target.interface == "sim":
-        from host.can_sim import CanSimBoard
+        from kappa.host.can_sim import CanSimBoard
 
         board = CanSimBoard(node=target.node, eeprom=eeprom)
         target = CanUrl("virtual", board.channel, target.node)
@@ -277,7 +277,7 @@ def open_can(url: str, timeout: float = 0.05, *, eeprom: Path | str | None = Non
         raise TransportError(f"cannot open {url}: {msg}") from None
     transport = CanTransport(url, CanStream(bus, tx_id, rx_id, timeout), board, can_url=target)
     if board is not None:                 # started after the bus opened: its boot HELLO arrives
-        from host.can_sim import CanSimError
+        from kappa.host.can_sim import CanSimError
 
         try:
             board.start()
@@ -318,7 +318,7 @@ def render_dbc(node: int = DEFAULT_NODE) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m host.can_transport", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m kappa.host.can_transport", description=__doc__.splitlines()[0])
     parser.add_argument("--dbc", type=Path, default=DBC_PATH, help=f"DBC file to write (default {DBC_PATH})")
     parser.add_argument("--node", type=int, default=DEFAULT_NODE)
     args = parser.parse_args(argv)

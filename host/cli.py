@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from codegen.errors import KappaError
+from kappa.codegen.errors import KappaError
 
 #: Subcommands in the order `kappa --help` lists them; a module that does not exist yet is skipped.
 COMMANDS = ("sim", "generate", "sil", "build", "flash", "pil", "telemetry", "param", "serve", "bench", "demo")
@@ -30,9 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
         try:
-            module = importlib.import_module(f"host.commands.{name}")
+            module = importlib.import_module(f"kappa.host.commands.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"host.commands.{name}":
+            if exc.name == f"kappa.host.commands.{name}":
                 continue
             raise
         module.register(sub)

@@ -19,24 +19,24 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.specs import load_spec
-from host import firmware
-from host.board import Board, load_manifest
-from host.pins import PinPlant
-from host.sil import SilController
-from host.telemetry_capture import capture, capture_metadata
-from host.telemetry_log import read_capture
-from host.telemetry_plot import plot_capture
-from sim import report as sim_report
-from sim.disturbances import Sinusoid
-from sim.kappa_controller import KappaController
-from sim.metrics import run_metrics
-from sim.plant import PlantModel, arm_length_error
-from sim.plots import plot_runs
-from sim.references import make_reference
-from sim.scenarios import SCENARIOS, UNCERTAINTY, run_scenario
-from sim.sensors import Encoder, SensorSuite
-from sim.simulate import simulate
+from kappa.codegen.specs import load_spec
+from kappa.host import firmware
+from kappa.host.board import Board, load_manifest
+from kappa.host.pins import PinPlant
+from kappa.host.sil import SilController
+from kappa.host.telemetry_capture import capture, capture_metadata
+from kappa.host.telemetry_log import read_capture
+from kappa.host.telemetry_plot import plot_capture
+from kappa.sim import report as sim_report
+from kappa.sim.disturbances import Sinusoid
+from kappa.sim.kappa_controller import KappaController
+from kappa.sim.metrics import run_metrics
+from kappa.sim.plant import PlantModel, arm_length_error
+from kappa.sim.plots import plot_runs
+from kappa.sim.references import make_reference
+from kappa.sim.scenarios import SCENARIOS, UNCERTAINTY, run_scenario
+from kappa.sim.sensors import Encoder, SensorSuite
+from kappa.sim.simulate import simulate
 
 DURATION_S = 20.0  # two periods of the default periodic path
 REFERENCE_MODE_PERIODIC = 2  # the board's on-board reference = sim.references.PeriodicMultiSine()
@@ -105,7 +105,7 @@ def run_host_twins(duration_s: float = DURATION_S, numeric: str = "float") -> li
     reference, same quantisation."""
     spec = load_spec()
     if numeric == "fixed":
-        from codegen.fixed.sil import FixedSilController
+        from kappa.codegen.fixed.sil import FixedSilController
 
         sil = FixedSilController(spec, label="SIL (generated fixed-point C)")
     else:
@@ -201,7 +201,7 @@ def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
 
 
 def _mcap_to_csv(mcap_path: Path, csv_path: Path) -> None:
-    from host.telemetry_log import CaptureWriter
+    from kappa.host.telemetry_log import CaptureWriter
 
     cap = read_capture(mcap_path)
     writer = CaptureWriter(csv_path, cap.fields, cap.metadata)

@@ -18,7 +18,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.errors import KappaError
+from kappa.codegen.errors import KappaError
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 FIRMWARE_DIR = REPO_ROOT / "firmware"
@@ -60,8 +60,8 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, nume
     if needed): the committed firmware/generated for the default spec and options in float, else
     build_dir/generated (for fixed point: the float files, which hold kappa_config.h and the
     manifest, and kappa_controller_fixed.{c,h} beside them)."""
-    from codegen.controller import ControllerOptions
-    from codegen.specs import DEFAULT_SPEC, load_spec
+    from kappa.codegen.controller import ControllerOptions
+    from kappa.codegen.specs import DEFAULT_SPEC, load_spec
 
     name = spec_name or DEFAULT_SPEC
     options = (options or ControllerOptions()).validate()
@@ -69,9 +69,9 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, nume
     if (numeric == "float" and name == DEFAULT_SPEC and options == ControllerOptions()
             and (GENERATED_DIR / "kappa_controller.c").exists()):
         return GENERATED_DIR
-    from codegen.generate import generate
+    from kappa.codegen.generate import generate
 
-    from host.emulator import directory_lock
+    from kappa.host.emulator import directory_lock
 
     out = Path(build_dir) / "generated"
     with directory_lock(out, ".generate.lock"):
@@ -83,7 +83,7 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, nume
             return out  # the fixed-point design search takes about 30 s: not again for the same inputs
         generate(spec, options, out)
         if numeric == "fixed":
-            from codegen.fixed.backend import generate_fixed
+            from kappa.codegen.fixed.backend import generate_fixed
 
             generate_fixed(spec, options, out)
         stamp.write_text(key)
@@ -107,8 +107,8 @@ def _check_numeric(numeric: str) -> None:
 
 def default_build_dir(spec: str | None = None, options=None, baud: int = 115200, numeric: str = "float") -> Path:
     """build/firmware for the default spec, options, baud and float; build/firmware-<variant> else."""
-    from codegen.controller import ControllerOptions
-    from codegen.specs import DEFAULT_SPEC
+    from kappa.codegen.controller import ControllerOptions
+    from kappa.codegen.specs import DEFAULT_SPEC
 
     parts = []
     if spec and spec != DEFAULT_SPEC:
@@ -126,7 +126,7 @@ def build(build_dir: Path | str | None = None, *, spec: str | None = None, optio
           baud: int = 115200, generated: Path | str | None = None, numeric: str = "float") -> BuildResult:
     """make -C firmware into build_dir (default: `default_build_dir(spec, options, baud, numeric)`);
     numeric "fixed" runs the fixed-point controller (make NUMERIC=fixed)."""
-    from host.emulator import EmulatorError, run_make
+    from kappa.host.emulator import EmulatorError, run_make
 
     _check_numeric(numeric)
     if shutil.which("avr-gcc") is None:

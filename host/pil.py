@@ -21,12 +21,12 @@ from typing import Iterator
 
 import numpy as np
 
-from codegen import generate as gen, manifest as manifest_module
-from codegen.controller import ControllerOptions
-from codegen.errors import KappaError
-from codegen.spec import PlantSpec
-from host.board import Board, BoardMismatch
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
+from kappa.codegen import generate as gen, manifest as manifest_module
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.errors import KappaError
+from kappa.codegen.spec import PlantSpec
+from kappa.host.board import Board, BoardMismatch
+from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 __all__ = ["PilBackend", "PilController", "PilError", "pil_session", "spec_manifest"]
 
@@ -133,7 +133,7 @@ class PilBackend:
         if key not in self.boards:
             kwargs = dict(self.transport_kwargs)
             if self.url == "sim" and "elf" not in kwargs:
-                from host import firmware
+                from kappa.host import firmware
 
                 kwargs["elf"] = firmware.build(spec=self.spec_name, options=options, baud=self.baud,
                                               numeric=self.numeric).elf

@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen import protocol as proto
-from codegen.spec import PlantSpec
-from host.emulator import F_CPU_HZ
-from sim.disturbances import Disturbance, NoDisturbance
-from sim.plant import PlantModel
+from kappa.codegen import protocol as proto
+from kappa.codegen.spec import PlantSpec
+from kappa.host.emulator import F_CPU_HZ
+from kappa.sim.disturbances import Disturbance, NoDisturbance
+from kappa.sim.plant import PlantModel
 
 __all__ = ["PinPlant", "motor_params"]
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 from cobs import cobs
 
-from codegen import protocol as spec
-from codegen.errors import KappaError
+from kappa.codegen import protocol as spec
+from kappa.codegen.errors import KappaError
 
 __all__ = ["Codec", "Decoder", "Frame", "ProtocolError", "decode_payload", "encode_payload",
            "classify_body", "BAD_FRAME_COUNTERS"]

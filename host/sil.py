@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen import generate as gen
-from codegen.c_step import GeneratedStep
-from codegen.controller import ControllerOptions
-from codegen.errors import ParameterError
-from codegen.host_library import shared_library
-from codegen.spec import PlantSpec
+from kappa.codegen import generate as gen
+from kappa.codegen.c_step import GeneratedStep
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.errors import ParameterError
+from kappa.codegen.host_library import shared_library
+from kappa.codegen.spec import PlantSpec
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil"

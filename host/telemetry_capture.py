@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from codegen import protocol as proto
-from host.board import Board
-from host.protocol import Frame
-from host.telemetry_log import CaptureWriter
+from kappa.codegen import protocol as proto
+from kappa.host.board import Board
+from kappa.host.protocol import Frame
+from kappa.host.telemetry_log import CaptureWriter
 
 LIVE_REFRESH_HZ = 4.0
 DRAIN_S = 0.1  # after the capture: read what was already in flight, at most this long (a stream never ends)

@@ -18,7 +18,7 @@ from typing import Iterable
 
 import numpy as np
 
-from codegen.errors import KappaError
+from kappa.codegen.errors import KappaError
 
 SCHEMA_NAME = "kappa.Telemetry"
 TOPIC = "/kappa/telemetry"

@@ -7,9 +7,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from host.telemetry_capture import FaultLog, OverrunCount
-from host.telemetry_log import CaptureFileError, read_capture
-from sim.plots import plot_runs
+from kappa.host.telemetry_capture import FaultLog, OverrunCount
+from kappa.host.telemetry_log import CaptureFileError, read_capture
+from kappa.sim.plots import plot_runs
 
 #: Telemetry fields the panels need (names from the manifest's telemetry layout).
 REQUIRED = ("y", "r", "u", "kappa")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import serial
 
-from codegen.errors import KappaError
+from kappa.codegen.errors import KappaError
 
 __all__ = ["Transport", "TransportError", "open_transport", "DEFAULT_BAUD"]
 
@@ -67,7 +67,7 @@ def open_transport(url: str, baudrate: int = DEFAULT_BAUD, timeout: float = 0.05
     if url == "sim":
         return _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args)
     if url.startswith("can:"):                       # CAN: python-can is imported only here
-        from host.can_transport import open_can
+        from kappa.host.can_transport import open_can
 
         return open_can(url, timeout, eeprom=eeprom)
     try:
@@ -83,8 +83,8 @@ def open_transport(url: str, baudrate: int = DEFAULT_BAUD, timeout: float = 0.05
 
 
 def _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args) -> Transport:
-    from host import firmware
-    from host.emulator import EmulatedBoard, EmulatorError
+    from kappa.host import firmware
+    from kappa.host.emulator import EmulatedBoard, EmulatorError
 
     elf = Path(elf) if elf is not None else firmware.default_elf()
     try:

@@ -11,16 +11,16 @@ import time
 
 import numpy as np
 
-from codegen.specs import load_spec
-from sim.baselines import NMPC
-from sim.disturbances import NoDisturbance
-from sim.interfaces import Measurement
-from sim.kappa_controller import KappaController
-from sim.plant import PlantModel
-from sim.references import make_reference
-from sim.scenarios import EXACT_MODEL
-from sim.sensors import SensorSuite
-from sim.simulate import simulate
+from kappa.codegen.specs import load_spec
+from kappa.sim.baselines import NMPC
+from kappa.sim.disturbances import NoDisturbance
+from kappa.sim.interfaces import Measurement
+from kappa.sim.kappa_controller import KappaController
+from kappa.sim.plant import PlantModel
+from kappa.sim.references import make_reference
+from kappa.sim.scenarios import EXACT_MODEL
+from kappa.sim.sensors import SensorSuite
+from kappa.sim.simulate import simulate
 
 SAMPLE_TIME_S = 0.01  # the NMPC comparison's sample time (figs 5-6)
 SOLVERS = ("sqpmethod", "ipopt")

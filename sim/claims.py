@@ -10,10 +10,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim.metrics import settling_time
+from kappa.sim.metrics import settling_time
 
 if TYPE_CHECKING:
-    from sim.scenarios import ScenarioResult
+    from kappa.sim.scenarios import ScenarioResult
 
 STEP_BAND = 0.02  # settling band: 2 % of the 1 rad step
 
@@ -177,7 +177,7 @@ def fig13(result: "ScenarioResult", limit: float) -> list[Claim]:
         Claim("the ESO law uses less control effort than adaptive backstepping",
               f"RMS torque ESO {ta:.4f} N m, backstepping {tb:.4f} N m", ta < tb),
     ]
-    from sim.scenarios import FIG13_CONDITIONS
+    from kappa.sim.scenarios import FIG13_CONDITIONS
 
     for suffix, _, _ in FIG13_CONDITIONS:
         try:

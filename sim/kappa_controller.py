@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from codegen.controller import Controller, ControllerOptions
-from codegen.spec import PlantSpec
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
+from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
 
 class KappaController:

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.integrate
 import scipy.optimize
 
-from sim.simulate import Trace
+from kappa.sim.simulate import Trace
 
 #: A sample counts as saturated when |u| >= limit * (1 - SATURATION_TOLERANCE). Not tighter: the
 #: fixed-point back end clamps to the limit rounded toward zero in its output format (0.97998 N m

@@ -15,9 +15,9 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from codegen.errors import SpecError
-from codegen.spec import PlantSpec
-from sim.disturbances import Disturbance, NoDisturbance
+from kappa.codegen.errors import SpecError
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.disturbances import Disturbance, NoDisturbance
 
 #: Longest RK4 substep [s] used when `substeps` is not given.
 MAX_SUBSTEP_S = 0.5e-3

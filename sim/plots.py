@@ -12,7 +12,7 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from sim.simulate import Trace
+from kappa.sim.simulate import Trace
 
 _PANEL_HEIGHT_IN = 2.1
 _WIDTH_IN = 8.0

@@ -14,8 +14,8 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from codegen.spec import PlantSpec
-from sim.interfaces import ReferenceSample
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.interfaces import ReferenceSample
 
 
 def smoothstep5(s: ca.SX) -> ca.SX:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from sim import plots
-from sim.scenarios import SCENARIOS, ScenarioResult
+from kappa.sim import plots
+from kappa.sim.scenarios import SCENARIOS, ScenarioResult
 
 METRIC_COLUMNS = (
     ("rms_error_rad", "RMS error [rad]"),

@@ -12,20 +12,20 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
-from codegen.controller import ControllerOptions
-from codegen.errors import ScenarioError
-from codegen.spec import PlantSpec
-from codegen.specs import load_spec
-from sim import claims as claim_checks
-from sim.baselines import AdaptiveBackstepping, ArduinoPID, ModelBasedLaw, NMPC
-from sim.disturbances import NoDisturbance, Sinusoid
-from sim.interfaces import SampledController
-from sim.kappa_controller import KappaController
-from sim.metrics import run_metrics
-from sim.plant import PlantModel, arm_length_error
-from sim.references import make_reference
-from sim.sensors import Encoder, Gyro, SensorSuite
-from sim.simulate import Trace, simulate
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.errors import ScenarioError
+from kappa.codegen.spec import PlantSpec
+from kappa.codegen.specs import load_spec
+from kappa.sim import claims as claim_checks
+from kappa.sim.baselines import AdaptiveBackstepping, ArduinoPID, ModelBasedLaw, NMPC
+from kappa.sim.disturbances import NoDisturbance, Sinusoid
+from kappa.sim.interfaces import SampledController
+from kappa.sim.kappa_controller import KappaController
+from kappa.sim.metrics import run_metrics
+from kappa.sim.plant import PlantModel, arm_length_error
+from kappa.sim.references import make_reference
+from kappa.sim.sensors import Encoder, Gyro, SensorSuite
+from kappa.sim.simulate import Trace, simulate
 
 #: Builds the kappa law for a run: (spec, tunables, options, label) -> SampledController.
 KappaBackend = Callable[..., SampledController]

@@ -15,7 +15,7 @@ from collections import deque
 
 import numpy as np
 
-from sim.interfaces import Measurement
+from kappa.sim.interfaces import Measurement
 
 
 def whole_samples(delay_s: float, sample_time: float) -> int:

@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.disturbances import Disturbance, NoDisturbance
-from sim.interfaces import ReferenceSample, SampledController
-from sim.plant import PlantModel
-from sim.references import Reference
-from sim.sensors import SensorSuite, whole_samples
+from kappa.sim.disturbances import Disturbance, NoDisturbance
+from kappa.sim.interfaces import ReferenceSample, SampledController
+from kappa.sim.plant import PlantModel
+from kappa.sim.references import Reference
+from kappa.sim.sensors import SensorSuite, whole_samples
 
 #: Show a progress bar (when asked) only for runs projected to take longer than this [s].
 PROGRESS_MIN_S = 1.0

@@ -2,8 +2,8 @@
 
 import pytest
 
-from codegen.controller import Controller
-from codegen.specs import load_spec
+from kappa.codegen.controller import Controller
+from kappa.codegen.specs import load_spec
 
 
 @pytest.fixture(scope="session")

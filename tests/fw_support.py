@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from codegen import protocol
-from host import firmware
-from host.board import Board, BoardRefused
-from host.emulator import missing_tools
+from kappa.codegen import protocol
+from kappa.host import firmware
+from kappa.host.board import Board, BoardRefused
+from kappa.host.emulator import missing_tools
 
 MISSING = missing_tools()
 #: use as `pytestmark = needs_avr` (module) or a decorator list: `@pytest.mark.avr` + `@avr_only`

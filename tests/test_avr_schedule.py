@@ -12,12 +12,12 @@ import math
 import numpy as np
 import pytest
 
-from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_peephole import path_cycles
-from codegen.fixed.avr_schedule import improve_order, reordered
-from codegen.fixed.backend import cached_build, derived_formats, state_aliases, step_layout
-from codegen.fixed.fixed_c import store_ready
-from codegen.fixed.program import aligned_saturation
+from kappa.codegen.fixed import avr_asm, int_model
+from kappa.codegen.fixed.avr_peephole import path_cycles
+from kappa.codegen.fixed.avr_schedule import improve_order, reordered
+from kappa.codegen.fixed.backend import cached_build, derived_formats, state_aliases, step_layout
+from kappa.codegen.fixed.fixed_c import store_ready
+from kappa.codegen.fixed.program import aligned_saturation
 from test_fixed_support import model_feed
 
 

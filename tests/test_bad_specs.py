@@ -13,11 +13,11 @@ import textwrap
 import casadi as ca
 import pytest
 
-from codegen import generate as gen
-from codegen.controller import ControllerOptions
-from codegen.errors import SpecError
-from codegen.specs import load_spec
-from codegen.sx_ops import UnsupportedOpError
+from kappa.codegen import generate as gen
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.errors import SpecError
+from kappa.codegen.specs import load_spec
+from kappa.codegen.sx_ops import UnsupportedOpError
 
 
 def _lever():
@@ -81,7 +81,7 @@ def test_unsupported_op_is_reported_even_when_the_options_leave_the_model_out():
 
 
 def test_unsupported_op_in_a_step_names_the_function_and_its_outputs():
-    from codegen import sx_ops
+    from kappa.codegen import sx_ops
 
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
     fn = ca.Function("law", [x, y], [x + y, ca.erf(x) * y, 2 * y], ["x", "y"], ["a", "b", "c"])
@@ -90,13 +90,13 @@ def test_unsupported_op_in_a_step_names_the_function_and_its_outputs():
 
 
 def test_cli_prints_one_line_and_exits_2(tmp_path, capsys):
-    from host.cli import main
+    from kappa.host.cli import main
 
     path = tmp_path / "bad_spec.py"
     path.write_text(textwrap.dedent("""
         import casadi as ca
         import dataclasses
-        from codegen.specs import lever_arm
+        from kappa.codegen.specs import lever_arm
 
         def build():
             s = lever_arm.build()

@@ -14,9 +14,9 @@ import scipy.optimize
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from codegen.controller import Controller
-from codegen.specs import load_spec
-from sim.baselines import (
+from kappa.codegen.controller import Controller
+from kappa.codegen.specs import load_spec
+from kappa.sim.baselines import (
     NMPC,
     AdaptiveBackstepping,
     ArduinoPID,
@@ -26,12 +26,12 @@ from sim.baselines import (
     matched_gain,
     pid_gains,
 )
-from sim.disturbances import Sinusoid
-from sim.interfaces import Measurement, ReferenceSample
-from sim.plant import PlantModel, arm_length_error
-from sim.references import Harmonic, PeriodicMultiSine, Step
-from sim.sensors import Encoder, Gyro, SensorSuite
-from sim.simulate import simulate
+from kappa.sim.disturbances import Sinusoid
+from kappa.sim.interfaces import Measurement, ReferenceSample
+from kappa.sim.plant import PlantModel, arm_length_error
+from kappa.sim.references import Harmonic, PeriodicMultiSine, Step
+from kappa.sim.sensors import Encoder, Gyro, SensorSuite
+from kappa.sim.simulate import simulate
 
 SPEC = load_spec("lever_arm")
 LIMIT = 0.98  # [N m], the lever arm's torque limit

@@ -14,11 +14,11 @@ import json
 import numpy as np
 import pytest
 
-from codegen.controller import ControllerOptions
-from codegen.specs import load_spec
-from host import bench_avr
-from host.emulator import missing_tools
-from host.sil import SilController
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.specs import load_spec
+from kappa.host import bench_avr
+from kappa.host.emulator import missing_tools
+from kappa.host.sil import SilController
 
 _MISSING = missing_tools()
 pytestmark = [pytest.mark.avr, pytest.mark.skipif(bool(_MISSING), reason=f"AVR toolchain/simavr absent: {_MISSING}")]
@@ -108,7 +108,7 @@ def test_second_plant_benches_with_no_special_case():
 
 
 def test_kappa_bench_json(capsys):
-    from host.cli import main
+    from kappa.host.cli import main
 
     assert main(["bench", "--json", "--no-variants", "--no-nmpc"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -129,7 +129,7 @@ def test_kappa_bench_json(capsys):
     assert avr["fixed_to_float_closed_loop"] == round(avr["fixed_step_cycles_closed_loop"]
                                                       / avr["float_step_cycles_closed_loop"], 4)
     # the human-readable form of the same result (kappa bench without --json)
-    from host.commands.bench import print_summary
+    from kappa.host.commands.bench import print_summary
 
     print_summary(out)
     text = capsys.readouterr().out

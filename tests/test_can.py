@@ -19,14 +19,14 @@ import pytest
 
 can = pytest.importorskip("can")
 
-from codegen import protocol as spec  # noqa: E402
-from host import firmware  # noqa: E402
-from host.board import Board, BoardMismatch, BoardRefused, BoardTimeout, expected_param_hash, load_manifest  # noqa: E402
-from host.can_sim import RESET_WATCHDOG, CanSimBoard, build_library  # noqa: E402
-from host.can_transport import (CHUNK, DBC_PATH, ID_BASE, SEQ_MASK, SOF, ChunkDecoder, ChunkEncoder,  # noqa: E402
+from kappa.codegen import protocol as spec  # noqa: E402
+from kappa.host import firmware  # noqa: E402
+from kappa.host.board import Board, BoardMismatch, BoardRefused, BoardTimeout, expected_param_hash, load_manifest  # noqa: E402
+from kappa.host.can_sim import RESET_WATCHDOG, CanSimBoard, build_library  # noqa: E402
+from kappa.host.can_transport import (CHUNK, DBC_PATH, ID_BASE, SEQ_MASK, SOF, ChunkDecoder, ChunkEncoder,  # noqa: E402
                                 can_ids, parse_url, render_dbc)
-from host.protocol import Codec, Decoder  # noqa: E402
-from host.transport import TransportError, open_transport  # noqa: E402
+from kappa.host.protocol import Codec, Decoder  # noqa: E402
+from kappa.host.transport import TransportError, open_transport  # noqa: E402
 from fw_support import check_param_table, check_set_refusals, f32  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -127,7 +127,7 @@ def test_lost_chunks_never_make_a_wrong_frame(seed):
 
 
 def _payload(name, fields):
-    from host.protocol import encode_payload
+    from kappa.host.protocol import encode_payload
 
     return encode_payload(spec.message(name), fields)
 
@@ -144,7 +144,7 @@ def test_c_constants_match_host(library):
 def test_dbc_is_current_and_decodes():
     import cantools
 
-    assert DBC_PATH.read_text() == render_dbc(), "regenerate: python -m host.can_transport"
+    assert DBC_PATH.read_text() == render_dbc(), "regenerate: python -m kappa.host.can_transport"
     db = cantools.database.load_file(str(DBC_PATH))
     msg = db.get_message_by_frame_id(can_ids(1)[1])
     assert msg.decode(bytes([SOF | 5, 1, 2, 3, 4, 5, 6, 0])) == {
@@ -421,7 +421,7 @@ def test_default_avr_build_has_no_can_code(tmp_path):
 def test_kappa_param_over_can_sim(library, manifest, capsys):
     import json
 
-    from host.cli import main
+    from kappa.host.cli import main
 
     default = next(p["default"] for p in manifest["parameters"] if p["name"] == "torque_limit")
 

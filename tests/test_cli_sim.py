@@ -8,7 +8,7 @@ import pytest
 
 
 def kappa(*args):
-    return subprocess.run([sys.executable, "-m", "host.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "kappa.host.cli", *args], capture_output=True, text=True)
 
 
 def test_list_names_every_scenario():

@@ -27,10 +27,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen import float_c, generate as gen, sx_ops
-from codegen.controller import ControllerOptions
-from codegen.specs import load_spec
-from host.sil import SilController
+from kappa.codegen import float_c, generate as gen, sx_ops
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.specs import load_spec
+from kappa.host.sil import SilController
 
 REPO = Path(__file__).resolve().parent.parent
 N_CASES = 100_000
@@ -90,7 +90,7 @@ def test_absorb_negations_computes_the_same_values_with_fewer_negations():
     for x, y in zip(ops.evaluate(*xs), absorbed.evaluate(*xs)):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
     # the lever arm's fixed step: u_unc = -S and u = clamp(-(kappa_w S)) lose both negations
-    from codegen.fixed.design import FIXED_OUTPUTS
+    from kappa.codegen.fixed.design import FIXED_OUTPUTS
     step = sx_ops.from_function(gen.emitted_functions(load_spec()).controller.step)
     step = step.select_outputs(FIXED_OUTPUTS).simplify()
     assert step.count("neg") == 2 and step.absorb_negations().count("neg") == 0
@@ -275,7 +275,7 @@ def test_committed_generated_sources_are_up_to_date():
 
 
 def test_cli_generate_and_check(tmp_path, capsys):
-    from host.cli import main
+    from kappa.host.cli import main
 
     out = tmp_path / "gen"
     assert main(["generate", "--spec", "damped_pendulum", "--discretisation", "zoh", "--out", str(out), "--json"]) == 0
@@ -290,7 +290,7 @@ def test_cli_generate_and_check(tmp_path, capsys):
 def test_cli_innovation_limit(tmp_path, capsys):
     """--innovation-limit reaches the C, the config header and the manifest; none is the paper's
     ESO; a limit that is not a positive number is refused by argparse (exit 2) with the reason."""
-    from host.cli import main
+    from kappa.host.cli import main
 
     for flag, label, literal in (("0.1", "current-plain-observer-innov0.1", "0.1f"), ("none", "current-plain-observer-innovnone", None)):
         out = tmp_path / flag
@@ -310,7 +310,7 @@ def test_cli_innovation_limit(tmp_path, capsys):
         assert stop.value.code == 2
         assert "--innovation-limit" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
-    from codegen.errors import SpecError
+    from kappa.codegen.errors import SpecError
 
     for bad in (0.0, -0.05, float("nan"), float("inf"), "0.05", True):
         with pytest.raises(SpecError, match="innovation_limit"):

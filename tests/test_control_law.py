@@ -7,8 +7,8 @@ import scipy.optimize
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from codegen.controller import Controller, ControllerOptions
-from codegen.observer import DISCRETISATIONS
+from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen.observer import DISCRETISATIONS
 
 RNG = np.random.default_rng(20240)
 

@@ -5,7 +5,7 @@ import sys
 
 import numpy as np
 
-from host.telemetry_log import read_capture
+from kappa.host.telemetry_log import read_capture
 from fw_support import needs_avr
 
 pytestmark = needs_avr
@@ -13,7 +13,7 @@ pytestmark = needs_avr
 
 def test_demo_writes_the_report(tmp_path):
     out = tmp_path / "report"
-    run = subprocess.run([sys.executable, "-m", "host.cli", "demo", "--out", str(out), "--duration", "3"],
+    run = subprocess.run([sys.executable, "-m", "kappa.host.cli", "demo", "--out", str(out), "--duration", "3"],
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert f"report written to {(out / 'report.md').resolve()}" in run.stdout
@@ -35,7 +35,7 @@ def test_demo_runs_the_fixed_point_controller_on_the_board(tmp_path):
     timed step (kappa_step_q alone) stays under a third of the float step's 3500-cycle target,
     no period is missed, and the torque stays within the limit."""
     out = tmp_path / "report"
-    run = subprocess.run([sys.executable, "-m", "host.cli", "demo", "--out", str(out), "--duration", "2",
+    run = subprocess.run([sys.executable, "-m", "kappa.host.cli", "demo", "--out", str(out), "--duration", "2",
                           "--numeric", "fixed"], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     text = (out / "report.md").read_text()

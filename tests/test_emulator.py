@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import serial
 
-from host.emulator import (EMULATOR_DIR, F_CPU_HZ, EmulatedBoard, EmulatorError,
+from kappa.host.emulator import (EMULATOR_DIR, F_CPU_HZ, EmulatedBoard, EmulatorError,
                            harness_path, missing_tools, run_cycles, run_make)
 
 _MISSING = missing_tools()

@@ -10,8 +10,8 @@ import subprocess
 
 import pytest
 
-from host import emulator
-from host.firmware import FIRMWARE_DIR, GENERATED_DIR
+from kappa.host import emulator
+from kappa.host.firmware import FIRMWARE_DIR, GENERATED_DIR
 from fw_support import needs_avr
 
 pytestmark = needs_avr

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from host import firmware
-from host.cli import main
+from kappa.host import firmware
+from kappa.host.cli import main
 from fw_support import avr_only, build_default, have_clang_fuzzer
 
 REPO = Path(__file__).resolve().parent.parent

@@ -8,9 +8,9 @@ import time
 
 import pytest
 
-from host import firmware
-from host.board import BoardRefused
-from host.emulator import F_CPU_HZ
+from kappa.host import firmware
+from kappa.host.board import BoardRefused
+from kappa.host.emulator import F_CPU_HZ
 from fw_support import build_default, needs_avr, open_board
 
 pytestmark = needs_avr

@@ -11,9 +11,9 @@ import json
 import numpy as np
 import pytest
 
-from codegen.specs import load_spec
-from host import bench_avr, firmware
-from host.pil import PilBackend, PilController, PilError
+from kappa.codegen.specs import load_spec
+from kappa.host import bench_avr, firmware
+from kappa.host.pil import PilBackend, PilController, PilError
 from fw_support import build_default, needs_avr, open_board
 
 pytestmark = needs_avr
@@ -51,8 +51,8 @@ def test_pil_refuses_a_board_running_the_other_controller(fw_fixed):
 def test_fixed_firmware_in_the_loop_is_the_fixed_sil_bit_for_bit(fw_fixed):
     """fig12 for 4 s (arm 20 % long, disturbance, quantised encoder): torque and ESO estimates
     equal the host build of the same C at every step; each reported count is simavr's."""
-    from codegen.fixed.sil import fixed_backend
-    from sim.scenarios import run_scenario
+    from kappa.codegen.fixed.sil import fixed_backend
+    from kappa.sim.scenarios import run_scenario
 
     overrides = {"duration": 4.0}
     sil = run_scenario("fig12", overrides, kappa_backend=fixed_backend)
@@ -77,7 +77,7 @@ def test_fixed_firmware_in_the_loop_is_the_fixed_sil_bit_for_bit(fw_fixed):
 def test_cycles_per_step_equal_the_fixed_bench_figure(fw_fixed):
     """The recorded inputs of the bench, one PIL_STEP each: the firmware's count is the fixed
     bench's kappa_step_q count plus one constant, sample by sample."""
-    from codegen.fixed.avr_bench import fixed_benchmark
+    from kappa.codegen.fixed.avr_bench import fixed_benchmark
 
     spec = load_spec()
     bench = fixed_benchmark(spec)
@@ -111,7 +111,7 @@ def test_torque_limit_holds_on_the_fixed_firmware(fw_fixed):
 
 
 def test_build_and_flash_commands_take_the_numeric(fw_fixed, capsys):
-    from host.cli import main
+    from kappa.host.cli import main
 
     assert main(["build", "--numeric", "fixed", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -123,7 +123,7 @@ def test_build_and_flash_commands_take_the_numeric(fw_fixed, capsys):
 def test_a_second_build_reuses_the_generated_fixed_point_c(fw_fixed):
     """The generated sources carry a fingerprint of the spec, options, arithmetic and generator
     sources: an unchanged build does not run the fixed-point design search again."""
-    from codegen.controller import ControllerOptions
+    from kappa.codegen.controller import ControllerOptions
 
     source = fw_fixed.generated / "kappa_controller_fixed.c"
     before = source.stat().st_mtime_ns

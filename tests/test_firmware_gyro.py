@@ -12,18 +12,18 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
-from codegen import protocol
-from codegen.controller import ControllerOptions
-from codegen.specs import load_spec
-from host import firmware
-from host.board import BoardRefused
-from host.emulator import F_CPU_HZ
-from host.pins import PinPlant
-from host.sil import SilController
-from sim.plant import PlantModel
-from sim.references import make_reference
-from sim.sensors import Encoder, Gyro, SensorSuite
-from sim.simulate import simulate
+from kappa.codegen import protocol
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.specs import load_spec
+from kappa.host import firmware
+from kappa.host.board import BoardRefused
+from kappa.host.emulator import F_CPU_HZ
+from kappa.host.pins import PinPlant
+from kappa.host.sil import SilController
+from kappa.sim.plant import PlantModel
+from kappa.sim.references import make_reference
+from kappa.sim.sensors import Encoder, Gyro, SensorSuite
+from kappa.sim.simulate import simulate
 from fw_support import build_default, needs_avr, open_board
 
 pytestmark = needs_avr

@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from codegen.specs import load_spec
-from host import bench_avr, firmware
+from kappa.codegen.specs import load_spec
+from kappa.host import bench_avr, firmware
 from fw_support import build_default, needs_avr, open_board
 
 pytestmark = needs_avr
@@ -78,7 +78,7 @@ def test_cycles_per_step_equal_the_bench_figure(fw):
 
 
 def test_telemetry_record_is_the_manifest_layout(fw):
-    from host.board import TelemetryLayout
+    from kappa.host.board import TelemetryLayout
 
     with open_board(fw) as b:
         layout = TelemetryLayout(b.manifest["telemetry"])

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.host_library import shared_library
+from kappa.codegen.host_library import shared_library
 
 SRC = Path(__file__).resolve().parents[1] / "firmware" / "src"
 BUILD = Path(__file__).resolve().parents[1] / "build" / "motor-host"

@@ -10,8 +10,8 @@ import struct
 
 import pytest
 
-from codegen import protocol as spec
-from host.board import BoardMismatch, BoardRefused, expected_param_hash
+from kappa.codegen import protocol as spec
+from kappa.host.board import BoardMismatch, BoardRefused, expected_param_hash
 from fw_support import build_default, check_param_table, check_set_refusals, needs_avr, open_board
 
 pytestmark = needs_avr
@@ -48,7 +48,7 @@ def test_board_with_another_telemetry_layout_is_refused(fw):
     """HELLO carries the CRC-16 of the telemetry layout the firmware was generated with: a
     manifest whose record differs only in one field's scale (the ESO's third state sent as eta
     before generator 0.2, as eta / b since) does not match the board."""
-    from codegen.manifest import telemetry_hash
+    from kappa.codegen.manifest import telemetry_hash
 
     with open_board(fw) as b:
         h = b.check()
@@ -62,8 +62,8 @@ def test_hello_names_the_generator_and_the_options(fw):
     """HELLO carries the generator version (major << 8 | minor) and every controller option,
     the innovation limit included: a board whose controller came from another generator is
     refused even where spec, parameters and telemetry agree."""
-    from codegen import generate as gen
-    from codegen.controller import ControllerOptions
+    from kappa.codegen import generate as gen
+    from kappa.codegen.controller import ControllerOptions
 
     with open_board(fw) as b:
         h = b.check()

@@ -9,14 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from codegen.specs import load_spec
-from host.emulator import F_CPU_HZ
-from host.pins import PinPlant
-from host.sil import SilController
-from sim.plant import PlantModel
-from sim.references import make_reference
-from sim.sensors import Encoder, SensorSuite
-from sim.simulate import simulate
+from kappa.codegen.specs import load_spec
+from kappa.host.emulator import F_CPU_HZ
+from kappa.host.pins import PinPlant
+from kappa.host.sil import SilController
+from kappa.sim.plant import PlantModel
+from kappa.sim.references import make_reference
+from kappa.sim.sensors import Encoder, SensorSuite
+from kappa.sim.simulate import simulate
 from fw_support import build_default, needs_avr, open_board
 
 pytestmark = needs_avr
@@ -89,8 +89,8 @@ def test_an_inverted_encoder_runs_away_and_the_range_fault_stops_it(numeric):
     """encoder_invert set wrongly: the loop's feedback is positive and the arm runs away; once
     the measured angle leaves the spec's position range (+-pi) the firmware cuts the drive in
     that period and latches fault_range, which refuses ARM until DISARM."""
-    from host import firmware
-    from host.board import BoardRefused
+    from kappa.host import firmware
+    from kappa.host.board import BoardRefused
 
     fw = build_default() if numeric == "float" else firmware.build(numeric="fixed")
     limit = load_spec().ranges["position"].max
@@ -129,7 +129,7 @@ def test_arm_is_refused_outside_the_position_range(edges):
     before the firmware's encoder set-up are lost, as on a board turned while it boots): ARM is
     refused with position_out_of_range, no fault latched, exactly when the angle the board
     reports is beyond pi (1300 edges: about 3.33 rad; 1100: about 2.81 rad, taken)."""
-    from host.board import BoardRefused
+    from kappa.host.board import BoardRefused
 
     limit = load_spec().ranges["position"].max
     with open_board(build_default(), extra_args=("--quadrature", f"400:{edges}")) as board:

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen import sine_table
-from codegen.host_library import shared_library
-from codegen.specs import load_spec
-from host.bench_avr import period_benchmark
-from sim.references import Harmonic, PeriodicMultiSine
+from kappa.codegen import sine_table
+from kappa.codegen.host_library import shared_library
+from kappa.codegen.specs import load_spec
+from kappa.host.bench_avr import period_benchmark
+from kappa.sim.references import Harmonic, PeriodicMultiSine
 from fw_support import needs_avr
 
 SRC = Path(__file__).resolve().parents[1] / "firmware" / "src"

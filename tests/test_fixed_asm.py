@@ -14,16 +14,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from codegen.controller import ControllerOptions
-from codegen.fixed import avr_asm, int_model
-from codegen.fixed.avr_peephole import (add_to_cleared, compare_with_zero, drop_dead, forward_copies, path_cycles,
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.fixed import avr_asm, int_model
+from kappa.codegen.fixed.avr_peephole import (add_to_cleared, compare_with_zero, drop_dead, forward_copies, path_cycles,
                                        peephole, static_cycles, zero_once)
-from codegen.fixed.avr_bench import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets
-from codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
-from codegen.fixed.program import FNode
-from codegen.specs import load_spec
+from kappa.codegen.fixed.avr_bench import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets
+from kappa.codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
+from kappa.codegen.fixed.program import FNode
+from kappa.codegen.specs import load_spec
 from test_fixed_support import model_feed
-from host import emulator
+from kappa.host import emulator
 
 needs_avr = pytest.mark.skipif(bool(emulator.missing_tools()), reason="avr-gcc / simavr not installed")
 

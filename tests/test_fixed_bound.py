@@ -14,9 +14,9 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from codegen.fixed import error_bound, int_model
-from codegen.fixed.backend import SIGNALS, saturation_box
-from codegen.fixed.sil import FixedLibrary, cached_build
+from kappa.codegen.fixed import error_bound, int_model
+from kappa.codegen.fixed.backend import SIGNALS, saturation_box
+from kappa.codegen.fixed.sil import FixedLibrary, cached_build
 from test_fixed_support import random_cases, random_tunables, real_outputs, scales, signal_scales, state_scales
 
 COLUMNS = ("u", "u_unc", "xh1", "xh2", "xh3", "x1", "x2", "x3")
@@ -249,9 +249,9 @@ def test_torque_never_leaves_the_input_bounds(setup):
 @pytest.mark.parametrize("spec_name", ["lever_arm", "damped_pendulum"])
 def test_tables_of_model_assisted_laws_stay_inside_the_bound(spec_name):
     """cos (lever arm) and sin + tanh (pendulum) tables in the law: all-32-bit quick designs."""
-    from codegen.controller import ControllerOptions
-    from codegen.fixed.design import FixedOptions
-    from codegen.specs import load_spec
+    from kappa.codegen.controller import ControllerOptions
+    from kappa.codegen.fixed.design import FixedOptions
+    from kappa.codegen.specs import load_spec
 
     spec = load_spec(spec_name)
     fixed = FixedOptions(greedy=False, align=False, splits={"prediction_time": 3, "observer_eps": 3,

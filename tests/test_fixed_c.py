@@ -10,14 +10,14 @@ overflow) on the same cases.
 import numpy as np
 import pytest
 
-from codegen.controller import ControllerOptions
-from codegen.fixed import int_model
-from codegen.fixed.avr_bench import to_q
-from codegen.fixed.backend import derived_formats, derived_signs, saturation_box
-from codegen.fixed.design import FixedOptions
-from codegen.fixed.program import unit_q
-from codegen.fixed.sil import FixedLibrary, cached_build
-from codegen.host_library import CFLAGS
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.fixed import int_model
+from kappa.codegen.fixed.avr_bench import to_q
+from kappa.codegen.fixed.backend import derived_formats, derived_signs, saturation_box
+from kappa.codegen.fixed.design import FixedOptions
+from kappa.codegen.fixed.program import unit_q
+from kappa.codegen.fixed.sil import FixedLibrary, cached_build
+from kappa.codegen.host_library import CFLAGS
 from test_fixed_support import build_and_library, model_outputs, random_cases, random_tunables, scales, signal_scales
 
 N_CASES = 100_000
@@ -179,7 +179,7 @@ def test_state_init_clamps_to_the_box_the_step_saturates_to(built):
 def test_other_options_and_specs_are_bit_exact_too(spec_name, options):
     """The cos table (model-assisted lever arm), sin and tanh tables (model-assisted pendulum),
     the Euler and ZOH observers: all-32-bit designs (quick to analyse), C == model."""
-    from codegen.specs import load_spec
+    from kappa.codegen.specs import load_spec
 
     spec = load_spec(spec_name)
     fixed = FixedOptions(greedy=False, align=False, splits={"prediction_time": 3, "observer_eps": 3,
@@ -199,9 +199,9 @@ def test_other_options_and_specs_are_bit_exact_too(spec_name, options):
 def test_left_result_shift_uses_the_byte_trick_only_with_room_in_the_result(spec, result_magnitude, trick):
     """x << 5 as (x << 8) >> 3 on the AVR needs 3 spare bits in the shifted result, not in x:
     a result near 2^30 must get the plain 5-bit shift (its x << 8 would overflow int32)."""
-    from codegen.fixed import fixed_c
-    from codegen.fixed.formats import Fmt
-    from codegen.fixed.program import FNode
+    from kappa.codegen.fixed import fixed_c
+    from kappa.codegen.fixed.formats import Fmt
+    from kappa.codegen.fixed.program import FNode
 
     program = cached_build(spec).design.chosen.program
     node = FNode(kind="add", fmt=Fmt(32, 25), args=(0, 0), work=32, work_f=20, post=5, mag=result_magnitude)

@@ -8,8 +8,8 @@ stay within 5 % of the float run's RMS tracking error of the float run's traject
 import numpy as np
 import pytest
 
-from codegen.fixed.sil import FixedSilController, fixed_backend
-from sim.scenarios import run_scenario
+from kappa.codegen.fixed.sil import FixedSilController, fixed_backend
+from kappa.sim.scenarios import run_scenario
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from codegen import generate as gen
-from codegen.fixed.backend import FILES, format_report, generate_fixed
-from codegen.fixed.sil import cached_build
+from kappa.codegen import generate as gen
+from kappa.codegen.fixed.backend import FILES, format_report, generate_fixed
+from kappa.codegen.fixed.sil import cached_build
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_manifest_fragment_states_the_bounds(spec, report_and_dir):
 
 
 def test_generation_is_deterministic(spec):
-    from codegen.fixed.backend import render_fixed
+    from kappa.codegen.fixed.backend import render_fixed
 
     a = cached_build(spec).files
     b = render_fixed(spec).files

@@ -7,13 +7,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen.controller import ControllerOptions
-from codegen.fixed.backend import render_fixed
-from codegen.fixed.design import FixedDesign, FixedOptions
-from codegen.fixed.ranges import (Box, RangeError, bisect_range, evaluate_intervals, point_values,
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.fixed.backend import render_fixed
+from kappa.codegen.fixed.design import FixedDesign, FixedOptions
+from kappa.codegen.fixed.ranges import (Box, RangeError, bisect_range, evaluate_intervals, point_values,
                                   tunable_partition)
-from codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
-from codegen.sx_ops import expression_ops, from_function
+from kappa.codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
+from kappa.codegen.sx_ops import expression_ops, from_function
 
 
 def _ops(expr_of, n=2):

@@ -6,17 +6,17 @@ import math
 
 import numpy as np
 
-from codegen.fixed import int_model
-from codegen.fixed.backend import SIGNALS, signal_formats
-from codegen.fixed.sil import FixedLibrary, cached_build
+from kappa.codegen.fixed import int_model
+from kappa.codegen.fixed.backend import SIGNALS, signal_formats
+from kappa.codegen.fixed.sil import FixedLibrary, cached_build
 
 
 def model_feed(build, n: int, seed: int) -> dict:
     """int_model's input feed for n random cases: the 3 states and 5 signals drawn as the
     bench draws them (codegen.fixed.avr_bench.random_boxes), the derived constants at the
     defaults."""
-    from codegen.fixed.avr_bench import random_boxes
-    from codegen.fixed.backend import derived_formats
+    from kappa.codegen.fixed.avr_bench import random_boxes
+    from kappa.codegen.fixed.backend import derived_formats
 
     design = build.design
     program = design.chosen.program

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen import float_c, float_functions as ff, templating
-from codegen.fixed import error_bound
-from codegen.host_library import shared_library
-from codegen.specs import load_spec
-from host import emulator
+from kappa.codegen import float_c, float_functions as ff, templating
+from kappa.codegen.fixed import error_bound
+from kappa.codegen.host_library import shared_library
+from kappa.codegen.specs import load_spec
+from kappa.host import emulator
 from fw_support import avr_only
 
 BUILD = Path(__file__).resolve().parents[1] / "build" / "float-functions-host"
@@ -103,7 +103,7 @@ def test_error_units_are_below_the_error_models_allowance():
 ])
 def test_error_over_the_range(kind, lo, hi, stride):
     """Every `stride`-th float32 of [lo, hi] (sin and cos are odd and even by construction: the
-    sign is taken off first). The whole ranges, with `python -m codegen.float_functions`: exp
+    sign is taken off first). The whole ranges, with `python -m kappa.codegen.float_functions`: exp
     1.37 UNIT."""
     worst, where, _ = ff.max_error_units(kind, lo, hi, stride)
     assert worst <= ff.ERROR_UNITS[kind], where

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.generate import generate
-from codegen.controller import ControllerOptions
-from codegen.specs import load_spec
-from host.board import Board
-from host.telemetry_capture import OverrunCount, capture
-from host.telemetry_log import read_capture
+from kappa.codegen.generate import generate
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.specs import load_spec
+from kappa.host.board import Board
+from kappa.host.telemetry_capture import OverrunCount, capture
+from kappa.host.telemetry_log import read_capture
 from fw_support import build_default, manifest_of, needs_avr, open_board
 
 pytestmark = needs_avr
@@ -25,7 +25,7 @@ FRAMES_10S = 1000  # 10 s of board time at 100 Hz (decimation 5 of the 500 Hz lo
 
 
 def kappa(*args, check=False):
-    out = subprocess.run([sys.executable, "-m", "host.cli", *args], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "kappa.host.cli", *args], capture_output=True, text=True)
     if check:
         assert out.returncode == 0, out.stderr
     return out
@@ -102,12 +102,12 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
     through the encoder and the MPU-6050, and the default step (0 -> 1 rad) comes out as the
     Python simulation of the same law, plant and encoder has it, for the nominal plant and for
     the one of figs. 10-13 (arms 20 % longer, d = 0.3 sin(0.5 t)); without --plant nothing moves."""
-    from sim.disturbances import NoDisturbance, Sinusoid
-    from sim.kappa_controller import KappaController
-    from sim.plant import PlantModel, arm_length_error
-    from sim.references import make_reference
-    from sim.sensors import Encoder, SensorSuite
-    from sim.simulate import simulate
+    from kappa.sim.disturbances import NoDisturbance, Sinusoid
+    from kappa.sim.kappa_controller import KappaController
+    from kappa.sim.plant import PlantModel, arm_length_error
+    from kappa.sim.references import make_reference
+    from kappa.sim.sensors import Encoder, SensorSuite
+    from kappa.sim.simulate import simulate
 
     port = ["--port", "sim", "--eeprom", str(tmp_path / "e.bin")]
     kappa("param", "set", "gyro_enable", "1", "--save", *port, check=True)
@@ -142,8 +142,8 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
 
 
 def test_plant_options_build_the_plant_they_name():
-    from host.cli import build_parser
-    from host.commands.emulated import pin_plant_for
+    from kappa.host.cli import build_parser
+    from kappa.host.commands.emulated import pin_plant_for
 
     args = build_parser().parse_args(["param", "list", "--port", "sim", "--plant", "--plant-scale", "r1=1.2",
                                       "--plant-scale", "r2=1.2", "--plant-disturbance", "0.3", "0.5"])
@@ -171,7 +171,7 @@ def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):
     after = cap["t_ms"] >= int(t_ms)
     assert np.all(cap["u"][after] == 0.0) and cap["u"][~after][-1] != 0.0
     assert np.abs(cap["y"][after][0]) > np.pi  # measured beyond the range when it tripped
-    from host.telemetry_plot import capture_events, plot_capture
+    from kappa.host.telemetry_plot import capture_events, plot_capture
 
     assert capture_events(out_file) == [((int(t_ms) - cap["t_ms"][0]) / 1000, "fault_range")]
     assert plot_capture(out_file, tmp_path / "runaway.png", 0.98).stat().st_size > 0  # marked on the plot
@@ -184,8 +184,8 @@ def test_a_capture_counts_the_periods_the_board_missed(tmp_path, fw, sample_time
     than 0 and under 0.1 ms, so the stalled tick ends between 5 and 5.1 ms after it began and
     floor(5 ms / Ts) ticks fall inside (2 at 2 ms, 5 at 1 ms). The capture counts them from the telemetry, the board's counters agree,
     the stalled period's work reads as 'longer than a period' (65535), and the plot marks it."""
-    from codegen.protocol import DEBUG_STALL_MS
-    from host.telemetry_plot import capture_events
+    from kappa.codegen.protocol import DEBUG_STALL_MS
+    from kappa.host.telemetry_plot import capture_events
 
     expected = int(DEBUG_STALL_MS * 1e-3 // sample_time_s)
     path = tmp_path / "stall.csv"
@@ -331,7 +331,7 @@ def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
 
     def serve():
         # started with SIGINT ignored, as pytest-xdist's and nohup's children are: Ctrl-C must stop it all the same
-        proc = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--tcp", "0", "--plant",
+        proc = subprocess.Popen([sys.executable, "-m", "kappa.host.cli", "serve", "--tcp", "0", "--plant",
                                  "--eeprom", str(eeprom), "--duration", "60"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))

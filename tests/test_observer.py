@@ -4,8 +4,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from codegen import observer
-from codegen.controller import Controller, ControllerOptions
+from kappa.codegen import observer
+from kappa.codegen.controller import Controller, ControllerOptions
 
 TS = 0.002  # the default control period [s]
 B = 42.918  # an input gain [1/(kg m^2)] (the lever arm's); the third state is eta / B
@@ -174,9 +174,9 @@ def test_innovation_limit_never_acts_in_the_papers_scenarios():
     between the two.)"""
     from dataclasses import replace
 
-    from codegen.controller import DEFAULT_INNOVATION_LIMIT
-    from sim.kappa_controller import KappaController
-    from sim.scenarios import SCENARIOS, run_scenario
+    from kappa.codegen.controller import DEFAULT_INNOVATION_LIMIT
+    from kappa.sim.kappa_controller import KappaController
+    from kappa.sim.scenarios import SCENARIOS, run_scenario
 
     def unlimited(spec, tunables, options, label):
         options = options or ControllerOptions()

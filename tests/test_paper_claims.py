@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from codegen.controller import Controller
-from sim import claims as claim_checks
-from sim.metrics import fit_error_dynamics
-from sim.scenarios import SCENARIOS, run_scenario
+from kappa.codegen.controller import Controller
+from kappa.sim import claims as claim_checks
+from kappa.sim.metrics import fit_error_dynamics
+from kappa.sim.scenarios import SCENARIOS, run_scenario
 
 TORQUE_LIMIT = 0.98
 
@@ -60,11 +60,11 @@ def test_continuous_error_dynamics_are_eq14(spec, h):
 @pytest.mark.parametrize("h", [0.05, 0.2, 0.4])
 def test_sampled_error_dynamics_approach_eq14(spec, h):
     """The sampled loop at 1 ms (the fastest allowed) with the exact model: within 2 % too."""
-    from sim.baselines import ModelBasedLaw
-    from sim.plant import PlantModel
-    from sim.references import make_reference
-    from sim.sensors import SensorSuite
-    from sim.simulate import simulate
+    from kappa.sim.baselines import ModelBasedLaw
+    from kappa.sim.plant import PlantModel
+    from kappa.sim.references import make_reference
+    from kappa.sim.sensors import SensorSuite
+    from kappa.sim.simulate import simulate
 
     law = ModelBasedLaw(spec, {"prediction_time": h, "sample_time": 0.001}, mode="unconstrained")
     trace = simulate(law, PlantModel(spec), make_reference("step", amplitude=1.0), 6 * h, SensorSuite.exact())

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.controller import ControllerOptions
-from codegen.specs import load_spec
-from host.cli import main
-from host.pil import PilController, PilError, pil_session
-from host.sil import SilController
-from sim.scenarios import EXACT_MODEL, run_scenario
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.specs import load_spec
+from kappa.host.cli import main
+from kappa.host.pil import PilController, PilError, pil_session
+from kappa.host.sil import SilController
+from kappa.sim.scenarios import EXACT_MODEL, run_scenario
 from fw_support import build_default, needs_avr, open_board
 
 pytestmark = needs_avr
@@ -84,10 +84,10 @@ def test_pil_matches_sil_bit_for_bit_with_every_generated_function():
     avr-libc's functions are not correctly rounded for 13 to 55 % of the arguments
     (tests/test_float_functions.py) and glibc's give other bits. With libm's for these six, 142
     of the 1500 torques differed."""
-    from codegen.generate import render
-    from host import firmware
-    from host.board import Board
-    from sim.interfaces import Measurement, ReferenceSample
+    from kappa.codegen.generate import render
+    from kappa.host import firmware
+    from kappa.host.board import Board
+    from kappa.sim.interfaces import Measurement, ReferenceSample
 
     spec = load_spec(str(EVERY_FUNCTION))
     options = ControllerOptions(model_assisted=True)
@@ -120,7 +120,7 @@ def test_closed_loop_step_cycles_meet_3500(fig12_pil):
     """Issue #3's 3500 cycles, in closed loop: fig12 on the board (10001 steps of a loop that
     tracks well, so the sums cancel bits; measured max 3445, mean 3168). With avr-libc's own
     add/sub (before exact_sums.c.j2) the same run peaked at 3691."""
-    from host import bench_avr
+    from kappa.host import bench_avr
 
     _, controller = fig12_pil
     # PIL counts the call site too (the bench's figure + 6 cycles, test_firmware_loop.py)

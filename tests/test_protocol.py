@@ -12,15 +12,15 @@ import time
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from codegen import protocol as spec
-from host.protocol import BAD_FRAME_COUNTERS, Codec, Decoder, classify_body, encode_payload
+from kappa.codegen import protocol as spec
+from kappa.host.protocol import BAD_FRAME_COUNTERS, Codec, Decoder, classify_body, encode_payload
 from fw_support import avr_only, build_default, open_board
 
 
 # ----------------------------------------------------------------------------- description
 def test_generated_header_and_doc_are_up_to_date():
-    assert spec.HEADER_PATH.read_text() == spec.render_header(), "run python -m codegen.protocol"
-    assert spec.DOC_PATH.read_text() == spec.render_doc(), "run python -m codegen.protocol"
+    assert spec.HEADER_PATH.read_text() == spec.render_header(), "run python -m kappa.codegen.protocol"
+    assert spec.DOC_PATH.read_text() == spec.render_doc(), "run python -m kappa.codegen.protocol"
 
 
 def test_header_carries_every_message_once():
@@ -113,7 +113,7 @@ def test_decoder_counts_each_bad_frame_once():
 
 
 def test_encode_refuses_wrong_fields():
-    from host.protocol import ProtocolError
+    from kappa.host.protocol import ProtocolError
 
     with pytest.raises(ProtocolError, match="missing fields"):
         encode_payload(spec.message("param_set"), {"id": 1})

@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from codegen.controller import Controller, ControllerOptions
-from codegen.errors import ParameterError
-from codegen.specs import load_spec
-from host.sil import SilController, build_library
-from sim.interfaces import Measurement, ReferenceSample
-from sim.kappa_controller import KappaController
+from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen.errors import ParameterError
+from kappa.codegen.specs import load_spec
+from kappa.host.sil import SilController, build_library
+from kappa.sim.interfaces import Measurement, ReferenceSample
+from kappa.sim.kappa_controller import KappaController
 
 
 @pytest.fixture(scope="module")
@@ -179,8 +179,8 @@ QUANTISED_FLOOR_RAD = 2.5e-4
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["fig4", "fig12", "fig13"])
 def test_scenarios_sil_matches_python(scenario):
-    from host.commands.sil import sil_backend
-    from sim.scenarios import run_scenario
+    from kappa.host.commands.sil import sil_backend
+    from kappa.sim.scenarios import run_scenario
 
     python = run_scenario(scenario)
     sil = run_scenario(scenario, kappa_backend=sil_backend)
@@ -200,11 +200,11 @@ def test_scenarios_sil_matches_python(scenario):
 @pytest.mark.parametrize("reference", ["time_varying", "periodic"])  # fig12's and fig13's paths
 def test_sil_matches_python_with_exact_sensors(reference):
     """fig12/fig13 (20 % arm error, disturbance) without the encoder's quantisation: <= 1e-4 rad."""
-    from sim.disturbances import Sinusoid
-    from sim.plant import PlantModel, arm_length_error
-    from sim.references import make_reference
-    from sim.sensors import SensorSuite
-    from sim.simulate import simulate
+    from kappa.sim.disturbances import Sinusoid
+    from kappa.sim.plant import PlantModel, arm_length_error
+    from kappa.sim.references import make_reference
+    from kappa.sim.sensors import SensorSuite
+    from kappa.sim.simulate import simulate
 
     spec = load_spec()
     traces = [simulate(c, PlantModel(spec, arm_length_error(spec, 0.2)), make_reference(reference), 20.0,
@@ -218,7 +218,7 @@ def test_sil_matches_python_with_exact_sensors(reference):
 @functools.lru_cache(maxsize=None)
 def _fig13_reference():
     """fig13's "ESO law" run with the float64 Python reference (shared by the floor tests)."""
-    from sim.scenarios import run_scenario
+    from kappa.sim.scenarios import run_scenario
 
     return run_scenario("fig13").run("ESO law").trace
 
@@ -226,7 +226,7 @@ def _fig13_reference():
 def _fig13_moved_by(controller_class):
     """(RMS angle difference to the reference [rad], reference trace, trace) of fig13's "ESO law"
     run with `controller_class` (a KappaController with some float32 rounding added)."""
-    from sim.scenarios import run_scenario
+    from kappa.sim.scenarios import run_scenario
 
     a = _fig13_reference()
     b = run_scenario("fig13", kappa_backend=lambda s, t, o, l: controller_class(s, t, o, l)).run("ESO law").trace
@@ -264,7 +264,7 @@ class _Float32Storage(_Float32Inputs):
 def test_quantised_loops_amplify_float32_rounding():
     """The floor behind QUANTISED_FLOOR_RAD: the Python reference against itself, its torque
     scaled by (1 + 6e-8), differs by about as much as the C does in fig13."""
-    from sim.interfaces import ControlOutput
+    from kappa.sim.interfaces import ControlOutput
 
     class Perturbed(KappaController):
         def step(self, m, r) -> ControlOutput:
@@ -296,7 +296,7 @@ def test_float32_storage_with_float64_arithmetic_misses_1e4_in_fig13():
 
 
 def test_cli_sil_prints_the_sim_json_shape(capsys):
-    from host.cli import main
+    from kappa.host.cli import main
 
     assert main(["sim", "fig4", "--json", "--duration", "0.5"]) == 0
     sim = json.loads(capsys.readouterr().out)

@@ -10,18 +10,18 @@ import scipy.integrate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from codegen.controller import ControllerOptions
-from codegen.errors import SpecError
-from codegen.specs import load_spec
-from sim.disturbances import NoDisturbance, Sinusoid
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
-from sim.kappa_controller import KappaController
-from sim.metrics import fit_error_dynamics, run_metrics, settling_time
-from sim.plant import PlantModel, arm_length_error, default_substeps
-from sim.plots import plot_estimation, plot_runs
-from sim.references import Harmonic, PeriodicMultiSine, Step, TimeVarying, make_reference
-from sim.sensors import Encoder, Gyro, SensorSuite
-from sim.simulate import simulate
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.errors import SpecError
+from kappa.codegen.specs import load_spec
+from kappa.sim.disturbances import NoDisturbance, Sinusoid
+from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from kappa.sim.kappa_controller import KappaController
+from kappa.sim.metrics import fit_error_dynamics, run_metrics, settling_time
+from kappa.sim.plant import PlantModel, arm_length_error, default_substeps
+from kappa.sim.plots import plot_estimation, plot_runs
+from kappa.sim.references import Harmonic, PeriodicMultiSine, Step, TimeVarying, make_reference
+from kappa.sim.sensors import Encoder, Gyro, SensorSuite
+from kappa.sim.simulate import simulate
 
 SPEC = load_spec()
 TORQUE_LIMIT = SPEC.tunable("torque_limit").default

@@ -7,9 +7,9 @@ import textwrap
 import casadi as ca
 import pytest
 
-from codegen.errors import ParameterError, SpecError
-from codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
-from codegen.specs import BUILTIN_SPECS, load_spec
+from kappa.codegen.errors import ParameterError, SpecError
+from kappa.codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
+from kappa.codegen.specs import BUILTIN_SPECS, load_spec
 
 
 def make_spec(**changes) -> PlantSpec:
@@ -99,7 +99,7 @@ def test_hash_changes_with_the_model():
 def test_spec_from_file(tmp_path):
     path = tmp_path / "my_plant.py"
     path.write_text(textwrap.dedent("""
-        from codegen.specs.lever_arm import build as lever
+        from kappa.codegen.specs.lever_arm import build as lever
         def build():
             return lever()
     """))

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from host.telemetry_log import CaptureFileError, CaptureWriter, GapCounter, read_capture
+from kappa.host.telemetry_log import CaptureFileError, CaptureWriter, GapCounter, read_capture
 
 FIELDS = ["y", "r", "u", "kappa"]
 META = {"spec_hash": "4fd4778f", "firmware": "0.1.0", "param.prediction_time": "0.2"}
@@ -71,7 +71,7 @@ def test_a_killed_capture_is_still_readable(tmp_path, suffix):
     path = tmp_path / f"killed{suffix}"
     script = textwrap.dedent(f"""
         import time
-        from host.telemetry_log import CaptureWriter
+        from kappa.host.telemetry_log import CaptureWriter
         w = CaptureWriter({str(path)!r}, {FIELDS!r}, {META!r})
         i = 0
         while True:

@@ -1,6 +1,6 @@
 """Fixed-point back end: range analysis, formats, a proven error bound, C and a bit-exact model.
 
-    from codegen.fixed.backend import generate_fixed, format_report
+    from kappa.codegen.fixed.backend import generate_fixed, format_report
     report = generate_fixed(spec, options, "firmware/generated")   # + kappa_fixed.json
     print(format_report(report))
 

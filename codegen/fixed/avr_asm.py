@@ -71,12 +71,12 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Mapping
 
-from codegen.fixed.avr_peephole import (add_to_cleared, compare_with_zero, drop_dead, forward_copies, path_cycles,
+from kappa.codegen.fixed.avr_peephole import (add_to_cleared, compare_with_zero, drop_dead, forward_copies, path_cycles,
                                        peephole, static_cycles, zero_once)
-from codegen.fixed.avr_schedule import improve_order, reordered
-from codegen.fixed.fixed_c import headroom, last_reads, store_ready
-from codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
-from codegen.fixed.program import FixedProgram, FNode, operand_bits
+from kappa.codegen.fixed.avr_schedule import improve_order, reordered
+from kappa.codegen.fixed.fixed_c import headroom, last_reads, store_ready
+from kappa.codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE, render_sequence
+from kappa.codegen.fixed.program import FixedProgram, FNode, operand_bits
 
 ZERO = 1  # r1 reads as 0 outside the product sequences
 ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its high byte

@@ -28,15 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen import generate as gen
-from codegen.controller import ControllerOptions
-from codegen.fixed import int_model
-from codegen.fixed.avr_asm import NOT_ONE
-from codegen.fixed.avr_peephole import path_cycles
-from codegen.fixed.backend import SIGNALS, STATE_FIELDS, saturation_box, signal_formats
-from codegen.fixed.design import FixedOptions
-from codegen.fixed.sil import cached_build, host_sources
-from codegen.spec import PlantSpec
+from kappa.codegen import generate as gen
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.fixed import int_model
+from kappa.codegen.fixed.avr_asm import NOT_ONE
+from kappa.codegen.fixed.avr_peephole import path_cycles
+from kappa.codegen.fixed.backend import SIGNALS, STATE_FIELDS, saturation_box, signal_formats
+from kappa.codegen.fixed.design import FixedOptions
+from kappa.codegen.fixed.sil import cached_build, host_sources
+from kappa.codegen.spec import PlantSpec
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 BENCH_DIR = REPO_ROOT / "firmware" / "bench_fixed"
@@ -56,7 +56,7 @@ def _c_row(values) -> str:
 
 
 def _c_float(x: float) -> str:
-    from codegen.float_c import c_float
+    from kappa.codegen.float_c import c_float
 
     return c_float(float(x))
 
@@ -204,7 +204,7 @@ def data_header(build, inputs_f: np.ndarray, states: np.ndarray, inputs_q_check:
 def _make(work: Path) -> None:
     import subprocess
 
-    from host.emulator import EmulatorError
+    from kappa.host.emulator import EmulatorError
 
     cmd = ["make", "-s", "-C", str(BENCH_DIR), f"BUILD={work}", f"GEN={work / 'gen'}", f"DATA={work / 'gen'}",
            f"{work}/bench_fixed.elf"]
@@ -250,7 +250,7 @@ def model_sequence(build, y0_state: np.ndarray, inputs_q: np.ndarray, derived: n
 def _bench_files(build, checks: int) -> tuple[dict[str, str], dict]:
     """The bench firmware's generated files (the step, config and recorded data) and the data:
     the float bench's recorded inputs and `checks` random cases over the whole box."""
-    from host.bench_avr import recorded_inputs
+    from kappa.host.bench_avr import recorded_inputs
 
     inputs_f = recorded_inputs(build.design.spec, build.design.options)
     states, inputs_q_check = check_cases(build, checks)
@@ -284,7 +284,7 @@ def instrument_step(source: str, build=None) -> tuple[str, list[str]]:
     the file has one) is generated again with its markers; otherwise the C step gets them."""
     head = '__asm__ (\n    "    .pushsection .text.kappa_step_q'
     if build is not None and head in source:
-        from codegen.fixed.backend import assembly_step, derived_formats, step_layout
+        from kappa.codegen.fixed.backend import assembly_step, derived_formats, step_layout
 
         design = build.design
         program = design.chosen.program
@@ -319,7 +319,7 @@ def step_profile(spec: PlantSpec, options: ControllerOptions | None = None, fixe
     pins the order of the code around it, so the sections add up to a little more than the
     step's mean (about 2.5 % for the lever arm).
     """
-    from host import emulator
+    from kappa.host import emulator
 
     build = cached_build(spec, options, fixed)
     files, bench = _bench_files(build, 8)
@@ -349,7 +349,7 @@ def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, f
     c_step : compile the generated C step even where the file has the assembly one
         (-DKAPPA_STEP_C), to measure the two side by side.
     """
-    from host import emulator
+    from kappa.host import emulator
 
     build = cached_build(spec, options, fixed)
     files, bench = _bench_files(build, checks)
@@ -488,7 +488,7 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
     float_cycles : the float step's max cycles on the same recorded inputs (measured here with
         host.bench_avr when not given).
     """
-    from host import bench_avr
+    from kappa.host import bench_avr
 
     options = (options or ControllerOptions()).validate()
     r = fixed_benchmark(spec, options, fixed)

@@ -20,7 +20,7 @@ import math
 from dataclasses import replace
 from typing import Callable, Sequence
 
-from codegen.fixed.program import FixedProgram
+from kappa.codegen.fixed.program import FixedProgram
 
 
 def reordered(program: FixedProgram, order: Sequence[int]) -> FixedProgram:

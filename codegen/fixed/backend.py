@@ -22,16 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen import float_c, float_functions, generate as gen
-from codegen.controller import ControllerOptions
-from codegen.errors import KappaError
-from codegen.fixed import avr_asm, fixed_c
-from codegen.fixed.design import FixedDesign, FixedOptions
-from codegen.fixed.formats import Fmt, frac_bits
-from codegen.fixed.primitives import primitive_sources
-from codegen.fixed.program import TABLE_N
-from codegen.spec import PlantSpec
-from codegen.sx_ops import from_function
+from kappa.codegen import float_c, float_functions, generate as gen
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.errors import KappaError
+from kappa.codegen.fixed import avr_asm, fixed_c
+from kappa.codegen.fixed.design import FixedDesign, FixedOptions
+from kappa.codegen.fixed.formats import Fmt, frac_bits
+from kappa.codegen.fixed.primitives import primitive_sources
+from kappa.codegen.fixed.program import TABLE_N
+from kappa.codegen.spec import PlantSpec
+from kappa.codegen.sx_ops import from_function
 
 FILES = ("kappa_controller_fixed.h", "kappa_controller_fixed.c", "kappa_fixed.json")
 SIGNALS = ("y", "gyro", "r", "rd", "rdd")

@@ -43,13 +43,13 @@ from functools import cached_property
 
 import numpy as np
 
-from codegen.controller import Controller, ControllerOptions
-from codegen.fixed import error_bound, program as prog
-from codegen.fixed.fixed_c import headroom
-from codegen.fixed.formats import CostModel
-from codegen.fixed.ranges import Interval, evaluate_intervals, input_dependencies, tunable_partition
-from codegen.spec import PlantSpec
-from codegen.sx_ops import OpList, from_function
+from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen.fixed import error_bound, program as prog
+from kappa.codegen.fixed.fixed_c import headroom
+from kappa.codegen.fixed.formats import CostModel
+from kappa.codegen.fixed.ranges import Interval, evaluate_intervals, input_dependencies, tunable_partition
+from kappa.codegen.spec import PlantSpec
+from kappa.codegen.sx_ops import OpList, from_function
 
 #: the outputs of the fixed step (kappa is computed outside the step from u and u_unc)
 FIXED_OUTPUTS = ("u", "state_next", "u_unc", "estimate")
@@ -562,7 +562,7 @@ class FixedDesign:
         innovation limit, so the unclamped ESO is the linearisation."""
         import casadi as ca
 
-        from codegen import observer
+        from kappa.codegen import observer
 
         form = self.options.discretisation
         names = self.controller.derived_names
@@ -650,7 +650,7 @@ class FixedDesign:
                     nxt[op.port[1]] = values[op.args[0]]
                 continue
             else:
-                from codegen.sx_ops import KIND_BY_NAME
+                from kappa.codegen.sx_ops import KIND_BY_NAME
 
                 v = np.asarray(KIND_BY_NAME[op.kind].numpy(*[values[a] for a in op.args]), float).copy()
                 v[column[k]] += h

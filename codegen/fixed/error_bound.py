@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from codegen.fixed.program import PHASE_BITS, TABLE_FRAC, TABLE_N, TANH_LIMIT, FixedProgram, operand_bits
-from codegen.fixed.ranges import Interval
-from codegen.sx_ops import OpList
+from kappa.codegen.fixed.program import PHASE_BITS, TABLE_FRAC, TABLE_N, TANH_LIMIT, FixedProgram, operand_bits
+from kappa.codegen.fixed.ranges import Interval
+from kappa.codegen.sx_ops import OpList
 
 UNIT32 = 2.0**-24  # float32 unit roundoff
 LIBM_ULPS = 4.0  # allowance for expf, sinf, ... (as codegen.float_c)
@@ -424,7 +424,7 @@ def overflow_checks(program: FixedProgram, errors: NodeErrors) -> list[Container
         # shifted working value must fit too
         s = -n.post
         if n.kind not in ("sat", "sin", "cos", "tanh", "scale", "neg", "fabs") and s > 0 and s % 8 >= 5:
-            from codegen.fixed.fixed_c import headroom
+            from kappa.codegen.fixed.fixed_c import headroom
 
             bits = 8 - s % 8
             if headroom(n, n.work_f, n.work) >= bits:

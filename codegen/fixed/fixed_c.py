@@ -25,8 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
-from codegen.fixed.primitives import shift_source
-from codegen.fixed.program import FixedProgram, FNode, operand_bits
+from kappa.codegen.fixed.primitives import shift_source
+from kappa.codegen.fixed.program import FixedProgram, FNode, operand_bits
 
 PRIMITIVES = ("m16", "m32x16", "m32x32")
 

@@ -17,7 +17,7 @@ from typing import Mapping
 
 import numpy as np
 
-from codegen.fixed.program import FixedProgram, FNode, operand_bits
+from kappa.codegen.fixed.program import FixedProgram, FNode, operand_bits
 
 
 class OverflowFound(AssertionError):

@@ -42,8 +42,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Mapping
 
-from codegen.fixed.formats import Fmt, frac_bits
-from codegen.sx_ops import OpList, UnsupportedOpError
+from kappa.codegen.fixed.formats import Fmt, frac_bits
+from kappa.codegen.sx_ops import OpList, UnsupportedOpError
 
 #: table length (entries = TABLE_N + 1) and the interpolation fraction bits of every table
 TABLE_N = 256

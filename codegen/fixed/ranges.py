@@ -26,8 +26,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from codegen.errors import SpecError
-from codegen.sx_ops import KIND_BY_NAME, OpList
+from kappa.codegen.errors import SpecError
+from kappa.codegen.sx_ops import KIND_BY_NAME, OpList
 
 #: outward widening of library functions, in ulps (numpy's libm is within 1-2 ulps)
 _LIB_ULPS = 4

@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen import generate as gen
-from codegen.c_step import GeneratedStep
-from codegen.controller import ControllerOptions
-from codegen.errors import ParameterError
-from codegen.host_library import shared_library
-from codegen.fixed.backend import FixedBuild, cached_build
-from codegen.fixed.design import FixedOptions
-from codegen.spec import PlantSpec
+from kappa.codegen import generate as gen
+from kappa.codegen.c_step import GeneratedStep
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.errors import ParameterError
+from kappa.codegen.host_library import shared_library
+from kappa.codegen.fixed.backend import FixedBuild, cached_build
+from kappa.codegen.fixed.design import FixedOptions
+from kappa.codegen.spec import PlantSpec
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil_fixed"

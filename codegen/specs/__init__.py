@@ -10,8 +10,8 @@ import importlib
 import importlib.util
 from pathlib import Path
 
-from codegen.errors import SpecError
-from codegen.spec import PlantSpec
+from kappa.codegen.errors import SpecError
+from kappa.codegen.spec import PlantSpec
 
 DEFAULT_SPEC = "lever_arm"
 BUILTIN_SPECS = ("lever_arm", "damped_pendulum")
@@ -20,7 +20,7 @@ BUILTIN_SPECS = ("lever_arm", "damped_pendulum")
 def load_spec(name_or_path: str = DEFAULT_SPEC) -> PlantSpec:
     """Build and validate a spec by built-in name or from a file defining `build()`."""
     if name_or_path in BUILTIN_SPECS:
-        module = importlib.import_module(f"codegen.specs.{name_or_path}")
+        module = importlib.import_module(f"kappa.codegen.specs.{name_or_path}")
     else:
         path = Path(name_or_path)
         if not path.is_file():

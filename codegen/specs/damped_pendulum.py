@@ -10,7 +10,7 @@ import math
 
 import casadi as ca
 
-from codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
+from kappa.codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
 
 
 def build() -> PlantSpec:

@@ -12,7 +12,7 @@ import math
 
 import casadi as ca
 
-from codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
+from kappa.codegen.spec import PhysicalParameter, PlantSpec, SignalRange, standard_tunables
 
 TORQUE_LIMIT_NM = 0.98
 

@@ -2,7 +2,7 @@
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
  * Generated from codegen/protocol.py (protocol version 1, hash 0xFC0990FB).
- * DO NOT EDIT: change codegen/protocol.py and run `python -m codegen.protocol`.
+ * DO NOT EDIT: change codegen/protocol.py and run `python -m kappa.codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
  * msg_id, seq, payload and the message's CRC_EXTRA byte. All fields little-endian.

@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from host.commands.common import add_spec_argument, print_json
+from kappa.host.commands.common import add_spec_argument, print_json
 
 
 def register(sub) -> None:
@@ -39,8 +39,8 @@ def register(sub) -> None:
 
 
 def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bool = True) -> dict:
-    from codegen.specs import load_spec
-    from host import bench_avr, emulator
+    from kappa.codegen.specs import load_spec
+    from kappa.host import bench_avr, emulator
 
     spec = load_spec(spec_name)
     result: dict = {"spec": spec.name, "hash32": f"0x{spec.hash32:08X}"}
@@ -51,7 +51,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
         result["avr"] = bench_avr.benchmark(spec, variants=variants)
         result["avr"].update(_firmware_size(spec_name))
         result["avr"].update(bench_avr.closed_loop_benchmark(spec))
-        from codegen.fixed.avr_bench import bench_section
+        from kappa.codegen.fixed.avr_bench import bench_section
 
         result["avr"].update(bench_section(spec, float_cycles=result["avr"]["float_step_cycles"]))
         avr = result["avr"]
@@ -63,7 +63,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     result["host"] = bench_avr.host_benchmark(spec)
     if nmpc:
         try:
-            from sim.bench_nmpc import nmpc_benchmark
+            from kappa.sim.bench_nmpc import nmpc_benchmark
         except ImportError as exc:
             result["nmpc"] = {"skipped": f"sim.bench_nmpc not available ({exc})"}
         else:
@@ -77,7 +77,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
 
 def _firmware_size(spec_name: str) -> dict:
     """Flash and static SRAM of the whole firmware (avr-size) for this spec's default options."""
-    from host import firmware
+    from kappa.host import firmware
 
     built = firmware.build(spec=spec_name)
     return {"firmware_flash_bytes": built.flash_bytes, "firmware_sram_bytes": built.sram_bytes,
@@ -122,7 +122,7 @@ def print_summary(result: dict) -> None:
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
         if "fixed_step_cycles_at_loose_budget" in avr:
-            from codegen.fixed.avr_bench import LOOSE_BUDGET_FACTOR
+            from kappa.codegen.fixed.avr_bench import LOOSE_BUDGET_FACTOR
 
             print(f"    designed for a {LOOSE_BUDGET_FACTOR}x looser torque budget (formats only; |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_at_loose_budget']:.3g} N m at the defaults)"

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.commands.common import add_numeric_argument, add_spec_argument, print_json
+from kappa.host.commands.common import add_numeric_argument, add_spec_argument, print_json
 
 
 def register(sub) -> None:
@@ -27,8 +27,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from codegen.specs import DEFAULT_SPEC
-    from host import firmware
+    from kappa.codegen.specs import DEFAULT_SPEC
+    from kappa.host import firmware
 
     spec = None if args.spec == DEFAULT_SPEC else args.spec
     result = firmware.build(args.out, spec=spec, baud=args.baud, numeric=args.numeric)

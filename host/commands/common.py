@@ -6,8 +6,8 @@ import argparse
 import json
 import sys
 
-from codegen.specs import DEFAULT_SPEC
-from host.commands.emulated import add_emulated_board_arguments, check_plant_options, emulated_firmware, pin_plant_for
+from kappa.codegen.specs import DEFAULT_SPEC
+from kappa.host.commands.emulated import add_emulated_board_arguments, check_plant_options, emulated_firmware, pin_plant_for
 
 
 def add_spec_argument(parser: argparse.ArgumentParser) -> None:
@@ -38,8 +38,8 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def read_manifest(path) -> dict:
-    from codegen.errors import KappaError
-    from host.board import load_manifest
+    from kappa.codegen.errors import KappaError
+    from kappa.host.board import load_manifest
 
     try:
         return load_manifest(path)
@@ -54,8 +54,8 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     first when it is not the default) and what is on its pins."""
     from pathlib import Path
 
-    from codegen.errors import KappaError
-    from host.board import Board
+    from kappa.codegen.errors import KappaError
+    from kappa.host.board import Board
 
     numeric, spec_name = args.numeric, args.spec  # add_port_arguments gives every board command both
     check_plant_options(args)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from host.commands.common import add_numeric_argument
+from kappa.host.commands.common import add_numeric_argument
 
 
 def register(sub) -> None:
@@ -18,8 +18,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from codegen.errors import KappaError
-    from host.demo import run_demo
+    from kappa.codegen.errors import KappaError
+    from kappa.host.demo import run_demo
 
     if not 0.0 < args.duration <= 600.0:
         raise KappaError(f"--duration {args.duration:g} s: allowed 0 < duration <= 600")

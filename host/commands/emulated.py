@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from codegen.specs import DEFAULT_SPEC
+from kappa.codegen.specs import DEFAULT_SPEC
 
 #: EEPROM image of the emulated board (`--port sim`), kept between commands like a real board's.
 SIM_EEPROM = "build/emulator/eeprom.bin"
@@ -13,7 +13,7 @@ SIM_EEPROM = "build/emulator/eeprom.bin"
 
 def add_emulated_board_arguments(parser: argparse.ArgumentParser, prefix: str = "") -> None:
     """What an emulated board runs and has on its pins (`--port sim`, `kappa serve`)."""
-    from host.commands.common import add_numeric_argument  # common imports this module
+    from kappa.host.commands.common import add_numeric_argument  # common imports this module
 
     parser.add_argument("--eeprom", default=SIM_EEPROM, help=f"{prefix}the emulated EEPROM file")
     add_numeric_argument(parser, f"{prefix}the emulated board runs the float32 (default) or the"
@@ -37,7 +37,7 @@ def add_emulated_board_arguments(parser: argparse.ArgumentParser, prefix: str = 
 def emulated_firmware(args: argparse.Namespace):
     """(ELF or None for the default build, manifest path or None for the default) of the
     emulated board `args` asks for (--numeric, --spec, --manifest)."""
-    from host import firmware
+    from kappa.host import firmware
 
     manifest_path, elf = getattr(args, "manifest", None), None
     if args.numeric != "float" or args.spec != DEFAULT_SPEC:
@@ -48,7 +48,7 @@ def emulated_firmware(args: argparse.Namespace):
 
 
 def check_plant_options(args: argparse.Namespace) -> None:
-    from codegen.errors import KappaError
+    from kappa.codegen.errors import KappaError
 
     if (args.plant_scale or args.plant_disturbance) and not args.plant:
         raise KappaError("--plant-scale and --plant-disturbance describe the plant of --plant: add --plant")
@@ -57,11 +57,11 @@ def check_plant_options(args: argparse.Namespace) -> None:
 def pin_plant_for(spec_name: str, manifest: dict, args: argparse.Namespace | None = None):
     """A PinPlant of the spec, which must be the one the board's manifest was generated from;
     with --plant-scale and --plant-disturbance from `args`, the true plant differs from the model."""
-    from codegen.errors import KappaError
-    from codegen.specs import load_spec
-    from host.pins import PinPlant
-    from sim.disturbances import NoDisturbance, Sinusoid
-    from sim.plant import PlantModel
+    from kappa.codegen.errors import KappaError
+    from kappa.codegen.specs import load_spec
+    from kappa.host.pins import PinPlant
+    from kappa.sim.disturbances import NoDisturbance, Sinusoid
+    from kappa.sim.plant import PlantModel
 
     spec = load_spec(spec_name)
     if spec.hash != manifest["spec"]["hash"]:

@@ -16,8 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from codegen.errors import KappaError
-from host.commands.common import add_numeric_argument, add_spec_argument
+from kappa.codegen.errors import KappaError
+from kappa.host.commands.common import add_numeric_argument, add_spec_argument
 
 BOOTLOADER_BAUD = 115200   # the UNO's optiboot
 
@@ -42,10 +42,10 @@ def avrdude_command(port: str, hex_path: Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from codegen.specs import DEFAULT_SPEC
+    from kappa.codegen.specs import DEFAULT_SPEC
 
     if args.hex is None:
-        from host import firmware
+        from kappa.host import firmware
 
         hex_path = firmware.build(spec=None if args.spec == DEFAULT_SPEC else args.spec, numeric=args.numeric).hex
     else:

@@ -14,13 +14,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from host.commands.common import add_numeric_argument, add_spec_argument, print_json
+from kappa.host.commands.common import add_numeric_argument, add_spec_argument, print_json
 
 
 def add_option_arguments(parser: argparse.ArgumentParser) -> None:
     """The ControllerOptions flags, shared by the commands that generate C."""
-    from codegen import observer
-    from codegen.controller import VELOCITY_SOURCES, ControllerOptions
+    from kappa.codegen import observer
+    from kappa.codegen.controller import VELOCITY_SOURCES, ControllerOptions
 
     defaults = ControllerOptions()
     parser.add_argument("--discretisation", choices=observer.DISCRETISATIONS, default=defaults.discretisation,
@@ -36,8 +36,8 @@ def add_option_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _limit(text: str) -> float | None:
     """--innovation-limit: a number of rad or none, checked by ControllerOptions itself."""
-    from codegen.controller import ControllerOptions
-    from codegen.errors import SpecError
+    from kappa.codegen.controller import ControllerOptions
+    from kappa.codegen.errors import SpecError
 
     if text.strip().lower() == "none":
         return None
@@ -50,7 +50,7 @@ def _limit(text: str) -> float | None:
 
 
 def options_from(args: argparse.Namespace):
-    from codegen.controller import ControllerOptions
+    from kappa.codegen.controller import ControllerOptions
 
     return ControllerOptions(args.discretisation, args.model_assisted, args.velocity_source,
                              args.innovation_limit).validate()
@@ -69,8 +69,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from codegen import generate as gen
-    from codegen.specs import load_spec
+    from kappa.codegen import generate as gen
+    from kappa.codegen.specs import load_spec
 
     spec = load_spec(args.spec)
     options = options_from(args)
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_fixed(args: argparse.Namespace, spec, options, out: Path) -> int:
     """The fixed-point back end: analysis, proof, emission; prints the proven bounds."""
-    from codegen.fixed.backend import format_report, generate_fixed, render_fixed
+    from kappa.codegen.fixed.backend import format_report, generate_fixed, render_fixed
 
     if args.check:
         files = render_fixed(spec, options).files

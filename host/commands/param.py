@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-from codegen.errors import ParameterError
-from host.commands.common import add_port_arguments, open_board, print_json
+from kappa.codegen.errors import ParameterError
+from kappa.host.commands.common import add_port_arguments, open_board, print_json
 
 ACTIONS = ("list", "get", "set", "save", "load", "reset")
 

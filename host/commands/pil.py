@@ -16,8 +16,8 @@ import sys
 
 import numpy as np
 
-from host.commands.common import add_numeric_argument
-from host.commands.sim import add_scenario_arguments
+from kappa.host.commands.common import add_numeric_argument
+from kappa.host.commands.sim import add_scenario_arguments
 
 
 def register(sub) -> None:
@@ -32,8 +32,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.commands import sim
-    from host.pil import PilBackend
+    from kappa.host.commands import sim
+    from kappa.host.pil import PilBackend
 
     what = "processor in the loop" + (", fixed point" if args.numeric == "fixed" else "")
     with PilBackend(args.port, spec_name=args.spec, baud=args.baud, numeric=args.numeric) as backend:

@@ -22,8 +22,8 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from host.commands.common import read_manifest
-from host.commands.emulated import add_emulated_board_arguments, check_plant_options, emulated_firmware, pin_plant_for
+from kappa.host.commands.common import read_manifest
+from kappa.host.commands.emulated import add_emulated_board_arguments, check_plant_options, emulated_firmware, pin_plant_for
 
 DEFAULT_TCP_PORT = 5760
 
@@ -54,9 +54,9 @@ def stop_on_signals():
 
 
 def run(args: argparse.Namespace) -> int:
-    from codegen.errors import KappaError
-    from host import firmware
-    from host.emulator import EmulatedBoard, EmulatorError
+    from kappa.codegen.errors import KappaError
+    from kappa.host import firmware
+    from kappa.host.emulator import EmulatedBoard, EmulatorError
 
     check_plant_options(args)
     if not 0 <= args.tcp <= 65535:

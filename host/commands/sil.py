@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from host.commands.common import add_numeric_argument
-from host.commands.sim import add_scenario_arguments
+from kappa.host.commands.common import add_numeric_argument
+from kappa.host.commands.sim import add_scenario_arguments
 
 
 def register(sub) -> None:
@@ -23,16 +23,16 @@ def register(sub) -> None:
 
 def sil_backend(spec, tunables, options, label):
     """The KappaBackend of sim.scenarios: a SilController with the Python controller's signature."""
-    from host.sil import SilController
+    from kappa.host.sil import SilController
 
     return SilController(spec, tunables, options, label)
 
 
 def run(args: argparse.Namespace) -> int:
-    from host.commands import sim
+    from kappa.host.commands import sim
 
     if args.numeric == "fixed":
-        from codegen.fixed.sil import fixed_backend
+        from kappa.codegen.fixed.sil import fixed_backend
 
         return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point")
     return sim.run(args, kappa_backend=sil_backend, what="software in the loop")

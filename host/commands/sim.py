@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from codegen.errors import ScenarioError
-from host.commands.common import add_spec_argument, print_json
+from kappa.codegen.errors import ScenarioError
+from kappa.host.commands.common import add_spec_argument, print_json
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,9 +36,9 @@ def overrides_from(args: argparse.Namespace) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace, kappa_backend=None, what: str = "simulation") -> int:
-    from codegen.specs import load_spec
-    from sim import report
-    from sim.scenarios import SCENARIOS, resolve_settings, run_scenario
+    from kappa.codegen.specs import load_spec
+    from kappa.sim import report
+    from kappa.sim.scenarios import SCENARIOS, resolve_settings, run_scenario
 
     if args.list:
         for name, scenario in SCENARIOS.items():

@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from codegen.errors import KappaError
-from host.commands.common import add_port_arguments, open_board, print_json
+from kappa.codegen.errors import KappaError
+from kappa.host.commands.common import add_port_arguments, open_board, print_json
 
 
 def register(sub) -> None:
@@ -34,7 +34,7 @@ def register(sub) -> None:
 
 
 def run_capture(args: argparse.Namespace) -> int:
-    from host.telemetry_capture import FaultLog, OverrunCount, capture, capture_metadata
+    from kappa.host.telemetry_capture import FaultLog, OverrunCount, capture, capture_metadata
 
     if not 0.0 < args.duration <= 24 * 3600:
         raise KappaError(f"--duration {args.duration:g} s: allowed 0 < duration <= 86400")
@@ -59,8 +59,8 @@ def run_capture(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    from host.board import load_manifest
-    from host.telemetry_plot import plot_capture
+    from kappa.host.board import load_manifest
+    from kappa.host.telemetry_plot import plot_capture
 
     limit = args.torque_limit
     if limit is None:

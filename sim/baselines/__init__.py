@@ -6,11 +6,11 @@
 - `ArduinoPID`: the Arduino PID library's algorithm, tuned to a comparable bandwidth.
 """
 
-from sim.baselines.backstepping import AdaptiveBackstepping, matched_gain
-from sim.baselines.model_law import ModelBasedLaw
-from sim.baselines.nmpc import NMPC
-from sim.baselines.pid import ArduinoPID, designed_polynomial, pid_gains
-from sim.baselines.velocity import VelocitySource
+from kappa.sim.baselines.backstepping import AdaptiveBackstepping, matched_gain
+from kappa.sim.baselines.model_law import ModelBasedLaw
+from kappa.sim.baselines.nmpc import NMPC
+from kappa.sim.baselines.pid import ArduinoPID, designed_polynomial, pid_gains
+from kappa.sim.baselines.velocity import VelocitySource
 
 __all__ = [
     "AdaptiveBackstepping",

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import casadi as ca
 
-from codegen import control_law
-from codegen.controller import Controller
-from codegen.spec import PlantSpec
-from sim.baselines.velocity import DEFAULT_VELOCITY_CUTOFF_HZ, VelocitySource
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from kappa.codegen import control_law
+from kappa.codegen.controller import Controller
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.baselines.velocity import DEFAULT_VELOCITY_CUTOFF_HZ, VelocitySource
+from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample
 
 MODES = ("constrained", "unconstrained", "weighted")
 

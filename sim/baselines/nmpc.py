@@ -45,10 +45,10 @@ import time
 import casadi as ca
 import numpy as np
 
-from codegen.spec import PlantSpec
-from sim.baselines.model_law import torque_window
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
-from sim.references import Reference
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.baselines.model_law import torque_window
+from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from kappa.sim.references import Reference
 
 SOLVERS = ("sqpmethod", "ipopt")
 

@@ -39,10 +39,10 @@ import math
 
 import numpy as np
 
-from codegen.spec import PlantSpec
-from sim.baselines.model_law import torque_window
-from sim.baselines.velocity import DEFAULT_VELOCITY_CUTOFF_HZ, VelocitySource
-from sim.interfaces import ControlOutput, Measurement, ReferenceSample
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.baselines.model_law import torque_window
+from kappa.sim.baselines.velocity import DEFAULT_VELOCITY_CUTOFF_HZ, VelocitySource
+from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample
 
 
 def pid_gains(b: float, prediction_time: float, integral_pole: float | None = None) -> tuple[float, float, float]:

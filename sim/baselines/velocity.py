@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from sim.interfaces import Measurement
+from kappa.sim.interfaces import Measurement
 
 VELOCITY_SOURCES = ("gyro", "difference")
 
