@@ -4,7 +4,7 @@ PY := .venv/bin/python
 KAPPA := .venv/bin/kappa
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test bench generate firmware clean
+.PHONY: setup demo test test-fast bench generate firmware clean
 
 setup:
 	@bash scripts/setup.sh
@@ -14,6 +14,10 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -n 2 -q $(PYTEST_ARGS)
+
+# the inner loop: everything but the tests that need the AVR toolchain or run a whole scenario
+test-fast: setup
+	$(PY) -m pytest -n 2 -q -m "not avr and not slow" $(PYTEST_ARGS)
 
 bench: setup
 	$(KAPPA) bench

@@ -32,6 +32,7 @@ from typing import Iterable
 import casadi as ca
 import jinja2
 
+from kappa.codegen import paths
 from kappa.codegen import control_law, float_c, float_functions, manifest, sx_ops, templating
 from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.errors import KappaError, SpecError
@@ -42,8 +43,6 @@ GENERATOR_NAME = "kappa-codegen"
 # torque bounds inward and has kappa_input_to_q / kappa_output_from_q; 0.5: the float step's sums
 # and differences go through kappa_add / kappa_sub (exact_sums.c.j2)
 GENERATOR_VERSION = "0.5.0"
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_OUT_DIR = REPO_ROOT / "firmware" / "generated"
 NUMERIC_BACKENDS = ("float",)
 
 #: step outputs computed per sample (kappa is computed by kappa_reduction_factor)
@@ -304,7 +303,7 @@ def generate(spec: PlantSpec, options: ControllerOptions | None = None, out_dir:
     Files whose content is unchanged are not rewritten. Returns file name -> path.
     """
     files = render(spec, options, numeric)  # any error before anything is written
-    return write_files(files, Path(out_dir) if out_dir is not None else DEFAULT_OUT_DIR)
+    return write_files(files, Path(out_dir) if out_dir is not None else paths.default_generate_dir())
 
 
 def write_files(files: dict[str, str], out: Path) -> dict[str, Path]:

@@ -31,10 +31,10 @@ import sys
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from kappa.codegen import paths
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-HEADER_PATH = REPO_ROOT / "firmware" / "src" / "kappa_protocol.h"
-DOC_PATH = REPO_ROOT / "firmware" / "PROTOCOL.md"
+HEADER_PATH = paths.FIRMWARE_DIR / "src" / "kappa_protocol.h"
+DOC_PATH = paths.FIRMWARE_DIR / "PROTOCOL.md"
 
 PROTOCOL_VERSION = 1
 #: Firmware version reported in HELLO (major << 8 | minor).

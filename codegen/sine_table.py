@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from kappa.codegen import paths
 
-HEADER_PATH = Path(__file__).resolve().parents[1] / "firmware" / "src" / "sine_table.h"
+HEADER_PATH = paths.FIRMWARE_DIR / "src" / "sine_table.h"
 STEPS = 128  # intervals per quarter cycle
 BITS = 7  # log2(STEPS)
 ONE = 1 << 29  # Q29: two neighbours differ by less than 2^23, so (b - a) >> 8 fits an int16

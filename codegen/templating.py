@@ -7,11 +7,9 @@ codegen.generate so the protocol description renders without importing casadi.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import jinja2
 
-TEMPLATE_DIR = Path(__file__).resolve().parent / "templates"
+from kappa.codegen.paths import TEMPLATES_DIR as TEMPLATE_DIR
 
 
 def environment() -> jinja2.Environment:

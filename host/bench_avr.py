@@ -31,15 +31,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from kappa.codegen import paths
 from kappa.codegen import generate as gen
 from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.spec import PlantSpec
 from kappa.sim.interfaces import Measurement, ReferenceSample
 from kappa.sim.kappa_controller import KappaController
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-BENCH_DIR = REPO_ROOT / "firmware" / "bench"
-DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "bench"
+BENCH_DIR = paths.FIRMWARE_DIR / "bench"
+DEFAULT_BUILD_DIR = paths.build_dir("bench")
 SAMPLES = 48
 MARK_CAL = (1, 2)
 MARK_STEP = (3, 4)

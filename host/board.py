@@ -23,6 +23,7 @@ from typing import Callable
 
 from serial import SerialException
 
+from kappa.codegen import paths
 from kappa.codegen import manifest as manifest_module, protocol as spec
 from kappa.codegen.errors import KappaError
 from kappa.host.protocol import Codec, Decoder, Frame
@@ -31,7 +32,7 @@ from kappa.host.transport import Transport, TransportError, open_transport
 __all__ = ["Board", "BoardError", "BoardMismatch", "BoardRefused", "BoardTimeout", "Hello", "ParamInfo",
            "TelemetryLayout", "expected_param_hash", "load_manifest", "DEFAULT_MANIFEST"]
 
-DEFAULT_MANIFEST = Path(__file__).resolve().parent.parent / "firmware" / "generated" / "kappa_manifest.json"
+DEFAULT_MANIFEST = paths.GENERATED_DIR / "kappa_manifest.json"
 BOOT_HELLO = 0xFFFF   # HELLO.request_seq of the HELLO a board sends when it boots
 _WIRE_TYPES = {"uint8": "B", "int8": "b", "uint16": "H", "int16": "h", "uint32": "I", "int32": "i",
                "float32": "f"}
@@ -67,9 +68,8 @@ def load_manifest(path: Path | str | None = None) -> dict:
 def local_manifests(spec_hash32: int) -> list[Path]:
     """Manifests on this machine (firmware/generated, then the builds under build/) of a spec with
     this HELLO hash: where to find the manifest for a board built here for another spec."""
-    root = DEFAULT_MANIFEST.parents[2]
     found = []
-    for path in [DEFAULT_MANIFEST, *sorted((root / "build").glob("*/generated/kappa_manifest.json"))]:
+    for path in [DEFAULT_MANIFEST, *sorted(paths.build_root().glob("*/generated/kappa_manifest.json"))]:
         try:
             if manifest_module.load(path)["spec"]["hash32"] == spec_hash32:
                 found.append(path.relative_to(Path.cwd()) if path.is_relative_to(Path.cwd()) else path)

@@ -29,13 +29,13 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+from kappa.codegen import paths
 from kappa.codegen.errors import KappaError
 
 __all__ = ["CanSimBoard", "CanSimError", "build_library", "LINK_STATS", "EEPROM_SIZE"]
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-HOST_FW_DIR = REPO_ROOT / "firmware" / "host"
-DEFAULT_BUILD = REPO_ROOT / "build" / "can-host"
+HOST_FW_DIR = paths.FIRMWARE_DIR / "host"
+DEFAULT_BUILD = paths.build_dir("can-host")
 EEPROM_SIZE = 1024
 RESET_POWER_ON, RESET_WATCHDOG = 0x01, 0x08
 WATCHDOG_S = 0.12

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import parse_qsl
 
+from kappa.codegen import paths
 from kappa.host.transport import Transport, TransportError
 
 __all__ = ["CanTransport", "CanStream", "CanUrl", "ChunkDecoder", "ChunkEncoder", "parse_url", "open_can",
@@ -49,7 +50,7 @@ CHUNK = 7
 DEFAULT_NODE = 1
 MAX_NODE = 63
 DEFAULT_BITRATE = 500_000
-DBC_PATH = Path(__file__).resolve().parent.parent / "firmware" / "kappa_can.dbc"
+DBC_PATH = paths.FIRMWARE_DIR / "kappa_can.dbc"
 SEND_TIMEOUT_S = 1.0
 
 

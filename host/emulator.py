@@ -24,11 +24,11 @@ import time
 import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
+from kappa.codegen import paths
 from typing import Iterator, Sequence
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-EMULATOR_DIR = REPO_ROOT / "firmware" / "emulator"
-DEFAULT_BUILD_DIR = EMULATOR_DIR / "build"
+EMULATOR_DIR = paths.FIRMWARE_DIR / "emulator"
+DEFAULT_BUILD_DIR = paths.build_dir("emulator-harness")
 HARNESS_NAME = "kappa-simavr"
 F_CPU_HZ = 16_000_000
 SIMAVR_HEADER = Path("/usr/include/simavr/sim_avr.h")
@@ -108,7 +108,7 @@ def directory_lock(directory: Path, name: str = ".build.lock") -> Iterator[None]
 
 def run_make(directory: Path, *targets: str, build_dir: Path | None = None) -> None:
     """Run ``make -C directory [BUILD=build_dir] targets`` under a cross-process lock."""
-    build_dir = Path(build_dir) if build_dir else Path(directory) / "build"
+    build_dir = Path(build_dir) if build_dir else paths.build_dir(Path(directory).name)
     cmd = ["make", "-s", "-C", str(directory), f"BUILD={build_dir}", *targets]
     with directory_lock(build_dir):
         proc = subprocess.run(cmd, capture_output=True, text=True)

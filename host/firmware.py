@@ -18,13 +18,13 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+from kappa.codegen import paths
 from kappa.codegen.errors import KappaError
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-FIRMWARE_DIR = REPO_ROOT / "firmware"
-GENERATED_DIR = FIRMWARE_DIR / "generated"
-CODEGEN_DIR = REPO_ROOT / "codegen"
-DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "firmware"
+FIRMWARE_DIR = paths.FIRMWARE_DIR
+GENERATED_DIR = paths.GENERATED_DIR
+CODEGEN_DIR = paths.CODEGEN_DIR
+DEFAULT_BUILD_DIR = paths.build_dir("firmware")
 APT_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr"
 FLASH_BYTES = 32768
 SRAM_BYTES = 2048

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kappa.codegen import paths
 from kappa.codegen import generate as gen
 from kappa.codegen.c_step import GeneratedStep
 from kappa.codegen.controller import ControllerOptions
@@ -23,9 +24,8 @@ from kappa.codegen.errors import ParameterError
 from kappa.codegen.host_library import shared_library
 from kappa.codegen.spec import PlantSpec
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil"
-HOST_SHIM = REPO_ROOT / "firmware" / "bench" / "bench_host.c"
+DEFAULT_BUILD_DIR = paths.build_dir("sil")
+HOST_SHIM = paths.FIRMWARE_DIR / "bench" / "bench_host.c"
 LIB_NAME = "libkappa_sil.so"
 #: columns of kappa_sil_batch / kappa_sil_sequence outputs
 OUTPUT_COLUMNS = ("u", "u_unc", "kappa", "xh1", "xh2", "xh3", "next1", "next2", "next3")

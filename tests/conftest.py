@@ -1,9 +1,28 @@
-"""Shared fixtures: the default spec and its controller, built once per test session."""
+"""Shared fixtures, and the suite's one skip guard.
+
+Markers (pyproject.toml): `avr` for tests that need the AVR toolchain and simavr (skipped, with
+the missing tools named, where they are absent), `slow` for scenario-length runs. `make test`
+runs everything; `make test-fast` runs neither.
+"""
 
 import pytest
 
 from kappa.codegen.controller import Controller
 from kappa.codegen.specs import load_spec
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip every `avr` test, saying which tools are missing, where the toolchain is absent."""
+    from kappa.host.emulator import missing_tools
+
+    missing = missing_tools()
+    if not missing:
+        return
+    skip = pytest.mark.skip(reason=f"AVR toolchain/simavr absent: {', '.join(missing)}"
+                                   " (apt-get install -y gcc-avr avr-libc binutils-avr simavr libsimavr-dev)")
+    for item in items:
+        if "avr" in item.keywords:
+            item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")

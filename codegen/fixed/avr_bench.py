@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kappa.codegen import paths
 from kappa.codegen import generate as gen
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.fixed import int_model
@@ -38,9 +39,8 @@ from kappa.codegen.fixed.design import FixedOptions
 from kappa.codegen.fixed.sil import cached_build, host_sources
 from kappa.codegen.spec import PlantSpec
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-BENCH_DIR = REPO_ROOT / "firmware" / "bench_fixed"
-DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "bench_fixed"
+BENCH_DIR = paths.FIRMWARE_DIR / "bench_fixed"
+DEFAULT_BUILD_DIR = paths.build_dir("bench_fixed")
 CHECKS = 300
 
 

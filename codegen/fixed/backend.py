@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kappa.codegen import paths
 from kappa.codegen import float_c, float_functions, generate as gen
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.errors import KappaError
@@ -543,7 +544,7 @@ def generate_fixed(spec: PlantSpec, options: ControllerOptions | None = None, ou
                    fixed: FixedOptions | None = None) -> dict:
     """Write the fixed-point files into out_dir (default firmware/generated/); return the report."""
     build = cached_build(spec, options, fixed)
-    out = Path(out_dir) if out_dir is not None else gen.DEFAULT_OUT_DIR
+    out = Path(out_dir) if out_dir is not None else paths.default_generate_dir()
     files = dict(build.files)
     if not (out / "kappa_config.h").exists():
         files["kappa_config.h"] = gen.render(spec, options)["kappa_config.h"]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kappa.codegen import paths
 from kappa.codegen import generate as gen
 from kappa.codegen.c_step import GeneratedStep
 from kappa.codegen.controller import ControllerOptions
@@ -26,8 +27,7 @@ from kappa.codegen.fixed.backend import FixedBuild, cached_build
 from kappa.codegen.fixed.design import FixedOptions
 from kappa.codegen.spec import PlantSpec
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "sil_fixed"
+DEFAULT_BUILD_DIR = paths.build_dir("sil_fixed")
 LIB_NAME = "libkappa_fixed.so"
 OUT_COLUMNS = ("u", "u_unc", "xh1", "xh2", "xh3", "x1", "x2", "x3")
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import argparse
 
+from kappa.codegen import paths
 from kappa.codegen.specs import DEFAULT_SPEC
 
 #: EEPROM image of the emulated board (`--port sim`), kept between commands like a real board's.
-SIM_EEPROM = "build/emulator/eeprom.bin"
+SIM_EEPROM = str(paths.build_dir("emulator", "eeprom.bin"))
 
 
 def add_emulated_board_arguments(parser: argparse.ArgumentParser, prefix: str = "") -> None:

@@ -14,6 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from kappa.codegen import paths
 from kappa.host.commands.common import add_numeric_argument, add_spec_argument, print_json
 
 
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     options = options_from(args)
-    out = args.out if args.out is not None else gen.DEFAULT_OUT_DIR
+    out = args.out if args.out is not None else paths.default_generate_dir()
     if args.numeric == "fixed":
         return _run_fixed(args, spec, options, Path(out))
     if args.check:
