@@ -105,7 +105,7 @@ def run_host_twins(duration_s: float = DURATION_S, numeric: str = "float") -> li
     reference, same quantisation."""
     spec = load_spec()
     if numeric == "fixed":
-        from kappa.codegen.fixed.sil import FixedSilController
+        from kappa.host.sil_fixed import FixedSilController
 
         sil = FixedSilController(spec, label="SIL (generated fixed-point C)")
     else:

@@ -18,7 +18,7 @@ import numpy as np
 
 from kappa.codegen import paths
 from kappa.codegen import generate as gen
-from kappa.codegen.c_step import GeneratedStep
+from kappa.host.c_step import GeneratedStep
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.errors import ParameterError
 from kappa.codegen.host_library import shared_library

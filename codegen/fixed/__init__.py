@@ -19,5 +19,5 @@ Modules, in pipeline order:
 - `fixed_c`, `primitives`: the C of the step (with AVR inline-assembly products and shifts).
 - `backend`: templates fixed_header.j2 / fixed_source.j2, the report (kappa_fixed.json).
 - `sil`: the host build (ctypes), `FixedSilController` for sim.scenarios.
-- `avr_bench`: cycles and on-target bit-exactness in simavr (firmware/bench_fixed).
+(The host side of fixed point, its SIL library and its AVR bench, is in kappa.host: sil_fixed, bench_avr_fixed.)
 """

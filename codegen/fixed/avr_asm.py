@@ -1441,7 +1441,7 @@ def emit_step(program: FixedProgram, layout: Layout,
     Every output in layout.outputs is stored as soon as it exists, but not before the last read
     of the input it overwrites (aliases: output -> input, as codegen.fixed.fixed_c.emit).
     marker: write marker, marker + 1, ... to GPIOR0 after the entry and after each store (a
-    profile of where the cycles go; codegen.fixed.avr_bench.step_profile).
+    profile of where the cycles go; host.bench_avr_fixed.step_profile).
     Raises AsmUnsupported if the program needs what this back end does not emit.
     """
     aliases = aliases or {}

@@ -48,7 +48,7 @@ class FixedBuild:
     files: dict[str, str]
     report: dict
     design: FixedDesign
-    context: dict  # what the templates got (the host shim of codegen.fixed.sil reuses it)
+    context: dict  # what the templates got (the host shim of host.sil_fixed reuses it)
 
 
 def state_aliases(design: FixedDesign) -> dict[tuple[int, int], tuple[int, int]]:

@@ -51,7 +51,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
         result["avr"] = bench_avr.benchmark(spec, variants=variants)
         result["avr"].update(_firmware_size(spec_name))
         result["avr"].update(bench_avr.closed_loop_benchmark(spec))
-        from kappa.codegen.fixed.avr_bench import bench_section
+        from kappa.host.bench_avr_fixed import bench_section
 
         result["avr"].update(bench_section(spec, float_cycles=result["avr"]["float_step_cycles"]))
         avr = result["avr"]
@@ -122,7 +122,7 @@ def print_summary(result: dict) -> None:
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
         if "fixed_step_cycles_at_loose_budget" in avr:
-            from kappa.codegen.fixed.avr_bench import LOOSE_BUDGET_FACTOR
+            from kappa.host.bench_avr_fixed import LOOSE_BUDGET_FACTOR
 
             print(f"    designed for a {LOOSE_BUDGET_FACTOR}x looser torque budget (formats only; |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_at_loose_budget']:.3g} N m at the defaults)"

@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from kappa.host.commands import sim
 
     if args.numeric == "fixed":
-        from kappa.codegen.fixed.sil import fixed_backend
+        from kappa.host.sil_fixed import fixed_backend
 
         return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point")
     return sim.run(args, kappa_backend=sil_backend, what="software in the loop")

@@ -9,7 +9,7 @@ shifts, which the host build does not). Cycle counts are exact simavr cycles (av
 import numpy as np
 import pytest
 
-from kappa.codegen.fixed.avr_bench import TARGET_FRACTION_OF_FLOAT, TARGET_STEP_CYCLES, bench_section, fixed_benchmark
+from kappa.host.bench_avr_fixed import TARGET_FRACTION_OF_FLOAT, TARGET_STEP_CYCLES, bench_section, fixed_benchmark
 from kappa.host import emulator
 
 pytestmark = pytest.mark.avr
@@ -28,7 +28,7 @@ def test_avr_results_equal_the_integer_model(section):
 def test_avr_derived_constants_are_within_the_setter_bound(spec):
     """The AVR's own float setter (avr-libc) quantises within the error the analysis allows."""
     from kappa.codegen.fixed.backend import derived_formats
-    from kappa.codegen.fixed.sil import cached_build
+    from kappa.host.sil_fixed import cached_build
 
     r = fixed_benchmark(spec)
     design = cached_build(spec).design
@@ -52,7 +52,7 @@ def test_innovation_limit_buys_16_bit_observer_products(section, spec):
     16 x 16 products; the paper's unclamped ESO (innovation over two position boxes) needs
     wider ones and more cycles, at a similar bound at the defaults."""
     from kappa.codegen.controller import ControllerOptions
-    from kappa.codegen.fixed.sil import cached_build
+    from kappa.host.sil_fixed import cached_build
 
     limited = cached_build(spec).report["products"]
     paper = cached_build(spec, ControllerOptions(innovation_limit=None)).report["products"]

@@ -1,6 +1,6 @@
 """Closed loop with the fixed-point C (software in the loop) on the paper's fig. 12 scenario.
 
-The fixed-point controller (codegen.fixed.sil.FixedSilController: the generated C through its
+The fixed-point controller (host.sil_fixed.FixedSilController: the generated C through its
 float API, as the firmware calls it) replaces the Python float64 law; its angle trajectory must
 stay within 5 % of the float run's RMS tracking error of the float run's trajectory.
 """
@@ -8,7 +8,7 @@ stay within 5 % of the float run's RMS tracking error of the float run's traject
 import numpy as np
 import pytest
 
-from kappa.codegen.fixed.sil import FixedSilController, fixed_backend
+from kappa.host.sil_fixed import FixedSilController, fixed_backend
 from kappa.sim.scenarios import run_scenario
 
 pytestmark = pytest.mark.slow

@@ -8,14 +8,14 @@ import numpy as np
 
 from kappa.codegen.fixed import int_model
 from kappa.codegen.fixed.backend import SIGNALS, signal_formats
-from kappa.codegen.fixed.sil import FixedLibrary, cached_build
+from kappa.host.sil_fixed import FixedLibrary, cached_build
 
 
 def model_feed(build, n: int, seed: int) -> dict:
     """int_model's input feed for n random cases: the 3 states and 5 signals drawn as the
-    bench draws them (codegen.fixed.avr_bench.random_boxes), the derived constants at the
+    bench draws them (host.bench_avr_fixed.random_boxes), the derived constants at the
     defaults."""
-    from kappa.codegen.fixed.avr_bench import random_boxes
+    from kappa.host.bench_avr_fixed import random_boxes
     from kappa.codegen.fixed.backend import derived_formats
 
     design = build.design

@@ -3,7 +3,7 @@
 Both C back ends (float and fixed point) export the same float entry points:
 kappa_state_init(state, y0), kappa_step(state, derived, in, out) with `in` = y, gyro, r, rd, rdd
 and `out` = u, u_unc, xh1..xh3, and kappa_reduction_factor(u, u_unc, derived) (eq. 22, outside
-the step). `GeneratedStep` calls them through ctypes; host.sil and codegen.fixed.sil load the
+the step). `GeneratedStep` calls them through ctypes; host.sil and host.sil_fixed load the
 library and set the parameters.
 """
 
