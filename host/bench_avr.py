@@ -412,7 +412,9 @@ def armed_periods(markers: list[tuple[int, int]]) -> list[int]:
     return out
 
 
-def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float = 2.0) -> dict:
+def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float = 2.0, *,
+                     sample_time_s: float | None = None, elf: Path | None = None,
+                     manifest: dict | None = None) -> dict:
     """The firmware's whole control period (encoder, gyro, reference, step, motor, telemetry,
     nested interrupts) at the fastest sample time the spec allows, with the periodic path, the
     gyro read every period and telemetry at 100 Hz, armed on the emulated board's pins: what is
@@ -421,17 +423,21 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
     From the firmware's TICK_BEGIN / TICK_END markers in simavr's log, over the periods that ran
     the step (`_steps` of them); `_counted` is the firmware's own maximum over all its periods
     (COUNTERS.period_cycles_max), which must agree to the cycle.
+
+    sample_time_s: another sample time than the fastest; elf and manifest: firmware built
+    otherwise (PlatformIO's, tests/firmware/test_platformio.py) instead of `firmware.build`'s.
     """
     from kappa.host import firmware
     from kappa.host.board import Board, load_manifest
     from kappa.host.emulator import F_CPU_HZ
     from kappa.host.pins import PinPlant
 
-    ts = spec.tunable("sample_time").min
-    built = firmware.build(spec=spec.name, numeric=numeric)
-    manifest = load_manifest(built.generated / "kappa_manifest.json")
+    ts = sample_time_s or spec.tunable("sample_time").min
+    if elf is None:
+        built = firmware.build(spec=spec.name, numeric=numeric)
+        elf, manifest = built.elf, load_manifest(built.generated / "kappa_manifest.json")
     with PinPlant(spec, gyro=True) as plant:
-        with Board.open("sim", manifest=manifest, elf=built.elf, extra_args=plant.harness_args) as board:
+        with Board.open("sim", manifest=manifest, elf=elf, extra_args=plant.harness_args) as board:
             plant.start()
             board.param_set("heartbeat_timeout", 10.0)
             board.param_set("sample_time", ts)

@@ -1,11 +1,10 @@
-"""Building the firmware: Makefile (the build of record), platformio.ini (linted, and its flags
-compiled with avr-gcc since PlatformIO cannot fetch its platform offline), size budget,
-`kappa build` / `kappa flash`, and the frame parser under libFuzzer with ASan and UBSan."""
+"""Building the firmware: Makefile (the build of record), size budget, `kappa build` / `kappa
+flash` (their error paths; flashing itself: test_flash.py), and the frame parser under libFuzzer
+with ASan and UBSan. platformio.ini, built by real PlatformIO: test_platformio.py."""
 
 from __future__ import annotations
 
 import json
-import re
 import subprocess
 import time
 from pathlib import Path
@@ -42,42 +41,6 @@ def test_kappa_build_json(fw, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["flash_bytes"] == fw.flash_bytes and out["sram_bytes"] == fw.sram_bytes
     assert Path(out["hex"]).exists()
-
-
-def test_platformio_ini_lints_clean():
-    from platformio.project.config import ProjectConfig
-
-    path = REPO / "platformio.ini"
-    assert ProjectConfig.lint(str(path)) == {"errors": [], "warnings": []}
-    config = ProjectConfig(str(path))
-    assert config.get("env:uno", "platform") == "atmelavr"
-    assert config.get("env:uno", "board") == "uno"
-    assert not config.has_option("env:uno", "framework")          # bare metal
-    assert Path(config.get("platformio", "src_dir")) == REPO / "firmware" / "src"
-
-
-@pytest.mark.avr
-@pytest.mark.parametrize("env", ["uno", "uno_fixed"])
-def test_platformio_flags_build_the_sources_it_selects(tmp_path, env):
-    """What `pio run -e ENV` would compile (src_dir + build_src_filter) with its build_flags, from
-    the committed firmware/generated (float and fixed point)."""
-    from platformio.project.config import ProjectConfig
-
-    config = ProjectConfig(str(REPO / "platformio.ini"))
-    flags = config.get(f"env:{env}", "build_flags")
-    src = Path(config.get("platformio", "src_dir"))
-    selected = re.findall(r"\+<\.\./generated/(\w+\.c)>", " ".join(config.get(f"env:{env}", "build_src_filter")))
-    assert selected == ["kappa_controller_fixed.c" if env == "uno_fixed" else "kappa_controller.c"]
-    generated = REPO / "firmware" / "generated"
-    assert ("-DKAPPA_USE_FIXED=1" in flags) == (env == "uno_fixed")
-    sources = sorted(src.glob("*.c")) + [generated / name for name in selected]
-    cmd = ["avr-gcc", "-mmcu=atmega328p", "-DF_CPU=16000000L", *flags, *map(str, sources), "-o",
-           str(tmp_path / "pio.elf")]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 0, proc.stderr
-    # the float build keeps to 16 KB; the fixed one (a float setter besides the fixed step) to the UNO's flash
-    # less its 512-byte bootloader
-    assert firmware.sizes(tmp_path / "pio.elf")[0] <= (16 * 1024 if env == "uno" else 32 * 1024 - 512)
 
 
 def test_flash_needs_an_existing_port(capsys):
