@@ -5,7 +5,10 @@ Two ways to run AVR firmware (ATmega328P at 16 MHz) in simavr:
 * :func:`run_cycles` runs an ELF to completion (or a cycle/time limit) and returns the
   cycle markers the firmware wrote to GPIOR0 (and data bytes written to GPIOR1/2).
 * :class:`EmulatedBoard` keeps a board running with UART0 bridged to a pty, so host code
-  talks to it with ``serial.Serial(board.port, 115200)`` exactly as to a real UNO.
+  talks to it with ``serial.Serial(board.port, 115200)`` exactly as to a real UNO. With
+  ``bootloader=True`` it is an UNO as shipped, optiboot in its boot section (:func:`bootloader_hex`):
+  opening its port resets it into the bootloader, as the DTR line does, so ``avrdude -c arduino``
+  (``kappa flash``, ``pio run -t upload``) writes new firmware into it, which it then boots.
 
 Cycle counts are exact simavr cycles (``avr->cycle``); ``cycles / F_CPU_HZ`` is seconds.
 """
@@ -33,10 +36,13 @@ HARNESS_NAME = "kappa-simavr"
 F_CPU_HZ = 16_000_000
 SIMAVR_HEADER = Path("/usr/include/simavr/sim_avr.h")
 APT_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr simavr libsimavr-dev avrdude"
+#: optiboot's source in Debian's arduino-core-avr; firmware/emulator/Makefile builds it (`bootloader`)
+OPTIBOOT_SOURCE = Path("/usr/share/arduino/hardware/arduino/avr/bootloaders/optiboot/optiboot.c")
+BOOTLOADER_NAME = "optiboot_atmega328.hex"
 
 __all__ = [
     "APT_HINT", "F_CPU_HZ", "CycleRun", "EmulatedBoard", "EmulatorError",
-    "harness_path", "missing_tools", "run_cycles", "run_make",
+    "bootloader_hex", "harness_path", "missing_tools", "run_cycles", "run_make",
 ]
 
 
@@ -132,14 +138,26 @@ def harness_path(build: bool = True, build_dir: Path | None = None) -> Path:
     return exe
 
 
-def _harness_args(elf: Path, *, max_cycles: int | None, timeout_s: float | None,
+def bootloader_hex(build_dir: Path | None = None) -> Path:
+    """The UNO's bootloader for EmulatedBoard(bootloader=True): optiboot built from the source in
+    Debian's arduino-core-avr (firmware/emulator/Makefile, target `bootloader`, which says why the
+    HEX that package ships cannot be used as it is)."""
+    if not OPTIBOOT_SOURCE.exists():
+        raise EmulatorError(f"no optiboot source at {OPTIBOOT_SOURCE}; install it: apt-get install -y arduino-core-avr")
+    build_dir = Path(build_dir) if build_dir else DEFAULT_BUILD_DIR
+    run_make(EMULATOR_DIR, "bootloader", build_dir=build_dir)
+    return build_dir / BOOTLOADER_NAME
+
+
+def _harness_args(elf: Path | None, *, max_cycles: int | None, timeout_s: float | None,
                   exit_on_marker: int | None, eeprom: Path | None,
                   quadrature: tuple[int, int | None] | None,
-                  extra_args: Sequence[str]) -> list[str]:
-    elf = Path(elf)
-    if not elf.exists():
+                  extra_args: Sequence[str], bootloader: Path | None = None) -> list[str]:
+    if elf is not None and not Path(elf).exists():
         raise EmulatorError(f"firmware {elf} not found")
     args: list[str] = []
+    if bootloader is not None:
+        args += ["--bootloader", str(bootloader)]
     if max_cycles:
         args += ["--max-cycles", str(int(max_cycles))]
     if timeout_s:
@@ -151,7 +169,7 @@ def _harness_args(elf: Path, *, max_cycles: int | None, timeout_s: float | None,
     if quadrature is not None:
         step_cycles, count = quadrature
         args += ["--quadrature", f"{step_cycles}" + (f":{count}" if count is not None else "")]
-    return args + list(extra_args) + [str(elf)]
+    return args + list(extra_args) + ([str(elf)] if elf is not None else [])
 
 
 def _parse_markers(text: str) -> tuple[list[tuple[int, int]], list[tuple[int, int, int]]]:
@@ -229,20 +247,32 @@ class EmulatedBoard:
     busy, far faster while sleeping); eeprom: EEPROM image file (loaded if it exists,
     written back when the board stops). The harness exits by itself if this process
     dies (it watches its stdin pipe), so boards never outlive their owner.
+
+    bootloader: True (optiboot, :func:`bootloader_hex`) or a HEX file for the boot section. The
+    board starts in it, as after its reset pin, and every opening of its port (pyserial, avrdude;
+    a TCP client with tcp_port) resets it there, as a UNO's DTR auto-reset does; it runs in real
+    time, since optiboot waits 1 s of its own time for avrdude before it starts the application.
+    elf may then be None: an erased application section, as on a new chip.
     """
 
-    def __init__(self, elf: Path, *, realtime: bool = False, eeprom: Path | None = None,
+    def __init__(self, elf: Path | None, *, realtime: bool = False, eeprom: Path | None = None,
                  max_cycles: int | None = None,
                  quadrature: tuple[int, int | None] | None = None,
                  extra_args: Sequence[str] = (), start_timeout_s: float = 10.0,
-                 tcp_port: int | None = None) -> None:
-        self.elf = Path(elf)
-        self.realtime = realtime
+                 tcp_port: int | None = None, bootloader: Path | bool | None = None) -> None:
+        if elf is None and not bootloader:
+            raise EmulatorError("a board needs firmware: an ELF, or a bootloader to flash one with")
+        self.elf = Path(elf) if elf is not None else None
+        if bootloader is True:
+            bootloader = bootloader_hex()
+        self.bootloader = Path(bootloader) if bootloader else None
+        self.realtime = realtime or self.bootloader is not None
         self.tcp_port = tcp_port  # UART0 on 127.0.0.1:tcp_port (0: any free port) instead of a pty
         self.eeprom = Path(eeprom) if eeprom is not None else None
         self._args = _harness_args(self.elf, max_cycles=max_cycles, timeout_s=None,
                                    exit_on_marker=None, eeprom=self.eeprom,
-                                   quadrature=quadrature, extra_args=extra_args)
+                                   quadrature=quadrature, extra_args=extra_args,
+                                   bootloader=self.bootloader)
         self.start_timeout_s = start_timeout_s
         self._proc: subprocess.Popen | None = None
         self._port: str | None = None

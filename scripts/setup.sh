@@ -4,7 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev avrdude clang libfuzzer-14-dev)
+# arduino-core-avr: optiboot, the UNO's bootloader, for flashing the emulated board end to end
+APT_PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev avrdude arduino-core-avr clang libfuzzer-14-dev)
 
 missing=()
 for pkg in "${APT_PACKAGES[@]}"; do

@@ -18,3 +18,32 @@ $(BUILD)/kappa-simavr: $(SOURCES) $(wildcard $(HERE)*.h) $(HERE)Makefile
 
 clean:
 	rm -rf $(BUILD)
+
+# The UNO's bootloader, for the harness's --bootloader (flashing the emulated board with avrdude):
+# optiboot from Debian's arduino-core-avr (its source, beside the HEX it ships), built with that
+# package's own flags for the atmega328 target less the LED flashes at start. Built so, its
+# optiboot_atmega328.hex is 532 bytes with Debian's avr-gcc 5.4: 20 of them past the end of the
+# flash and the version word at 0x7FFE over watchdogConfig's WDCE write, so it never starts the
+# application. Without the flashes the same source is 496 bytes and fits below the version word.
+#   make -C firmware/emulator bootloader   -> $(BUILD)/optiboot_atmega328.hex
+OPTIBOOT_SRC ?= /usr/share/arduino/hardware/arduino/avr/bootloaders/optiboot
+OPTIBOOT_CFLAGS = -Os -fno-inline-small-functions -fno-split-wide-types -mshort-calls -mmcu=atmega328p \
+                  -DF_CPU=16000000L -DBAUD_RATE=115200 -DLED_START_FLASHES=0 -Wall -Wno-unused-function
+OPTIBOOT_LDFLAGS = -Wl,--section-start=.text=0x7e00 -Wl,--section-start=.version=0x7ffe -Wl,--relax \
+                   -Wl,--gc-sections -nostartfiles -nostdlib
+OPTIBOOT_MAX_TEXT = 510   # 0x7E00 up to the version word at 0x7FFE
+
+.PHONY: bootloader
+bootloader: $(BUILD)/optiboot_atmega328.hex
+
+$(BUILD)/optiboot_atmega328.elf: $(OPTIBOOT_SRC)/optiboot.c $(HERE)Makefile
+	@mkdir -p $(BUILD)
+	avr-gcc $(OPTIBOOT_CFLAGS) $(OPTIBOOT_LDFLAGS) $< -o $@.tmp
+	@size=$$(avr-size -A $@.tmp | awk '$$1 == ".text" { print $$2 }'); \
+	 if [ "$$size" -gt $(OPTIBOOT_MAX_TEXT) ]; then \
+	   echo "optiboot: $$size bytes of code, the boot section holds $(OPTIBOOT_MAX_TEXT)" >&2; rm -f $@.tmp; exit 1; fi
+	mv -f $@.tmp $@
+
+$(BUILD)/optiboot_atmega328.hex: $(BUILD)/optiboot_atmega328.elf
+	avr-objcopy -j .text -j .data -j .version --set-section-flags .version=alloc,load -O ihex $< $@.tmp
+	mv -f $@.tmp $@

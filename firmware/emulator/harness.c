@@ -1,7 +1,7 @@
 /*
  * kappa-simavr: the kappa project's simavr harness (ATmega328P at 16 MHz).
  *
- *   kappa-simavr [options] firmware.elf
+ *   kappa-simavr [options] firmware.elf      (with --bootloader the ELF may be left out)
  *     --max-cycles N      stop after N cycles (STATE limit)
  *     --timeout S         stop after S seconds of wall time (STATE limit)
  *     --markers FILE      GPIOR0/1/2 write log ("-" = stdout, the default)
@@ -16,6 +16,12 @@
  *     --mpu6050           an MPU-6050 gyro at TWI address 0x68 (mpu6050.h; rate from the plant link)
  *     --mpu6050-unplug C  ... that stops answering at cycle C
  *     --stdin-watch       stop (STATE stopped) when stdin reaches EOF (parent died)
+ *     --bootloader HEX    an UNO's boot section: HEX (optiboot) in the flash, every reset starts
+ *                         at its first address (the BOOTRST fuse), and the board starts as from its
+ *                         reset pin (MCUSR EXTRF); opening the port resets it the same way, as the
+ *                         UNO's DTR auto-reset does: a TCP client connecting, or on the pty the
+ *                         input flush every opener does (pyserial, avrdude: TIOCPKT_FLUSHREAD).
+ *                         The ELF is then optional (none: an erased application section)
  *     -v                  pass simavr's own log messages through to stderr
  *
  * Marker lines: "<cycle> <value>" for GPIOR0, "<cycle> <value> <reg>" for GPIOR1/2.
@@ -26,6 +32,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <netinet/in.h>
+#include <netinet/tcp.h>
 #include <poll.h>
 #include <pty.h>
 #include <signal.h>
@@ -33,6 +40,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <termios.h>
 #include <time.h>
@@ -54,6 +62,8 @@
 #define GPIOR1_ADDR  0x4A
 #define GPIOR2_ADDR  0x4B
 #define EECR_ADDR    0x3F
+#define MCUSR_ADDR   0x54          /* reset flags: EXTRF is bit 1 */
+#define MCUSR_EXTRF  0x02
 #define EEPROM_SIZE  1024
 #define BATCH        2048          /* instructions between host-side service passes ... */
 #define QUANTUM      32000         /* ... or this many cycles (2 ms), whichever is first */
@@ -82,6 +92,9 @@ static struct {
 	double rt_wall0;               /* --realtime time base: wall s and cycle at one instant */
 	avr_cycle_count_t rt_cycle0;
 	long rt_slips;
+	int bootloader;                /* --bootloader: resets start in the boot section */
+	int pty_packet;                /* the pty master in packet mode (TIOCPKT) */
+	long pin_resets;               /* resets from the (emulated) reset pin */
 } H = { .host_fd = -1, .listen_fd = -1, .exit_marker = -1, .quad_left = -1 };
 
 /* ---------- small helpers ---------- */
@@ -163,6 +176,64 @@ static void eeprom_save(void)
 	fclose(f);
 }
 
+/* ---------- bootloader and the reset pin ---------- */
+
+/* Intel HEX into the flash: data (00), end (01), segment and linear bases (02, 04); the start
+ * addresses (03, 05) say nothing about the flash. simavr 1.6's read_ihex_chunks refuses the
+ * start-segment record optiboot's HEX ends with. Returns the lowest address written. */
+static uint32_t ihex_load(const char *path, uint8_t *flash, uint32_t size)
+{
+	FILE *f = fopen(path, "r");
+	char line[600];
+	uint32_t base = 0, low = UINT32_MAX;
+	if (!f) die("cannot open the bootloader HEX");
+	while (fgets(line, sizeof line, f)) {
+		uint8_t b[260];
+		size_t n = 0;
+		unsigned v, sum = 0;
+		if (line[0] != ':') continue;
+		for (const char *c = line + 1; n < sizeof b && sscanf(c, "%2x", &v) == 1; c += 2) { b[n++] = v; sum += v; }
+		if (n < 5 || n != b[0] + 5u || (sum & 0xFF)) die("bad record in the bootloader HEX");
+		uint32_t addr = base + (b[1] << 8 | b[2]);
+		if (b[3] == 0x00) {
+			if (addr + b[0] > size) die("bootloader HEX outside the flash");
+			memcpy(flash + addr, b + 4, b[0]);
+			if (b[0] && addr < low) low = addr;
+		}
+		else if (b[3] == 0x01) break;
+		else if (b[3] == 0x02) base = (b[4] << 8 | b[5]) << 4;
+		else if (b[3] == 0x04) base = (uint32_t)(b[4] << 8 | b[5]) << 16;
+	}
+	fclose(f);
+	if (low == UINT32_MAX) die("bootloader HEX holds no data");
+	return low;
+}
+
+/* The UNO's fuses (high fuse 0xDE: BOOTRST, 256-word boot section) make every reset start at
+ * 0x7E00, where optiboot lives: the HEX's lowest address becomes simavr's reset_pc. */
+static void bootloader_load(const char *path)
+{
+	uint32_t start = ihex_load(path, H.avr->flash, H.avr->flashend + 1);
+	H.avr->reset_pc = start;
+	H.avr->pc = start;
+	H.avr->data[MCUSR_ADDR] = MCUSR_EXTRF;   /* as after the reset pin: the bootloader waits */
+	H.bootloader = 1;
+}
+
+/* The reset pin pulled low and released (the UNO's DTR line through its 100 nF capacitor):
+ * a reset with EXTRF, so optiboot waits for avrdude instead of starting the application.
+ * Bytes in flight either way are lost, as they are on the chip. */
+static void reset_pin(void)
+{
+	avr_reset(H.avr);                       /* clears the I/O registers, MCUSR among them */
+	H.avr->data[MCUSR_ADDR] |= MCUSR_EXTRF;
+	H.rx.len = H.tx.len = 0;
+	H.xon = 1;                              /* the uart's input FIFO is empty again */
+	H.rt_wall0 = now_s();                   /* real time from the reset on */
+	H.rt_cycle0 = H.avr->cycle;
+	H.pin_resets++;
+}
+
 /* ---------- UART0 bridge (pty or TCP) ---------- */
 
 /* UART_IRQ_OUTPUT: a byte the firmware sent. */
@@ -207,6 +278,11 @@ static void pty_open(void)
 	cfmakeraw(&t);
 	tcsetattr(slave, TCSANOW, &t);
 	fcntl(master, F_SETFL, O_NONBLOCK);
+	if (H.bootloader) {   /* packet mode: the master hears of the slave's input flushes */
+		int one = 1;
+		if (ioctl(master, TIOCPKT, &one) < 0) die("TIOCPKT");
+		H.pty_packet = 1;
+	}
 	H.host_fd = master;
 	fprintf(H.out, "PTY %s\n", name);
 	fflush(H.out);
@@ -232,7 +308,7 @@ static void host_service(long long timeout_ns)
 {
 	struct pollfd p[3];
 	int n = 0, ih = -1, il = -1, is = -1;
-	if (H.host_fd >= 0) { ih = n; p[n++] = (struct pollfd){ H.host_fd, POLLIN | (H.tx.len ? POLLOUT : 0), 0 }; }
+	if (H.host_fd >= 0) { ih = n; p[n++] = (struct pollfd){ H.host_fd, POLLIN | POLLPRI | (H.tx.len ? POLLOUT : 0), 0 }; }
 	if (H.listen_fd >= 0) { il = n; p[n++] = (struct pollfd){ H.listen_fd, POLLIN, 0 }; }
 	if (H.stdin_watch) { is = n; p[n++] = (struct pollfd){ 0, POLLIN, 0 }; }
 	struct timespec ts = { timeout_ns / 1000000000LL, timeout_ns % 1000000000LL };
@@ -244,15 +320,28 @@ static void host_service(long long timeout_ns)
 	}
 	if (il >= 0 && (p[il].revents & POLLIN)) {
 		int fd = accept4(H.listen_fd, NULL, NULL, SOCK_NONBLOCK);
-		if (fd >= 0 && H.host_fd < 0) H.host_fd = fd;
+		if (fd >= 0 && H.host_fd < 0) {
+			int one = 1;   /* a byte-at-a-time protocol (STK500): no Nagle delay on our answers */
+			setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+			H.host_fd = fd;
+			if (H.bootloader) reset_pin();   /* a client opened the port */
+		}
 		else if (fd >= 0) close(fd);   /* one client at a time: the next is closed at once, not left waiting */
 		return;
 	}
 	if (ih < 0) return;
-	if (p[ih].revents & POLLIN) {
+	if (p[ih].revents & (POLLIN | POLLPRI)) {
 		uint8_t buf[4096];
-		ssize_t r = read(H.host_fd, buf, sizeof buf);
-		for (ssize_t i = 0; i < r; i++) ring_put(&H.rx, buf[i]);
+		ssize_t r = read(H.host_fd, buf, sizeof buf), first = 0;
+		if (H.pty_packet && r > 0) {   /* packet mode: a status byte, then data if it is 0 */
+			if (buf[0] & TIOCPKT_FLUSHREAD) reset_pin();   /* a program opened the port */
+			first = buf[0] == TIOCPKT_DATA ? 1 : r;
+		}
+		for (ssize_t i = first; i < r; i++) ring_put(&H.rx, buf[i]);
+		if (H.listen_fd >= 0 && r > 0) {   /* ACK at once: a client's Nagle waits for it (Linux resets this) */
+			int one = 1;
+			setsockopt(H.host_fd, IPPROTO_TCP, TCP_QUICKACK, &one, sizeof one);
+		}
 		if (H.listen_fd >= 0 && (r == 0 || (r < 0 && errno != EAGAIN))) {   /* TCP client left */
 			close(H.host_fd);
 			H.host_fd = -1;
@@ -340,7 +429,7 @@ static void usage(void)
 
 int main(int argc, char **argv)
 {
-	const char *elf = NULL, *markers = NULL;
+	const char *elf = NULL, *markers = NULL, *bootloader = NULL;
 	int pty = 0, tcp_port = -1, mpu = 0;
 	clock_gettime(CLOCK_MONOTONIC, &H.t0);
 	/* our protocol owns stdout; any stray library printf goes to stderr */
@@ -356,6 +445,7 @@ int main(int argc, char **argv)
 		else if (!strcmp(a, "--exit-on-marker") && has) { H.exit_marker = atoll(v); i++; }
 		else if (!strcmp(a, "--eeprom") && has) { H.eeprom_path = v; i++; }
 		else if (!strcmp(a, "--tcp") && has) { tcp_port = atoi(v); i++; }
+		else if (!strcmp(a, "--bootloader") && has) { bootloader = v; i++; }
 		else if (!strcmp(a, "--quadrature") && has) {
 			char *end;
 			H.quad_step = strtol(v, &end, 0);
@@ -372,7 +462,7 @@ int main(int argc, char **argv)
 		else if (a[0] != '-' && !elf) elf = a;
 		else usage();
 	}
-	if (!elf || (pty && tcp_port >= 0) || (H.quad_left >= 0 && !H.quad_step)) usage();
+	if ((!elf && !bootloader) || (pty && tcp_port >= 0) || (H.quad_left >= 0 && !H.quad_step)) usage();
 
 	signal(SIGTERM, on_signal);
 	signal(SIGINT, on_signal);
@@ -380,14 +470,15 @@ int main(int argc, char **argv)
 	avr_global_logger_set(logger);
 
 	elf_firmware_t fw = { 0 };
-	if (elf_read_firmware(elf, &fw) != 0) die("cannot read ELF");
+	if (elf && elf_read_firmware(elf, &fw) != 0) die("cannot read ELF");
 	strcpy(fw.mmcu, "atmega328p");
 	fw.frequency = FREQ_HZ;
 	H.avr = avr_make_mcu_by_name("atmega328p");
 	if (!H.avr) die("simavr has no atmega328p");
 	avr_init(H.avr);
 	H.avr->frequency = FREQ_HZ;
-	avr_load_firmware(H.avr, &fw);
+	if (elf) avr_load_firmware(H.avr, &fw);   /* none: the application section stays erased */
+	if (bootloader) bootloader_load(bootloader);
 	H.avr->sleep = sleep_hook;
 
 	markers_init(markers);
@@ -408,6 +499,7 @@ int main(int argc, char **argv)
 	fflush(H.markers);
 	fflush(H.out);
 	if (H.realtime) fprintf(stderr, "SLIPS %ld\n", H.rt_slips);
+	if (H.bootloader) fprintf(stderr, "PIN_RESETS %ld\n", H.pin_resets);
 	fprintf(stderr, "CYCLES %llu\nSTATE %s\n", (unsigned long long)H.avr->cycle, state);
 	return 0;
 }

@@ -11,6 +11,18 @@ board that life: the same firmware ELF, in real time, its UART on a TCP port, so
 talk to one board, as they would over /dev/ttyACM0. One client at a time (the harness serves
 the next when the previous one closes; one that connects meanwhile is closed at once). Ctrl-C,
 SIGTERM or --duration stops it; the EEPROM image is written back then.
+
+With --bootloader the board is an UNO as shipped, optiboot in its boot section (built from Debian's
+arduino-core-avr, host.emulator.bootloader_hex): every client that connects resets it into the
+bootloader, as opening a UNO's port does (DTR), and optiboot waits 1 s for avrdude before it starts
+the firmware, so
+
+    kappa serve --bootloader &
+    kappa flash --port socket://127.0.0.1:5760
+    pio run -e uno -t upload --upload-port net:127.0.0.1:5760
+
+write new firmware into it, which it then runs (and keeps while it serves). The firmware it starts
+with is the one --spec and --numeric choose, as without the bootloader.
 """
 
 from __future__ import annotations
@@ -35,6 +47,9 @@ def register(sub) -> None:
                         help=f"TCP port on 127.0.0.1 (default {DEFAULT_TCP_PORT}; 0: any free port, printed)")
     parser.add_argument("--duration", type=float, default=None,
                         help="stop after this many seconds (default: until Ctrl-C)")
+    parser.add_argument("--bootloader", action="store_true",
+                        help="optiboot in the boot section: each connection resets the board into it, as"
+                             " opening a UNO's port does, so kappa flash and pio run -t upload can write it")
     add_emulated_board_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -56,7 +71,7 @@ def stop_on_signals():
 def run(args: argparse.Namespace) -> int:
     from kappa.codegen.errors import KappaError
     from kappa.host import firmware
-    from kappa.host.emulator import EmulatedBoard, EmulatorError
+    from kappa.host.emulator import EmulatedBoard, EmulatorError, bootloader_hex
 
     check_plant_options(args)
     if not 0 <= args.tcp <= 65535:
@@ -65,8 +80,13 @@ def run(args: argparse.Namespace) -> int:
     manifest = read_manifest(manifest_path)
     plant = pin_plant_for(args.spec, manifest, args) if args.plant else None
     Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
+    try:
+        bootloader = bootloader_hex() if args.bootloader else None
+    except EmulatorError as exc:
+        raise KappaError(f"--bootloader: {exc}") from None
     board = EmulatedBoard(elf or firmware.default_elf(), realtime=True, eeprom=Path(args.eeprom),
-                          extra_args=plant.harness_args if plant else (), tcp_port=args.tcp)
+                          extra_args=plant.harness_args if plant else (), tcp_port=args.tcp,
+                          bootloader=bootloader)
     try:
         try:
             board.start()
@@ -76,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
         if plant is not None:
             plant.start()
         on_pins = "the plant on its pins" if plant else "nothing on its pins"
+        if args.bootloader:
+            on_pins += "; optiboot: each connection resets it into the bootloader"
         deadline = None if args.duration is None else time.monotonic() + args.duration
         with stop_on_signals() as stop:  # before the line that tells a client the board is up
             print(f"kappa serve: the emulated board ({manifest['spec']['name']}, {args.numeric}, {on_pins}) is on"
