@@ -10,8 +10,8 @@ what firmware/Makefile does that an ini file cannot say.
    A build middleware compiles that one file with the same flags less -flto.
 3. The controller linked after the firmware's objects, as the Makefile's `$(OBJS) -lm` does.
    PlatformIO sorts its sources by path (../generated/ before app.c), and the order decides
-   which calls into the soft-float library -mrelax can shorten: with the controller first, 54
-   CALLs stay CALLs (108 bytes, and a cycle each).
+   which calls into the soft-float library -mrelax can shorten: with the controller first the
+   image was 154 bytes longer (kappa_derive alone 108: 54 CALLs left unshortened, a cycle each).
 With these the image is the Makefile's byte for byte (tests/firmware/test_platformio.py).
 """
 
