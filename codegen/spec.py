@@ -17,6 +17,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import numbers
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -40,6 +42,16 @@ REQUIRED_TUNABLES: dict[str, str] = {
     "control_weight": "w of eq. 10-11",
     "sample_time": "control period Ts",
 }
+
+#: a spec's name: it becomes part of C identifiers, file names and CasADi Function names (letters,
+#: digits and single underscores inside), and HELLO carries it in 16 bytes
+SPEC_NAME = re.compile(r"[A-Za-z][A-Za-z0-9]*(?:_[A-Za-z0-9]+)*")
+SPEC_NAME_MAX = 16
+#: symbols, physical parameters, tunables and range keys: C identifiers (tunables become macros)
+IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+IDENTIFIER_MAX = 32
+#: keys of PlantSpec.units
+UNIT_ROLES = ("position", "velocity", "torque")
 
 
 @dataclass(frozen=True)
@@ -114,6 +126,8 @@ class PlantSpec:
     ranges : SignalRange for each name in REQUIRED_RANGES.
     tunables : Tunable for each name in REQUIRED_TUNABLES, plus any extras (reference settings).
     units : units of position, velocity and torque, for tables and plots.
+    source : the file the spec was loaded from (codegen.specs.load_spec sets it), for messages;
+        not part of the spec's identity.
     """
 
     name: str
@@ -129,15 +143,73 @@ class PlantSpec:
     units: dict[str, str] = field(
         default_factory=lambda: {"position": "rad", "velocity": "rad/s", "torque": "N m"}
     )
+    source: str | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def label(self) -> str:
+        """How messages name the spec: spec 'name', and the file it came from if any."""
+        return f"spec {self.name!r}" + (f" (file {self.source})" if self.source else "")
 
     # ----------------------------------------------------------------- validation
     def validate(self) -> "PlantSpec":
-        """Check the spec is of the supported form; return it, or raise SpecError naming the part."""
+        """Check the spec is of the supported form; return it, or raise SpecError naming the part.
+
+        A spec is untrusted input: names must match `SPEC_NAME` / `IDENTIFIER` (they are pasted
+        into C, file names and CasADi); units and docs may hold any text (the generator escapes
+        them where it pastes them) but must be strings; numbers must be real numbers.
+        """
+        self._validate_names_and_types()
         self._validate_symbols()
         self._validate_ode()
         self._validate_bounds_and_ranges()
         self._validate_tunables()
         return self
+
+    def _validate_names_and_types(self) -> None:
+        if not isinstance(self.name, str) or not SPEC_NAME.fullmatch(self.name) or len(self.name) > SPEC_NAME_MAX:
+            raise SpecError(
+                f"spec name {self.name!r} is not allowed: up to {SPEC_NAME_MAX} letters, digits and single"
+                " underscores, starting with a letter (it becomes part of C names and file names)"
+            )
+        where = f"spec {self.name!r}"
+        _check_text(self.doc, f"{where}: doc")
+        for what, items, kind in (("physical", self.physical, PhysicalParameter),
+                                  ("tunables", self.tunables, Tunable)):
+            if not isinstance(items, (tuple, list)) or not all(isinstance(x, kind) for x in items):
+                raise SpecError(f"{where}: {what} must be a tuple of {kind.__name__}")
+        if not isinstance(self.ranges, dict) or not all(isinstance(r, SignalRange) for r in self.ranges.values()):
+            raise SpecError(f"{where}: ranges must be a dict of name -> SignalRange")
+        if not isinstance(self.units, dict) or sorted(self.units) != sorted(UNIT_ROLES):
+            raise SpecError(f"{where}: units must be a dict with exactly the keys {', '.join(UNIT_ROLES)}")
+        for role, unit in self.units.items():
+            _check_text(unit, f"{where}: unit of {role}")
+        if not (isinstance(self.input_bounds, (tuple, list)) and len(self.input_bounds) == 2
+                and all(_is_real(v) for v in self.input_bounds)):
+            raise SpecError(f"{where}: input_bounds must be two numbers (U_min, U_max)")
+        symbols = [getattr(self, role).name() for role in UNIT_ROLES if isinstance(getattr(self, role), ca.SX)
+                   and getattr(self, role).is_symbolic()]
+        for kind, name in ([("symbol", n) for n in symbols] + [("physical parameter", p.name) for p in self.physical]
+                           + [("tunable", t.name) for t in self.tunables]
+                           + [("range", key) for key in self.ranges]):
+            _check_identifier(name, f"{where}: {kind}")
+        for p in self.physical:
+            _check_numbers(f"{where}: physical parameter {p.name}", value=p.value)
+            _check_text(p.unit, f"{where}: unit of physical parameter {p.name}")
+            _check_text(p.doc, f"{where}: doc of physical parameter {p.name}")
+        for key, r in self.ranges.items():
+            _check_numbers(f"{where}: range {key!r}", min=r.min, max=r.max)
+            _check_text(r.unit, f"{where}: unit of range {key!r}")
+            _check_text(r.doc, f"{where}: doc of range {key!r}")
+        for t in self.tunables:
+            _check_numbers(f"{where}: tunable {t.name}", default=t.default, min=t.min, max=t.max)
+            _check_text(t.unit, f"{where}: unit of tunable {t.name}")
+            _check_text(t.doc, f"{where}: doc of tunable {t.name}")
+        clash = sorted({n for n in symbols if symbols.count(n) > 1} | (set(symbols) & {p.name for p in self.physical}))
+        if clash:
+            raise SpecError(f"{where}: the names {clash} are used by more than one symbol or physical parameter")
+        macros = [t.name.upper() for t in self.tunables]
+        if len(set(macros)) != len(macros):
+            raise SpecError(f"{where}: tunable names repeat when upper-cased (C macros): {[t.name for t in self.tunables]}")
 
     def _validate_symbols(self) -> None:
         for role in ("position", "velocity", "torque"):
@@ -335,6 +407,34 @@ class PlantSpec:
     def hash32(self) -> int:
         """First 32 bits of `hash`: what travels in the firmware's handshake."""
         return int(self.hash[:8], 16)
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _check_numbers(where: str, **values) -> None:
+    for key, value in values.items():
+        if not _is_real(value):
+            raise SpecError(f"{where}: {key} must be a number, got {type(value).__name__} {value!r}")
+
+
+def _check_identifier(name, where: str) -> None:
+    if not isinstance(name, str) or not IDENTIFIER.fullmatch(name) or len(name) > IDENTIFIER_MAX:
+        raise SpecError(
+            f"{where} name {name!r} is not allowed: up to {IDENTIFIER_MAX} letters, digits and underscores,"
+            " starting with a letter (it becomes part of C names)"
+        )
+
+
+def _check_text(text, where: str) -> None:
+    """Units and docs: any characters (escaped where pasted), but a str that UTF-8 can encode."""
+    if not isinstance(text, str):
+        raise SpecError(f"{where} must be a string, got {type(text).__name__}")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        raise SpecError(f"{where} {text!r} is not valid text: {exc.reason} at index {exc.start}") from None
 
 
 def standard_tunables(
