@@ -116,13 +116,38 @@ def c_macro(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", name).upper()
 
 
+_C_ESCAPES = {"\\": "\\\\", '"': '\\"', "?": "\\?", "\n": "\\n", "\t": "\\t", "\r": "\\r"}
+
+
 def _c_string(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A C string literal holding `text` exactly (UTF-8), in printable ASCII: quotes, backslashes,
+    ? (trigraphs) and control characters escaped, other bytes as three-digit octal escapes (a hex
+    escape would swallow the hex digits after it)."""
+    out = []
+    for ch in text:
+        if ch in _C_ESCAPES:
+            out.append(_C_ESCAPES[ch])
+        elif " " <= ch <= "~":
+            out.append(ch)
+        else:
+            out.extend(f"\\{byte:03o}" for byte in ch.encode("utf-8"))
+    return '"' + "".join(out) + '"'
 
 
 def c_comment(text: str) -> str:
-    """Text that is safe inside a C block comment."""
-    return text.replace("*/", "* /")
+    """`text` made safe inside a one-line C block comment, whatever characters it holds.
+
+    Control characters (newlines too) become spaces; "*/" and "/*" get a space between their
+    characters (the comment cannot end early, and -Wcomment has nothing to say); "??" gets one too
+    (no trigraph); a backslash is never last (no line splice); anything outside printable ASCII
+    is written <U+XXXX>, so generated files stay ASCII (no bidi controls, no encoding questions).
+    """
+    text = "".join(ch if " " <= ch <= "~" else " " if ch.isspace() or ord(ch) < 32 or ord(ch) == 127
+                   else f"<U+{ord(ch):04X}>" for ch in text)
+    text = re.sub(r"/(?=\*)", "/ ", text)
+    text = re.sub(r"\*(?=/)", "* ", text)
+    text = re.sub(r"\?(?=\?)", "? ", text)
+    return text + " " if text.endswith("\\") else text
 
 
 def derived_doc(name: str) -> str:
@@ -213,15 +238,15 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
             "default_macro": f"{base}_DEFAULT", "min": float_c.c_float(t.min, f"{t.name} min"),
             "max": float_c.c_float(t.max, f"{t.name} max"),
             "default": float_c.c_float(t.default, f"{t.name} default"),
-            "unit": t.unit or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": c_comment(t.doc),
+            "unit": c_comment(t.unit) or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": c_comment(t.doc),
         })
     ranges = [{"macro": f"KAPPA_RANGE_{c_macro(name)}", "min": float_c.c_float(r.min), "max": float_c.c_float(r.max),
-               "unit": r.unit, "doc": c_comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
+               "unit": c_comment(r.unit), "doc": c_comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
     derived = [{"name": n, "doc": c_comment(derived_doc(n)), "unit": DERIVED_UNITS.get(n, "")}
                for n in derived_names]
     c_types = {"uint32": "uint32_t", "uint16": "uint16_t", "float32": "float", "int16": "int16_t",
                "int32": "int32_t", "uint8": "uint8_t", "int8": "int8_t"}
-    telemetry = [{"name": f["name"], "c_type": c_types[f["type"]], "unit": f["unit"] or "-",
+    telemetry = [{"name": f["name"], "c_type": c_types[f["type"]], "unit": c_comment(f["unit"]) or "-",
                   "doc": c_comment(f["doc"])} for f in manifest.telemetry_fields(spec)]
     lo, hi = spec.input_bounds
     return {
@@ -244,7 +269,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "innovation_limit_c": float_c.c_float(options.innovation_limit or 0.0, "innovation_limit"),
         "innovation_limit_doc": "none" if options.innovation_limit is None else f"{options.innovation_limit:g} rad",
         "b_nominal": float_c.c_float(spec.b_nominal, "b"),
-        "units": spec.units,
+        "units": {role: c_comment(unit) for role, unit in spec.units.items()},
         "u_min": float_c.c_float_toward_zero(lo, "U_min"),
         "u_max": float_c.c_float_toward_zero(hi, "U_max"),
         "params": params,

@@ -327,7 +327,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         state_ctx.append({"field": STATE_FIELDS[e], "ctype": f.ctype, "q": _q(f),
                           "lo": f"{f.value(lo_q):.6g}", "hi": f"{f.value(hi_q):.6g}",
                           "box_lo": f"{design.state_ranges[e][0]:.6g}", "box_hi": f"{design.state_ranges[e][1]:.6g}",
-                          "unit": "N m (eta / b)" if e == 2 else spec.ranges[STATE_UNITS[e]].unit})
+                          "unit": "N m (eta / b)" if e == 2 else gen.c_comment(spec.ranges[STATE_UNITS[e]].unit)})
     outputs_q = [{"field": "u", "ctype": out_fmt["u"].ctype, "q": _q(out_fmt["u"]), "doc": "applied torque (eq. 21)"},
                  {"field": "u_unc", "ctype": out_fmt["u_unc"].ctype, "q": _q(out_fmt["u_unc"]),
                   "doc": "unconstrained torque (eq. 12)"}]
