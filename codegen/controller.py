@@ -23,7 +23,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from kappa.codegen import control_law, observer
+from kappa.codegen import control_law, model_check, observer
 from kappa.codegen.errors import SpecError
 from kappa.codegen.spec import PlantSpec
 
@@ -88,6 +88,8 @@ class Controller:
     def __init__(self, spec: PlantSpec, options: ControllerOptions | None = None) -> None:
         self.spec = spec.validate()
         self.options = (options or ControllerOptions()).validate()
+        if self.options.model_assisted:  # the law evaluates f_nom every sample: refuse an unfit one
+            model_check.check_nominal_drift(self.spec)
         self.b = spec.b_nominal
 
     # ----------------------------------------------------------------- tunables and derived

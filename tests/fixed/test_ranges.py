@@ -7,6 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from kappa.codegen import model_check
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.fixed.backend import render_fixed
 from kappa.codegen.fixed.design import FixedDesign, FixedOptions
@@ -127,14 +128,17 @@ def _spec_with_drift(build_drift, name="bad_arm"):
     ).validate()
 
 
-def test_division_by_a_range_containing_zero_is_refused_naming_the_node():
+def test_division_by_a_range_containing_zero_is_refused_naming_the_node(monkeypatch):
+    # the controller's sampled check (codegen.model_check) would refuse first; this is the analysis's own
+    monkeypatch.setattr(model_check, "check_nominal_drift", lambda spec: None)
     spec = _spec_with_drift(lambda theta, k: k / theta)  # f_nom = k / (I theta): theta can be 0
     with pytest.raises(RangeError, match=r"node \d+ \(.*\).*divisor of node \d+ \(div\).*contains 0: "
                                          r"\[-3\.14159, 3\.14159\]"):
         render_fixed(spec, ControllerOptions(model_assisted=True))
 
 
-def test_a_pole_in_a_range_is_refused_naming_the_node():
+def test_a_pole_in_a_range_is_refused_naming_the_node(monkeypatch):
+    monkeypatch.setattr(model_check, "check_nominal_drift", lambda spec: None)
     spec = _spec_with_drift(lambda theta, k: k * ca.tan(theta))
     with pytest.raises(RangeError, match=r"node \d+ \(input\) = theta is the argument of node \d+ \(tan\) and "
                                          r"contains a pole: range \[-3\.14159, 3\.14159\]"):
