@@ -107,7 +107,7 @@ def check_spec_ops(spec: PlantSpec) -> None:
     symbols = [spec.position, spec.velocity, spec.torque, spec.physical_symbols]
     fn = ca.Function(f"{spec.name}_ode", symbols, [spec.acceleration], ["position", "velocity", "torque", "physical"],
                      ["x2_dot"], {"live_variables": False})
-    sx_ops.from_function(fn, context=f"spec {spec.name!r}: ode[1] (x2')")
+    sx_ops.from_function(fn, context=f"{spec.label}: ode[1] (x2')")
 
 
 # --------------------------------------------------------------------------- C fragments
