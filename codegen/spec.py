@@ -50,8 +50,8 @@ SPEC_NAME_MAX = 16
 #: symbols, physical parameters, tunables and range keys: C identifiers (tunables become macros)
 IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 IDENTIFIER_MAX = 32
-#: keys of PlantSpec.units
-UNIT_ROLES = ("position", "velocity", "torque")
+#: the three signals a spec names: its symbol fields and the keys of PlantSpec.units
+SIGNAL_ROLES = ("position", "velocity", "torque")
 
 
 @dataclass(frozen=True)
@@ -179,14 +179,14 @@ class PlantSpec:
                 raise SpecError(f"{where}: {what} must be a tuple of {kind.__name__}")
         if not isinstance(self.ranges, dict) or not all(isinstance(r, SignalRange) for r in self.ranges.values()):
             raise SpecError(f"{where}: ranges must be a dict of name -> SignalRange")
-        if not isinstance(self.units, dict) or sorted(self.units) != sorted(UNIT_ROLES):
-            raise SpecError(f"{where}: units must be a dict with exactly the keys {', '.join(UNIT_ROLES)}")
+        if not isinstance(self.units, dict) or sorted(self.units) != sorted(SIGNAL_ROLES):
+            raise SpecError(f"{where}: units must be a dict with exactly the keys {', '.join(SIGNAL_ROLES)}")
         for role, unit in self.units.items():
             _check_text(unit, f"{where}: unit of {role}")
         if not (isinstance(self.input_bounds, (tuple, list)) and len(self.input_bounds) == 2
                 and all(_is_real(v) for v in self.input_bounds)):
             raise SpecError(f"{where}: input_bounds must be two numbers (U_min, U_max)")
-        symbols = [getattr(self, role).name() for role in UNIT_ROLES if isinstance(getattr(self, role), ca.SX)
+        symbols = [getattr(self, role).name() for role in SIGNAL_ROLES if isinstance(getattr(self, role), ca.SX)
                    and getattr(self, role).is_symbolic()]
         for kind, name in ([("symbol", n) for n in symbols] + [("physical parameter", p.name) for p in self.physical]
                            + [("tunable", t.name) for t in self.tunables]
@@ -207,9 +207,9 @@ class PlantSpec:
         clash = sorted({n for n in symbols if symbols.count(n) > 1} | (set(symbols) & {p.name for p in self.physical}))
         if clash:
             raise SpecError(f"{where}: the names {clash} are used by more than one symbol or physical parameter")
-        macros = [t.name.upper() for t in self.tunables]
-        if len(set(macros)) != len(macros):
-            raise SpecError(f"{where}: tunable names repeat when upper-cased (C macros): {[t.name for t in self.tunables]}")
+        names = [t.name for t in self.tunables]
+        if len({n.upper() for n in names}) != len(set(names)):
+            raise SpecError(f"{where}: tunable names repeat when upper-cased (C macros): {names}")
 
     def _validate_symbols(self) -> None:
         for role in ("position", "velocity", "torque"):
