@@ -32,7 +32,7 @@ from kappa.codegen import paths
 from kappa.codegen import generate as gen
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.fixed import int_model
-from kappa.codegen.fixed.avr_asm import NOT_ONE
+from kappa.codegen.fixed.avr_ir import parse
 from kappa.codegen.fixed.avr_peephole import path_cycles
 from kappa.codegen.fixed.backend import SIGNALS, STATE_FIELDS, saturation_box, signal_formats
 from kappa.codegen.fixed.design import FixedOptions
@@ -439,9 +439,10 @@ def step_path_cycles(build) -> list[int] | None:
     """[shortest, longest] cycles of kappa_step_q's own instructions (entry to RET, the call
     not included) at the default tunables (kappa_w = 1: its product skipped), by the
     datasheet (avr_peephole.path_cycles); None for the C step. Every path, also those the
-    recorded inputs do not take (all three ESO states saturating in one step)."""
+    recorded inputs do not take (all three ESO states saturating in one step). The lines are
+    read back into instructions (avr_ir.parse, which knows the unit factor's branch)."""
     lines = build.context["step_asm_lines"]
-    return list(path_cycles(lines, never=NOT_ONE)) if lines else None
+    return list(path_cycles(parse(lines), assume_one=True)) if lines else None
 
 
 #: the issue's targets for the fixed step on the AVR (default configuration)

@@ -1,5 +1,8 @@
 """The order in which the AVR step computes its nodes (codegen.fixed.avr_asm).
 
+`early_saturation` moves each stored state's saturation up to where its argument is still in
+registers; `improve_order` searches the rest.
+
 Any order in which every node follows its arguments gives the same integers: a node's value
 depends only on its arguments, and the emitter stores each output only after the last read of
 the field it overwrites (codegen.fixed.fixed_c.store_ready, recomputed for the new order). The
@@ -18,8 +21,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
+from kappa.codegen.fixed.fixed_c import last_reads
 from kappa.codegen.fixed.program import FixedProgram
 
 
@@ -80,3 +84,31 @@ def improve_order(program: FixedProgram, cycles: Callable[[FixedProgram], float]
         if not improved:
             break
     return tuple(order)
+
+
+def early_saturation(program: FixedProgram, aliases: Mapping[tuple[int, int], tuple[int, int]],
+                     after_last_use: bool = False) -> tuple[FixedProgram, tuple[int, ...]]:
+    """The same program with each saturation of a stored state moved up to just after its
+    argument and the last read of the state field it overwrites, where the argument is still
+    in registers (the lever arm's x3 = sat(xh3) otherwise reads xh3 back from memory at the
+    end); after_last_use: after the argument's last other use instead, where the saturation
+    may overwrite it rather than copy it. Same integers: a node's value depends only on its
+    arguments. Also returns, for each new position, the node's position in `program` (its
+    name t<k> in the C)."""
+    last = last_reads(program)
+    users: dict[int, int] = {}
+    for n in program.nodes:
+        for a in n.args:
+            users[a] = users.get(a, 0) + 1
+    order = list(range(len(program.nodes)))
+    for port, node in program.outputs.items():
+        n = program.nodes[node]
+        if n.kind != "sat" or port not in aliases or users.get(node, 0):
+            continue
+        arg = n.args[0]
+        if after_last_use:
+            arg = max([k for k, m in enumerate(program.nodes) if arg in m.args and k != node], default=arg)
+        after = max(arg, last.get(aliases[port], -1))
+        order.remove(node)
+        order.insert(order.index(after) + 1, node)
+    return reordered(program, order), tuple(order)

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from kappa.codegen.fixed import avr_asm, int_model
+from kappa.codegen.fixed.avr_code import Code
+from kappa.codegen.fixed.avr_ir import Ins, parse, render_all
 from kappa.codegen.fixed.avr_peephole import path_cycles
 from kappa.codegen.fixed.avr_schedule import improve_order, reordered
 from kappa.codegen.fixed.backend import cached_build, derived_formats, state_aliases, step_layout
-from kappa.codegen.fixed.fixed_c import store_ready
 from kappa.codegen.fixed.program import aligned_saturation
 from support.fixed import model_feed
 
@@ -68,18 +69,18 @@ def test_the_scheduled_step_ranks_below_the_spec_order(build):
     for late in (False, True):
         ordered, names = avr_asm.early_saturation(program, aliases, late)
         for keep_return in (False, True):
-            step, _ = avr_asm._fewest_pairs(ordered, layout, aliases, "kappa_step_q", names, keep_return)
+            step, _ = avr_asm.fewest_pairs(ordered, layout, aliases, "kappa_step_q", names, keep_return)
             unscheduled = min(unscheduled, step.rank)
     scheduled = avr_asm.emit_step(program, layout, aliases).rank
     assert scheduled < unscheduled - 1   # at least two cycles shorter
 
 
 def test_path_cycles_take_each_branch_both_ways_by_the_datasheet():
-    """Taken branch and RJMP 2 cycles, a branch not taken 1, LDD 2; a branch marked `never` is
-    counted not taken only."""
+    """Taken branch and RJMP 2 cycles, a branch not taken 1, LDD 2; a branch taken only where a
+    unit factor is not 1 (`Ins.not_one`) is counted not taken with assume_one."""
     lines = ["ldd r18, Y+1",          # 2
              "tst r18",               # 1
-             "brmi 1f ; rare",        # 1 on, 2 taken
+             "brmi 1f",               # 1 on, 2 taken
              "add r18, r19",          # 1
              "add r18, r19",          # 1
              "rjmp 2f",               # 2
@@ -89,8 +90,12 @@ def test_path_cycles_take_each_branch_both_ways_by_the_datasheet():
              "ret"]                   # 4
     through = 2 + 1 + 1 + 1 + 1 + 2 + 4
     taken = 2 + 1 + 2 + 1 + 4
-    assert path_cycles(lines) == (min(through, taken), max(through, taken))
-    assert path_cycles(lines, never="rare") == (through, through)
+    items = parse(lines)
+    assert path_cycles(items) == (min(through, taken), max(through, taken))
+    assert path_cycles(items, assume_one=True) == (min(through, taken), max(through, taken))
+    rare = items[:2] + [Ins("brmi", items[2].args, not_one=True)] + items[3:]
+    assert path_cycles(rare, assume_one=True) == (through, through)
+    assert path_cycles(rare) == (min(through, taken), max(through, taken))
 
 
 def test_aligned_saturation_gives_up_less_than_a_top_byte_step():
@@ -123,20 +128,16 @@ def test_the_default_saturation_boxes_are_aligned_and_inside_the_state_box(build
         assert max(n.lo_q - lo_q, hi_q - n.hi_q) <= give * (hi_q - lo_q) / 2
 
 
-def test_a_compare_with_low_zero_bytes_starts_at_the_first_nonzero_byte(build):
+def test_a_compare_with_low_zero_bytes_starts_at_the_first_nonzero_byte():
     """x - 0 never borrows, so for brlt / brge the compare of a 32-bit value with 0x12340000
     is the compare of its upper half (and starts with CPI where the register allows); with
     zero_flag (for breq / brne) every byte is compared."""
-    design = build.design
-    program = design.chosen.program
-    layout = step_layout(design, program, derived_formats(design, program))
-    emitter = avr_asm._Emitter(program, layout, list(layout.outputs), store_ready(program, state_aliases(design)))
-    emitter.compare([18, 19, 20, 21], 0x12340000)
-    assert emitter.lines == ["cpi r20, 52", "ldi r27, 18", "cpc r21, r27"]
-    emitter.lines = []
-    emitter.compare([4, 5, 6, 7], 0x12340000)
-    assert emitter.lines == ["ldi r27, 52", "cp r6, r27", "ldi r27, 18", "cpc r7, r27"]
-    emitter.lines = []
-    emitter.compare([18, 19, 20, 21], 0x12340000, zero_flag=True)
-    assert emitter.lines == ["cp r18, r1", "cpc r19, r1", "ldi r27, 52", "cpc r20, r27", "ldi r27, 18",
-                             "cpc r21, r27"]
+    def compared(regs, y, zero_flag=False):
+        code = Code()
+        code.compare(regs, y, zero_flag)
+        return list(render_all(code.items))
+
+    assert compared([18, 19, 20, 21], 0x12340000) == ["cpi r20, 52", "ldi r27, 18", "cpc r21, r27"]
+    assert compared([4, 5, 6, 7], 0x12340000) == ["ldi r27, 52", "cp r6, r27", "ldi r27, 18", "cpc r7, r27"]
+    assert compared([18, 19, 20, 21], 0x12340000, zero_flag=True) == [
+        "cp r18, r1", "cpc r19, r1", "ldi r27, 52", "cpc r20, r27", "ldi r27, 18", "cpc r21, r27"]
