@@ -31,7 +31,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from kappa.codegen.fixed.avr_ir import Directive, Ins, Item, Label, Ptr, Sym
+from kappa.codegen.fixed.avr_ir import SREG_IO, Directive, Ins, Item, Label, Ptr, Sym
 
 C, Z, N, V, S, H, T, I = range(8)   # SREG bits
 SREG_NAMES = "CZNVSHTI"
@@ -411,7 +411,17 @@ def _out(M, ins, m, k, t):
     a, s = ins.args
     values = M.r[s, m].copy()
     M.io_writes.append((a, m.copy(), values, M.cycles[m].copy()))
+    if a == SREG_IO:
+        M.sreg[:, m] = (values[None, :] >> np.arange(8)[:, None]) & 1
     M.data[IO_OFFSET + a, m] = values
+
+
+def _in(M, ins, m, k, t):
+    d, a = ins.args
+    if a == SREG_IO:
+        M.r[d, m] = (M.sreg[:, m].astype(np.int32) << np.arange(8)[:, None]).sum(axis=0)
+    else:
+        M.r[d, m] = M.data[IO_OFFSET + a, m]
 
 
 _CONDITIONS = {"breq": (Z, True), "brne": (Z, False), "brcs": (C, True), "brlo": (C, True), "brcc": (C, False),
@@ -459,7 +469,7 @@ _HANDLERS = {
     "mov": _mov, "movw": _movw, "ldi": _ldi,
     **dict.fromkeys(("ldd", "ld", "lpm"), _load),
     **dict.fromkeys(("std", "st"), _store),
-    "push": _push, "pop": _pop, "out": _out,
+    "push": _push, "pop": _pop, "out": _out, "in": _in,
     **dict.fromkeys(_CONDITIONS, _branch),
     "rjmp": _rjmp, "sbrc": _skip, "sbrs": _skip, "ret": _ret, "call": _call, "rcall": _call,
 }
@@ -480,6 +490,7 @@ class StepRun:
     returned: np.ndarray
     cycles: np.ndarray
     machine: Machine
+    registers_at_call: np.ndarray   # (32, n): what the registers held when the step was called
 
 
 def run_step(step, layout, inputs: Mapping[tuple[int, int], np.ndarray], n: int | None = None,
@@ -510,10 +521,11 @@ def run_step(step, layout, inputs: Mapping[tuple[int, int], np.ndarray], n: int 
     M.set_pair(24, Q_ADDRESS)
     M.set_pair(22, D_ADDRESS)
     M.written[:] = False
+    at_call = M.r.copy()
     cycles = M.call(step.items, step.name, call_cycles=0)
     outputs = {port: M.get_bytes((D_ADDRESS if base == "d" else Q_ADDRESS) + offset, nbytes)
                for port, (base, offset, nbytes) in layout.outputs.items()}
-    return StepRun(outputs, M.registers(step.result), cycles, M)
+    return StepRun(outputs, M.registers(step.result), cycles, M, at_call)
 
 
 __all__ = ["ExecError", "Machine", "Program", "StepRun", "run_step", "SREG_NAMES", "C", "Z", "N", "V", "S", "H"]

@@ -12,9 +12,10 @@ text that goes into the C file; `parse` reads such text (hand-written cases in t
 the lines of a generated file) into the same items.
 
 Registers are integers 0-31; read and write sets are bit masks over the registers (bit r)
-and the status register (bit `SREG`, one resource for all its flags, as the liveness pass
-treats it; the flags each opcode sets are in `OpSpec.flags`, which the executor
-codegen.fixed.avr_exec follows).
+and the status register's flags (bits `SREG` + 0-7 for C Z N V S H T I): an instruction writes
+the flags `OpSpec.flags` names, as the instruction set manual defines them (and the executor
+codegen.fixed.avr_exec computes them), and reads those its result depends on (the carry of
+ADC, the carry and Z of SBC and CPC, a branch's condition).
 """
 
 from __future__ import annotations
@@ -22,10 +23,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable, Union
 
-#: the status register's bit in the read / write masks
+#: the first flag's bit in the read / write masks (C; then Z N V S H T I, `FLAG_ORDER`)
 SREG = 32
-#: every register and the status register
-EVERYTHING = (1 << 33) - 1
+FLAG_ORDER = "CZNVSHTI"
+#: every flag of the status register, and the status register's I/O address (IN / OUT)
+FLAGS = 0xFF << SREG
+SREG_IO = 0x3F
+#: every register and every flag
+EVERYTHING = (1 << 40) - 1
 
 
 def mask(*regs: int) -> int:
@@ -93,7 +98,7 @@ OPCODES: dict[str, OpSpec] = {
     "ldd": OpSpec("rq", 2, kind="load"), "ld": OpSpec("rP", 2, kind="load"), "lpm": OpSpec("rP", 3, kind="load"),
     "std": OpSpec("qr", 2, kind="store"), "st": OpSpec("Pr", 2, kind="store"),
     "push": OpSpec("r", 2, kind="stack"), "pop": OpSpec("r", 2, kind="stack"),
-    "out": OpSpec("ar", 1, kind="io"),
+    "out": OpSpec("ar", 1, kind="io"), "in": OpSpec("ra", 1, kind="io"),
     **{op: OpSpec("l", 1, kind="branch") for op in ("breq", "brne", "brcs", "brcc", "brlo", "brsh", "brmi",
                                                     "brpl", "brlt", "brge", "brvs", "brvc")},
     "rjmp": OpSpec("l", 2, kind="jump"),
@@ -197,15 +202,32 @@ Item = Union[Ins, Label, Note, Directive]
 
 # ------------------------------------------------------------------ reads and writes
 _EFFECTS: dict[tuple, tuple[int, int]] = {}
-_S = 1 << SREG
+_FLAG_READS = {"adc": "C", "sbc": "CZ", "rol": "C", "ror": "C", "cpc": "CZ", "sbci": "CZ",
+               "breq": "Z", "brne": "Z", "brcs": "C", "brlo": "C", "brcc": "C", "brsh": "C", "brmi": "N",
+               "brpl": "N", "brlt": "S", "brge": "S", "brvs": "V", "brvc": "V"}
+
+
+def flag_mask(flags: str) -> int:
+    """The mask of SREG flags named by their letters (C Z N V S H T I)."""
+    return sum(1 << (SREG + FLAG_ORDER.index(f)) for f in set(flags))
 
 
 def effects(op: str, args: tuple) -> tuple[int, int]:
-    """(reads, writes) of an instruction as masks (registers, SREG); cached per operands."""
+    """(reads, writes) of an instruction as masks (registers, SREG flags); cached per operands."""
     key = (op, args)
     known = _EFFECTS.get(key)
     if known is None:
-        known = _EFFECTS[key] = _effects(op, args)
+        reads, writes = _registers(op, args)
+        spec = OPCODES[op]
+        reads |= flag_mask(_FLAG_READS.get(op, ""))
+        writes |= flag_mask(spec.flags)
+        if op == "out" and args[0] == SREG_IO:
+            writes |= FLAGS
+        if op == "in" and args[1] == SREG_IO:
+            reads |= FLAGS
+        if spec.kind == "call":
+            reads, writes = EVERYTHING, EVERYTHING
+        known = _EFFECTS[key] = (reads, writes)
     return known
 
 
@@ -213,55 +235,36 @@ def _pair(r: int) -> int:
     return 3 << r
 
 
-def _effects(op: str, args: tuple) -> tuple[int, int]:
-    spec = OPCODES[op]
+def _registers(op: str, args: tuple) -> tuple[int, int]:
+    """The registers an instruction reads and writes (its flags: `effects`)."""
+    kind = OPCODES[op].kind
     if op == "mov":
         return 1 << args[1], 1 << args[0]
     if op == "movw":
         return _pair(args[1]), _pair(args[0])
-    if op == "ldi":
+    if op in ("ldi", "clr", "pop", "in"):   # (CLR is EOR Rd, Rd, but does not depend on Rd)
         return 0, 1 << args[0]
-    if op == "clr":
-        return 0, (1 << args[0]) | _S
-    if op in ("add", "sub", "and", "or", "eor"):
-        return mask(*args), (1 << args[0]) | _S
-    if op in ("adc", "sbc"):
-        return mask(*args) | _S, (1 << args[0]) | _S
-    if op == "swap":
-        return 1 << args[0], 1 << args[0]
-    if op in ("rol", "ror"):
-        return (1 << args[0]) | _S, (1 << args[0]) | _S
-    if op in ("lsl", "lsr", "asr", "neg", "com", "inc", "dec", "subi", "andi", "ori"):
-        return 1 << args[0], (1 << args[0]) | _S
-    if op == "sbci":
-        return (1 << args[0]) | _S, (1 << args[0]) | _S
-    if op == "cp":
-        return mask(*args), _S
-    if op == "cpc":
-        return mask(*args) | _S, _S
-    if op in ("cpi", "tst"):
-        return 1 << args[0], _S
-    if spec.kind == "multiply":
-        return mask(*args), mask(0, 1) | _S
+    if op in ("add", "adc", "sub", "sbc", "and", "or", "eor"):
+        return mask(*args), 1 << args[0]
+    if op in ("cp", "cpc"):
+        return mask(*args), 0
+    if op in ("cpi", "tst", "sbrc", "sbrs"):
+        return 1 << args[0], 0
     if op in ("adiw", "sbiw"):
-        return _pair(args[0]), _pair(args[0]) | _S
-    if spec.kind == "load":
+        return _pair(args[0]), _pair(args[0])
+    if kind == "alu":   # one register, changed in place (with an immediate or not)
+        return 1 << args[0], 1 << args[0]
+    if kind == "multiply":
+        return mask(*args), mask(0, 1)
+    if kind == "load":
         ptr = mask(*args[1].regs)
         return ptr, (1 << args[0]) | (ptr if args[1].post else 0)
-    if spec.kind == "store":
+    if kind == "store":
         ptr = mask(*args[0].regs)
         return ptr | (1 << args[1]), ptr if args[0].post else 0
     if op in ("push", "out"):
         return 1 << args[-1], 0
-    if op == "pop":
-        return 0, 1 << args[0]
-    if spec.kind == "skip":
-        return 1 << args[0], 0
-    if spec.kind == "branch":
-        return _S, 0
-    if spec.kind in ("jump", "return"):
-        return 0, 0
-    return EVERYTHING, EVERYTHING   # a call: anything
+    return 0, 0   # branches, jumps, the return (their flags: `effects`)
 
 
 # ------------------------------------------------------------------ text

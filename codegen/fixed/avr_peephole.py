@@ -25,12 +25,12 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from kappa.codegen.fixed.avr_ir import OPCODES, SREG, Directive, Ins, Item, Label, Note, mask
+from kappa.codegen.fixed.avr_ir import FLAGS, OPCODES, Directive, Ins, Item, Label, Note, mask
 
 #: read at the return: avr-gcc's zero register r1, and the result (r24:25 for 16 bits)
 ZERO_REGISTER = 1
 RESULT_16 = (24, 25)
-_S = 1 << SREG
+_S = FLAGS   # any flag of the status register
 
 
 def _named(ins: Ins) -> tuple[int, ...]:
@@ -137,7 +137,7 @@ def drop_dead(items: list[Item], result: tuple[int, ...] = RESULT_16) -> list[It
 
 
 def live_after(items: Sequence[Item], result: tuple[int, ...] = RESULT_16) -> list[int]:
-    """What some path reads after each item before writing it (masks of registers and SREG)."""
+    """What some path reads after each item before writing it (masks of registers and flags)."""
     return _liveness(items, result, remove=False)[2]
 
 
@@ -186,7 +186,7 @@ def _liveness(items: Sequence[Item], result: tuple[int, ...], remove: bool):
             continue
         if remove and item.op in _COMPARE_OF and not after & (1 << item.args[0]):   # only the flags are read
             compares[k] = Ins(_COMPARE_OF[item.op], item.args)
-            writes = _S
+            writes = compares[k].writes
         live = (after & ~writes) | reads
     return keep, compares, after_item
 
@@ -208,7 +208,7 @@ def add_to_cleared(items: list[Item], result: tuple[int, ...] = RESULT_16) -> li
                 k += 3
                 continue
             live = live or live_after(items, result)
-            if not live[k + 1] & _S:
+            if not live[k + 1] & nxt.writes & _S:
                 out.append(Ins("mov", nxt.args))
                 k += 2
                 continue
@@ -308,14 +308,16 @@ def zero_once(items: list[Item], reg: int = 26) -> list[Item]:
         if isinstance(item, Ins) and item.writes & r and k not in clears:
             return items
     for k in clears:
+        flags = items[k].writes & _S   # the flags this clear sets: each written again before any read
         for later in items[k + 1:]:
             if not isinstance(later, Ins):
                 if _barrier(later):
                     return items
                 continue
-            if later.reads & _S:
+            if later.reads & flags:
                 return items
-            if later.writes & _S:
+            flags &= ~later.writes
+            if not flags:
                 break
     if not clears:
         return items

@@ -10,7 +10,7 @@ avr_variants) compares emissions by.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Mapping
 
@@ -82,6 +82,11 @@ class AsmStep:
         unit factors at 1 (the worst case at the default tunables, kappa_w = 1), the static
         count of all its instructions (the other paths too) breaking ties. Computed once."""
         return self.path_cycles(assume_one=True)[1] + 1e-4 * static_cycles(self.items)
+
+    def renamed(self, name: str) -> "AsmStep":
+        """The same step as the function `name` (its directives renamed)."""
+        items = tuple(Directive(x.text.replace(self.name, name)) if isinstance(x, Directive) else x for x in self.items)
+        return replace(self, items=items, name=name)
 
     def c_strings(self) -> list[str]:
         """The lines as C string literals for a top-level __asm__ statement."""

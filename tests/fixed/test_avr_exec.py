@@ -211,3 +211,42 @@ def test_outside_the_subset_or_sram_is_refused():
         execute(["ldi r28, 0x10", "ldi r29, 0x00", "ldd r16, Y+0"])   # 0x0010: a register's address
     with pytest.raises(ExecError, match="no label"):
         Program.of([Ins("rjmp", (3,))])
+
+
+def test_the_opcode_table_names_the_flags_the_executor_writes():
+    """avr_ir.OPCODES says which flags each opcode writes (what the liveness pass kills): on
+    2000 random operands and flags, an opcode changes no flag outside its list, and changes
+    each one on it in some case (the table and the executor agree)."""
+    from kappa.codegen.fixed.avr_ir import OPCODES
+
+    rng = np.random.default_rng(5)
+    n = 2000
+    regs = {16: rng.integers(0, 256, n), 17: rng.integers(0, 256, n), 24: rng.integers(0, 256, n),
+            25: rng.integers(0, 256, n)}
+    before = rng.integers(0, 2, (8, n)).astype(bool)
+    lines = {"rr": "{op} r16, r17", "r": "{op} r16", "rk": "{op} r16, 0x5A", "pk": "{op} r24, 17"}
+    checked = 0
+    for op, spec in OPCODES.items():
+        if spec.form not in lines or spec.kind not in ("alu", "multiply", "move"):
+            continue
+        items = [Directive("f:"), *parse([lines[spec.form].format(op=op)]), Ins("ret")]
+        m = Machine(n)
+        for r, v in regs.items():
+            m.r[r] = v
+        m.sreg[:] = before
+        m.call(items, "f", call_cycles=0)
+        changed = {f for bit, f in enumerate("CZNVSHTI") if np.any(m.sreg[bit] != before[bit])}
+        assert changed == set(spec.flags), (op, changed, spec.flags)
+        checked += 1
+    assert checked >= 30
+
+
+def test_a_flag_read_later_keeps_its_producer_across_other_flags():
+    """Liveness is per flag: CLR writes S V N Z but not the carry, so an ADD whose sum is dead
+    stays when an ADC after the CLR reads its carry; without the ADC it goes."""
+    from kappa.codegen.fixed.avr_peephole import drop_dead
+    from kappa.codegen.fixed.avr_ir import render_all
+
+    lines = ["add r5, r6", "clr r7", "adc r8, r9", "std Y+0, r8", "std Y+1, r7", "ret"]
+    assert list(render_all(drop_dead(parse(lines)))) == lines
+    assert list(render_all(drop_dead(parse(lines[:1] + lines[1:2] + lines[3:])))) == lines[1:2] + lines[3:]
