@@ -74,7 +74,8 @@ r1 is zero where an instruction reads it):
 
 from __future__ import annotations
 
-from kappa.codegen.fixed.avr_code import NOT_ONE, AsmUnsupported
+from kappa.codegen.fixed.avr_code import AsmUnsupported
+from kappa.codegen.fixed.avr_ir import NOT_ONE
 from kappa.codegen.fixed.avr_lower import SUPPORTED
 from kappa.codegen.fixed.avr_products import ROOM_BEFORE_UNIT
 from kappa.codegen.fixed.avr_regs import ALL_PAIRS, MUL_PAIRS, OTHER_PAIRS

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from kappa.codegen.fixed.avr_ir import NOT_ONE, Ins, Item, Label, Note, Ptr, Sym
+from kappa.codegen.fixed.avr_ir import Ins, Item, Label, Note, Ptr, Sym
 
 ZERO = 1  # r1 reads as 0 outside the product sequences
 ZERO_OF_PRODUCT = 26  # r26: the zero a product sequence uses while r1 holds its high byte
@@ -39,6 +39,10 @@ def pointer(base: str, offset: int, nbytes: int) -> str:
     return "Z" if base == "d" else "Y"
 
 
+#: the comment-free instructions made so far (the variant search emits the same ones often)
+_PLAIN: dict[tuple, Ins] = {}
+
+
 @lru_cache(maxsize=None)
 def _template(line: str) -> tuple[str, tuple[str, ...]]:
     op, _, rest = line.partition(" ")
@@ -53,7 +57,13 @@ class Code:
         self.label = 0
 
     def op(self, op: str, *args, comment: str = "", not_one: bool = False) -> None:
-        self.items.append(Ins(op, args, comment, False, not_one))
+        if comment or not_one:
+            self.items.append(Ins(op, args, comment, False, not_one))
+            return
+        ins = _PLAIN.get((op, args))   # instructions are immutable: one object per kind
+        if ins is None:
+            ins = _PLAIN[(op, args)] = Ins(op, args)
+        self.items.append(ins)
 
     def note(self, text: str, node: int | None = None, event: str = "") -> None:
         self.items.append(Note(text, node=node, event=event))

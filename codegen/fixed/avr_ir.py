@@ -21,7 +21,7 @@ ADC, the carry and Z of SBC and CPC, a branch's condition).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Union
+from typing import Iterable, NamedTuple, Union
 
 #: the first flag's bit in the read / write masks (C; then Z N V S H T I, `FLAG_ORDER`)
 SREG = 32
@@ -41,9 +41,12 @@ def mask(*regs: int) -> int:
     return m
 
 
-@dataclass(frozen=True, slots=True)
-class Ptr:
-    """A pointer operand: X, Y or Z, with a displacement (LDD / STD) or a post-increment."""
+_POINTER_REGS = {"X": (26, 27), "Y": (28, 29), "Z": (30, 31)}
+
+
+class Ptr(NamedTuple):
+    """A pointer operand: X, Y or Z, with a displacement (LDD / STD) or a post-increment.
+    (A named tuple: operands are hashed a few hundred thousand times per variant search.)"""
 
     base: str
     disp: int = 0
@@ -51,11 +54,10 @@ class Ptr:
 
     @property
     def regs(self) -> tuple[int, int]:
-        return {"X": (26, 27), "Y": (28, 29), "Z": (30, 31)}[self.base]
+        return _POINTER_REGS[self.base]
 
 
-@dataclass(frozen=True, slots=True)
-class Sym:
+class Sym(NamedTuple):
     """The low or high byte of a symbol's address (`lo8(kappa_table_sin)`), an LDI immediate."""
 
     part: str   # "lo8" or "hi8"
@@ -119,11 +121,11 @@ class Ins:
     not_one: a branch taken only where a unit factor (kappa_w) is not exactly 1, which the
     worst case at the default tunables never takes (`AsmStep.rank`).
 
-    reads, writes: masks of the registers and SREG it reads and writes (`effects`); kind and
-    cycles: from `OPCODES`. Immutable by convention (the passes build new ones); computed once
+    reads, writes: masks of the registers and SREG it reads and writes (`effects`); named: of
+    the registers it names as operands (a pair by its first); kind and cycles: from `OPCODES`. Immutable by convention (the passes build new ones); computed once
     here, since the variant search emits and analyses a few hundred thousand instructions."""
 
-    __slots__ = ("op", "args", "comment", "tight", "not_one", "kind", "cycles", "reads", "writes")
+    __slots__ = ("op", "args", "comment", "tight", "not_one", "kind", "cycles", "reads", "writes", "named")
 
     def __init__(self, op: str, args: tuple = (), comment: str = "", tight: bool = False,
                  not_one: bool = False) -> None:
@@ -133,6 +135,7 @@ class Ins:
         self.op, self.args, self.comment, self.tight, self.not_one = op, args, comment, tight, not_one
         self.kind, self.cycles = spec.kind, spec.cycles
         self.reads, self.writes = effects(op, args)
+        self.named = mask(*(x for k, x in zip(spec.form, args) if k in "rp"))   # registers printed as operands
 
     def _key(self) -> tuple:
         return (self.op, self.args, self.comment, self.tight, self.not_one)

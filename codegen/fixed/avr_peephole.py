@@ -33,11 +33,6 @@ RESULT_16 = (24, 25)
 _S = FLAGS   # any flag of the status register
 
 
-def _named(ins: Ins) -> tuple[int, ...]:
-    """The registers an instruction names as operands (a pair by its first register)."""
-    return tuple(x for k, x in zip(OPCODES[ins.op].form, ins.args) if k in "rp")
-
-
 def _barrier(item: Item) -> bool:
     """A label or directive: straight-line reasoning stops there (a note does not)."""
     return isinstance(item, (Label, Directive))
@@ -82,7 +77,7 @@ def _clear_unneeded(items: list[Item], k: int) -> bool:
             if _barrier(later):
                 return False
             continue
-        reads_r1 = ZERO_REGISTER in _named(later) or (later.op == "movw" and later.args[1] == 0)   # movw reads r1:r0
+        reads_r1 = later.named & (1 << ZERO_REGISTER) or (later.op == "movw" and later.args[1] == 0)   # movw reads r1:r0
         if _ends_run(later) or reads_r1:
             return False
         if later.kind == "multiply":
@@ -264,7 +259,7 @@ def _fresh_run(items: list[Item], k: int, dst: int, src: int) -> int | None:
             return None
         reads, writes = ins.reads, ins.writes
         touched = reads | writes
-        if touched & d or (touched & s and src not in _named(ins)):   # (a pointer's half, a pair's)
+        if touched & d or (touched & s and not ins.named & s):   # (a pointer's half, a pair's)
             return None
         if touched & s and ins.op not in _ANY_REGISTER and not (high and ins.op in _HIGH_REGISTER):
             return None
@@ -275,7 +270,7 @@ def _fresh_run(items: list[Item], k: int, dst: int, src: int) -> int | None:
 
 def _renamed(item: Item, old: int, new: int) -> Item:
     """The item with register operand old replaced by new (its comment kept, at column 24)."""
-    if not isinstance(item, Ins) or old not in _named(item):
+    if not isinstance(item, Ins) or not item.named & (1 << old):
         return item
     form = OPCODES[item.op].form
     args = tuple(new if k in "rp" and x == old else x for k, x in zip(form, item.args))

@@ -17,8 +17,8 @@ between two entries with one MULSU and one MUL.
 
 from __future__ import annotations
 
-from kappa.codegen.fixed.avr_code import NOT_ONE, SCRATCH, ZERO, ZERO_OF_PRODUCT, AsmUnsupported, byte_values
-from kappa.codegen.fixed.avr_ir import Ptr
+from kappa.codegen.fixed.avr_code import SCRATCH, ZERO, ZERO_OF_PRODUCT, AsmUnsupported, byte_values
+from kappa.codegen.fixed.avr_ir import NOT_ONE, Ptr
 from kappa.codegen.fixed.avr_regs import Memory, Value
 from kappa.codegen.fixed.primitives import M8X16_SEQUENCE, M16_SEQUENCE, MUS_SEQUENCE
 from kappa.codegen.fixed.program import FNode, operand_bits

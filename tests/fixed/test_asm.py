@@ -24,7 +24,6 @@ from kappa.codegen.fixed.backend import assembly_step, cached_build, derived_for
 from kappa.codegen.fixed.program import FNode
 from kappa.codegen.specs import load_spec
 from support.fixed import model_feed
-from kappa.host import emulator
 
 
 

@@ -26,7 +26,7 @@ from kappa.codegen import paths
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.fixed import avr_asm
 from kappa.codegen.fixed.avr_exec import Machine, run_step
-from kappa.codegen.fixed.avr_ir import Directive, Ins, parse, render_all
+from kappa.codegen.fixed.avr_ir import Ins, parse
 from kappa.codegen.fixed.backend import cached_build, derived_formats, state_aliases, step_layout
 from kappa.codegen.specs import load_spec
 from kappa.host import emulator
@@ -51,7 +51,9 @@ def build_elf(name: str, source: str) -> Path:
 
 
 def asm_block(lines) -> str:
-    return "__asm__ (\n" + "".join(f'    "    {line}\\n"\n' for line in lines) + ");\n"
+    """A top-level __asm__ statement of lines (quotes escaped)."""
+    quoted = (line.replace('"', '\\"') for line in lines)
+    return "__asm__ (\n" + "".join(f'    "    {line}\\n"\n' for line in quoted) + ");\n"
 
 
 def c_bytes(rows) -> str:
