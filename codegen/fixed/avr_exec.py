@@ -20,8 +20,8 @@ Written by hand because no maintained Python AVR simulator fits: pysimavr (2016)
 itself, avrsim (MyHDL, 2016) and avrzero (0.0.3, 2022) are unmaintained, simavr and yasimavr run
 machine code (so avr-gcc and binutils would be needed to assemble each variant first, the
 dependency this module removes), and unicorn has no AVR. None runs thousands of inputs at once,
-which numpy over the cases does here (the code has forward branches only: every case passes
-each instruction at most once, and the machines that stand at the same one run it together).
+which numpy over the cases does here: the machines that stand at the same instruction run it
+together, the lowest first (with the step's forward branches each instruction runs once).
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ entry (avr-gcc's ISR prologue clears it), and the step returns with r1 cleared.
 `zero_once` replaces the clears of r26 by one at the entry when nothing else writes r26.
 
 `drop_dead` then removes, over the whole function, every instruction whose results no path
-reads (a liveness pass over registers and the status register, `live_after`; the step's
-branches all go forward), and `forward_copies` computes a value that is made only to be
+reads (a liveness pass over the registers and each flag of the status register, `live_after`;
+the step's branches all go forward), and `forward_copies` computes a value that is made only to be
 copied in the copy's register (the MOV goes). A skip (SBRC, SBRS) makes the next instruction
 conditional: the passes and the cycle counts treat it so.
 

@@ -84,3 +84,18 @@ def test_the_defaults_never_run_longer_than_the_ranked_worst_case(config):
         longest = step.path_cycles(assume_one=True)[1]
         assert run.cycles.max() <= longest, what
         assert run.cycles.max() >= longest - 10, (what, run.cycles.max(), longest)
+
+
+def test_the_text_reads_back_into_the_same_instructions(config):
+    """What goes into the C file (avr_ir.render) reads back (avr_ir.parse) into the same
+    instructions, the unit factor's branch marked again: the bench's path count from a
+    generated file's lines (host.bench_avr_fixed.step_path_cycles) is the step's own."""
+    from kappa.codegen.fixed.avr_ir import Ins, parse, render_all
+    from kappa.codegen.fixed.avr_peephole import path_cycles
+
+    build, layout, variants, cases, want = config
+    for what, step in variants:
+        items = parse(step.lines)
+        assert render_all(items) == step.lines, what
+        assert [x for x in items if isinstance(x, Ins)] == step.instructions, what
+        assert path_cycles(items, assume_one=True) == step.path_cycles(assume_one=True), what
