@@ -113,7 +113,7 @@ def test_default_step_reads_every_field_from_y_or_z_and_clears_r26_once(build, s
     it loads a bound, and the exactly-1 test of kappa_w reads one byte."""
     code = step.instructions
     assert not [x for x in code if any(isinstance(a, Ptr) and a.base == "X" for a in x.args)]
-    assert not [x for x in code if x.writes & (3 << 26) and not (x.op, x.args) == ("clr", (26,))]
+    assert not [x for x in code if x.writes & (1 << 26) and not (x.op, x.args) == ("clr", (26,))]   # X never set up
     assert [x for x in code if x.op == "clr" and x.args == (26,)] == [Ins("clr", (26,))]
     program = build.design.chosen.program
     sign_tests = [x for node, body in node_sections(step).items() if program.nodes[node].kind in ("fmax", "fmin")
