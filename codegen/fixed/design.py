@@ -148,6 +148,21 @@ class Analysis:
     state_words: tuple = ()
 
 
+def _choice_key(words: dict, state_words: tuple, drops: dict | None, nearest: frozenset) -> tuple:
+    """A hashable key of one word-length / alignment / rounding choice."""
+    return (tuple(sorted(words.items())), tuple(state_words), tuple(sorted((drops or {}).items())),
+            frozenset(nearest))
+
+
+#: entries a memo table keeps (the oldest go first): programs are a few hundred kB each
+MEMO_SIZE = 256
+
+
+def _trim(memo: dict, size: int = MEMO_SIZE) -> None:
+    while len(memo) > size:
+        del memo[next(iter(memo))]
+
+
 class FixedDesign:
     """The analysis of one spec + controller options; see the module docstring."""
 
@@ -362,13 +377,15 @@ class FixedDesign:
         return evaluate_intervals(self.step_ops, self.step_boxes, self.input_names, self.context)
 
     # ----------------------------------------------------------------- planning
+    @cached_property
+    def real_magnitudes(self) -> dict[int, float]:
+        """Per op: max |real value| over every box (what `magnitudes` starts from)."""
+        return {k: float(np.max(iv.mag)) for k, iv in enumerate(self.step_intervals) if iv is not None}
+
     def magnitudes(self, errors: error_bound.NodeErrors | None = None,
                    program: prog.FixedProgram | None = None, boxes: np.ndarray | None = None) -> dict[int, float]:
         """Per op: bound on |real + error| over the boxes (all boxes for the real part)."""
-        mags = {}
-        for k, iv in enumerate(self.step_intervals):
-            if iv is not None:
-                mags[k] = float(np.max(iv.mag))
+        mags = dict(self.real_magnitudes)
         if errors is not None and program is not None:
             values = error_bound.value_intervals(program, errors)
             for k, i in program.node_of_op().items():
@@ -418,54 +435,93 @@ class FixedDesign:
 
     def input_errors(self, program: prog.FixedProgram, float_api: bool) -> dict:
         """Errors of the integer inputs: derived constants always, signals with the float API."""
-        _, derr = self.derived_ranges
         out = {}
         d = self.port["derived"]
+        memo = self._memo("input_errors")
         for port, fmt in program.input_formats.items():
             i, e = port
             if i == d:
                 # rounded to nearest; the torque bounds toward zero, by one step of the torque
                 # output (torque_bound_step), and inside [U_min, U_max]
-                lsb = 0.5 * fmt.lsb
-                if self.controller.derived_names[e] in ("u_lo", "u_hi"):
-                    lsb = self.torque_bound_step(program, fmt) * fmt.lsb
-                m = derr[e] + lsb
-                lo, hi = -m, m
-                # a point box (the defaults): when every float32 value within the setter's error
-                # rounds to the same integer, the quantisation error is that integer's, exactly
-                r = self.derived_ranges[0][e]
-                c = 0.5 * (r.lo + r.hi)
-                width = 0.5 * (r.hi - r.lo)
-                cap = self.unit_cap(port, fmt)
-                cap = fmt.qmax if cap is None else cap
-                q_lo = np.array([min(fmt.quantise(v), cap) for v in (c - derr[e] - width)])
-                q_hi = np.array([min(fmt.quantise(v), cap) for v in (c + derr[e] + width)])
-                name = self.controller.derived_names[e]
-                exact = (q_lo == q_hi) & (width <= 1e-9 * np.maximum(np.abs(c), 1e-300)) & \
-                    (name not in ("u_lo", "u_hi"))
-                qv = q_lo * fmt.lsb
-                lo = np.where(exact, qv - r.hi, lo)
-                hi = np.where(exact, qv - r.lo, hi)
-                out[port] = (lo, hi)
+                step = self.torque_bound_step(program, fmt) if self.controller.derived_names[e] in ("u_lo", "u_hi") \
+                    else None
+                if (port, fmt, step) not in memo:
+                    memo[(port, fmt, step)] = self._derived_input_error(e, fmt, step)
+                out[port] = memo[(port, fmt, step)]
             elif float_api and i != self.port["state"]:
                 h = 0.5 * fmt.lsb
                 out[port] = (np.full(self.n_boxes, -h), np.full(self.n_boxes, h))
         return out
+
+    def _derived_input_error(self, e: int, fmt, step: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) per box of derived constant e's quantised integer in fmt minus its real
+        value (step: the torque bounds' rounding step, None for the others)."""
+        _, derr = self.derived_ranges
+        port = (self.port["derived"], e)
+        lsb = 0.5 * fmt.lsb if step is None else step * fmt.lsb
+        m = derr[e] + lsb
+        lo, hi = -m, m
+        # a point box (the defaults): when every float32 value within the setter's error
+        # rounds to the same integer, the quantisation error is that integer's, exactly
+        r = self.derived_ranges[0][e]
+        c = 0.5 * (r.lo + r.hi)
+        width = 0.5 * (r.hi - r.lo)
+        cap = self.unit_cap(port, fmt)
+        cap = fmt.qmax if cap is None else cap
+        q_lo = np.minimum(fmt.quantise_array(c - derr[e] - width), cap)
+        q_hi = np.minimum(fmt.quantise_array(c + derr[e] + width), cap)
+        name = self.controller.derived_names[e]
+        exact = (q_lo == q_hi) & (width <= 1e-9 * np.maximum(np.abs(c), 1e-300)) & \
+            (name not in ("u_lo", "u_hi"))
+        qv = q_lo * fmt.lsb
+        lo = np.where(exact, qv - r.hi, lo)
+        hi = np.where(exact, qv - r.lo, hi)
+        return lo, hi
 
     def quick_lower(self, words: dict, state_words: tuple, drops: dict | None = None,
                     nearest: frozenset = frozenset()):
         """Lower with formats from the real ranges and the stored state no finer than the value
         stored into it (no error analysis): what `analyse` starts from, and what the word-length
         search ranks by. Returns (program, state fraction caps)."""
-        mags = self.magnitudes()
-        caps: dict[int, int] = {}
-        for _ in range(3):
-            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest), self.context)
-            src = {e: program.nodes[program.nodes[n].args[0]].fmt.f for e, n in enumerate(self.state_nodes(program))}
-            if all(program.state_formats[e].f <= src[e] for e in src):
-                break
-            caps = {e: min(src[e], program.state_formats[e].f) for e in src}
+        program, caps, _ = self._quick_lower(words, state_words, drops, nearest)
         return program, caps
+
+    def _quick_lower(self, words: dict, state_words: tuple, drops: dict | None, nearest: frozenset):
+        """`quick_lower`, remembered per word-length choice (the searches ask for the same one
+        many times), with whether the program is the lowering with the returned caps."""
+        key = _choice_key(words, state_words, drops, nearest)
+        memo = self._memo("quick_lower")
+        if key not in memo:
+            mags = self.real_magnitudes
+            caps: dict[int, int] = {}
+            exact = False
+            for _ in range(3):
+                program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest),
+                                     self.context)
+                src = {e: program.nodes[program.nodes[n].args[0]].fmt.f for e, n in enumerate(self.state_nodes(program))}
+                if all(program.state_formats[e].f <= src[e] for e in src):
+                    exact = True
+                    break
+                caps = {e: min(src[e], program.state_formats[e].f) for e in src}
+            memo[key] = (program, caps, exact)
+            _trim(memo)
+        program, caps, exact = memo[key]
+        return program, dict(caps), exact
+
+    def quick_cost(self, words: dict, state_words: tuple, drops: dict | None = None,
+                   nearest: frozenset = frozenset()) -> float:
+        """CostModel cycles of `quick_lower`'s program (what the searches rank by), remembered."""
+        key = _choice_key(words, state_words, drops, nearest)
+        memo = self._memo("quick_cost")
+        if key not in memo:
+            memo[key] = self.cost(self.quick_lower(words, state_words, drops, nearest)[0])
+            _trim(memo, 16 * MEMO_SIZE)
+        return memo[key]
+
+    def _memo(self, name: str) -> dict:
+        """A per-design memo table (not part of the design: the disk cache leaves them out)."""
+        memos = self.__dict__.setdefault("_memos", {})
+        return memos.setdefault(name, {})
 
     def intervals_of(self, boxes: np.ndarray | None) -> list[Interval | None]:
         if boxes is None:
@@ -487,19 +543,29 @@ class FixedDesign:
         boxes : analyse these tunable boxes only (a quick look during the word-length search);
             None: all of them (the proof). Formats always come from the hull over all boxes.
         """
-        mags = self.magnitudes()
+        key = (_choice_key(words, state_words, drops, nearest), iterations,
+               None if boxes is None else np.asarray(boxes).tobytes())
+        memo = self._memo("analyse")
+        if key in memo:
+            return memo[key]
         intervals = self.intervals_of(boxes)
-        program, caps = self.quick_lower(words, state_words, drops, nearest)
+        program, caps, exact = self._quick_lower(words, state_words, drops, nearest)
+        mags = None  # the real magnitudes, with which quick_lower's program was lowered
         for _ in range(iterations):
-            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest), self.context)
+            if mags is not None or not exact:  # else quick_lower's program is this lowering
+                plan = self.plan(words, state_words, self.real_magnitudes if mags is None else mags, drops, caps,
+                                 nearest)
+                program = prog.lower(self.step_ops, plan, self.context)
             errors = error_bound.propagate(program, intervals, self.input_errors_of(program, False, boxes))
             checks = error_bound.overflow_checks(program, errors)
             if all(c.ok for c in checks):
                 break
             mags = self.magnitudes(errors, program, boxes)
         errors_f = error_bound.propagate(program, intervals, self.input_errors_of(program, True, boxes))
-        return Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}), nearest,
-                        dict(words), tuple(state_words))
+        memo[key] = Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}),
+                             nearest, dict(words), tuple(state_words))
+        _trim(memo)
+        return memo[key]
 
     # ----------------------------------------------------------------- cost and budget
     def cost(self, program: prog.FixedProgram) -> float:
@@ -833,9 +899,9 @@ class FixedDesign:
                         options.append((("state", e), words, sw))
                 # rank by the cycles saved (cheap: lowering only), then try in that order
                 ranked = []
-                base_cost = self.cost(self.quick_lower(words, state_words)[0])
+                base_cost = self.quick_cost(words, state_words)
                 for key, w, sw in options:
-                    ranked.append((base_cost - self.cost(self.quick_lower(w, sw)[0]), key, w, sw))
+                    ranked.append((base_cost - self.quick_cost(w, sw), key, w, sw))
                 ranked.sort(key=lambda item: item[0], reverse=True)
                 # among the most saving, the one that spends the least of the budget per cycle
                 _, base_worst = self.meets_budget(current)
@@ -895,7 +961,7 @@ class FixedDesign:
                     if dbits == drops.get(k, 0):
                         continue
                     trial = drops | {k: dbits}
-                    options.append((self.cost(self.quick_lower(words, state_words, trial, nearest)[0]), dbits, trial))
+                    options.append((self.quick_cost(words, state_words, trial, nearest), dbits, trial))
                 options.sort(key=lambda o: o[0])
                 for cost, dbits, trial in options:
                     if cost >= current.cost:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 WORDS = (16, 32)
 
 
@@ -49,6 +51,13 @@ class Fmt:
         q = math.floor(abs(x) * math.ldexp(1.0, self.f) + 0.5)
         q = min(q, self.qmax)
         return -q if x < 0 else q
+
+    def quantise_array(self, x) -> "np.ndarray":
+        """`quantise` of every element of x (int64), with the same float64 operations: |x| times
+        the exact power 2^f, + 0.5, floor, saturated to qmax before the conversion to int."""
+        x = np.asarray(x, dtype=float)
+        q = np.minimum(np.floor(np.abs(x) * math.ldexp(1.0, self.f) + 0.5), float(self.qmax)).astype(np.int64)
+        return np.where(x < 0, -q, q)
 
     def value(self, q: int) -> float:
         return math.ldexp(float(q), -self.f)

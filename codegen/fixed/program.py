@@ -39,7 +39,7 @@ against the ranges with errors included.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Mapping
 
 from kappa.codegen.fixed.formats import Fmt, frac_bits
@@ -196,7 +196,11 @@ class _Lowering:
 
     # ----------------------------------------------------------------- helpers
     def add(self, node: FNode) -> int:
-        if node.mag == 0.0:
+        """Append a node the caller has just built, with its magnitude (if the caller left it 0)
+        and its name t<index> filled in. The node is not yet seen by anyone, so it is completed
+        in place (dataclasses.replace, a copy per node, was a third of the design search)."""
+        mag = node.mag
+        if mag == 0.0:
             if node.kind == "const":
                 mag = abs(node.value)
             elif node.kind in ("sin", "cos", "tanh"):
@@ -209,7 +213,8 @@ class _Lowering:
                 mag = self.plan.input_magnitude[node.port]
             else:
                 mag = self.plan.magnitude.get(node.op, node.fmt.max_value)
-            node = replace(node, mag=mag)
+        object.__setattr__(node, "mag", mag)
+        object.__setattr__(node, "name", f"t{len(self.nodes)}")
         self.nodes.append(node)
         return len(self.nodes) - 1
 
@@ -262,8 +267,7 @@ class _Lowering:
             outputs[op.port] = node
         for o, e in ops.zeros:
             outputs[(o, e)] = self.const_node(0.0)
-        named = tuple(replace(n, name=f"t{i}") for i, n in enumerate(self.nodes))
-        return FixedProgram(ops.name, named, outputs, ops, self.state_formats, dict(self.input_formats))
+        return FixedProgram(ops.name, tuple(self.nodes), outputs, ops, self.state_formats, dict(self.input_formats))
 
     def _input(self, k, op):
         i, e = op.port
