@@ -298,6 +298,10 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         kin[(kd, e)] = f"((float)d->{n} * {_lsb(fmt)})"
     kappa = float_c.emit(kappa_ops, kin, {(0, 0): "kappa"},
                          comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"})
+    # where the step did not clamp, kappa is kappa_w exactly: u = kappa_w u_unc as the law computes
+    # it, whatever the separate roundings of u and u_unc (their ratio was 0.67 at a small u_unc)
+    kappa_of = {n: f"((float)d->{n} * {_lsb(fmt)})" for n, fmt in zip(names, dfmt)
+                if n in ("u_lo", "u_hi", "law_kappa_w")}
     libm = sorted(derive.libm | kappa.libm | {"lroundf"})  # lroundf: kappa_quantise at set time
 
     # ----------------------------------------------------------------- report and context
@@ -360,6 +364,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "state_init_lines": state_init, "step_lines": pre_lines + list(step.lines),
         "finite_check": finite_check, "hold_lines": hold, "convert_in_lines": convert_in,
         "convert_out_lines": convert_out, "kappa_lines": kappa.lines,
+        "kappa_u_lo": kappa_of["u_lo"], "kappa_u_hi": kappa_of["u_hi"], "kappa_w": kappa_of["law_kappa_w"],
         "step_asm": step_asm.c_strings() if step_asm else [],
         "step_asm_lines": list(step_asm.lines) if step_asm else [],   # (for the bench's path count)
         "offset_checks": layout.fields if step_asm else [],

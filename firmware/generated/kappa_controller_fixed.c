@@ -1211,7 +1211,15 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
 
 float kappa_reduction_factor(float u, float u_unc, const kappa_derived_t *d)
 {
+    const float kappa_w = ((float)d->law_kappa_w * 1.4901161e-08f);
     float kappa;
+    /* u strictly between the quantised bounds: the step did not clamp, so u = kappa_w u_unc as
+     * the law computes it and kappa is kappa_w exactly (1 with w = 0), whatever the separate
+     * roundings of u and u_unc (exact comparisons: u and the bounds are whole multiples of the
+     * torque output's LSB, converted to float the same way) */
+    if (u > ((float)d->u_lo * 3.0517578e-05f) && u < ((float)d->u_hi * 3.0517578e-05f)) {
+        return kappa_w;
+    }
     const float t1 = fabsf(u_unc);
     const bool t3 = 1e-09f < t1;
     const bool t4 = !t3;
@@ -1224,10 +1232,10 @@ float kappa_reduction_factor(float u, float u_unc, const kappa_derived_t *d)
     const float t14 = t11 + t13;
     /* eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0 */
     kappa = t14;
-    /* u and u_unc are rounded separately in fixed point, so their ratio can leave [0, 1] by the
-     * rounding error where u_unc is small; kappa of eq. 22 is in [0, 1] */
-    if (kappa > 1.0f) {
-        kappa = 1.0f;
+    /* clamped: u and u_unc are rounded separately in fixed point, so their ratio can leave
+     * [0, kappa_w] by the rounding error; kappa of eq. 22 is in [0, kappa_w] */
+    if (kappa > kappa_w) {
+        kappa = kappa_w;
     } else if (kappa < 0.0f) {
         kappa = 0.0f;
     }

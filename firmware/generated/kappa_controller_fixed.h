@@ -161,7 +161,8 @@ float kappa_output_from_q(const kappa_output_q_t *o, kappa_output_t *out);
  * kappa_step_q, outputs converted back. A non-finite input gives u = 0 and no ESO update. */
 float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t *in, kappa_output_t *out);
 
-/* eq. 22: kappa = u / u_unc (kappa_w of eq. 11 where u_unc is 0); for reporting only, in float */
+/* eq. 22: kappa = u / u_unc, and kappa_w of eq. 11 where the torque was not clamped or u_unc
+ * is 0 (u and u_unc are rounded separately); for reporting only, in float */
 float kappa_reduction_factor(float u, float u_unc, const kappa_derived_t *d);
 
 #ifdef __cplusplus
