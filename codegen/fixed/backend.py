@@ -30,6 +30,7 @@ from kappa.codegen.fixed import avr_asm, fixed_c
 from kappa.codegen.fixed.design import FixedDesign, FixedOptions
 from kappa.codegen.fixed.formats import Fmt, frac_bits
 from kappa.codegen.fixed.primitives import primitive_sources
+from kappa.codegen.fixed import progress
 from kappa.codegen.fixed.program import TABLE_N
 from kappa.codegen.spec import PlantSpec
 from kappa.codegen.sx_ops import from_function
@@ -49,6 +50,7 @@ class FixedBuild:
     report: dict
     design: FixedDesign
     context: dict  # what the templates got (the host shim of host.sil_fixed reuses it)
+    cached_from: Path | None = None  # the disk-cache entry it was read from (None: computed here)
 
 
 def state_aliases(design: FixedDesign) -> dict[tuple[int, int], tuple[int, int]]:
@@ -223,7 +225,9 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm,
                         aliases=state_aliases(design))
     layout = step_layout(design, program, dfmt)
+    progress.report("AVR assembly step", 0, 1)
     step_asm, step_asm_note = assembly_step(design, layout)
+    progress.report("C sources", 0, 1)
     out_nodes = {
         "u": program.outputs[(ou["u"], 0)], "u_unc": program.outputs[(ou["u_unc"], 0)],
         **{f"xh{e + 1}": program.outputs[(ou["estimate"], e)] for e in range(3)},
@@ -385,12 +389,16 @@ _BUILDS: dict[tuple, FixedBuild] = {}
 
 def cached_build(spec: PlantSpec, options: ControllerOptions | None = None,
                  fixed: FixedOptions | None = None) -> FixedBuild:
-    """render_fixed, once per (spec, options, fixed options) in a process (the analysis takes
-    a few seconds: SIL, tests and the bench share it)."""
+    """render_fixed, once per (spec, options, fixed options): remembered in the process and
+    on disk (`codegen.fixed.cache`: a second generate, sil or pil with the same inputs, or
+    another test worker, reads the design and the emitted step instead of searching again)."""
+    from kappa.codegen.fixed import cache
+
     options = (options or ControllerOptions()).validate()
-    key = (spec.hash, options, repr(fixed or FixedOptions()))
+    fixed = fixed or FixedOptions()
+    key = (spec.hash, options, repr(fixed))
     if key not in _BUILDS:
-        _BUILDS[key] = render_fixed(spec, options, fixed)
+        _BUILDS[key], _ = cache.cached_fixed_build(spec, options, fixed, render_fixed)
     return _BUILDS[key]
 
 
@@ -578,4 +586,30 @@ def format_report(report: dict) -> str:
     if not report["ranges_consistent"]:
         lines.append("  the declared ESO box is not invariant over one step: the stored state is saturated")
     lines.append(f"  kappa_step_q on the AVR: {report['avr_step']}")
+    lines.append(verdict(report))
     return "\n".join(lines)
+
+
+def meets_budget(report: dict) -> bool:
+    """The design's targets hold: the one-step torque bound within its budget (at the default
+    tunables, or over the whole box with budget_scope "all"), the drift bound within its
+    budget (where it has one), and no overflow."""
+    b = report["bounds"]
+    scope = "all" if report["fixed_options"]["budget_scope"] == "all" else "default"
+    drift = b["u_drift_from_state_rounding"]
+    drift_ok = report["fixed_options"]["drift_budget_fraction"] is None or drift["default"] <= drift["budget"]
+    return b["u"][scope] <= b["u_budget"] and drift_ok and report["overflow"]["proved"]
+
+
+def verdict(report: dict) -> str:
+    """One line: the proven torque bound against its budget, and whether the design meets it."""
+    b = report["bounds"]
+    scope = "all" if report["fixed_options"]["budget_scope"] == "all" else "default"
+    where = "over the whole tunable range" if scope == "all" else "at the default tunables"
+    drift = b["u_drift_from_state_rounding"]
+    parts = [f"|u - u_real| <= {b['u'][scope]:.3g} N m {where} against a budget of {b['u_budget']:.3g} N m"]
+    if report["fixed_options"]["drift_budget_fraction"] is not None:
+        parts.append(f"drift {drift['default']:.3g} against {drift['budget']:.3g}")
+    if not report["overflow"]["proved"]:
+        parts.append("overflow NOT proved")
+    return f"verdict: {', '.join(parts)}: {'meets' if meets_budget(report) else 'does not meet'}"

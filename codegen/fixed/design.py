@@ -45,6 +45,7 @@ import numpy as np
 
 from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.fixed import error_bound, program as prog
+from kappa.codegen.fixed.progress import report
 from kappa.codegen.fixed.fixed_c import headroom
 from kappa.codegen.fixed.formats import CostModel
 from kappa.codegen.fixed.ranges import Interval, evaluate_intervals, input_dependencies, tunable_partition
@@ -266,6 +267,7 @@ class FixedDesign:
         ranges: list[Interval] = []
         errors: list[np.ndarray] = []
         for j in range(n_derived):
+            report("ranges of the derived constants", j, n_derived)
             dims = sorted({names[e] for _, e in deps.get((0, j), set())})
             k = out_op.get((0, j))
             if k is None:  # a structural zero
@@ -374,6 +376,8 @@ class FixedDesign:
 
     @cached_property
     def step_intervals(self) -> list[Interval | None]:
+        self.step_boxes
+        report("ranges of the step", 0, 1)
         return evaluate_intervals(self.step_ops, self.step_boxes, self.input_names, self.context)
 
     # ----------------------------------------------------------------- planning
@@ -851,7 +855,8 @@ class FixedDesign:
             return frozenset()
         drift = self.accumulated_u_error(base)
         chosen = set()
-        for n in base.program.nodes:
+        for i, n in enumerate(base.program.nodes):
+            report("roundings", i, len(base.program.nodes))
             if n.op is None or n.kind == "sat" or n.fmt.w != 16 or n.post > -8 or n.rounding == "nearest":
                 continue
             trial = self.analyse(words, state_words, scope, nearest=frozenset(chosen | {n.op}))
@@ -873,6 +878,8 @@ class FixedDesign:
                 return words, state_words, math.inf
             rejected: set = set()
             while True:
+                narrowed = sum(words[k] == 16 for k in cands) + sum(w == 16 for w in state_words)
+                report("word lengths", narrowed, len(cands) + n_state)
                 options = []
                 users: dict[int, set] = {}
                 for j, op in enumerate(self.step_ops.ops):
@@ -953,9 +960,10 @@ class FixedDesign:
         # and the product is two MULs shorter (prog.operand_bits)
         p = current.program
         wide_factors = {p.nodes[n.args[0]].op for n in p.nodes if n.kind == "mul" and n.prim == "m32x16"}
-        for _ in range(sweeps):
+        for sweep in range(sweeps):
             changed = False
-            for k in keys:
+            for j, k in enumerate(keys):
+                report(f"byte alignment (sweep {sweep + 1} of at most {sweeps})", j, len(keys))
                 options = []
                 for dbits in range(9 if k in wide_factors else 8):
                     if dbits == drops.get(k, 0):

@@ -109,10 +109,18 @@ def _run_fixed(args: argparse.Namespace, spec, options, out: Path) -> int:
         elif differ:
             print(f"kappa generate: {out} is stale: {', '.join(differ)} differ", file=sys.stderr)
         return 1 if differ else 0
+    from kappa.codegen.fixed.backend import cached_build, meets_budget, verdict
+    from kappa.codegen.fixed.progress import terminal_bar
+
+    with terminal_bar():
+        build = cached_build(spec, options)
     report = generate_fixed(spec, options, out)
     if args.json:
         print_json({"spec": spec.name, "options": options.label, "numeric": "fixed", "out": str(out),
-                    "bounds": report["bounds"]})
+                    "bounds": report["bounds"], "meets_budget": meets_budget(report), "verdict": verdict(report),
+                    "design_from_cache": build.cached_from is not None})
     else:
+        if build.cached_from is not None:
+            print(f"fixed-point design read from the cache ({build.cached_from})", file=sys.stderr)
         print(format_report(report))
     return 0

@@ -32,7 +32,28 @@ def run(args: argparse.Namespace) -> int:
     from kappa.host.commands import sim
 
     if args.numeric == "fixed":
-        from kappa.host.sil_fixed import fixed_backend
-
-        return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point")
+        return _run_fixed(args)
     return sim.run(args, kappa_backend=sil_backend, what="software in the loop")
+
+
+def _run_fixed(args: argparse.Namespace) -> int:
+    """The scenario with the fixed-point C; then, without --json, the proven bound of each
+    design it ran, ending with the verdict line (codegen.fixed.backend.format_report)."""
+    from kappa.codegen.fixed.backend import format_report
+    from kappa.codegen.fixed.progress import terminal_bar
+    from kappa.host.commands import sim
+    from kappa.host.sil_fixed import fixed_backend
+
+    designs: dict = {}
+
+    def backend(spec, tunables, options, label):
+        with terminal_bar():  # the design (or its cache entry) and the host build, before the run's own bar
+            controller = fixed_backend(spec, tunables, options, label)
+        designs.setdefault((spec.hash, controller.options), controller.library.build)
+        return controller
+
+    code = sim.run(args, kappa_backend=backend, what="software in the loop, fixed point")
+    if not args.json:
+        for build in designs.values():
+            print(format_report(build.report))
+    return code
