@@ -48,7 +48,8 @@ from kappa.codegen.fixed import error_bound, program as prog
 from kappa.codegen.fixed.progress import report
 from kappa.codegen.fixed.fixed_c import headroom
 from kappa.codegen.fixed.formats import CostModel
-from kappa.codegen.fixed.ranges import Interval, evaluate_intervals, input_dependencies, tunable_partition
+from kappa.codegen.fixed.ranges import (Interval, RangeError, evaluate_intervals, input_dependencies,
+                                        tunable_partition)
 from kappa.codegen.spec import PlantSpec
 from kappa.codegen.sx_ops import OpList, from_function
 
@@ -147,6 +148,7 @@ class Analysis:
     nearest: frozenset = frozenset()  # ops whose result rounds to nearest (`nearest_roundings`)
     words: dict = field(default_factory=dict)  # the word lengths analysed (op -> 16/32)
     state_words: tuple = ()
+    shifts: list = field(default_factory=list)  # error_bound.ShiftCheck of every shift the C makes
 
 
 def _choice_key(words: dict, state_words: tuple, drops: dict | None, nearest: frozenset) -> tuple:
@@ -567,7 +569,7 @@ class FixedDesign:
             mags = self.magnitudes(errors, program, boxes)
         errors_f = error_bound.propagate(program, intervals, self.input_errors_of(program, True, boxes))
         memo[key] = Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}),
-                             nearest, dict(words), tuple(state_words))
+                             nearest, dict(words), tuple(state_words), error_bound.shift_checks(program))
         _trim(memo)
         return memo[key]
 
@@ -791,7 +793,7 @@ class FixedDesign:
 
     def meets_budget(self, analysis: Analysis) -> tuple[bool, float]:
         """(torque bound and next-step torque error within the budget on the scope, worst)."""
-        if not all(c.ok for c in analysis.checks):
+        if not all(c.ok for c in analysis.checks) or not all(c.ok for c in analysis.shifts):
             return False, math.inf
         bound = analysis.errors.bound(self.u_node(analysis.program))
         boxes = np.arange(self.n_boxes) if analysis.boxes is None else np.asarray(analysis.boxes)
@@ -834,11 +836,71 @@ class FixedDesign:
         are moved (`align`) so shifts move whole bytes where the budget allows.
         """
         scope = self.scope()
+        self.check_shifts(self.quick_lower(*self.initial_words())[0])  # refuse early, before the search
         words, state_words, _ = self._top_down(None, None, scope)
         words = words | dict(self.fixed.words)
         nearest = self.nearest_roundings(words, state_words, scope)
         drops = self.align(words, state_words, scope, nearest) if self.fixed.align else {}
-        return self.analyse(words, state_words, drops=drops, nearest=nearest)
+        analysis = self.analyse(words, state_words, drops=drops, nearest=nearest)
+        self.check_shifts(analysis.program)
+        return analysis
+
+    def initial_words(self) -> tuple[dict[int, int], tuple[int, ...]]:
+        """Where the word-length search starts: every value 32 bits, the signals SIGNAL_WORD."""
+        signal_words = {k: SIGNAL_WORD for k, op in enumerate(self.step_ops.ops)
+                        if op.kind == "input" and op.port[0] not in (self.port["state"], self.port["derived"])}
+        n_state = self.step_ops.inputs[self.port["state"]].size
+        return {k: 32 for k in self.candidates()} | signal_words, (32,) * n_state
+
+    @cached_property
+    def op_inputs(self) -> list[frozenset]:
+        """Per op of the step: the input elements (port, element) its value depends on."""
+        out: list[frozenset] = []
+        for op in self.step_ops.ops:
+            if op.kind == "input":
+                out.append(frozenset([op.port]))
+            else:
+                out.append(frozenset().union(*(out[a] for a in op.args)) if op.args else frozenset())
+        return out
+
+    def declared_range_of(self, port: tuple[int, int]) -> tuple[str, float, float, str]:
+        """(what, lo, hi, unit) of the declared range an input element of the step comes from."""
+        i, e = port
+        if i == self.port["derived"]:
+            ranges, _ = self.derived_ranges
+            name = self.controller.derived_names[e]
+            return (f"derived constant {name} (from the spec's parameters and tunables)",
+                    float(np.min(ranges[e].lo)), float(np.max(ranges[e].hi)), "")
+        key = STATE_RANGES[e] if i == self.port["state"] else SIGNAL_RANGES[self.step_ops.inputs[i].name]
+        r = self.spec.ranges[key]
+        return f"range {key}", r.min, r.max, r.unit
+
+    def check_shifts(self, program: prog.FixedProgram) -> None:
+        """Raise RangeError if a shift of the C would move its container's width or more, naming
+        the declared range behind it: of the ranges that reach the shifted value, the one whose
+        magnitude is furthest from 1 in octaves (1e30 or 1e-9 next to ranges of a few units
+        make formats 100 or 30 bits apart, which no 32-bit container bridges)."""
+        bad = [c for c in error_bound.shift_checks(program) if not c.ok]
+        if not bad:
+            return
+        worst = max(bad, key=lambda c: abs(c.bits))
+        node = program.nodes[worst.node]
+        found = []
+        for port in self.op_inputs[node.op] if node.op is not None else ():
+            what, lo, hi, unit = self.declared_range_of(port)
+            mag = max(abs(lo), abs(hi))
+            octaves = abs(math.log2(mag)) if mag > 0 else math.inf
+            found.append((octaves, what, lo, hi, unit))
+        found = sorted(set(found), reverse=True)
+        # the furthest out, and any as far out (within an octave): all of them when all are 1e30
+        named = [f"{what} [{lo:.6g}, {hi:.6g}]{' ' + unit if unit else ''}"
+                 for octaves, what, lo, hi, unit in found if octaves >= found[0][0] - 1.0]
+        culprit = ", ".join(named) if named else "a declared range"
+        raise RangeError(
+            f"{self.context}: {culprit} cannot be held in fixed point beside the other ranges: node {worst.node}"
+            f" ({node.kind}) of the step would shift its {worst.what} by {abs(worst.bits)} bits in a"
+            f" {worst.width}-bit container (C leaves a shift by the container's width or more undefined);"
+            " declare the range the signal really spans, or use --numeric float")
 
     def nearest_roundings(self, words: dict, state_words: tuple, scope: np.ndarray) -> frozenset:
         """Ops whose narrowing to 16 bits (a right shift by a byte or more) rounds to nearest.
@@ -867,11 +929,8 @@ class FixedDesign:
     def _top_down(self, words: dict | None, state_words: tuple | None, scope: np.ndarray):
         cands = self.candidates()
         n_state = self.step_ops.inputs[self.port["state"]].size
-        signal_words = {k: SIGNAL_WORD for k, op in enumerate(self.step_ops.ops)
-                        if op.kind == "input" and op.port[0] not in (self.port["state"], self.port["derived"])}
         if words is None:
-            words = {k: 32 for k in cands} | signal_words
-            state_words = (32,) * n_state
+            words, state_words = self.initial_words()
         if self.fixed.greedy:
             current = self.analyse(words, state_words, scope)
             if not self.meets_budget(current)[0]:

@@ -360,6 +360,44 @@ class ContainerCheck:
         return math.log2(self.limit / self.peak) if self.peak > 0 else math.inf
 
 
+@dataclass(frozen=True)
+class ShiftCheck:
+    """One constant shift of the generated C: by `bits` (> 0 left, < 0 right) on a `width`-bit
+    value. C leaves a shift by the width of its operand or more undefined (and the proof's
+    integer model would no longer be the C's), so every shift must be shorter than that."""
+
+    node: int
+    what: str
+    bits: int
+    width: int
+
+    @property
+    def ok(self) -> bool:
+        return abs(self.bits) < self.width
+
+
+def shift_checks(program: FixedProgram) -> list[ShiftCheck]:
+    """Every constant shift codegen.fixed.fixed_c emits for `program`, with its container."""
+    out: list[ShiftCheck] = []
+    for i, n in enumerate(program.nodes):
+        if n.kind in ("add", "sub", "fmin", "fmax"):
+            out += [ShiftCheck(i, f"operand {j} aligned", s, n.work) for j, s in enumerate(n.align) if s]
+        elif n.kind == "mul":
+            out += [ShiftCheck(i, f"product operand {j} aligned", s, 16 if operand_bits(program, n, j) == 16 else 32)
+                    for j, s in enumerate(n.align) if s]
+            if n.unit is not None:
+                j = n.unit[0]
+                other = program.nodes[n.args[1 - j]]
+                out.append(ShiftCheck(i, "product bypass (x * 1)", n.fmt.f - other.fmt.f, max(n.fmt.w, other.fmt.w)))
+        elif n.kind == "div" and n.align[0]:
+            out.append(ShiftCheck(i, "numerator aligned", n.align[0], 32))
+        elif n.kind in ("sin", "cos", "tanh") and n.table.shift:
+            out.append(ShiftCheck(i, "table phase", n.table.shift, 32))
+        if n.kind in ("add", "sub", "fmin", "fmax", "mul", "div", "sat") and n.post:
+            out.append(ShiftCheck(i, "result", n.post, n.work))
+    return out
+
+
 def value_intervals(program: FixedProgram, errors: NodeErrors) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per node, (lo, hi) over the boxes holding its fixed-point value: its real range plus its
     error interval, and for fmin / fmax also the min / max of its operands' intervals (then its

@@ -119,12 +119,12 @@ class CostModel:
         """Cost of a shift by s bits (s < 0: right) on a w-bit value (whole bytes are moves).
 
         A right shift by 8 k + b, b >= 5, costs 8 - b bit steps when the value has that much
-        headroom (see codegen.fixed.primitives.shift_source).
+        headroom and 8 (k + 1) bytes are inside the word (see codegen.fixed.primitives.shift_source).
         """
         if s == 0:
             return 0.0
         bits = abs(s) % 8
-        if s < 0 and bits >= 5 and headroom >= 8 - bits:
+        if s < 0 and bits >= 5 and headroom >= 8 - bits and 8 * (abs(s) // 8) + 8 < w:
             bits = 8 - bits
             whole = True
         else:

@@ -134,7 +134,7 @@ def shift_source(kind: str, w: int, s: int, avr_asm: bool = True, headroom: int 
     the right shift drops are zeros: exact).
     """
     whole, bits = 8 * (s // 8), s % 8
-    trick = avr_asm and bits >= 5 and headroom >= 8 - bits
+    trick = avr_asm and bits >= 5 and headroom >= 8 - bits and whole + 8 < w   # (a move by w bits is undefined)
     name = f"kappa_{kind}{w}_{s}" + ("h" if trick else "")
     ctype = f"int{w}_t"
     utype = f"uint{w}_t"

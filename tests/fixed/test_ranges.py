@@ -2,12 +2,14 @@
 
 import dataclasses
 import math
+import re
 
 import casadi as ca
 import numpy as np
 import pytest
 
 from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.fixed import error_bound
 from kappa.codegen.fixed.backend import render_fixed
 from kappa.codegen.fixed.design import FixedDesign, FixedOptions
 from kappa.codegen.fixed.ranges import (Box, RangeError, bisect_range, evaluate_intervals, point_values,
@@ -158,3 +160,80 @@ def test_a_spec_with_an_infinite_range_is_refused_before_the_analysis(spec):
                                             "velocity": SignalRange("velocity", -math.inf, math.inf, "rad/s")})
     with pytest.raises(ValueError, match="velocity"):
         render_fixed(bad)
+
+
+# --------------------------------------------------------------------------- ranges no container holds
+def _scaled(spec, magnitude: float, *names: str) -> PlantSpec:
+    ranges = dict(spec.ranges)
+    for n in names:
+        ranges[n] = SignalRange(n, -magnitude, magnitude, spec.ranges[n].unit)
+    return dataclasses.replace(spec, ranges=ranges)
+
+
+ALL_RANGES = ("position", "velocity", "acceleration", "eta")
+
+
+@pytest.mark.parametrize("magnitude, names, named", [
+    (1e30, ALL_RANGES, ALL_RANGES),            # the attack of #25: exit 0, x >> 105 on an int32 before
+    (1e30, ("velocity",), ("velocity",)),
+    (1e-9, ("acceleration",), ("acceleration",)),  # x >> 38 on an int32 before
+], ids=["all at 1e30", "velocity at 1e30", "acceleration at 1e-9"])
+def test_ranges_that_need_shifts_beyond_the_container_are_refused_naming_them(spec, magnitude, names, named):
+    bad = _scaled(spec, magnitude, *names)
+    with pytest.raises(RangeError) as info:
+        FixedDesign(bad).chosen
+    text = str(info.value)
+    for n in named:
+        assert f"range {n} [{-magnitude:.6g}, {magnitude:.6g}]" in text, text
+    assert "cannot be held in fixed point" in text and "-bit container" in text
+    m = re.search(r"shift its .* by (\d+) bits in a (\d+)-bit container", text)
+    assert m and int(m.group(1)) >= int(m.group(2)), text
+
+
+def test_tiny_ranges_throughout_scale_together_and_are_accepted(spec):
+    """Every signal range at +-1e-9 (the derived constants unchanged): the formats move together,
+    no shift leaves its container, and the design is proven as any other."""
+    design = FixedDesign(_scaled(spec, 1e-9, *ALL_RANGES))
+    program = design.chosen.program
+    assert all(c.ok for c in design.chosen.checks)
+    shifts = error_bound.shift_checks(program)
+    assert shifts and max(abs(c.bits) for c in shifts) < 32
+
+
+def test_every_shift_of_the_shipped_c_is_inside_its_container(spec):
+    """The shift helpers the default C defines (kappa_asr<w>_<s>, kappa_shl<w>_<s>) and every
+    shift the design lists: s < w, the rule the refusal above enforces."""
+    from kappa.codegen.fixed.backend import cached_build
+
+    build = cached_build(spec)
+    helpers = re.findall(r"kappa_(?:asr|shl)(16|32)_(\d+)h?\(", build.files["kappa_controller_fixed.c"])
+    assert helpers and all(int(s) < int(w) for w, s in helpers)
+    assert all(c.ok for c in error_bound.shift_checks(build.design.chosen.program))
+
+
+def test_generate_refuses_a_huge_range_in_one_line(tmp_path):
+    """`kappa generate --numeric fixed` on a spec file with +-1e30 ranges: the CLI's exit code for
+    a refused input (2), one line naming the range, nothing written."""
+    import subprocess
+    import sys
+    import textwrap
+
+    spec_file = tmp_path / "huge.py"
+    spec_file.write_text(textwrap.dedent('''
+        import dataclasses
+        from kappa.codegen.spec import SignalRange
+        from kappa.codegen.specs.lever_arm import build as lever_arm
+
+        def build():
+            spec = lever_arm()
+            ranges = {n: SignalRange(n, -1e30, 1e30, r.unit) for n, r in spec.ranges.items()}
+            return dataclasses.replace(spec, name="huge", ranges=ranges)
+    '''))
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "kappa.host.cli", "generate", "--spec", str(spec_file),
+                          "--numeric", "fixed", "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+    assert "range position [-1e+30, 1e+30] rad" in lines[0] and "cannot be held in fixed point" in lines[0]
+    assert not out.exists() or not any(out.iterdir())
