@@ -402,6 +402,11 @@ def cached_build(spec: PlantSpec, options: ControllerOptions | None = None,
     return _BUILDS[key]
 
 
+def forget_builds() -> None:
+    """Drop the builds `cached_build` remembers in this process (the disk cache stays)."""
+    _BUILDS.clear()
+
+
 def _sha(text: str) -> str:
     import hashlib
 

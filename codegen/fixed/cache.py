@@ -34,6 +34,7 @@ import platform
 import re
 import tempfile
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import fields
 from functools import lru_cache
 from pathlib import Path
@@ -46,8 +47,22 @@ FORMAT = b"kappa-fixed-build-1"
 KEEP = 32
 
 
+_ROOT: ContextVar[Path | None] = ContextVar("kappa_fixed_cache_root", default=None)
+
+
 def default_root() -> Path:
-    return paths.build_dir("fixed_design")
+    """build/fixed_design (under paths.build_root()), or the folder `using_root` set."""
+    return _ROOT.get() or paths.build_dir("fixed_design")
+
+
+@contextmanager
+def using_root(root: Path | str) -> Iterator[None]:
+    """Keep the entries of the builds inside the block in root (the bench's cold measurement)."""
+    token = _ROOT.set(Path(root))
+    try:
+        yield
+    finally:
+        _ROOT.reset(token)
 
 
 @lru_cache(maxsize=None)

@@ -266,31 +266,38 @@ class FixedDesign:
         names = self.controller.tunable_names
         out_op = {op.port: op.args[0] for op in ops.ops if op.kind == "output"}
         n_derived = ops.outputs[0].size
+        # constants over the same tunables share one pass over their sub-cells (the same
+        # intervals, evaluated once instead of once per constant)
+        groups: dict[tuple[str, ...], list[int]] = {}
+        for j in range(n_derived):
+            if (0, j) in out_op:
+                groups.setdefault(tuple(sorted({names[e] for _, e in deps.get((0, j), set())})), []).append(j)
+        found: dict[int, tuple] = {}
+        for g, (dims, members) in enumerate(groups.items()):
+            report("ranges of the derived constants", g, len(groups))
+            fine = FINE_SPLITS if dims else 1
+            hulls = self._fine_derived(ops, box, list(dims), fine, [out_op[(0, j)] for j in members])
+            found.update(zip(members, hulls))
         ranges: list[Interval] = []
         errors: list[np.ndarray] = []
         for j in range(n_derived):
-            report("ranges of the derived constants", j, n_derived)
-            dims = sorted({names[e] for _, e in deps.get((0, j), set())})
-            k = out_op.get((0, j))
-            if k is None:  # a structural zero
+            if j not in found:  # a structural zero
                 z = np.zeros(box.size)
                 ranges.append(Interval(z, z.copy()))
                 errors.append(z.copy())
                 continue
-            fine = FINE_SPLITS if dims else 1
-            lo, hi, err = self._fine_derived(ops, box, dims, fine, k)
+            lo, hi, err = found[j]
             ranges.append(Interval(lo, hi))
             errors.append(err)
         return ranges, errors
 
-    def _fine_derived(self, ops: OpList, box, dims: list[str], fine: int, k: int):
-        """Hull of the derived op k's interval over `fine`^len(dims) sub-cells of every box."""
+    def _fine_derived(self, ops: OpList, box, dims: list[str], fine: int, ks: list[int]) -> list[tuple]:
+        """Per derived op k in ks: the hull (lo, hi, float32 error) of its interval over
+        `fine`^len(dims) sub-cells of every box."""
         grids = np.meshgrid(*[np.arange(fine) for _ in dims], indexing="ij") if dims else []
         cells = [g.ravel() for g in grids]
         n_cells = len(cells[0]) if dims else 1
-        lo_acc = np.full(box.size, np.inf)
-        hi_acc = np.full(box.size, -np.inf)
-        err_acc = np.zeros(box.size)
+        acc = [(np.full(box.size, np.inf), np.full(box.size, -np.inf), np.zeros(box.size)) for _ in ks]
         for c in range(n_cells):
             lo, hi = dict(box.lo), dict(box.hi)
             for d, cell in zip(dims, cells):
@@ -305,10 +312,9 @@ class FixedDesign:
                 hi[d] = np.where(i == fine - 1, b, gb)
             iv = evaluate_intervals(ops, self._derived_input_box(lo, hi), context=self.context)
             fe = error_bound.float32_errors(ops, iv)
-            lo_acc = np.minimum(lo_acc, iv[k].lo)
-            hi_acc = np.maximum(hi_acc, iv[k].hi)
-            err_acc = np.maximum(err_acc, fe[k])
-        return lo_acc, hi_acc, err_acc
+            acc = [(np.minimum(lo_acc, iv[k].lo), np.maximum(hi_acc, iv[k].hi), np.maximum(err_acc, fe[k]))
+                   for k, (lo_acc, hi_acc, err_acc) in zip(ks, acc)]
+        return acc
 
     @cached_property
     def state_ranges(self) -> tuple[tuple[float, float], ...]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -67,8 +68,10 @@ class Fmt:
         return f"Q{self.w - 1 - self.f}.{self.f} (int{self.w})"
 
 
+@lru_cache(maxsize=65536)
 def frac_bits(magnitude: float, w: int) -> int:
-    """Largest f with magnitude * 2^f <= 2^(w-1) - 1 (for magnitude 0: w - 1)."""
+    """Largest f with magnitude * 2^f <= 2^(w-1) - 1 (for magnitude 0: w - 1). Remembered: the
+    design's lowerings ask for the same magnitudes many thousand times."""
     qmax = (1 << (w - 1)) - 1
     if magnitude <= 0.0:
         return w - 1

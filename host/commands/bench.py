@@ -2,13 +2,14 @@
 
     kappa bench [--spec NAME|PATH] [--quick] [--no-variants] [--no-nmpc] [--json]
 
-`--json` prints one object with three sections (nested, not dotted keys):
+`--json` prints one object with four sections (nested, not dotted keys):
 
     {"spec": ..., "hash32": ...,
      "avr":  {"float_step_cycles", "casadi_step_cycles", "step_flash_bytes", "float_to_casadi",
               "float_kappa_cycles", "casadi_split_step_cycles", "timer1_agrees", "targets",
               "variants": {"<discretisation>-<plain|model>-observer": {...}}, ...},
      "host": {"float_step_ns", ...},
+     "generate": {"float_s", "fixed_cold_s", "fixed_warm_s", ...: generate_benchmark},
      "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason}}
 
 so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
@@ -61,6 +62,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
         for numeric in ("float", "fixed"):
             avr.update(bench_avr.period_benchmark(spec, numeric))
     result["host"] = bench_avr.host_benchmark(spec)
+    result["generate"] = generate_benchmark(spec_name)
     if nmpc:
         try:
             from kappa.sim.bench_nmpc import nmpc_benchmark
@@ -73,6 +75,62 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     else:
         result["nmpc"] = {"skipped": "--no-nmpc"}
     return result
+
+
+def generate_benchmark(spec_name: str) -> dict:
+    """Seconds to generate the C for a spec with the default options, side by side in this
+    process: the float back end (`float_s`), the fixed-point one with an empty design cache
+    (`fixed_cold_s`: the search, the AVR step's variants, the proof, the files and the cache
+    entry) and again with that entry on disk but nothing remembered in memory (`fixed_warm_s`:
+    what a second `kappa generate --numeric fixed` does). Wall-clock (perf_counter) on a machine
+    that may be shared; the process CPU time of each is given too (`*_cpu_s`), and
+    `fixed_warm_process_s` is a whole `kappa generate --numeric fixed` process reading the entry
+    (interpreter start and imports included)."""
+    import os
+    import subprocess
+    import tempfile
+    import time
+    from pathlib import Path
+
+    from kappa.codegen import generate as gen
+    from kappa.codegen.controller import ControllerOptions
+    from kappa.codegen.fixed import cache
+    from kappa.codegen.fixed.backend import forget_builds, generate_fixed
+    from kappa.codegen.specs import load_spec
+
+    spec = load_spec(spec_name)
+    options = ControllerOptions()
+    out: dict = {"spec": spec.name, "options": options.label}
+
+    def timed(key: str, work) -> None:
+        wall, cpu = time.perf_counter(), time.process_time()
+        work()
+        out[f"{key}_s"] = round(time.perf_counter() - wall, 3)
+        out[f"{key}_cpu_s"] = round(time.process_time() - cpu, 3)
+
+    with tempfile.TemporaryDirectory(prefix="kappa-bench-generate-") as tmp:
+        root = Path(tmp)
+        timed("float", lambda: gen.generate(spec, options, root / "float"))
+        with cache.using_root(root / "build" / "fixed_design"):
+            forget_builds()
+            timed("fixed_cold", lambda: generate_fixed(spec, options, root / "cold"))
+            forget_builds()
+            timed("fixed_warm", lambda: generate_fixed(spec, options, root / "warm"))
+        forget_builds()
+        out["fixed_warm_same_files"] = all((root / "cold" / n).read_bytes() == (root / "warm" / n).read_bytes()
+                                           for n in os.listdir(root / "cold"))
+        env = dict(os.environ, KAPPA_BUILD_DIR=str(root / "build"))
+        cmd = [sys.executable, "-m", "kappa.host.cli", "generate", "--spec", spec_name, "--numeric", "fixed",
+               "--out", str(root / "process"), "--json"]
+        wall = time.perf_counter()
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        out["fixed_warm_process_s"] = round(time.perf_counter() - wall, 3)
+        out["fixed_warm_process_read_the_cache"] = done.returncode == 0 and '"design_from_cache": true' in done.stdout
+    out["fixed_cold_to_float"] = round(out["fixed_cold_s"] / out["float_s"], 2)
+    out["fixed_warm_to_float"] = round(out["fixed_warm_s"] / out["float_s"], 2)
+    out["targets"] = {"fixed_cold_s_max": 10.0, "fixed_warm_s_max": 1.0,
+                      "fixed_cold_met": out["fixed_cold_s"] <= 10.0, "fixed_warm_met": out["fixed_warm_s"] <= 1.0}
+    return out
 
 
 def _firmware_size(spec_name: str) -> dict:
@@ -150,6 +208,12 @@ def print_summary(result: dict) -> None:
             print(f"  {label:24s} float {row['float_step_cycles']:6d}  casadi {row['casadi_step_cycles']:6d}"
                   f"  ratio {row['float_to_casadi']:.2f}  flash {row['step_flash_bytes']}")
     print(f"host: float step {result['host']['float_step_ns']} ns")
+    g = result["generate"]
+    print(f"generate ({g['spec']}, {g['options']}): float {g['float_s']:.2f} s, fixed point {g['fixed_cold_s']:.2f} s"
+          f" cold (target <= {g['targets']['fixed_cold_s_max']:g}: {'met' if g['targets']['fixed_cold_met'] else 'NOT met'}),"
+          f" {g['fixed_warm_s']:.2f} s from the design cache (target <= {g['targets']['fixed_warm_s_max']:g}:"
+          f" {'met' if g['targets']['fixed_warm_met'] else 'NOT met'}; {g['fixed_warm_process_s']:.2f} s as a whole"
+          f" process); CPU {g['fixed_cold_cpu_s']:.2f} s / {g['fixed_warm_cpu_s']:.2f} s")
     nmpc = result["nmpc"]
     if "skipped" in nmpc:
         print(f"nmpc: skipped: {nmpc['skipped']}")

@@ -205,3 +205,18 @@ def test_generate_reuses_the_cached_design(spec, build, tmp_path):
     assert res.stdout.strip().splitlines()[-1].startswith("verdict: ") and res.stdout.strip().endswith(": meets")
     for name, text in build.files.items():
         assert (out / name).read_text() == text
+
+
+@pytest.mark.slow
+def test_the_bench_times_cold_and_warm_generation_side_by_side():
+    """`kappa bench --json`'s generate section (host.commands.bench.generate_benchmark): float,
+    cold and warm fixed-point generation measured in one run; the warm run wrote the same files
+    and a whole `kappa generate` process read the entry. Times are reported, not asserted."""
+    from kappa.host.commands.bench import generate_benchmark
+
+    g = generate_benchmark("lever_arm")
+    for key in ("float_s", "fixed_cold_s", "fixed_warm_s", "fixed_cold_cpu_s", "fixed_warm_cpu_s",
+                "fixed_warm_process_s"):
+        assert isinstance(g[key], float) and g[key] > 0, key
+    assert g["fixed_warm_same_files"] is True and g["fixed_warm_process_read_the_cache"] is True
+    assert g["targets"]["fixed_cold_met"] == (g["fixed_cold_s"] <= g["targets"]["fixed_cold_s_max"])
