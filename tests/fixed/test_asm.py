@@ -10,6 +10,7 @@ of the exactly-1 bypass the defaults take). Cycle counts are exact simavr cycles
 
 import copy
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -24,8 +25,6 @@ from kappa.codegen.fixed.program import FNode
 from kappa.codegen.specs import load_spec
 from support.fixed import model_feed
 from kappa.host import emulator
-
-pytestmark = pytest.mark.slow
 
 
 
@@ -282,11 +281,10 @@ def check_case_values(build) -> list[np.ndarray]:
     return int_model.run(program, {k: v for k, v in feed.items() if k in program.input_formats})[1]
 
 
-def default_step(build) -> avr_asm.AsmStep:
-    """The assembly step of the build's design (the one its C file holds)."""
-    design = build.design
-    program = design.chosen.program
-    return assembly_step(design, step_layout(design, program, derived_formats(design, program)))[0]
+def default_step(build) -> SimpleNamespace:
+    """The assembly step of the build's design, as its C file holds it: the lines rendered with
+    the build (and kept in its cache entry), not a second emission and variant search."""
+    return SimpleNamespace(lines=tuple(build.context["step_asm_lines"]))
 
 
 def node_sections(build) -> dict[str, tuple[str, list[str]]]:
@@ -390,6 +388,7 @@ def side_by_side(spec):
 
 
 @pytest.mark.avr
+@pytest.mark.slow
 def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
     n_sets = len(parameter_sets(spec))
     for c_step, r in side_by_side.items():
@@ -399,6 +398,7 @@ def test_assembly_and_c_steps_equal_the_model_on_the_target(side_by_side, spec):
 
 
 @pytest.mark.avr
+@pytest.mark.slow
 def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
     """Exact cycles on the same inputs (982 for avr-gcc's code, 600 for the assembly when this
     was written)."""
@@ -407,6 +407,7 @@ def test_assembly_step_takes_at_most_85_percent_of_the_c_step(side_by_side):
 
 
 @pytest.mark.avr
+@pytest.mark.slow
 def test_second_plant_gets_the_assembly_step_and_equals_the_model():
     pendulum = load_spec("damped_pendulum")
     assert cached_build(pendulum).report["avr_step"].startswith("AVR assembly")
@@ -415,6 +416,7 @@ def test_second_plant_gets_the_assembly_step_and_equals_the_model():
 
 
 @pytest.mark.avr
+@pytest.mark.slow
 @pytest.mark.parametrize("spec_name", ["lever_arm", "damped_pendulum"])
 def test_model_assisted_laws_read_their_tables_in_assembly(spec_name):
     """The law with the model's cos (lever arm) or sin and tanh (pendulum), tables in flash

@@ -26,7 +26,6 @@ def build(spec):
     return cached_build(spec)
 
 
-@pytest.mark.slow
 def test_improve_order_keeps_arguments_first_and_never_ends_worse(build):
     """With a cost the search cannot see through (the summed distance from each value to its
     last user: a stand-in for register pressure), the order it returns is a permutation that

@@ -63,7 +63,6 @@ def test_every_container_holds_at_the_corners(built):
 
 @pytest.mark.parametrize("options", [ControllerOptions(), ControllerOptions(innovation_limit=None)],
                          ids=lambda o: o.label)
-@pytest.mark.slow
 def test_torque_limit_holds_for_every_limit_in_range(spec, options):
     """|u| <= torque_limit for limits across [0, max] (the setter rounds u_lo and u_hi toward
     zero, to whole LSBs of the torque output), and the clamp still reaches within one output LSB
@@ -177,7 +176,6 @@ def test_state_init_clamps_to_the_box_the_step_saturates_to(built):
     ("lever_arm", ControllerOptions(discretisation="zoh")),
     ("damped_pendulum", ControllerOptions(model_assisted=True)),
 ], ids=lambda x: x if isinstance(x, str) else x.label)
-@pytest.mark.slow
 def test_other_options_and_specs_are_bit_exact_too(spec_name, options):
     """The cos table (model-assisted lever arm), sin and tanh tables (model-assisted pendulum),
     the Euler and ZOH observers: all-32-bit designs (quick to analyse), C == model."""

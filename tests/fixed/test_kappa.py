@@ -105,6 +105,7 @@ def test_unsaturated_fixed_sil_run_has_min_kappa_one(spec):
 
 
 @pytest.mark.avr
+@pytest.mark.slow
 def test_fixed_firmware_reports_kappa_one_where_the_torque_is_not_clamped():
     """PIL on the emulated board with the fixed-point firmware (its kappa_reduction_factor is
     the generated one): fig. 12 for 3 s, unsaturated, reports kappa = 1 at every step, the SIL's

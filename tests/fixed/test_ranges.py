@@ -180,8 +180,9 @@ ALL_RANGES = ("position", "velocity", "acceleration", "eta")
 ], ids=["all at 1e30", "velocity at 1e30", "acceleration at 1e-9"])
 def test_ranges_that_need_shifts_beyond_the_container_are_refused_naming_them(spec, magnitude, names, named):
     bad = _scaled(spec, magnitude, *names)
+    coarse = FixedOptions(splits={"prediction_time": 2, "observer_eps": 2, "sample_time": 2})  # quicker ranges
     with pytest.raises(RangeError) as info:
-        FixedDesign(bad).chosen
+        FixedDesign(bad, fixed=coarse).chosen
     text = str(info.value)
     for n in named:
         assert f"range {n} [{-magnitude:.6g}, {magnitude:.6g}]" in text, text
@@ -193,7 +194,9 @@ def test_ranges_that_need_shifts_beyond_the_container_are_refused_naming_them(sp
 def test_tiny_ranges_throughout_scale_together_and_are_accepted(spec):
     """Every signal range at +-1e-9 (the derived constants unchanged): the formats move together,
     no shift leaves its container, and the design is proven as any other."""
-    design = FixedDesign(_scaled(spec, 1e-9, *ALL_RANGES))
+    from kappa.codegen.fixed.backend import cached_build
+
+    design = cached_build(_scaled(spec, 1e-9, *ALL_RANGES)).design
     program = design.chosen.program
     assert all(c.ok for c in design.chosen.checks)
     shifts = error_bound.shift_checks(program)
