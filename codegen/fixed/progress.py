@@ -40,12 +40,13 @@ def reporting(callback: Reporter) -> Iterator[None]:
 
 
 @contextmanager
-def terminal_bar(label: str = "fixed-point design", delay_s: float = BAR_DELAY_S) -> Iterator[None]:
-    """A transient rich progress bar on stderr for the `report` calls inside the block, shown
-    only if the block runs longer than delay_s and stderr is a terminal."""
+def terminal_bar(label: str = "fixed-point design", delay_s: float = BAR_DELAY_S, console=None) -> Iterator[None]:
+    """A transient rich progress bar on stderr (or `console`, a rich Console) for the `report`
+    calls inside the block, shown only if the block runs longer than delay_s and the console is
+    a terminal."""
     from rich.console import Console
 
-    console = Console(stderr=True)
+    console = console or Console(stderr=True)
     if not console.is_terminal:
         yield
         return
