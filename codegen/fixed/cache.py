@@ -18,7 +18,8 @@ unpickling raises as a miss: the entry is rebuilt and replaced. A writer holds a
 lock (fcntl.flock on ``<entry>.lock``) around "look again, build, write", so concurrent
 processes (pytest-xdist workers, a `sil` beside a `generate`) build once while the others wait
 and then read; the entry is written under a temporary name in the same folder and renamed
-(os.replace), so no reader ever sees half of one. The folder keeps the `KEEP` newest entries.
+(os.replace), so no reader ever sees half of one. The folder keeps the `KEEP` newest entries
+(about 12 MB each for the lever arm).
 
 Pickle runs code when it is read: an entry is trusted exactly as far as the build folder that
 holds it, which already holds the SIL libraries and firmware kappa loads and runs.
@@ -33,6 +34,7 @@ import pickle
 import platform
 import re
 import tempfile
+import time
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import fields
@@ -136,10 +138,20 @@ def write(path: Path, key: str, payload) -> None:
 
 
 def _prune(root: Path) -> None:
-    entries = sorted(root.glob("*.pkl"), key=lambda p: p.stat().st_mtime if p.exists() else 0.0, reverse=True)
-    for old in entries[KEEP:]:
+    """Keep the KEEP newest entries, and drop temporary files a killed writer left (an hour
+    old). Lock files stay: removing one another process holds would let a third one in."""
+    def age(p: Path) -> float:
+        try:
+            return p.stat().st_mtime
+        except OSError:
+            return 0.0
+
+    for old in sorted(root.glob("*.pkl"), key=age, reverse=True)[KEEP:]:
         old.unlink(missing_ok=True)
-        Path(str(old) + ".lock").unlink(missing_ok=True)
+    now = time.time()
+    for tmp in root.glob("*.tmp"):
+        if now - age(tmp) > 3600.0:
+            tmp.unlink(missing_ok=True)
 
 
 @contextmanager

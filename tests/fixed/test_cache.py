@@ -179,12 +179,21 @@ def test_concurrent_processes_build_an_entry_once(tmp_path):
 
 
 def test_the_folder_keeps_the_newest_entries(tmp_path, monkeypatch):
+    """The KEEP newest entries stay; a temporary file a killed writer left an hour ago goes, one
+    being written now stays."""
+    import time
+
     monkeypatch.setattr(cache, "KEEP", 3)
+    stale, fresh = tmp_path / "e0.pkl.x.tmp", tmp_path / "e1.pkl.y.tmp"
+    stale.write_bytes(b"half")
+    fresh.write_bytes(b"half")
+    os.utime(stale, (time.time() - 7200, time.time() - 7200))
     for i in range(5):
         path = tmp_path / f"e{i}.pkl"
         cache.write(path, f"{i:064d}", {"i": i})
         os.utime(path, (1000 + i, 1000 + i))
     assert sorted(p.name for p in tmp_path.glob("*.pkl")) == ["e2.pkl", "e3.pkl", "e4.pkl"]
+    assert not stale.exists() and fresh.exists()
     assert cache.read(tmp_path / "e4.pkl", f"{4:064d}") == {"i": 4}
 
 
