@@ -17,7 +17,10 @@ Modules, in pipeline order:
 - `design`: the whole analysis for a spec and options, and the word-length search.
 - `int_model`: bit-exact numpy model of the generated arithmetic.
 - `fixed_c`, `primitives`: the C of the step (with AVR inline-assembly products and shifts).
-- `backend`: templates fixed_header.j2 / fixed_source.j2, the report (kappa_fixed.json).
+- `backend`: templates fixed_header.j2 / fixed_source.j2, the report (kappa_fixed.json) and its
+  verdict line; `cached_build` remembers builds in the process and on disk (`cache`: keyed by
+  every input and the generator's sources, safe under concurrent processes).
+- `progress`: the design's stages for a progress bar (`terminal_bar`, shown past one second).
 - `sil`: the host build (ctypes), `FixedSilController` for sim.scenarios.
 (The host side of fixed point, its SIL library and its AVR bench, is in kappa.host: sil_fixed, bench_avr_fixed.)
 """

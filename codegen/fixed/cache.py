@@ -12,14 +12,14 @@ only on their inputs, so an entry is keyed (as acados keys its builds) by a SHA-
 - the Python, numpy and casadi versions (an entry is a pickle of numpy arrays).
 
 Entries live in `default_root()` (build/fixed_design) as ``<spec>-<key[:24]>.pkl``: one header
-line, ``FORMAT <key> <sha256 of the payload>``, then the pickled payload. A reader checks the
+line, ``FORMAT <key> <sha256 of the payload>``, then the payload: a pickle, zlib-compressed
+(12 MB of interval arrays for the lever arm become 1.4 MB, for 50 ms). A reader checks the
 format, the whole key and the digest, and treats a mismatch, a short file or anything the
 unpickling raises as a miss: the entry is rebuilt and replaced. A writer holds an exclusive
 lock (fcntl.flock on ``<entry>.lock``) around "look again, build, write", so concurrent
 processes (pytest-xdist workers, a `sil` beside a `generate`) build once while the others wait
 and then read; the entry is written under a temporary name in the same folder and renamed
-(os.replace), so no reader ever sees half of one. The folder keeps the `KEEP` newest entries
-(about 12 MB each for the lever arm).
+(os.replace), so no reader ever sees half of one. The folder keeps the `KEEP` newest entries.
 
 Pickle runs code when it is read: an entry is trusted exactly as far as the build folder that
 holds it, which already holds the SIL libraries and firmware kappa loads and runs.
@@ -35,6 +35,7 @@ import platform
 import re
 import tempfile
 import time
+import zlib
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import fields
@@ -44,7 +45,7 @@ from typing import Callable, Iterator
 
 from kappa.codegen import paths
 
-FORMAT = b"kappa-fixed-build-1"
+FORMAT = b"kappa-fixed-build-2"
 #: entries kept in the folder (the oldest beyond this are removed after a write)
 KEEP = 32
 
@@ -114,14 +115,14 @@ def read(path: Path, key: str):
     if hashlib.sha256(payload).hexdigest().encode() != parts[2]:
         return None
     try:
-        return pickle.loads(payload)
+        return pickle.loads(zlib.decompress(payload))
     except Exception:  # a foreign or damaged pickle is a miss, whatever it raises
         return None
 
 
 def write(path: Path, key: str, payload) -> None:
     """Store payload atomically (temporary file in the same folder, then os.replace)."""
-    data = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+    data = zlib.compress(pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL), 1)
     blob = b" ".join([FORMAT, key.encode(), hashlib.sha256(data).hexdigest().encode()]) + b"\n" + data
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
