@@ -157,8 +157,11 @@ def _choice_key(words: dict, state_words: tuple, drops: dict | None, nearest: fr
             frozenset(nearest))
 
 
-#: entries a memo table keeps (the oldest go first): programs are a few hundred kB each
+#: entries a memo table keeps (the oldest go first): a program is about 10 kB; an analysis
+#: holds error intervals over every tunable box, about 17 MB for the lever arm, so only the last
+#: few (the searches ask again for the one they just accepted)
 MEMO_SIZE = 256
+ANALYSIS_MEMO = 4
 
 
 def _trim(memo: dict, size: int = MEMO_SIZE) -> None:
@@ -574,10 +577,11 @@ class FixedDesign:
                 break
             mags = self.magnitudes(errors, program, boxes)
         errors_f = error_bound.propagate(program, intervals, self.input_errors_of(program, True, boxes))
-        memo[key] = Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}),
-                             nearest, dict(words), tuple(state_words), error_bound.shift_checks(program))
-        _trim(memo)
-        return memo[key]
+        analysis = Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}),
+                            nearest, dict(words), tuple(state_words), error_bound.shift_checks(program))
+        memo[key] = analysis
+        _trim(memo, ANALYSIS_MEMO)
+        return analysis
 
     # ----------------------------------------------------------------- cost and budget
     def cost(self, program: prog.FixedProgram) -> float:
