@@ -36,6 +36,7 @@ from kappa.codegen import paths
 from kappa.codegen import control_law, float_c, float_functions, manifest, sx_ops, templating
 from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.errors import KappaError, SpecError
+from kappa.codegen.protocol import ARMED
 from kappa.codegen.spec import PlantSpec
 
 GENERATOR_NAME = "kappa-codegen"
@@ -214,6 +215,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
             "max": float_c.c_float(t.max, f"{t.name} max"),
             "default": float_c.c_float(t.default, f"{t.name} default"),
             "unit": t.unit or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": c_comment(t.doc),
+            "armed": t.armed, "armed_macro": f"{base}_ARMED", "armed_code": ARMED.value(t.armed),
         })
     ranges = [{"macro": f"KAPPA_RANGE_{c_macro(name)}", "min": float_c.c_float(r.min), "max": float_c.c_float(r.max),
                "unit": r.unit, "doc": c_comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]

@@ -57,9 +57,10 @@ def telemetry_hash(fields: list[dict]) -> int:
 
 
 def parameter_table(spec: PlantSpec) -> list[dict]:
-    """The tunables in id order, as `kappa_param_set` numbers them."""
+    """The tunables in id order, as `kappa_param_set` numbers them; `armed` is the arm-time class
+    the firmware enforces (codegen.protocol.ARMED)."""
     return [
-        {"id": i, "name": t.name, "unit": t.unit, "kind": t.kind, "type": "float32",
+        {"id": i, "name": t.name, "unit": t.unit, "kind": t.kind, "armed": t.armed, "type": "float32",
          "min": float(t.min), "max": float(t.max), "default": float(t.default), "doc": t.doc}
         for i, t in enumerate(spec.tunables)
     ]

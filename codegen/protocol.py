@@ -190,21 +190,36 @@ class BoardParam:
     unit: str
     doc: str
     kind: str = "float"  # "float" or "int"
+    #: when it may change (ARMED codes): "safe" armed or not, "lower_only" armed (raising it waits
+    #: for DISARM), "disarmed_only"; a parameter that does not say is disarmed_only
+    armed: str = "disarmed_only"
 
 
 # ----------------------------------------------------------------------------- enumerations
 STATUS = Enum("status", "Result of a request (PARAM_VALUE.status, ACK.status, PIL_RESULT.status).", (
     Code("ok", 0, "done"),
     Code("unknown_param", 1, "no parameter with that id (same value as KAPPA_ERR_UNKNOWN_PARAM)"),
-    Code("out_of_range", 2, "value outside [min, max] or not a whole number for an int parameter"),
+    Code("out_of_range", 2, "value outside [min, max]"),
     Code("not_finite", 3, "value is NaN or infinite"),
-    Code("armed", 4, "refused while armed (save, load, reset, PIL_STEP, sample_time)"),
+    Code("armed", 4, "refused while armed (save, load, reset, PIL_STEP, and setting a parameter classed "
+                     "disarmed_only: encoder, motor constants, sample_time); disarm first"),
     Code("fault", 5, "refused while a fault is latched (DISARM clears it)"),
     Code("eeprom_invalid", 6, "no valid image in EEPROM (LOAD)"),
     Code("bad_request", 7, "malformed request (wrong magic, unknown action)"),
     Code("no_gyro", 8, "ARM refused: the law uses the gyro rate, and gyro_enable is 0 or the MPU6050 "
                        "does not answer"),
     Code("position_out_of_range", 9, "ARM refused: the measured angle is outside the spec's position range"),
+    Code("armed_raise", 10, "refused while armed: this limit may be lowered while armed, not raised above "
+                            "the value in force; disarm first"),
+    Code("not_whole", 11, "must be a whole number (an int parameter)"),
+))
+
+ARMED = Enum("armed", "When a parameter may be set (PARAM_INFO.armed; the manifest's `armed`).", (
+    Code("safe", 0, "armed or disarmed (gains, references, telemetry rate), within [min, max]"),
+    Code("lower_only", 1, "armed only to a value no higher than the one in force (a limit); any value "
+                          "disarmed"),
+    Code("disarmed_only", 2, "disarmed only (encoder direction and resolution, motor constants, the "
+                             "sample time): refused while armed with STATUS_ARMED"),
 ))
 
 STATE = Enum("state", "Board state bits (HELLO.state, TELEMETRY.state, PIL_RESULT.state, COUNTERS.state).", (
@@ -259,11 +274,15 @@ DEBUG_STALL_MS = 5  # ms: at the default Ts = 2 ms, two missed periods
 BOARD_PARAM_BASE = 0x80
 PARAM_KINDS = {"float": 0, "int": 1}
 
+#: Arm-time classes: the telemetry rate is safe, the heartbeat timeout (a limit on silence) may only
+#: shorten while armed; the encoder's direction and resolution, the motor constants and the gyro
+#: switch change the loop under a running motor (an inverted encoder is positive feedback) and wait
+#: for DISARM (the default).
 BOARD_PARAMS: tuple[BoardParam, ...] = (
     BoardParam("telemetry_decimation", 5, 0, 250, "periods",
-               "control periods per TELEMETRY frame; 0 = no telemetry", "int"),
+               "control periods per TELEMETRY frame; 0 = no telemetry", "int", "safe"),
     BoardParam("heartbeat_timeout", 0.25, 0.01, 10.0, "s",
-               "while armed, disarm when no valid frame arrived for this long"),
+               "while armed, disarm when no valid frame arrived for this long", armed="lower_only"),
     BoardParam("encoder_ppr", 600, 1, 10000, "pulses/rev",
                "encoder pulses per revolution per channel; x4 decoding gives 4 * ppr counts", "int"),
     BoardParam("encoder_invert", 0, 0, 1, "", "1 reverses the encoder's sense", "int"),
@@ -274,7 +293,9 @@ BOARD_PARAMS: tuple[BoardParam, ...] = (
     BoardParam("motor_gear_ratio", 5.0, 0.1, 100.0, "", "arm torque / motor torque (pulleys and belt)"),
     BoardParam("motor_backemf", 1, 0, 1, "",
                "1 adds Kt * gear * velocity estimate to the voltage (back-EMF compensation)", "int"),
-    BoardParam("gyro_enable", 0, 0, 1, "", "1 reads the MPU6050 rate over TWI every period", "int"),
+    BoardParam("gyro_enable", 0, 0, 1, "",
+               "1 reads the MPU6050 rate over TWI every period (disarmed only: it changes what a gyro law "
+               "reads and the period's work)", "int"),
 )
 
 # ----------------------------------------------------------------------------- messages
@@ -339,6 +360,7 @@ MESSAGES: tuple[Message, ...] = (
         _F("index", "u8"), _F("count", "u8", doc="entries in the table"),
         _F("id", "u8", doc="spec tunables 0.., board parameters BOARD_PARAM_BASE.."),
         _F("kind", "u8", doc="0 float, 1 int (whole numbers only)"),
+        _F("armed", "u8", doc="ARMED_*: whether it may be set while armed"),
         _F("value", "f32"), _F("min", "f32"), _F("max", "f32"), _F("default_value", "f32"),
     )),
     Message("param_value", 0x83, "board", "A parameter's value after GET or SET.", (
@@ -375,7 +397,10 @@ MESSAGES: tuple[Message, ...] = (
         _F("rx_bad_length", "u16", doc="valid CRC, payload size wrong for the id"),
         _F("rx_seq_gaps", "u16", doc="host frames missing by sequence number"),
         _F("uart_errors", "u16", doc="UART overrun or framing errors"),
-        _F("tx_dropped", "u16", doc="frames not sent because the transmit buffer was full"),
+        _F("tx_dropped", "u16", doc="TELEMETRY frames not sent because the transmit buffer was full"),
+        _F("tx_replies_dropped", "u16",
+           doc="answers to requests not sent because the transmit buffer was full (one per answer; a "
+               "PARAM_LIST restarted by the next one counts the PARAM_INFO it had not sent yet)"),
         _F("overruns", "u16", doc="missed control periods"),
         _F("cycles_max", "u16", "cycles", "longest kappa_step since boot"),
         _F("period_cycles_max", "u16", "cycles",
@@ -387,7 +412,7 @@ MESSAGES: tuple[Message, ...] = (
     )),
 )
 
-ENUMS = (STATUS, STATE, EEPROM_STATUS, RESET_CAUSE, PIL_FLAGS, NUMERIC, DEBUG_ACTIONS)
+ENUMS = (STATUS, STATE, EEPROM_STATUS, RESET_CAUSE, PIL_FLAGS, NUMERIC, DEBUG_ACTIONS, ARMED)
 BAD_FRAME_COUNTERS = ("rx_bad_cobs", "rx_too_short", "rx_too_long", "rx_unknown", "rx_bad_crc",
                       "rx_bad_length")
 
@@ -420,6 +445,7 @@ def _check() -> None:
             assert f.type in TYPES, f"{m.name}.{f.name}: type {f.type}"
     for p in BOARD_PARAMS:
         assert p.min <= p.default <= p.max and p.kind in PARAM_KINDS, p.name
+        ARMED.value(p.armed)
 
 
 _check()
@@ -434,7 +460,7 @@ def canonical() -> dict:
                       [[f.name, f.type, f.count, f.variable] for f in m.fields]] for m in MESSAGES],
         "enums": [[e.name, [[c.name, c.value] for c in e.codes]] for e in ENUMS],
         "board_params": [[p.name, p.kind, repr(float(p.default)), repr(float(p.min)),
-                          repr(float(p.max)), p.unit] for p in BOARD_PARAMS],
+                          repr(float(p.max)), p.unit, p.armed] for p in BOARD_PARAMS],
         "board_param_base": BOARD_PARAM_BASE,
         "debug_magic": DEBUG_MAGIC,
         "debug_stall_ms": DEBUG_STALL_MS,
@@ -468,6 +494,7 @@ def _environment():
 
 def _context() -> dict:
     params = [{"macro": p.name.upper(), "id": BOARD_PARAM_BASE + i, "kind": PARAM_KINDS[p.kind],
+               "armed": f"KAPPA_ARMED_{p.armed.upper()}", "armed_name": p.armed,
                "default": _c_float(p.default), "min": _c_float(p.min), "max": _c_float(p.max),
                "unit": p.unit, "doc": p.doc, "name": p.name, "kind_name": p.kind,
                "default_text": f"{p.default:g}", "min_text": f"{p.min:g}", "max_text": f"{p.max:g}"}

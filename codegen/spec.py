@@ -70,11 +70,19 @@ class SignalRange:
         return self.min <= value <= self.max
 
 
+#: When a tunable may change (Tunable.armed); the same names as codegen.protocol.ARMED.
+ARMED_CLASSES = ("safe", "lower_only", "disarmed_only")
+
+
 @dataclass(frozen=True)
 class Tunable:
     """A parameter the user may change at run time (over serial), with bounds and a default.
 
     `kind` is "float" or "int"; an "int" tunable holds whole numbers only (a mode selector).
+    `armed` says when the board takes a new value (ARMED_CLASSES): "safe" armed or not,
+    "lower_only" armed only to a value no higher than the one in force (a limit), "disarmed_only"
+    only while the motor is off. A tunable that does not say is "disarmed_only": a value nobody
+    classed is not changed under a running motor.
     """
 
     name: str
@@ -84,6 +92,12 @@ class Tunable:
     unit: str
     doc: str = ""
     kind: str = "float"
+    armed: str = "disarmed_only"
+
+    def __post_init__(self) -> None:
+        if self.armed not in ARMED_CLASSES:
+            raise SpecError(f"tunable {self.name}: armed must be one of {', '.join(ARMED_CLASSES)},"
+                            f" not {self.armed!r}")
 
     def check(self, value: float) -> float:
         """Return `value` as stored, or raise ParameterError saying why it is refused."""
@@ -319,7 +333,8 @@ class PlantSpec:
                 k: [repr(float(r.min)), repr(float(r.max)), r.unit] for k, r in sorted(self.ranges.items())
             },
             "tunables": [
-                [t.name, t.kind, repr(float(t.default)), repr(float(t.min)), repr(float(t.max)), t.unit]
+                [t.name, t.kind, repr(float(t.default)), repr(float(t.min)), repr(float(t.max)), t.unit,
+                 t.armed]
                 for t in self.tunables
             ],
             "units": dict(sorted(self.units.items())),
@@ -345,23 +360,27 @@ def standard_tunables(
     reference_amplitude: float = 1.0,
     reference_frequency: float = 0.2,
 ) -> tuple[Tunable, ...]:
-    """The tunables every spec needs, with the paper's lever-arm choices as defaults."""
+    """The tunables every spec needs, with the paper's lever-arm choices as defaults.
+
+    Arm-time classes: the gains and the references may change armed within their ranges; the
+    torque limit may be lowered armed, not raised; the sample time (the period and the ESO's
+    discretisation) only disarmed."""
     return (
         Tunable("prediction_time", prediction_time, 0.02, 1.0, "s",
-                "prediction time h of eq. 10: closed-loop poles at (-1 +- j)/h (eq. 14)"),
+                "prediction time h of eq. 10: closed-loop poles at (-1 +- j)/h (eq. 14)", armed="safe"),
         Tunable("observer_eps", observer_eps, 0.005, 0.5, "s",
-                "ESO time constant eps: observer poles at -1/eps (eq. 41-45)"),
+                "ESO time constant eps: observer poles at -1/eps (eq. 41-45)", armed="safe"),
         Tunable("torque_limit", torque_limit, 0.0, torque_limit, "N m",
-                "symmetric torque limit; the clamp of eq. 21 uses [-limit, limit]"),
+                "symmetric torque limit; the clamp of eq. 21 uses [-limit, limit]", armed="lower_only"),
         Tunable("control_weight", 0.0, 0.0, 10.0, "rad^2/(N m)^2",
-                "weight w on u^2 in J (eq. 10-11); 0 gives the constrained law of eq. 21"),
+                "weight w on u^2 in J (eq. 10-11); 0 gives the constrained law of eq. 21", armed="safe"),
         Tunable("sample_time", sample_time, 0.001, 0.02, "s",
-                "control period Ts; the ESO is discretised for it"),
+                "control period Ts; the ESO is discretised for it", armed="disarmed_only"),
         Tunable("reference_mode", 0, 0, 3, "",
                 "on-board reference: 0 step, 1 harmonic, 2 periodic multi-sine, 3 streamed",
-                kind="int"),
+                kind="int", armed="safe"),
         Tunable("reference_amplitude", reference_amplitude, -3.0, 3.0, "rad",
-                "step height or sine amplitude of the on-board reference"),
+                "step height or sine amplitude of the on-board reference", armed="safe"),
         Tunable("reference_frequency", reference_frequency, 0.0, 5.0, "Hz",
-                "base frequency of the harmonic and periodic references"),
+                "base frequency of the harmonic and periodic references", armed="safe"),
     )

@@ -23,10 +23,20 @@ from kappa.codegen import protocol as spec
 from kappa.codegen.errors import KappaError
 
 __all__ = ["Codec", "Decoder", "Frame", "ProtocolError", "decode_payload", "encode_payload",
-           "classify_body", "BAD_FRAME_COUNTERS"]
+           "classify_body", "status_reason", "BAD_FRAME_COUNTERS"]
 
 #: Counter names of the frames a decoder rejects (the same as the board's COUNTERS fields).
 BAD_FRAME_COUNTERS = tuple(name.removeprefix("rx_") for name in spec.BAD_FRAME_COUNTERS)
+
+
+def status_reason(status: int | str) -> str:
+    """Why the board answered with this STATUS code (its value or its name), in words for one line
+    to the user: "must be a whole number (an int parameter)" for not_whole."""
+    name = spec.STATUS.name_of(status) if isinstance(status, int) else status
+    for code in spec.STATUS.codes:
+        if code.name == name:
+            return code.doc
+    return f"status {name}"
 
 
 class ProtocolError(KappaError):

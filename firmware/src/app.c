@@ -1,4 +1,13 @@
-/* app: see app.h. Runs in the main loop only (never in an interrupt). */
+/* app: see app.h. Runs in the main loop only (never in an interrupt).
+ *
+ * Nothing here waits for the link. One pass (app_poll) parses at most APP_RX_BYTES_PER_PASS
+ * received bytes and dispatches at most APP_FRAMES_PER_PASS frames; every frame it writes goes
+ * into the transmit ring only if it fits there at once (so a pass writes at most a ring's worth).
+ * An answer that does not fit is held, one at a time, and goes out first when the ring drains;
+ * a newer answer replaces a held one, which is dropped and counted (COUNTERS.tx_replies_dropped),
+ * as is a TELEMETRY frame without room (COUNTERS.tx_dropped). So a host flooding the link at line
+ * rate with any request costs answers, never the watchdog (main.c kicks it after every pass),
+ * the control period (a timer interrupt) or the heartbeat failsafe. */
 #include "app.h"
 
 #include <string.h>
@@ -32,33 +41,63 @@
 #define LINK_TX_SIZE HAL_UART_TX_SIZE
 #endif
 
+#define APP_FRAMES_PER_PASS 2u      /* valid frames dispatched per pass of the main loop */
+#define APP_RX_BYTES_PER_PASS 64u   /* received bytes parsed per pass (a receive ring's worth) */
+
 static frame_rx_t rx;
 static uint8_t tx_seq;
-static uint16_t tx_dropped;
+static uint16_t tx_dropped;        /* TELEMETRY frames without room */
+static uint16_t replies_dropped;   /* answers without room while another was held */
 static uint8_t eeprom_status, reset_cause;
+static uint16_t param_hash;        /* of the flash table: computed once, HELLO answers at line rate */
 static uint8_t list_next = 0xFF;   /* next PARAM_INFO index to send, 0xFF: none */
 
-/* Send a frame; if wait, block until the transmit ring has room, else drop (and count). */
-static void send(uint8_t id, const void *payload, uint8_t len, uint8_t wait)
+static struct {                    /* the answer waiting for transmit room */
+    uint8_t id;                    /* its message id; 0: none held */
+    uint8_t len;
+    uint8_t payload[KAPPA_MAX_PAYLOAD];
+} held;
+
+/* Write a frame if the transmit ring has room for all of it now; 1 if written. The sequence
+ * number is taken here, so frames leave numbered in the order they are written. */
+static uint8_t try_send(uint8_t id, const void *payload, uint8_t len)
 {
+    if (link_tx_free() < FRAME_WIRE_LEN(len))
+        return 0;
     uint8_t wire[FRAME_WIRE_MAX];
     uint8_t n = frame_encode(wire, id, tx_seq, frame_tx_crc_extra(id), payload, len);
-    if (link_tx_free() < n) {
-        if (!wait) {
-            tx_dropped++;
-            return;
-        }
-        while (link_tx_free() < n) {
-        }
-    }
     tx_seq++;
     link_write(wire, n);
+    return 1;
+}
+
+/* Send the held answer if it fits now; 1 if none is held (any more). */
+static uint8_t flush_held(void)
+{
+    if (held.id && try_send(held.id, held.payload, held.len))
+        held.id = 0;
+    return (uint8_t)(held.id == 0);
+}
+
+/* An answer to a request: sent now if it fits and none is held, else held until it fits. An
+ * answer already held gives way to the newer one (dropped and counted): answers leave in the
+ * order of their requests, and the last request's answer, the one that tells how things stand
+ * now, always leaves. */
+static void send(uint8_t id, const void *payload, uint8_t len)
+{
+    if (!held.id && try_send(id, payload, len))
+        return;
+    if (held.id)
+        replies_dropped++;
+    held.id = id;
+    held.len = len;
+    memcpy(held.payload, payload, len);
 }
 
 static void send_ack(const frame_t *f, uint8_t status)
 {
     kappa_msg_ack_t a = { f->id, f->seq, status };
-    send(KAPPA_MSG_ACK, &a, sizeof a, 1);
+    send(KAPPA_MSG_ACK, &a, sizeof a);
 }
 
 static void send_hello(uint16_t request_seq)
@@ -68,7 +107,7 @@ static void send_hello(uint16_t request_seq)
     h.request_seq = request_seq;
     h.protocol_hash = KAPPA_PROTOCOL_HASH;
     h.spec_hash = (uint32_t)KAPPA_SPEC_HASH;
-    h.param_hash = params_hash();
+    h.param_hash = param_hash;
     h.firmware_version = KAPPA_FIRMWARE_VERSION;
     h.param_count = PARAMS_COUNT;
     h.telemetry_count = TELEMETRY_FIELD_COUNT;
@@ -83,7 +122,7 @@ static void send_hello(uint16_t request_seq)
     h.innovation_limit = KAPPA_INNOVATION_LIMIT;
     h.generator_version = KAPPA_GENERATOR_VERSION_CODE;
     h.numeric = KAPPA_NUMERIC_CODE;
-    send(KAPPA_MSG_HELLO, &h, sizeof h, 1);
+    send(KAPPA_MSG_HELLO, &h, sizeof h);
 }
 
 static void send_param_value(uint8_t id, uint8_t status)
@@ -91,7 +130,7 @@ static void send_param_value(uint8_t id, uint8_t status)
     float value = 0.0f;
     params_get(id, &value);
     kappa_msg_param_value_t v = { id, status, value };
-    send(KAPPA_MSG_PARAM_VALUE, &v, sizeof v, 1);
+    send(KAPPA_MSG_PARAM_VALUE, &v, sizeof v);
 }
 
 static void send_counters(void)
@@ -108,12 +147,13 @@ static void send_counters(void)
     m.rx_seq_gaps = c->seq_gaps;
     m.uart_errors = link_errors();
     m.tx_dropped = tx_dropped;
+    m.tx_replies_dropped = replies_dropped;
     m.overruns = control_overruns();
     m.cycles_max = control_cycles_max();
     m.period_cycles_max = control_period_cycles_max();
     m.uptime_ms = control_uptime_ms();
     m.state = control_state();
-    send(KAPPA_MSG_COUNTERS, &m, sizeof m, 1);
+    send(KAPPA_MSG_COUNTERS, &m, sizeof m);
 }
 
 /* EEPROM commands: refused while armed (a save blocks for ~3 ms per changed byte). */
@@ -144,6 +184,8 @@ static void dispatch(const frame_t *f)
         send_hello(f->seq);
         break;
     case KAPPA_MSG_PARAM_LIST:
+        if (list_next < PARAMS_COUNT)               /* a listing restarted: what it had left */
+            replies_dropped = (uint16_t)(replies_dropped + (PARAMS_COUNT - list_next));
         list_next = p[0];
         break;
     case KAPPA_MSG_PARAM_GET: {
@@ -182,7 +224,7 @@ static void dispatch(const frame_t *f)
         kappa_msg_pil_result_t r;
         memcpy(&m, p, sizeof m);
         control_pil_step(&m, &r);
-        send(KAPPA_MSG_PIL_RESULT, &r, sizeof r, 1);
+        send(KAPPA_MSG_PIL_RESULT, &r, sizeof r);
         break;
     }
     case KAPPA_MSG_COUNTERS_REQUEST:
@@ -195,8 +237,8 @@ static void dispatch(const frame_t *f)
             send_ack(f, KAPPA_STATUS_BAD_REQUEST);
         } else if (m.action == KAPPA_DEBUG_HANG) {
             send_ack(f, KAPPA_STATUS_OK);
-            while (link_tx_free() < LINK_TX_SIZE - 1) {
-            }                                          /* let the ACK out first */
+            while (!flush_held() || link_tx_free() < LINK_TX_SIZE - 1) {
+            }                                          /* let the ACK out first (two rings' time) */
             hal_hang();
         } else if (m.action == KAPPA_DEBUG_POISON) {
             control_poison_next();
@@ -219,6 +261,7 @@ void app_init(uint8_t eeprom, uint8_t reset)
     frame_rx_init(&rx);
     eeprom_status = eeprom;
     reset_cause = reset;
+    param_hash = params_hash();
     send_hello(0xFFFFu);                               /* unsolicited: the host sees every boot */
 }
 
@@ -226,8 +269,12 @@ uint8_t app_poll(void)
 {
     int16_t c;
     frame_t f;
-    while ((c = link_getc()) >= 0) {
+    uint8_t frames = 0, bytes = 0;
+    uint8_t free_to_send = flush_held();
+    while (frames < APP_FRAMES_PER_PASS && bytes < APP_RX_BYTES_PER_PASS && (c = link_getc()) >= 0) {
+        bytes++;
         if (frame_rx_feed(&rx, (uint8_t)c, &f)) {
+            frames++;
             control_heard_host();
             hal_mark(HAL_MARK_FRAME);
             dispatch(&f);
@@ -238,16 +285,15 @@ uint8_t app_poll(void)
         uint8_t payload[1 + sizeof rec];
         payload[0] = control_state();
         memcpy(payload + 1, &rec, sizeof rec);
-        send(KAPPA_MSG_TELEMETRY, payload, sizeof payload, 0);
+        if (held.id || !try_send(KAPPA_MSG_TELEMETRY, payload, sizeof payload))
+            tx_dropped++;                              /* answers first */
     }
-    if (list_next != 0xFF && link_tx_free() >= FRAME_WIRE_MAX) {
+    if (list_next != 0xFF && free_to_send && !held.id) {
         kappa_msg_param_info_t info;
-        if (params_info(list_next, &info)) {
-            send(KAPPA_MSG_PARAM_INFO, &info, sizeof info, 1);
-            list_next++;
-        } else {
+        if (!params_info(list_next, &info))
             list_next = 0xFF;
-        }
+        else if (try_send(KAPPA_MSG_PARAM_INFO, &info, sizeof info))
+            list_next++;                               /* else the same entry next pass */
     }
     return (uint8_t)(list_next != 0xFF || link_rx_pending());
 }

@@ -173,12 +173,14 @@ void control_apply_params(void)
 
 uint8_t control_set_param(uint8_t id, float value)
 {
-    if (armed && id == KAPPA_PARAM_SAMPLE_TIME)
-        return KAPPA_STATUS_ARMED;
-    hal_control_irq_mask(1);
-    uint8_t status = params_set(id, value);
-    hal_control_irq_mask(0);
-    if (status == KAPPA_STATUS_OK)
+    /* only the main loop arms, so `armed` holds until the set is done; params_set publishes the
+     * derived constants with the tick held back for their copy alone */
+    uint8_t status = params_set(id, value, armed);
+    /* control_apply_params reads the board parameters, the sample time and the reference's;
+     * the gains and the torque limit reach the step through the derived constants alone */
+    if (status == KAPPA_STATUS_OK &&
+        (id >= KAPPA_BOARD_PARAM_BASE || id == KAPPA_PARAM_SAMPLE_TIME || id == KAPPA_PARAM_REFERENCE_MODE ||
+         id == KAPPA_PARAM_REFERENCE_AMPLITUDE || id == KAPPA_PARAM_REFERENCE_FREQUENCY))
         control_apply_params();
     return status;
 }

@@ -17,8 +17,9 @@ void control_init(void);             /* after the parameters are loaded */
 void control_on_tick(void);          /* from the timer interrupt, interrupts disabled */
 /* Re-read the parameters (timer period, motor model, ...): call after any change. */
 void control_apply_params(void);
-/* PARAM_SET with the tick held back while the table changes; sample_time is refused while
- * armed. Returns KAPPA_STATUS_*. */
+/* PARAM_SET with the tick held back while the table changes; while armed, a parameter classed
+ * disarmed_only is refused (STATUS_ARMED) and a lower_only one above its value in force
+ * (STATUS_ARMED_RAISE), the value kept. Returns KAPPA_STATUS_*. */
 uint8_t control_set_param(uint8_t id, float value);
 uint8_t control_arm(void);           /* KAPPA_STATUS_* */
 void control_disarm(void);           /* also clears latched faults */

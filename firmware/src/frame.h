@@ -41,6 +41,12 @@ typedef struct {
 
 /* Longest wire frame: encoded body plus delimiter. */
 #define FRAME_WIRE_MAX (KAPPA_MAX_ENCODED + 1)
+/* Wire length of a frame with a payload of len bytes: id, seq, payload and crc, one COBS code
+ * byte (a body is shorter than 254 bytes) and the delimiter. */
+#define FRAME_WIRE_LEN(len) ((uint8_t)((len) + 6u))
+#if KAPPA_MAX_BODY >= 254
+#error "FRAME_WIRE_LEN counts one COBS code byte: bodies must stay under 254 bytes"
+#endif
 
 void frame_rx_init(frame_rx_t *rx);
 /* Returns 1 and fills *out when `byte` completes a valid frame, else 0. */

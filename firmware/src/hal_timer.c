@@ -41,21 +41,35 @@ float hal_control_timer_start(float period_s)
     return (float)(n * top) * TIMER2_TICK_S;
 }
 
-void hal_control_irq_mask(uint8_t masked)
-{
-    if (masked)
-        TIMSK2 = 0;
-    else
-        TIMSK2 = _BV(OCIE2A);
-}
-
-ISR(TIMER2_COMPA_vect)
+/* One Timer2 compare: every postscale-th is a control period. Interrupts disabled. */
+static void compare(void)
 {
     if (++sub < postscale)
         return;
     sub = 0;
     control_on_tick();
 }
+
+void hal_control_irq_mask(uint8_t masked)
+{
+    if (masked) {
+        TIMSK2 = 0;
+        return;
+    }
+    /* A compare while masked left OCF2A set. The AVR takes that interrupt once OCIE2A is set
+     * again; simavr 1.6 raises a timer interrupt only at the compare itself, and would lose the
+     * period. So the pending compare runs here, the same on both. */
+    uint8_t s = SREG;
+    cli();
+    TIMSK2 = _BV(OCIE2A);
+    if (TIFR2 & _BV(OCF2A)) {
+        TIFR2 = _BV(OCF2A);              /* write one to clear, as the vector would */
+        compare();
+    }
+    SREG = s;
+}
+
+ISR(TIMER2_COMPA_vect) { compare(); }
 
 uint16_t hal_stamp_cycles(hal_stamp_t from, hal_stamp_t to)
 {

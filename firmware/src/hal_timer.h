@@ -14,7 +14,9 @@ typedef uint32_t hal_stamp_t;
 /* Start the periodic interrupt as close to period_s as Timer2 allows (8 us resolution);
  * returns the period in force [s]. */
 float hal_control_timer_start(float period_s);
-void hal_control_irq_mask(uint8_t masked);   /* 1: hold back the tick (it stays pending) */
+/* 1: hold back the tick; 0: let it run again, first the one that fell due meanwhile (at most one:
+ * hold it back for less than a period) */
+void hal_control_irq_mask(uint8_t masked);
 uint16_t hal_stamp_cycles(hal_stamp_t from, hal_stamp_t to);  /* exact if < 16384 */
 
 /* A stamp and a GPIOR0 marker (hal_system.h) in one fixed instruction sequence, interrupts off:

@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0xFC0990FB).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0x9F8292DC).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m kappa.codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0xFC0990FBUL
+#define KAPPA_PROTOCOL_HASH    0x9F8292DCUL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
@@ -26,14 +26,16 @@
 /* Result of a request (PARAM_VALUE.status, ACK.status, PIL_RESULT.status). */
 #define KAPPA_STATUS_OK 0   /* done */
 #define KAPPA_STATUS_UNKNOWN_PARAM 1   /* no parameter with that id (same value as KAPPA_ERR_UNKNOWN_PARAM) */
-#define KAPPA_STATUS_OUT_OF_RANGE 2   /* value outside [min, max] or not a whole number for an int parameter */
+#define KAPPA_STATUS_OUT_OF_RANGE 2   /* value outside [min, max] */
 #define KAPPA_STATUS_NOT_FINITE 3   /* value is NaN or infinite */
-#define KAPPA_STATUS_ARMED 4   /* refused while armed (save, load, reset, PIL_STEP, sample_time) */
+#define KAPPA_STATUS_ARMED 4   /* refused while armed (save, load, reset, PIL_STEP, and setting a parameter classed disarmed_only: encoder, motor constants, sample_time); disarm first */
 #define KAPPA_STATUS_FAULT 5   /* refused while a fault is latched (DISARM clears it) */
 #define KAPPA_STATUS_EEPROM_INVALID 6   /* no valid image in EEPROM (LOAD) */
 #define KAPPA_STATUS_BAD_REQUEST 7   /* malformed request (wrong magic, unknown action) */
 #define KAPPA_STATUS_NO_GYRO 8   /* ARM refused: the law uses the gyro rate, and gyro_enable is 0 or the MPU6050 does not answer */
 #define KAPPA_STATUS_POSITION_OUT_OF_RANGE 9   /* ARM refused: the measured angle is outside the spec's position range */
+#define KAPPA_STATUS_ARMED_RAISE 10   /* refused while armed: this limit may be lowered while armed, not raised above the value in force; disarm first */
+#define KAPPA_STATUS_NOT_WHOLE 11   /* must be a whole number (an int parameter) */
 
 /* Board state bits (HELLO.state, TELEMETRY.state, PIL_RESULT.state, COUNTERS.state). */
 #define KAPPA_STATE_ARMED 0x01   /* the control loop drives the motor */
@@ -72,18 +74,24 @@
 #define KAPPA_DEBUG_POISON 2   /* make the next measurement NaN: exercises the NaN failsafe */
 #define KAPPA_DEBUG_STALL 3   /* make the next control period's work DEBUG_STALL_MS longer, interrupts on: the periods missed meanwhile are counted as overruns (exercises the overrun count) */
 
-/* Board parameters (ids KAPPA_BOARD_PARAM_BASE + index): X(MACRO, id, kind, default, min, max) */
+/* When a parameter may be set (PARAM_INFO.armed; the manifest's `armed`). */
+#define KAPPA_ARMED_SAFE 0   /* armed or disarmed (gains, references, telemetry rate), within [min, max] */
+#define KAPPA_ARMED_LOWER_ONLY 1   /* armed only to a value no higher than the one in force (a limit); any value disarmed */
+#define KAPPA_ARMED_DISARMED_ONLY 2   /* disarmed only (encoder direction and resolution, motor constants, the sample time): refused while armed with STATUS_ARMED */
+
+/* Board parameters (ids KAPPA_BOARD_PARAM_BASE + index): X(MACRO, id, kind, armed, default, min, max);
+ * armed is the KAPPA_ARMED_* class */
 #define KAPPA_BOARD_PARAMS(X) \
-    X(TELEMETRY_DECIMATION, 128, 1, 5.0f, 0.0f, 250.0f) /* periods: control periods per TELEMETRY frame; 0 = no telemetry */ \
-    X(HEARTBEAT_TIMEOUT, 129, 0, 0.25f, 0.01f, 10.0f) /* s: while armed, disarm when no valid frame arrived for this long */ \
-    X(ENCODER_PPR, 130, 1, 600.0f, 1.0f, 10000.0f) /* pulses/rev: encoder pulses per revolution per channel; x4 decoding gives 4 * ppr counts */ \
-    X(ENCODER_INVERT, 131, 1, 0.0f, 0.0f, 1.0f) /* : 1 reverses the encoder's sense */ \
-    X(MOTOR_TORQUE_CONSTANT, 132, 0, 0.1f, 0.001f, 10.0f) /* N m/A: motor torque constant Kt (= back-EMF constant in SI units) */ \
-    X(MOTOR_RESISTANCE, 133, 0, 2.0f, 0.01f, 100.0f) /* ohm: winding resistance R */ \
-    X(MOTOR_SUPPLY_VOLTAGE, 134, 0, 12.0f, 1.0f, 48.0f) /* V: H-bridge supply voltage */ \
-    X(MOTOR_GEAR_RATIO, 135, 0, 5.0f, 0.1f, 100.0f) /* : arm torque / motor torque (pulleys and belt) */ \
-    X(MOTOR_BACKEMF, 136, 1, 1.0f, 0.0f, 1.0f) /* : 1 adds Kt * gear * velocity estimate to the voltage (back-EMF compensation) */ \
-    X(GYRO_ENABLE, 137, 1, 0.0f, 0.0f, 1.0f) /* : 1 reads the MPU6050 rate over TWI every period */ \
+    X(TELEMETRY_DECIMATION, 128, 1, KAPPA_ARMED_SAFE, 5.0f, 0.0f, 250.0f) /* periods: control periods per TELEMETRY frame; 0 = no telemetry */ \
+    X(HEARTBEAT_TIMEOUT, 129, 0, KAPPA_ARMED_LOWER_ONLY, 0.25f, 0.01f, 10.0f) /* s: while armed, disarm when no valid frame arrived for this long */ \
+    X(ENCODER_PPR, 130, 1, KAPPA_ARMED_DISARMED_ONLY, 600.0f, 1.0f, 10000.0f) /* pulses/rev: encoder pulses per revolution per channel; x4 decoding gives 4 * ppr counts */ \
+    X(ENCODER_INVERT, 131, 1, KAPPA_ARMED_DISARMED_ONLY, 0.0f, 0.0f, 1.0f) /* : 1 reverses the encoder's sense */ \
+    X(MOTOR_TORQUE_CONSTANT, 132, 0, KAPPA_ARMED_DISARMED_ONLY, 0.1f, 0.001f, 10.0f) /* N m/A: motor torque constant Kt (= back-EMF constant in SI units) */ \
+    X(MOTOR_RESISTANCE, 133, 0, KAPPA_ARMED_DISARMED_ONLY, 2.0f, 0.01f, 100.0f) /* ohm: winding resistance R */ \
+    X(MOTOR_SUPPLY_VOLTAGE, 134, 0, KAPPA_ARMED_DISARMED_ONLY, 12.0f, 1.0f, 48.0f) /* V: H-bridge supply voltage */ \
+    X(MOTOR_GEAR_RATIO, 135, 0, KAPPA_ARMED_DISARMED_ONLY, 5.0f, 0.1f, 100.0f) /* : arm torque / motor torque (pulleys and belt) */ \
+    X(MOTOR_BACKEMF, 136, 1, KAPPA_ARMED_DISARMED_ONLY, 1.0f, 0.0f, 1.0f) /* : 1 adds Kt * gear * velocity estimate to the voltage (back-EMF compensation) */ \
+    X(GYRO_ENABLE, 137, 1, KAPPA_ARMED_DISARMED_ONLY, 0.0f, 0.0f, 1.0f) /* : 1 reads the MPU6050 rate over TWI every period (disarmed only: it changes what a gyro law reads and the period's work) */ \
     /* end */
 
 enum {
@@ -143,12 +151,12 @@ enum {
 /* Board -> host messages: X(MACRO, id, min_len, max_len, crc_extra) */
 #define KAPPA_BOARD_MESSAGES(X) \
     X(HELLO, 0x81, 54, 54, 0xC1) \
-    X(PARAM_INFO, 0x82, 20, 20, 0xED) \
+    X(PARAM_INFO, 0x82, 21, 21, 0x43) \
     X(PARAM_VALUE, 0x83, 6, 6, 0x95) \
     X(ACK, 0x84, 3, 3, 0x4B) \
     X(PIL_RESULT, 0x85, 28, 28, 0xA2) \
     X(TELEMETRY, 0x86, 1, 60, 0x70) \
-    X(COUNTERS, 0x87, 31, 31, 0x27) \
+    X(COUNTERS, 0x87, 33, 33, 0xC6) \
     /* end */
 
 #define KAPPA_MSG_HELLO_REQUEST_LEN 0
@@ -181,8 +189,8 @@ enum {
 #define KAPPA_MSG_DEBUG_CRC_EXTRA 0xEF
 #define KAPPA_MSG_HELLO_LEN 54
 #define KAPPA_MSG_HELLO_CRC_EXTRA 0xC1
-#define KAPPA_MSG_PARAM_INFO_LEN 20
-#define KAPPA_MSG_PARAM_INFO_CRC_EXTRA 0xED
+#define KAPPA_MSG_PARAM_INFO_LEN 21
+#define KAPPA_MSG_PARAM_INFO_CRC_EXTRA 0x43
 #define KAPPA_MSG_PARAM_VALUE_LEN 6
 #define KAPPA_MSG_PARAM_VALUE_CRC_EXTRA 0x95
 #define KAPPA_MSG_ACK_LEN 3
@@ -192,8 +200,8 @@ enum {
 #define KAPPA_MSG_TELEMETRY_LEN 1
 #define KAPPA_MSG_TELEMETRY_MAX_LEN 60   /* with all record */
 #define KAPPA_MSG_TELEMETRY_CRC_EXTRA 0x70
-#define KAPPA_MSG_COUNTERS_LEN 31
-#define KAPPA_MSG_COUNTERS_CRC_EXTRA 0x27
+#define KAPPA_MSG_COUNTERS_LEN 33
+#define KAPPA_MSG_COUNTERS_CRC_EXTRA 0xC6
 
 /* Payload layouts (packed; AVR and x86 are both little-endian). */
 
@@ -264,6 +272,7 @@ typedef struct __attribute__((packed)) {
     uint8_t count;   /* entries in the table */
     uint8_t id;   /* spec tunables 0.., board parameters BOARD_PARAM_BASE.. */
     uint8_t kind;   /* 0 float, 1 int (whole numbers only) */
+    uint8_t armed;   /* ARMED_*: whether it may be set while armed */
     float value;
     float min;
     float max;
@@ -312,7 +321,8 @@ typedef struct __attribute__((packed)) {
     uint16_t rx_bad_length;   /* valid CRC, payload size wrong for the id */
     uint16_t rx_seq_gaps;   /* host frames missing by sequence number */
     uint16_t uart_errors;   /* UART overrun or framing errors */
-    uint16_t tx_dropped;   /* frames not sent because the transmit buffer was full */
+    uint16_t tx_dropped;   /* TELEMETRY frames not sent because the transmit buffer was full */
+    uint16_t tx_replies_dropped;   /* answers to requests not sent because the transmit buffer was full (one per answer; a PARAM_LIST restarted by the next one counts the PARAM_INFO it had not sent yet) */
     uint16_t overruns;   /* missed control periods */
     uint16_t cycles_max;   /* [cycles] longest kappa_step since boot */
     uint16_t period_cycles_max;   /* [cycles] longest control period's work since boot: the whole tick, nested interrupts included (a period at 1 kHz has 16000); 65535: a tick outlasted its period (an overrun), beyond what the cycle stamps measure exactly */

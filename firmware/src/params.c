@@ -7,12 +7,14 @@
 #include "crc16.h"
 #include "hal_eeprom.h"
 #include "hal_flash.h"
+#include "hal_timer.h"
 #include "spec_params.h"
 
 params_t params;
 
 typedef struct {
-    uint8_t kind;
+    uint8_t kind;     /* 0 float, 1 int */
+    uint8_t armed;    /* KAPPA_ARMED_*: when it may be set */
     float min, max, def;
 } param_meta_t;
 
@@ -23,8 +25,9 @@ typedef struct __attribute__((packed)) {
     uint32_t spec_hash;
 } image_header_t;
 
-#define SPEC_META(name, kind) { kind, KAPPA_##name##_MIN, KAPPA_##name##_MAX, KAPPA_##name##_DEFAULT },
-#define BOARD_META(name, id, kind, def, lo, hi) { kind, lo, hi, def },
+#define SPEC_META(name, kind) \
+    { kind, KAPPA_##name##_ARMED, KAPPA_##name##_MIN, KAPPA_##name##_MAX, KAPPA_##name##_DEFAULT },
+#define BOARD_META(name, id, kind, armed, def, lo, hi) { kind, armed, lo, hi, def },
 static const param_meta_t meta_table[PARAMS_COUNT] HAL_FLASH = {
     SPEC_PARAM_TABLE(SPEC_META)
     KAPPA_BOARD_PARAMS(BOARD_META)
@@ -79,6 +82,7 @@ uint8_t params_info(uint8_t index, kappa_msg_param_info_t *out)
     out->id = params_id_at(index);
     param_meta_t m = meta_at(index);
     out->kind = m.kind;
+    out->armed = m.armed;
     out->value = value_at(index);
     out->min = m.min;
     out->max = m.max;
@@ -95,23 +99,43 @@ uint8_t params_get(uint8_t id, float *value)
     return KAPPA_STATUS_OK;
 }
 
-uint8_t params_set(uint8_t id, float value)
+/* One check for both kinds of entry, with a reason each: the generated kappa_param_set checks
+ * the bounds again (its own callers have no table) but names a fraction out_of_range. */
+uint8_t params_set(uint8_t id, float value, uint8_t armed)
 {
     uint8_t index = index_of(id);
     if (index == 0xFF)
         return KAPPA_STATUS_UNKNOWN_PARAM;
-    if (index < KAPPA_PARAM_COUNT)
-        return (uint8_t)kappa_param_set(&params.spec, &params.derived, id, value);
     param_meta_t m = meta_at(index);
+    if (armed && m.armed == KAPPA_ARMED_DISARMED_ONLY)
+        return KAPPA_STATUS_ARMED;
+    if (armed && m.armed == KAPPA_ARMED_LOWER_ONLY && value > value_at(index))
+        return KAPPA_STATUS_ARMED_RAISE;
     if (!isfinite(value))
         return KAPPA_STATUS_NOT_FINITE;
     if (!(value >= m.min && value <= m.max))
         return KAPPA_STATUS_OUT_OF_RANGE;
     if (m.kind == 1 && (float)(int32_t)value != value)
-        return KAPPA_STATUS_OUT_OF_RANGE;
-    params.board[index - KAPPA_PARAM_COUNT] = value;
+        return KAPPA_STATUS_NOT_WHOLE;
+    if (index < KAPPA_PARAM_COUNT) {
+        /* the derivation (some 10000 cycles) runs on a copy with the control period on; the
+         * period reads params.derived, so the result is published with the tick held back for
+         * the copy alone */
+        kappa_params_t spec = params.spec;
+        kappa_derived_t derived = params.derived;
+        uint8_t status = (uint8_t)kappa_param_set(&spec, &derived, id, value);
+        if (status == KAPPA_STATUS_OK) {
+            hal_control_irq_mask(1);
+            params.spec = spec;
+            params.derived = derived;
+            hal_control_irq_mask(0);
+        }
+        return status;
+    }
+    params.board[index - KAPPA_PARAM_COUNT] = value;   /* read by control_apply_params only */
     return KAPPA_STATUS_OK;
 }
+
 
 uint16_t params_hash(void)
 {
@@ -155,7 +179,7 @@ uint8_t params_load(void)
         return KAPPA_EEPROM_OTHER_SPEC;
     for (uint8_t i = 0; i < PARAMS_COUNT; i++) {
         hal_eeprom_read((uint16_t)(IMAGE_VALUES + 4u * i), &v, 4);
-        if (params_set(params_id_at(i), v) != KAPPA_STATUS_OK) {
+        if (params_set(params_id_at(i), v, 0) != KAPPA_STATUS_OK) {
             params_defaults();
             return KAPPA_EEPROM_BAD_VALUE;
         }

@@ -30,7 +30,10 @@ void params_defaults(void);
 uint8_t params_id_at(uint8_t index);                 /* 0xFF past the end */
 uint8_t params_info(uint8_t index, kappa_msg_param_info_t *out);   /* 0 past the end */
 uint8_t params_get(uint8_t id, float *value);        /* KAPPA_STATUS_* */
-uint8_t params_set(uint8_t id, float value);         /* KAPPA_STATUS_*; on error nothing changes */
+/* Set `id` to `value`: KAPPA_STATUS_OK, or the reason it is refused (nothing changes then).
+ * With armed, the parameter's KAPPA_ARMED_* class applies: a disarmed_only one is refused with
+ * _ARMED, a lower_only one above the value in force with _ARMED_RAISE. */
+uint8_t params_set(uint8_t id, float value, uint8_t armed);
 uint16_t params_hash(void);                          /* HELLO.param_hash */
 uint8_t params_load(void);                           /* KAPPA_EEPROM_*; defaults unless LOADED */
 void params_save(void);

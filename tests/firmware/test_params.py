@@ -6,13 +6,14 @@ the defaults when corrupt, with HELLO saying so."""
 from __future__ import annotations
 
 import binascii
+import json
 import struct
 
 import pytest
 
-from kappa.codegen import protocol as spec
+from kappa.codegen import paths, protocol as spec
 from kappa.host.board import BoardMismatch, BoardRefused, expected_param_hash
-from support.firmware import build_default, check_param_table, check_set_refusals, open_board
+from support.firmware import build_default, check_param_table, check_set_refusals, f32, manifest_of, open_board
 
 pytestmark = pytest.mark.avr
 
@@ -141,3 +142,107 @@ def test_corrupt_eeprom_boots_defaults_and_hello_says_so(fw, tmp_path, damage, s
         assert h.eeprom == status
         assert h.eeprom_defaults and "eeprom_defaults" in h.state_names and not h.armed
         assert b.param_get("prediction_time") == pytest.approx(0.2)     # the default
+
+
+# ----------------------------------------------------------------------------- arm-time safety
+def armed_classes(manifest: dict) -> dict[str, tuple[str, float, float, float, str]]:
+    """name -> (class, min, max, default, kind) of every parameter: the spec's tunables from the
+    manifest, the board's own from codegen.protocol."""
+    rows = {p["name"]: (p["armed"], p["min"], p["max"], p["default"], p["kind"]) for p in manifest["parameters"]}
+    rows.update({p.name: (p.armed, p.min, p.max, p.default, p.kind) for p in spec.BOARD_PARAMS})
+    return rows
+
+
+def another_value(lo: float, hi: float, default: float, kind: str) -> float:
+    """A valid value other than the default: the far end of the range (int: a whole number)."""
+    value = hi if default - lo < hi - default else lo
+    if kind == "int" and value == default:
+        value = default + 1
+    return float(value)
+
+
+@pytest.mark.parametrize("name, expected", [
+    ("prediction_time", "safe"), ("observer_eps", "safe"), ("control_weight", "safe"),
+    ("reference_mode", "safe"), ("reference_amplitude", "safe"), ("reference_frequency", "safe"),
+    ("torque_limit", "lower_only"), ("sample_time", "disarmed_only"),
+    ("telemetry_decimation", "safe"), ("heartbeat_timeout", "lower_only"),
+    ("encoder_ppr", "disarmed_only"), ("encoder_invert", "disarmed_only"),
+    ("motor_torque_constant", "disarmed_only"), ("motor_resistance", "disarmed_only"),
+    ("motor_supply_voltage", "disarmed_only"), ("motor_gear_ratio", "disarmed_only"),
+    ("motor_backemf", "disarmed_only"), ("gyro_enable", "disarmed_only"),
+])
+def test_every_parameter_has_its_arm_time_class(fw, name, expected):
+    """The classes the issue asks for, in the manifest (the spec's tunables) or codegen.protocol
+    (the board's own), and in the C tables the firmware enforces them from."""
+    manifest = manifest_of(fw)
+    classes = armed_classes(manifest)
+    assert len(classes) == len(manifest["parameters"]) + len(spec.BOARD_PARAMS) == 18
+    assert classes[name][0] == expected
+    if name in {p["name"] for p in manifest["parameters"]}:
+        config = (fw.generated / "kappa_config.h").read_text()
+        assert f"#define KAPPA_{name.upper()}_ARMED {spec.ARMED.value(expected)} " in config
+    else:
+        row = next(line for line in spec.HEADER_PATH.read_text().splitlines() if f"X({name.upper()}, " in line)
+        assert f", KAPPA_ARMED_{expected.upper()}, " in row
+
+
+def test_param_info_carries_the_class(fw):
+    with open_board(fw) as b:
+        b.discard()
+        b.send("param_list", start=0)
+        classes = armed_classes(b.manifest)
+        infos = [b.wait("param_info") for _ in range(len(classes))]
+    for info in infos:
+        assert spec.ARMED.name_of(info["armed"]) == classes[b.param_name(info["id"])][0]
+
+
+def test_a_class_outside_the_three_is_refused():
+    from kappa.codegen.errors import SpecError
+    from kappa.codegen.spec import Tunable
+
+    assert Tunable("x", 0.0, 0.0, 1.0, "").armed == "disarmed_only"      # unclassed: not while armed
+    with pytest.raises(SpecError, match="armed must be one of safe, lower_only, disarmed_only"):
+        Tunable("x", 0.0, 0.0, 1.0, "", armed="sometimes")
+
+
+COMMITTED = json.loads((paths.GENERATED_DIR / "kappa_manifest.json").read_text())
+UNSAFE = sorted(name for name, row in armed_classes(COMMITTED).items() if row[0] != "safe")
+
+
+@pytest.mark.parametrize("name", UNSAFE)
+def test_unsafe_parameter_refused_armed_with_the_reason_accepted_disarmed(fw, name):
+    """Armed: a disarmed_only parameter is refused whatever the value, a lower_only one when
+    raised (lowering it is allowed); the board keeps and answers the value in force. Disarmed:
+    the same request is accepted."""
+    cls, lo, hi, default, kind = armed_classes(manifest_of(fw))[name]
+    with open_board(fw, realtime=True) as b:
+        b.param_set("heartbeat_timeout", 10.0)           # stays armed while we talk
+        lower = default if name != "heartbeat_timeout" else 10.0
+        if cls == "lower_only":
+            b.param_set(name, lo + (lower - lo) / 2)     # below the value in force: raising is a change
+        in_force = b.param_get(name)
+        value = hi if cls == "lower_only" else another_value(lo, hi, default, kind)
+        b.arm()
+        with pytest.raises(BoardRefused, match="armed_raise" if cls == "lower_only" else "armed") as err:
+            b.param_set(name, value)
+        assert err.value.status == ("armed_raise" if cls == "lower_only" else "armed")
+        assert err.value.value == in_force and b.param_get(name) == in_force
+        if cls == "lower_only":
+            lowered = f32(lo + (in_force - lo) / 2)
+            assert b.param_set(name, lowered) == lowered             # lowering is safe armed
+            in_force = lowered
+        assert b.hello().armed, "the refusal must not disarm"
+        b.disarm()
+        assert b.param_set(name, value) == f32(value)
+        assert b.param_get(name) == f32(value)
+
+
+def test_safe_parameters_change_armed(fw):
+    with open_board(fw, realtime=True) as b:
+        b.param_set("heartbeat_timeout", 10.0)
+        b.arm()
+        assert b.param_set("prediction_time", 0.3) == f32(0.3)
+        assert b.param_set("reference_amplitude", 0.5) == f32(0.5)
+        assert b.param_set("telemetry_decimation", 10) == 10.0
+        assert b.param_set("heartbeat_timeout", 5.0) == 5.0       # lowering a lower_only one
+        assert b.hello().armed

@@ -65,8 +65,11 @@ def check_set_refusals(board: Board) -> None:
         with pytest.raises(BoardRefused, match=status) as err:
             board.param_set("prediction_time", value)
         assert err.value.value == pytest.approx(0.15)             # the value kept
-    with pytest.raises(BoardRefused, match="out_of_range"):
+    with pytest.raises(BoardRefused, match="not_whole") as err:
         board.param_set("reference_mode", 1.5)                    # int kind: whole numbers only
+    assert err.value.value == 0.0
+    with pytest.raises(BoardRefused, match="out_of_range"):
+        board.param_set("reference_mode", 3.5)                    # outside [0, 3]: the range first
     assert board.param_set("reference_mode", 2) == 2.0
     with pytest.raises(BoardRefused, match="out_of_range"):
         board.param_set("encoder_ppr", 0)
