@@ -10,6 +10,7 @@
  * the control period (a timer interrupt) or the heartbeat failsafe. */
 #include "app.h"
 
+#include <stddef.h>
 #include <string.h>
 
 #include "control.h"
@@ -100,6 +101,9 @@ static void send_ack(const frame_t *f, uint8_t status)
     send(KAPPA_MSG_ACK, &a, sizeof a);
 }
 
+/* bytes of a string literal that go into a NUL-padded field (cut to the field, as strncpy) */
+#define TEXT_FIELD(text, field) (sizeof(text) - 1 < sizeof(field) ? sizeof(text) - 1 : sizeof(field))
+
 static void send_hello(uint16_t request_seq)
 {
     kappa_msg_hello_t h;
@@ -115,8 +119,8 @@ static void send_hello(uint16_t request_seq)
     h.state = control_state();
     h.eeprom = eeprom_status;
     h.reset_cause = reset_cause;
-    strncpy((char *)h.spec_name, KAPPA_SPEC_NAME, sizeof h.spec_name);
-    strncpy((char *)h.eso, KAPPA_DISCRETISATION, sizeof h.eso);
+    memcpy(h.spec_name, KAPPA_SPEC_NAME, TEXT_FIELD(KAPPA_SPEC_NAME, h.spec_name));
+    memcpy(h.eso, KAPPA_DISCRETISATION, TEXT_FIELD(KAPPA_DISCRETISATION, h.eso));
     h.model_assisted = KAPPA_MODEL_ASSISTED;
     h.velocity_gyro = KAPPA_VELOCITY_FROM_GYRO;
     h.innovation_limit = KAPPA_INNOVATION_LIMIT;
@@ -133,18 +137,16 @@ static void send_param_value(uint8_t id, uint8_t status)
     send(KAPPA_MSG_PARAM_VALUE, &v, sizeof v);
 }
 
+/* COUNTERS opens with the receiver's counters in frame_counters_t's order: one copy */
+typedef char counters_open_with_the_receivers[
+    (offsetof(kappa_msg_counters_t, rx_seq_gaps) == offsetof(frame_counters_t, seq_gaps) &&
+     offsetof(kappa_msg_counters_t, rx_bad_crc) == offsetof(frame_counters_t, bad_crc) &&
+     sizeof(frame_counters_t) == offsetof(kappa_msg_counters_t, uart_errors)) ? 1 : -1];
+
 static void send_counters(void)
 {
-    const frame_counters_t *c = &rx.counters;
     kappa_msg_counters_t m;
-    m.rx_frames = c->frames;
-    m.rx_bad_cobs = c->bad_cobs;
-    m.rx_too_short = c->too_short;
-    m.rx_too_long = c->too_long;
-    m.rx_unknown = c->unknown;
-    m.rx_bad_crc = c->bad_crc;
-    m.rx_bad_length = c->bad_length;
-    m.rx_seq_gaps = c->seq_gaps;
+    memcpy(&m, &rx.counters, sizeof rx.counters);
     m.uart_errors = link_errors();
     m.tx_dropped = tx_dropped;
     m.tx_replies_dropped = replies_dropped;

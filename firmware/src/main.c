@@ -1,8 +1,9 @@
 /* kappa firmware for the Arduino UNO (ATmega328P, 16 MHz): boot, then the main loop.
  *
  * The control period runs in the timer interrupt (control.c); the main loop handles the
- * serial protocol (app.c), kicks the watchdog only while the control loop is alive, and sleeps
- * until the next interrupt. Every boot is disarmed. */
+ * serial protocol (app.c: a pass does a bounded amount of work and never waits for the link, so
+ * no traffic holds the loop), kicks the watchdog after every pass while the control loop is alive,
+ * and sleeps until the next interrupt. Every boot is disarmed. */
 #include <stdint.h>
 
 #include "app.h"

@@ -118,15 +118,13 @@ uint8_t params_set(uint8_t id, float value, uint8_t armed)
     if (m.kind == 1 && (float)(int32_t)value != value)
         return KAPPA_STATUS_NOT_WHOLE;
     if (index < KAPPA_PARAM_COUNT) {
-        /* the derivation (some 10000 cycles) runs on a copy with the control period on; the
-         * period reads params.derived, so the result is published with the tick held back for
-         * the copy alone */
-        kappa_params_t spec = params.spec;
+        /* the control period reads params.derived (and never params.spec): the derivation (some
+         * 9000 cycles) fills a copy with the period running, published with the tick held back
+         * for the copy alone */
         kappa_derived_t derived = params.derived;
-        uint8_t status = (uint8_t)kappa_param_set(&spec, &derived, id, value);
+        uint8_t status = (uint8_t)kappa_param_set(&params.spec, &derived, id, value);
         if (status == KAPPA_STATUS_OK) {
             hal_control_irq_mask(1);
-            params.spec = spec;
             params.derived = derived;
             hal_control_irq_mask(0);
         }

@@ -250,6 +250,8 @@ def test_a_flood_at_line_rate_leaves_the_board_as_it_was(fw, kind):
     seen = sum(1 for f in result.frames if f.name == answer and
                (answer != "ack" or f["request_id"] == spec.message(kind).id) and
                (answer != "hello" or f["request_seq"] != 0xFFFF))
+    if kind == "arm":
+        seen -= 1                     # the first ACK answers the ARM that started the flood
     expected = taken * (count if per_request is None else per_request)
     print(f"{kind}: {result.sent} requests ({missing} lost, {c1['uart_errors']} bytes), {seen} of "
           f"{expected} answers, {dropped} dropped, {c1['tx_dropped']} telemetry dropped, "

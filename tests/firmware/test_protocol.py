@@ -233,3 +233,21 @@ def test_random_bytes_never_crash_the_board_and_every_bad_frame_is_counted(fw):
         assert time.monotonic() - t0 < 60
     assert emulated.result.state == "stopped"     # stopped by us, never "crashed"
     assert all(expected.values()), expected       # every kind of bad frame occurred
+
+
+@pytest.mark.avr
+def test_a_burst_of_requests_gets_the_newest_answer_and_counts_the_one_dropped(fw):
+    """Four HELLO requests back to back (6 bytes, 0.56 ms each on the line), no telemetry: the
+    first two answers (58 bytes each, 5.4 ms on the line) fit the 127-byte transmit ring at once,
+    the third is held, the fourth arrives before the ring has room and replaces it. The board
+    never waits: answers 1, 2 and 4 leave in order, and COUNTERS counts the third."""
+    with open_board(fw) as b:
+        b.param_set("telemetry_decimation", 0)
+        b.discard()
+        dropped0 = b.counters()["tx_replies_dropped"]
+        seqs = [(b.codec.seq + i) & 0xFF for i in range(4)]
+        b.write(b"".join(b.codec.encode("hello_request") for _ in range(4)))
+        answers = [b.wait("hello", lambda f: f["request_seq"] in seqs)["request_seq"] for _ in range(3)]
+        assert answers == [seqs[0], seqs[1], seqs[3]]
+        assert b.counters()["tx_replies_dropped"] - dropped0 == 1
+        assert b.decoder.counters["seq_gaps"] == 0        # nothing the board sent was lost
