@@ -4,7 +4,7 @@ PY := .venv/bin/python
 KAPPA := .venv/bin/kappa
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test test-fast bench generate firmware clean
+.PHONY: setup demo test test-fast bench generate firmware fuzz clean
 
 setup:
 	@bash scripts/setup.sh
@@ -27,6 +27,12 @@ generate: setup
 
 firmware: setup
 	$(MAKE) -C firmware
+
+# libFuzzer (clang, ASan, UBSan) on the firmware's frame parser: FUZZ_RUNS inputs, 10^7 by default
+# (some minutes); not part of `make test`, whose fuzz test runs 10^6
+FUZZ_RUNS ?= 10000000
+fuzz:
+	$(MAKE) -C firmware/fuzz run RUNS=$(FUZZ_RUNS)
 
 clean:
 	rm -rf build report .pytest_cache

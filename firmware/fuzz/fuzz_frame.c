@@ -5,7 +5,8 @@
  * 1. feeding the bytes to frame_rx_feed never misbehaves, and every non-empty 0x00-terminated
  *    chunk ends up as exactly one valid frame or exactly one bad-frame count;
  * 2. the input taken as a payload (id and seq from its first bytes) survives frame_encode ->
- *    frame_rx_feed unchanged. */
+ *    frame_rx_feed unchanged, and its wire frame is FRAME_WIRE_LEN(len) bytes long (what the
+ *    firmware checks transmit room with). */
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -66,7 +67,7 @@ static void round_trip(const uint8_t *data, size_t size)
     if (len < lo)
         return;
     uint8_t n = frame_encode(wire, id, seq, extra, data + 2, (uint8_t)len);
-    if (n == 0 || n > FRAME_WIRE_MAX || wire[n - 1] != 0 || memchr(wire, 0, n - 1))
+    if (n == 0 || n != FRAME_WIRE_LEN(len) || n > FRAME_WIRE_MAX || wire[n - 1] != 0 || memchr(wire, 0, n - 1))
         abort();
     frame_rx_init(&rx);
     for (uint8_t i = 0; i < n; i++) {

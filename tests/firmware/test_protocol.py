@@ -112,6 +112,18 @@ def test_decoder_counts_each_bad_frame_once():
                           "bad_crc": 1, "bad_length": 1, "seq_gaps": 255}
 
 
+def test_every_refusal_has_its_words():
+    """The host prints the board's reason from the one description: a fraction for an int
+    parameter is its own status with its own words, not out_of_range."""
+    from kappa.host.protocol import status_reason
+
+    assert status_reason("not_whole") == status_reason(spec.STATUS.value("not_whole"))
+    assert status_reason("not_whole").startswith("must be a whole number")
+    assert "lowered" in status_reason("armed_raise") and "disarm first" in status_reason("armed")
+    assert len({status_reason(c.name) for c in spec.STATUS.codes}) == len(spec.STATUS.codes)
+    assert status_reason(200) == "status status_200"
+
+
 def test_encode_refuses_wrong_fields():
     from kappa.host.protocol import ProtocolError
 
@@ -251,3 +263,16 @@ def test_a_burst_of_requests_gets_the_newest_answer_and_counts_the_one_dropped(f
         assert answers == [seqs[0], seqs[1], seqs[3]]
         assert b.counters()["tx_replies_dropped"] - dropped0 == 1
         assert b.decoder.counters["seq_gaps"] == 0        # nothing the board sent was lost
+
+
+def test_make_fuzz_runs_ten_million_inputs_and_make_test_does_not():
+    """`make fuzz` (the top-level Makefile) runs the libFuzzer target on the frame parser for
+    10^7 inputs; `make test` leaves it to tests/firmware/test_build.py's 10^6."""
+    import subprocess
+
+    from support import REPO
+
+    fuzz = subprocess.run(["make", "-n", "-C", str(REPO), "fuzz"], capture_output=True, text=True, check=True).stdout
+    assert "fuzz_frame -runs=10000000 " in fuzz and "-artifact_prefix=" in fuzz
+    test = subprocess.run(["make", "-n", "-C", str(REPO), "test"], capture_output=True, text=True, check=True).stdout
+    assert "fuzz" not in test
