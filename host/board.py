@@ -10,13 +10,28 @@ Parameter names come from the generated manifest (the spec's tunables) and from
 `codegen.protocol.BOARD_PARAMS` (the firmware's own); without a manifest only ids and board
 parameter names work. Refusals (a save while armed, a value out of range) raise `BoardRefused`
 with the board's status code; a board built for other definitions raises `BoardMismatch`.
+
+A link that recovers: every request that expects an answer is sent again when no answer came
+within `timeout / tries` seconds, up to `tries` times (`Board.retries` counts the resends per
+request). A resend never applies anything twice in a way that matters: GET, HELLO, COUNTERS and
+PARAM_LIST only read; SET sends the absolute value again, and a SET answered only after a
+resend is read back with GET, so the value returned is the one in force; SAVE, LOAD, RESET and
+DISARM leave the same state however often they run, and the firmware's ARM does nothing to a
+board that is already armed (the observer and the reference are not restarted). ACK and HELLO
+answers carry the request's sequence number, so an answer to any of the tries is recognised.
+Two requests are never retried, since the board cannot tell a resend from a new request:
+PIL_STEP (each one advances the observer) and DEBUG (each one injects a fault).
+
+What happens on the board is reported to `event_listeners` as `BoardEvent`s: a parameter the
+board applied, a reset or load of the table, arm and disarm confirmed, a DEBUG action, and a boot
+HELLO (the board reset). A capture records them in time order; a dashboard can show them.
 """
 
 from __future__ import annotations
 
 import struct
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -29,11 +44,15 @@ from kappa.codegen.errors import KappaError
 from kappa.host.protocol import Codec, Decoder, Frame
 from kappa.host.transport import Transport, TransportError, open_transport
 
-__all__ = ["Board", "BoardError", "BoardMismatch", "BoardRefused", "BoardTimeout", "Hello", "ParamInfo",
-           "TelemetryLayout", "expected_param_hash", "load_manifest", "DEFAULT_MANIFEST"]
+__all__ = ["Board", "BoardError", "BoardEvent", "BoardMismatch", "BoardRefused", "BoardTimeout", "Hello",
+           "ParamInfo", "TelemetryLayout", "UnknownParameter", "expected_param_hash", "load_manifest",
+           "DEFAULT_MANIFEST", "DEFAULT_TRIES"]
 
 DEFAULT_MANIFEST = paths.GENERATED_DIR / "kappa_manifest.json"
 BOOT_HELLO = 0xFFFF   # HELLO.request_seq of the HELLO a board sends when it boots
+DEFAULT_TRIES = 3     # sends of a request before it fails (see the module doc)
+LATE_ANSWER_S = 0.05  # after a resend: how long to wait for the first try's answer to drop it
+_F32_MAX = 3.4028234663852886e38
 _WIRE_TYPES = {"uint8": "B", "int8": "b", "uint16": "H", "int16": "h", "uint32": "I", "int32": "i",
                "float32": "f"}
 
@@ -44,6 +63,10 @@ class BoardError(KappaError):
 
 class BoardTimeout(BoardError, TimeoutError):
     """No answer in time."""
+
+
+class UnknownParameter(BoardError, LookupError):
+    """A parameter name or id the board's table does not have."""
 
 
 class BoardMismatch(BoardError):
@@ -57,6 +80,19 @@ class BoardRefused(BoardError):
         super().__init__(message)
         self.status = status
         self.value = value
+
+
+@dataclass(frozen=True)
+class BoardEvent:
+    """Something the board did, as confirmed by its answer (or its boot HELLO).
+
+    kind: "param" (name, value: the value applied), "params" (name "reset" or "load": the
+    whole table), "arm", "disarm", "debug" (name: the action), "boot" (text: the reset cause)."""
+
+    kind: str
+    name: str = ""
+    value: float | None = None
+    text: str = ""
 
 
 def load_manifest(path: Path | str | None = None) -> dict:
@@ -92,6 +128,11 @@ def _from_f32(value: float) -> float:
     import numpy as np
 
     return float(str(np.float32(value)))
+
+
+_EEPROM_REASONS = {"bad_magic": "is not a kappa image", "bad_version": "was saved by firmware of another layout version",
+                   "other_spec": "was saved by firmware for another spec", "bad_crc": "is corrupt (CRC mismatch)",
+                   "bad_value": "holds a value the parameter table refuses"}
 
 
 @dataclass(frozen=True)
@@ -152,6 +193,17 @@ class Hello:
         return bool(self.state & spec.STATE.value("eeprom_defaults"))
 
     @property
+    def defaults_warning(self) -> str | None:
+        """One line for a board that runs its defaults because the EEPROM image it found was
+        corrupt or another firmware's; None for a loaded image or a blank EEPROM (a new board)."""
+        if self.eeprom in ("loaded", "blank"):
+            return None
+        reason = _EEPROM_REASONS.get(self.eeprom) or next(
+            (f"gave {c.doc}" for c in spec.EEPROM_STATUS.codes if c.name == self.eeprom), "is not valid")
+        return (f"the board booted from its default parameters: the image in its EEPROM {reason} (HELLO eeprom"
+                f" {self.eeprom}); `kappa param save` replaces it with the values in force")
+
+    @property
     def generator_text(self) -> str:
         """The generator version as major.minor."""
         return f"{self.generator_version >> 8}.{self.generator_version & 0xFF}"
@@ -200,18 +252,29 @@ class TelemetryLayout:
 
 
 class Board:
-    """Request/answer client over a Transport; telemetry is queued as it arrives."""
+    """Request/answer client over a Transport; telemetry is queued as it arrives.
 
-    def __init__(self, transport: Transport, manifest: dict | None = None, timeout: float = 5.0) -> None:
+    timeout: the longest one request waits for its answer in all [s], shared by its `tries`
+    sends (see the module doc). `retries` counts the resends by request name; `event_listeners`
+    get a BoardEvent for every change the board confirmed; `frame_listeners` every frame."""
+
+    def __init__(self, transport: Transport, manifest: dict | None = None, timeout: float = 5.0,
+                 tries: int = DEFAULT_TRIES) -> None:
+        if tries < 1:
+            raise ValueError("tries must be at least 1")
         self.transport = transport
         self.serial = transport.serial
         self.timeout = timeout
+        self.tries = tries
         self.codec = Codec()
         self.decoder = Decoder("board", joined=True)   # the port may open mid-frame
         self._frames: deque[Frame] = deque()
         self.telemetry_frames: deque[Frame] = deque(maxlen=100_000)
         self.hellos: list[Frame] = []            # every HELLO seen, asked for or not (boots)
         self.frame_listeners: list[Callable[[Frame], None]] = []  # called for every frame, in order
+        self.event_listeners: list[Callable[[BoardEvent], None]] = []
+        self.retries: Counter[str] = Counter()   # resends by request name
+        self.in_flight: str | None = None        # the request awaiting its answer, if any
         self._last_sent = 0.0
         self.keepalive_s = 0.05
         self.use_manifest(manifest)
@@ -230,8 +293,9 @@ class Board:
             self._names[spec.BOARD_PARAM_BASE + i] = (p.name, p.unit, p.kind)
 
     @classmethod
-    def open(cls, url: str = "sim", manifest: dict | None = None, timeout: float = 5.0, **kwargs) -> "Board":
-        return cls(open_transport(url, **kwargs), manifest, timeout)
+    def open(cls, url: str = "sim", manifest: dict | None = None, timeout: float = 5.0,
+             tries: int = DEFAULT_TRIES, **kwargs) -> "Board":
+        return cls(open_transport(url, **kwargs), manifest, timeout, tries)
 
     def close(self) -> None:
         self.transport.close()
@@ -241,6 +305,20 @@ class Board:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    @property
+    def retry_count(self) -> int:
+        """Resends of all requests so far."""
+        return sum(self.retries.values())
+
+    @property
+    def try_timeout(self) -> float:
+        """How long one send of a request waits for its answer [s]."""
+        return self.timeout / self.tries
+
+    def _emit(self, event: BoardEvent) -> None:
+        for listener in list(self.event_listeners):
+            listener(event)
 
     # ------------------------------------------------------------------ link
     def send(self, name: str, **fields) -> int:
@@ -290,6 +368,9 @@ class Board:
             else:
                 if f.name == "hello":
                     self.hellos.append(f)
+                    if f["request_seq"] == BOOT_HELLO:
+                        causes = spec.RESET_CAUSE.names_of(f["reset_cause"])
+                        self._emit(BoardEvent("boot", text=f"reset cause {', '.join(causes) or 'unknown'}"))
                 self._frames.append(f)
         return len(frames)
 
@@ -314,16 +395,54 @@ class Board:
             pass
         self._frames = deque(f for f in self._frames if name is not None and f.name != name)
 
-    def _command(self, name: str, **fields) -> str:
-        seq = self.send(name, **fields)
+    def request(self, name: str, answer: str, match: Callable[[Frame, list[int]], bool] | None = None,
+                tries: int | None = None, keepalive: bool = False, **fields) -> tuple[Frame, int]:
+        """Send `name` and wait for its `answer`, sending again (bounded, see the module doc) when
+        none came in time; `match(frame, seqs)` tells an answer to one of the sends (seqs: their
+        sequence numbers). Returns (the answer, how many sends it took)."""
+        tries = self.tries if tries is None else tries
+        match = match or (lambda f, seqs: True)
+        per_try = self.timeout / tries
+        seqs: list[int] = []
+        outer, self.in_flight = self.in_flight, name
+        try:
+            return self._tries(name, answer, match, tries, per_try, seqs, keepalive, fields)
+        finally:
+            self.in_flight = outer
+
+    def _tries(self, name, answer, match, tries, per_try, seqs, keepalive, fields) -> tuple[Frame, int]:
+        for attempt in range(1, tries + 1):
+            seqs.append(self.send(name, **fields))
+            try:
+                frame = self.wait(answer, lambda f: match(f, seqs), timeout=per_try, keepalive=keepalive)
+            except BoardTimeout:
+                if attempt == tries:
+                    raise BoardTimeout(f"no {answer.upper()} from the board in answer to {name.upper()}: "
+                                       f"{tries} tr{'ies' if tries > 1 else 'y'} of {per_try:.3g} s each"
+                                       ) from None
+                self.retries[name] += 1
+                continue
+            if attempt > 1:   # the first send's answer may still come: drop it, not the next request's
+                self._drop_late(answer, lambda f: match(f, seqs))
+            return frame, attempt
+        raise AssertionError("unreachable")
+
+    def _drop_late(self, answer: str, match: Callable[[Frame], bool]) -> None:
+        end = time.monotonic() + LATE_ANSWER_S
+        while time.monotonic() < end:
+            self.pump(0.01)
+        self._frames = deque(f for f in self._frames if not (f.name == answer and match(f)))
+
+    def _command(self, name: str, tries: int | None = None, **fields) -> str:
         msg_id = spec.message(name).id
-        ack = self.wait("ack", lambda f: f["request_id"] == msg_id and f["request_seq"] == seq)
+        ack, _ = self.request(name, "ack", lambda f, seqs: f["request_id"] == msg_id and f["request_seq"] in seqs,
+                              tries=tries, **fields)
         return spec.STATUS.name_of(ack["status"])
 
     def _checked(self, name: str, **fields) -> None:
         status = self._command(name, **fields)
         if status != "ok":
-            why = next((c.doc for c in spec.STATUS.codes if c.name == status), "")
+            why = _status_doc(status)
             if status == "fault":  # say which: the latched fault bits HELLO reports
                 latched = [n for n in self.hello().state_names if n.startswith("fault_")]
                 why = f"{why}; fault bits set: {', '.join(latched) or 'none'}"
@@ -331,8 +450,8 @@ class Board:
 
     # ------------------------------------------------------------------ identity
     def hello(self) -> Hello:
-        seq = self.send("hello_request")
-        return Hello.from_frame(self.wait("hello", lambda f: f["request_seq"] == seq))
+        frame, _ = self.request("hello_request", "hello", lambda f, seqs: f["request_seq"] in seqs)
+        return Hello.from_frame(frame)
 
     def boots(self) -> list[Hello]:
         """The boot HELLOs received so far (each a reset of the board since the port opened)."""
@@ -383,62 +502,94 @@ class Board:
         try:
             return self._ids[name_or_id]
         except KeyError:
-            raise BoardError(f"no parameter {name_or_id!r}; known: {', '.join(self._ids)}") from None
+            raise UnknownParameter(f"no parameter {name_or_id!r}; known: {', '.join(self._ids)}") from None
 
     def param_name(self, pid: int) -> str:
         return self._names.get(pid, (f"param_{pid}", "", ""))[0]
 
-    def _param_value(self, name: str, pid: int, **fields) -> Frame:
-        self.send(name, **fields)
-        return self.wait("param_value", lambda f: f["id"] == pid)
+    def param_unit(self, name_or_id: str | int) -> str:
+        """The parameter's unit (from the manifest or codegen.protocol; "" if it has none)."""
+        return self._names.get(self.param_id(name_or_id), ("", "", ""))[1]
 
     def param_get(self, name_or_id: str | int) -> float:
         pid = self.param_id(name_or_id)
-        f = self._param_value("param_get", pid, id=pid)
+        f, _ = self.request("param_get", "param_value", lambda f, seqs: f["id"] == pid, id=pid)
         if f["status"] != spec.STATUS.value("ok"):
-            raise BoardRefused(f"PARAM_GET {self.param_name(pid)}: {spec.STATUS.name_of(f['status'])}",
-                               spec.STATUS.name_of(f["status"]))
+            status = spec.STATUS.name_of(f["status"])
+            raise BoardRefused(f"PARAM_GET {self.param_name(pid)}: {status} ({_status_doc(status)})", status)
         return f["value"]
 
     def param_set(self, name_or_id: str | int, value: float) -> float:
-        """Set a parameter; returns the value the board applied (raises BoardRefused if kept)."""
+        """Set a parameter; returns the value the board applied (raises BoardRefused if kept).
+
+        A value beyond float32 (what the board stores) is refused here, without a request."""
         pid = self.param_id(name_or_id)
-        f = self._param_value("param_set", pid, id=pid, value=float(value))
+        value = float(value)
+        if abs(value) > _F32_MAX and abs(value) != float("inf"):
+            raise BoardRefused(f"{self.param_name(pid)} = {value!r} refused: out_of_range (beyond the float32 the"
+                               f" board stores, |value| <= {_F32_MAX:.6g})", "out_of_range")
+        f, sends = self.request("param_set", "param_value", lambda f, seqs: f["id"] == pid, id=pid, value=value)
         status = spec.STATUS.name_of(f["status"])
         if status != "ok":
-            raise BoardRefused(f"{self.param_name(pid)} = {value!r} refused: {status}"
+            why = "" if status in ("out_of_range", "not_finite") else f", {_status_doc(status)}"
+            raise BoardRefused(f"{self.param_name(pid)} = {value!r} refused: {status}{why}"
                                f" (the board keeps {f['value']:g})", status, f["value"])
-        return f["value"]
+        applied = f["value"]
+        if sends > 1:     # the answer may be a late one of another request for this id: read it back
+            applied = self.param_get(pid)
+        self._emit(BoardEvent("param", self.param_name(pid), applied))
+        return applied
 
     def param_list(self) -> list[ParamInfo]:
+        """The whole parameter table; rows lost on the link are asked for again from their index
+        (PARAM_LIST start=i), at most `tries` requests in all."""
         self.discard("param_info")
-        self.send("param_list", start=0)
-        rows: list[ParamInfo] = []
-        count = None
-        while count is None or len(rows) < count:
-            f = self.wait("param_info")
-            count = f["count"]
-            name, unit, _ = self._names.get(f["id"], (f"param_{f['id']}", "", ""))
-            kind = "int" if f["kind"] == 1 else "float"
-            rows.append(ParamInfo(f["index"], f["id"], name, kind, f["value"], f["min"], f["max"],
-                                  f["default_value"], unit))
-        return rows
+        rows: dict[int, ParamInfo] = {}
+        count: int | None = None
+        start = 0
+        for attempt in range(1, self.tries + 1):
+            self.send("param_list", start=start)
+            while count is None or len(rows) < count:
+                try:
+                    f = self.wait("param_info", timeout=self.try_timeout)
+                except BoardTimeout:
+                    break
+                count = f["count"]
+                name, unit, _ = self._names.get(f["id"], (f"param_{f['id']}", "", ""))
+                kind = "int" if f["kind"] == 1 else "float"
+                rows[f["index"]] = ParamInfo(f["index"], f["id"], name, kind, f["value"], f["min"], f["max"],
+                                             f["default_value"], unit)
+            if count is not None and len(rows) >= count:
+                if attempt > 1:
+                    self._drop_late("param_info", lambda f: True)
+                return [rows[i] for i in sorted(rows)]
+            missing = [i for i in range(count or 1) if i not in rows]
+            start = missing[0]
+            if attempt < self.tries:
+                self.retries["param_list"] += 1
+        have = f"{len(rows)} of {count}" if count is not None else "none"
+        raise BoardTimeout(f"PARAM_LIST: {have} PARAM_INFO rows from the board in {self.tries} requests of"
+                           f" {self.try_timeout:.3g} s each")
 
     def save(self) -> None:
         self._checked("param_save")
 
     def load(self) -> None:
         self._checked("param_load")
+        self._emit(BoardEvent("params", "load"))
 
     def reset_params(self) -> None:
         self._checked("param_reset")
+        self._emit(BoardEvent("params", "reset"))
 
     # ------------------------------------------------------------------ running
     def arm(self) -> None:
         self._checked("arm")
+        self._emit(BoardEvent("arm"))
 
     def disarm(self) -> None:
         self._checked("disarm")
+        self._emit(BoardEvent("disarm"))
 
     def heartbeat(self) -> None:
         self.send("heartbeat")
@@ -447,21 +598,25 @@ class Board:
         self.send("reference", r=r, rd=rd, rdd=rdd)
 
     def debug(self, action: str) -> str:
-        return self._command("debug", action=spec.DEBUG_ACTIONS.value(action), magic=spec.DEBUG_MAGIC)
+        """A failsafe test (DEBUG_ACTIONS); sent once, never retried (each one injects a fault)."""
+        status = self._command("debug", tries=1, action=spec.DEBUG_ACTIONS.value(action), magic=spec.DEBUG_MAGIC)
+        if status == "ok":
+            self._emit(BoardEvent("debug", action))
+        return status
 
     def pil_step(self, y: float, gyro: float, r: float, rd: float, rdd: float, reset: bool = False) -> dict:
-        """One kappa_step on the board; returns status, state, cycles, u, u_unc, kappa, xh."""
-        self.send("pil_step", flags=spec.PIL_FLAGS.value("reset") if reset else 0,
-                  y=y, gyro=gyro, r=r, rd=rd, rdd=rdd)
-        f = self.wait("pil_result")
+        """One kappa_step on the board; returns status, state, cycles, u, u_unc, kappa, xh.
+        Sent once, never retried: a second PIL_STEP would advance the observer again."""
+        f, _ = self.request("pil_step", "pil_result", tries=1,
+                            flags=spec.PIL_FLAGS.value("reset") if reset else 0, y=y, gyro=gyro, r=r, rd=rd, rdd=rdd)
         status = spec.STATUS.name_of(f["status"])
         if status != "ok":
             raise BoardRefused(f"PIL_STEP refused: {status}", status)
         return dict(f.fields)
 
     def counters(self) -> dict:
-        self.send("counters_request")
-        return dict(self.wait("counters").fields)
+        f, _ = self.request("counters_request", "counters")
+        return dict(f.fields)
 
     def telemetry(self, count: int | None = None, duration_s: float | None = None,
                   keepalive: bool = False, timeout: float | None = None, fresh: bool = False) -> list[dict]:
@@ -491,3 +646,8 @@ class Board:
             if now > deadline:
                 raise BoardTimeout(f"{len(rows)} telemetry records in {now - start:.1f} s, wanted {count}")
             self.pump(0.01, keepalive)
+
+
+def _status_doc(status: str) -> str:
+    """What a STATUS code means (codegen.protocol), for the one-line refusals."""
+    return next((c.doc for c in spec.STATUS.codes if c.name == status), status)

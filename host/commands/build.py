@@ -30,8 +30,14 @@ def run(args: argparse.Namespace) -> int:
     from kappa.codegen.specs import DEFAULT_SPEC
     from kappa.host import firmware
 
+    from kappa.host.outputs import check_destination
+    from kappa.host.progress import step
+
+    if args.out is not None:
+        check_destination(args.out, "--out", "dir")
     spec = None if args.spec == DEFAULT_SPEC else args.spec
-    result = firmware.build(args.out, spec=spec, baud=args.baud, numeric=args.numeric)
+    with step("kappa build", f"building the firmware ({args.spec}, {args.numeric}, avr-gcc)"):
+        result = firmware.build(args.out, spec=spec, baud=args.baud, numeric=args.numeric)
     if args.json:
         print_json(result.to_json())
         return 0

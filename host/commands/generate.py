@@ -73,7 +73,13 @@ def run(args: argparse.Namespace) -> int:
     from kappa.codegen import generate as gen
     from kappa.codegen.specs import load_spec
 
-    spec = load_spec(args.spec)
+    from kappa.host.outputs import check_destination
+    from kappa.host.progress import step
+
+    if args.out is not None and not args.check:
+        check_destination(args.out, "--out", "dir")   # before the work: one line, nothing written
+    with step("kappa generate", f"loading the spec {args.spec}"):
+        spec = load_spec(args.spec)
     options = options_from(args)
     out = args.out if args.out is not None else paths.default_generate_dir()
     if args.numeric == "fixed":
@@ -87,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"{out} is up to date", file=sys.stderr)
         return 1 if differ else 0
-    written = gen.generate(spec, options, out, args.numeric)
+    with step("kappa generate", f"generating the C for {spec.name}"):
+        written = gen.generate(spec, options, out, args.numeric)  # each file written whole (codegen.generate)
     if args.json:
         print_json({"spec": spec.name, "hash32": f"0x{spec.hash32:08X}", "options": options.label,
                     "numeric": args.numeric, "files": {k: str(v) for k, v in written.items()}})

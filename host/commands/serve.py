@@ -22,7 +22,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from kappa.host.commands.common import read_manifest
+from kappa.host.commands.common import check_eeprom, number, read_manifest
 from kappa.host.commands.emulated import add_emulated_board_arguments, check_plant_options, emulated_firmware, pin_plant_for
 
 DEFAULT_TCP_PORT = 5760
@@ -31,9 +31,9 @@ DEFAULT_TCP_PORT = 5760
 def register(sub) -> None:
     parser = sub.add_parser("serve", help="keep an emulated board running on a TCP port (--port socket://...)",
                             description=__doc__.splitlines()[0])
-    parser.add_argument("--tcp", type=int, default=DEFAULT_TCP_PORT,
+    parser.add_argument("--tcp", type=number(0, 65535, integer=True), default=DEFAULT_TCP_PORT,
                         help=f"TCP port on 127.0.0.1 (default {DEFAULT_TCP_PORT}; 0: any free port, printed)")
-    parser.add_argument("--duration", type=float, default=None,
+    parser.add_argument("--duration", type=number(0, open_min=True, unit="s"), default=None,
                         help="stop after this many seconds (default: until Ctrl-C)")
     add_emulated_board_arguments(parser)
     parser.set_defaults(func=run)
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     elf, manifest_path = emulated_firmware(args)
     manifest = read_manifest(manifest_path)
     plant = pin_plant_for(args.spec, manifest, args) if args.plant else None
-    Path(args.eeprom).parent.mkdir(parents=True, exist_ok=True)
+    check_eeprom(args.eeprom)
     board = EmulatedBoard(elf or firmware.default_elf(), realtime=True, eeprom=Path(args.eeprom),
                           extra_args=plant.harness_args if plant else (), tcp_port=args.tcp)
     try:

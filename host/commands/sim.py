@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from kappa.codegen.errors import ScenarioError
-from kappa.host.commands.common import add_spec_argument, print_json
+from kappa.host.commands.common import add_spec_argument, print_json, print_table
+from kappa.host.outputs import Outputs
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,20 +56,24 @@ def run(args: argparse.Namespace, kappa_backend=None, what: str = "simulation") 
     limit = spec.tunable("torque_limit").default
     for name in names:  # refuse bad overrides before any run starts
         resolve_settings(spec, SCENARIOS[name], overrides_from(args))
-    results = []
-    for name in names:
-        if not args.json:
-            print(f"running {name} ({what}) ...", file=sys.stderr)
-        results.append(run_scenario(name, overrides_from(args), kappa_backend, spec, progress=not args.json))
-    for result in results:
-        if args.plot:
-            report.write_plot(result, args.plot, limit)
-        if args.csv:
-            report.write_csv(result, args.csv)
-    if args.report:
-        path = report.write_report(results, args.report, limit)
-        if not args.json:
-            print(f"report written to {path}", file=sys.stderr)
+    with Outputs() as outputs:  # every output whole, or none (host.outputs); refused before the runs
+        plot_dir = outputs.directory(args.plot, "--plot") if args.plot else None
+        csv_path = outputs.file(args.csv, "--csv") if args.csv else None
+        report_dir = outputs.directory(args.report, "--report") if args.report else None
+        results = []
+        for name in names:
+            if not args.json:
+                print(f"running {name} ({what}) ...", file=sys.stderr)
+            results.append(run_scenario(name, overrides_from(args), kappa_backend, spec, progress=not args.json))
+        for result in results:
+            if plot_dir:
+                report.write_plot(result, plot_dir, limit)
+            if csv_path:
+                report.write_csv(result, csv_path)
+        if report_dir:
+            path = outputs.final_path(report.write_report(results, report_dir, limit))
+    if args.report and not args.json:
+        print(f"report written to {path}", file=sys.stderr)
     if args.json:
         print_json(results[0].to_json() if len(results) == 1 else {"scenarios": [r.to_json() for r in results]})
     else:
@@ -78,17 +83,12 @@ def run(args: argparse.Namespace, kappa_backend=None, what: str = "simulation") 
 
 
 def _print_summary(result) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"{result.name}: {result.title}")
-    for col in ("run", "RMS err [rad]", "max err [rad]", "peak tau [N m]", "RMS tau [N m]", "saturated"):
-        table.add_column(col)
-    for r in result.runs:
-        m = r.metrics
-        table.add_row(r.label, f"{m['rms_error_rad']:.4f}", f"{m['max_error_rad']:.4f}",
-                      f"{m['peak_torque_nm']:.3f}", f"{m['rms_torque_nm']:.3f}", f"{m['saturated_fraction']:.3f}")
-    console = Console()
-    console.print(table)
+    """The runs' metrics as a table (plain text, never cut, when stdout is not a terminal) and
+    each claim checked."""
+    columns = ["run", "RMS err [rad]", "max err [rad]", "peak tau [N m]", "RMS tau [N m]", "saturated"]
+    rows = [[r.label, f"{r.metrics['rms_error_rad']:.4f}", f"{r.metrics['max_error_rad']:.4f}",
+             f"{r.metrics['peak_torque_nm']:.3f}", f"{r.metrics['rms_torque_nm']:.3f}",
+             f"{r.metrics['saturated_fraction']:.3f}"] for r in result.runs]
+    print_table(f"{result.name}: {result.title}", columns, rows, right=tuple(columns[1:]))
     for c in result.claims:
-        console.print(f"  [{'green' if c.holds else 'red'}]{'holds' if c.holds else 'FAILS'}[/] {c.text}: {c.measured}")
+        print(f"  {'holds' if c.holds else 'FAILS'} {c.text}: {c.measured}")

@@ -81,7 +81,7 @@ def test_platformio_flags_build_the_sources_it_selects(tmp_path, env):
 
 
 def test_flash_needs_an_existing_port(capsys):
-    assert main(["flash", "--port", "/dev/kappa-no-such-port", "--hex", str(REPO / "platformio.ini")]) == 2
+    assert main(["flash", "--port", "/dev/kappa-no-such-port", "--hex", str(REPO / "platformio.ini")]) == 1  # runtime
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "kappa flash: error:" in err
     assert ("no board at /dev/kappa-no-such-port" in err) or ("avrdude not found" in err)

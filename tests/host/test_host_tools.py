@@ -165,7 +165,8 @@ def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):
     assert out.returncode == 3, out.stderr
     summary = json.loads(out.stdout)
     name, t_ms = summary["faults"].removesuffix("ms").split("@")
-    assert name == "fault_range"
+    assert name == "fault_range" and summary["fault_list"] == [{"fault": "fault_range", "t_ms": int(t_ms)}]
+    assert summary["reboots"] == 0 and summary["reboot_list"] == []
     assert "the board raised fault_range at t = " in out.stderr and "position range" in out.stderr
     cap = read_capture(out_file).columns
     # the first record past the fault's time is disarmed: torque 0; the one before still drove
@@ -207,14 +208,14 @@ def test_a_capture_counts_the_periods_the_board_missed(tmp_path, fw, sample_time
         summary = capture(board, path, None, {}, until=until)
         after = board.counters()
     assert before["overruns"] == 0 and before["period_cycles_max"] < 0.1 * sample_time_s * 16e6
-    assert after["overruns"] == expected and summary["overruns"] == str(expected)
+    assert after["overruns"] == expected and summary["overruns"] == expected
     assert after["period_cycles_max"] == 0xFFFF
-    assert summary["faults"] == "none" and summary["lost_frames"] == "0"
+    assert summary["faults"] == "none" and summary["lost_frames"] == 0 and summary["reboots"] == 0
     column = read_capture(path).columns["overruns"]
     assert column[0] == 0 and column[-1] == expected and np.count_nonzero(np.diff(column)) == 1
-    assert [label for _, label in capture_events(path)] == [f"overruns ({expected})"]
+    assert [label for _, label in capture_events(path)] == ["DEBUG stall", f"overruns ({expected})"]  # in order
     assert f"missed {expected} control periods" in OverrunCount.warning(summary)
-    assert OverrunCount.warning({**summary, "overruns": "0"}) is None
+    assert OverrunCount.warning({**summary, "overruns": 0}) is None
 
 
 def test_the_emulated_board_runs_another_spec_with_its_plant(tmp_path, fw):
@@ -235,7 +236,7 @@ def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):
     out_file = tmp_path / "cap.csv"
     out = kappa("telemetry", "capture", "--port", "sim", "--manifest", str(tmp_path / "kappa_manifest.json"),
                 "--duration", "1", "--out", str(out_file))
-    assert out.returncode == 2
+    assert out.returncode == 1  # a runtime failure: the board is not the manifest's
     assert "the board runs spec 'lever_arm'" in out.stderr and "not 'damped_pendulum'" in out.stderr
     hint = out.stderr.strip().split("to talk to the board as it is, --manifest ")[1]  # the board's own
     assert Path(hint).resolve() == REPO / "firmware/generated/kappa_manifest.json"
@@ -253,7 +254,7 @@ def test_ten_seconds_at_100_hz_lose_no_frame(tmp_path, fw, suffix, url):
         summary = capture(board, path, None, {"test": "1"}, arm=False,
                           until=lambda: seen.count("telemetry") >= FRAMES_10S + 1)
     cap = read_capture(path)
-    assert summary["gaps"] == "0" and summary["lost_frames"] == "0"
+    assert summary["gaps"] == 0 and summary["lost_frames"] == 0
     assert len(cap) >= FRAMES_10S + 1
     t_ms = cap.columns["t_ms"]
     assert t_ms[FRAMES_10S] - t_ms[0] == 10_000  # exactly 10 s of board time, every 10 ms frame present
@@ -315,10 +316,10 @@ def test_corruption_on_the_link_is_detected_and_counted_exactly(tmp_path, fw):
                           until=lambda: len(count) >= 600 and bad_at_telemetry[0] - bad_before == link.corrupted)
         dropped = board.decoder.bad_frames - bad_before
     assert link.corrupted >= 20
-    assert int(summary["lost_frames"]) == link.corrupted == dropped
-    assert int(summary["gaps"]) == link.corrupted  # never two neighbours: one gap each
+    assert summary["lost_frames"] == link.corrupted == dropped
+    assert summary["gaps"] == link.corrupted  # never two neighbours: one gap each
     cap = read_capture(path)
-    assert cap.summary["lost_frames"] == str(link.corrupted)
+    assert cap.summary["lost_frames"] == link.corrupted
 
 
 def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
@@ -357,10 +358,10 @@ def test_kappa_serve_keeps_one_board_between_commands(tmp_path, fw):
         holder = serial.serial_for_url(url, timeout=0.5)      # another client holds the board
         busy = kappa("param", "get", "prediction_time", "--port", url)
         holder.close()
-        assert busy.returncode == 2 and len(busy.stderr.strip().splitlines()) == 1
+        assert busy.returncode == 1 and len(busy.stderr.strip().splitlines()) == 1  # a runtime failure
         assert "was lost" in busy.stderr and "one client at a time" in busy.stderr
         taken = kappa("serve", "--tcp", url.rsplit(":", 1)[1], "--eeprom", str(tmp_path / "e2.bin"), "--duration", "1")
-        assert taken.returncode == 2 and "Address already in use" in taken.stderr  # a second server: one line
+        assert taken.returncode == 1 and "Address already in use" in taken.stderr  # a second server: one line
     finally:
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
@@ -385,5 +386,5 @@ def test_the_live_view_runs_beside_the_capture(tmp_path, fw):
     with open_board(fw) as board:
         board.check()
         summary = capture(board, path, 1.0, {}, live=True)
-    assert int(summary["frames"]) >= 50 and summary["lost_frames"] == "0" and summary["faults"] == "none"
-    assert len(read_capture(path)) == int(summary["frames"])
+    assert summary["frames"] >= 50 and summary["lost_frames"] == 0 and summary["faults"] == "none"
+    assert len(read_capture(path)) == summary["frames"]

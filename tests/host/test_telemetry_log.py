@@ -40,10 +40,12 @@ def test_round_trip_with_metadata_and_gaps(tmp_path, suffix):
     for f in frames(600, skip={100, 300, 301}):  # crosses the 8-bit sequence wrap twice
         w.write(*f)
     summary = w.close({"faults": "fault_range@1234ms"})
-    assert summary["gaps"] == "2" and summary["lost_frames"] == "3" and summary["frames"] == "597"
+    assert (summary["gaps"], summary["lost_frames"], summary["frames"]) == (2, 3, 597)
     cap = read_capture(path)
-    assert cap.metadata == META
-    assert cap.summary == summary  # the extra entries too, in both formats
+    assert {k: cap.metadata[k] for k in META} == META
+    assert cap.metadata["capture.format"] == "2" and int(cap.metadata["capture.start_epoch_ns"]) > 0
+    assert cap.summary == summary  # the extra entries too, numbers as numbers, in both formats
+    assert cap.problems == [] and cap.complete
     assert cap.fields == FIELDS and len(cap) == 597
     expected = [f for f in frames(600, skip={100, 300, 301})]
     np.testing.assert_array_equal(cap.columns["u"], [f[2]["u"] for f in expected])
@@ -86,10 +88,13 @@ def test_a_killed_capture_is_still_readable(tmp_path, suffix):
     time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    cap = read_capture(path)
+    assert not path.exists()               # never renamed: no file passes for a finished capture
+    (partial,) = tmp_path.glob(f".killed.kappa-tmp-*{suffix}")
+    cap = read_capture(partial)            # the temporary file holds everything up to the kill
     assert len(cap) >= 200
     np.testing.assert_array_equal(cap.columns["y"], np.arange(len(cap)))
-    assert cap.metadata == META
+    assert {k: cap.metadata[k] for k in META} == META
+    assert not cap.complete and "without the capture's summary" in cap.problems[-1].what
 
 
 def test_bad_paths_are_one_clear_error(tmp_path):
