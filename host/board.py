@@ -23,8 +23,8 @@ Two requests are never retried, since the board cannot tell a resend from a new 
 PIL_STEP (each one advances the observer) and DEBUG (each one injects a fault).
 
 What happens on the board is reported to `event_listeners` as `BoardEvent`s: a parameter the
-board applied, a reset or load of the table, arm and disarm confirmed, a DEBUG action, and a boot
-HELLO (the board reset). A capture records them in time order; a dashboard can show them.
+board applied, a reset or load of the table, arm and disarm confirmed, a DEBUG action, a boot
+HELLO (the board reset), and each resend of a request. A capture records them in time order; a dashboard can show them.
 """
 
 from __future__ import annotations
@@ -87,7 +87,8 @@ class BoardEvent:
     """Something the board did, as confirmed by its answer (or its boot HELLO).
 
     kind: "param" (name, value: the value applied), "params" (name "reset" or "load": the
-    whole table), "arm", "disarm", "debug" (name: the action), "boot" (text: the reset cause)."""
+    whole table), "arm", "disarm", "debug" (name: the action), "boot" (text: the reset cause),
+    "retry" (name: the request sent again, text: why)."""
 
     kind: str
     name: str = ""
@@ -421,6 +422,7 @@ class Board:
                                        f"{tries} tr{'ies' if tries > 1 else 'y'} of {per_try:.3g} s each"
                                        ) from None
                 self.retries[name] += 1
+                self._emit(BoardEvent("retry", name, text=f"no {answer.upper()} within {per_try:.3g} s: sent again"))
                 continue
             if attempt > 1:   # the first send's answer may still come: drop it, not the next request's
                 self._drop_late(answer, lambda f: match(f, seqs))
@@ -567,6 +569,7 @@ class Board:
             start = missing[0]
             if attempt < self.tries:
                 self.retries["param_list"] += 1
+                self._emit(BoardEvent("retry", "param_list", text=f"PARAM_INFO rows from {start} on missing: asked again"))
         have = f"{len(rows)} of {count}" if count is not None else "none"
         raise BoardTimeout(f"PARAM_LIST: {have} PARAM_INFO rows from the board in {self.tries} requests of"
                            f" {self.try_timeout:.3g} s each")

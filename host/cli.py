@@ -22,8 +22,10 @@ EXIT_OK, EXIT_RUNTIME, EXIT_USAGE, EXIT_BOARD_FAULT = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130      # Ctrl-C (128 + SIGINT), as a shell reports it
 EXIT_BROKEN_PIPE = 141      # stdout closed early (128 + SIGPIPE), as `kappa ... | head` in a shell
 
-#: Board statuses that say the request itself was wrong (fix the command line): exit 2.
-_USAGE_STATUSES = {"unknown_param", "out_of_range", "not_finite", "bad_request", "not_whole"}
+#: Board statuses that say the board's state refused the request (not the request's value): exit 1.
+#: "fault" is exit 3; every other status (out_of_range, not_finite, unknown_param, a whole number
+#: wanted, ...) says the request itself was wrong: exit 2.
+_RUNTIME_STATUSES = {"armed", "eeprom_invalid", "no_gyro", "position_out_of_range"}
 
 EXIT_STATUS_HELP = f"""\
 exit status:
@@ -84,7 +86,7 @@ def exit_status(exc: BaseException) -> int:
     if isinstance(status, str):
         if status == "fault":
             return EXIT_BOARD_FAULT
-        return EXIT_USAGE if status in _USAGE_STATUSES else EXIT_RUNTIME
+        return EXIT_RUNTIME if status in _RUNTIME_STATUSES else EXIT_USAGE
     if isinstance(exc, OSError):                   # before ValueError: TransportError is both
         return EXIT_RUNTIME
     if isinstance(exc, (ValueError, LookupError)):

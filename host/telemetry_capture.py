@@ -17,7 +17,8 @@ the file, and so are the events, in time order with the frames:
 - arm, disarm: confirmed by the board's ACK (name "host"), or the armed bit lost to a fault
   (name: the fault);
 - debug: a DEBUG action sent (a failsafe test);
-- note: a scheduled action the board refused.
+- retry: a request sent again because its answer was lost (Board's retries);
+- note: a scheduled action the board refused, or parameters that could not be read back.
 
 COUNTERS is asked for once a second (without waiting for it): its uptime tells a reboot even
 when telemetry is off, and its counts end up in the summary.
@@ -249,6 +250,8 @@ class BoardWatch:
             self.record(e.kind, "host", None, f"{e.kind}ed by the host")
         elif e.kind == "debug":
             self.record("debug", e.name, None, f"DEBUG {e.name}")
+        elif e.kind == "retry":
+            self.record("retry", e.name, None, e.text)
 
     def table(self, rows, why: str) -> None:
         """The parameter table read again: each value that differs from the one known is an event."""

@@ -69,6 +69,10 @@ class CaptureFileError(KappaError):
     """A capture file that cannot be written or read."""
 
 
+class NoCaptureFile(CaptureFileError, LookupError):
+    """The capture file named does not exist (a usage error: exit status 2)."""
+
+
 class GapCounter:
     """Counts frames lost between received sequence numbers (modulo `modulus`, wrap-around safe)."""
 
@@ -312,7 +316,7 @@ def read_capture(path: Path) -> Capture:
     damaged afterwards: what cannot be read is in `Capture.problems`."""
     path = Path(path)
     if not path.is_file():
-        raise CaptureFileError(f"no such capture file: {path}")
+        raise NoCaptureFile(f"no such capture file: {path}")
     try:
         if path.suffix.lower() == ".mcap":
             return _read_mcap(path)
@@ -370,14 +374,15 @@ def _read_csv(path: Path) -> Capture:
             continue
         data_rows += 1
         where = f"line {number} (row {data_rows})"
+        if last and not ends_cleanly:          # the writer ends every row with a newline
+            problems.append(Problem(where, "the file ends inside this row (the writer was stopped mid-row);"
+                                    " skipped"))
+            continue
         if summary_started:
             problems.append(Problem(where, "a row after the capture's summary; skipped"))
             continue
         if len(cells) != len(header):
-            what = (f"{len(cells)} cells where the header has {len(header)}"
-                    + ("; the file ends inside this row (the writer was stopped mid-row)"
-                       if last and not ends_cleanly else ""))
-            problems.append(Problem(where, what + "; skipped"))
+            problems.append(Problem(where, f"{len(cells)} cells where the header has {len(header)}; skipped"))
             continue
         row = dict(zip(header, cells))
         kind = row.get("event", "")
@@ -571,6 +576,7 @@ def _read_mcap(path: Path) -> Capture:
         else:
             problems.append(Problem(f"byte {offset}", f"a message on an unknown channel {m.channel_id}; skipped"))
     _count_lost_across(problems, messages, topic_of)
+    problems.sort(key=lambda p: int(p.where.split()[1].split("-")[0]))   # in the file's order
     complete = bool(summary)
     if not complete:
         problems.append(Problem(f"byte {pos}", "the file ends here without the capture's summary: the capture"

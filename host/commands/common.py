@@ -93,6 +93,8 @@ def _jsonable(obj: object) -> object:
         return [_jsonable(v) for v in obj]
     if isinstance(obj, bool) or obj is None or isinstance(obj, str):
         return obj
+    if getattr(obj, "ndim", 0) and hasattr(obj, "tolist"):     # a numpy array
+        return _jsonable(obj.tolist())
     if hasattr(obj, "item") and callable(obj.item) and not isinstance(obj, (int, float)):
         try:
             obj = obj.item()          # a numpy scalar
@@ -185,6 +187,18 @@ def check_eeprom(path) -> None:
     if path.exists() and not path.is_file():
         raise UsageError(f"--eeprom {path}: not a regular file")
     path.parent.mkdir(parents=True, exist_ok=True)
+
+
+def with_progress(backend, prefix: str, what: str):
+    """A scenario's KappaBackend whose every call (it builds and loads the C, or the firmware,
+    for one run's options) is a progress step (host.progress): `what` for the run's label."""
+    from kappa.host.progress import step
+
+    def call(spec, tunables, options, label):
+        with step(prefix, f"{what} for {label}"):
+            return backend(spec, tunables, options, label)
+
+    return call
 
 
 def warn(args: argparse.Namespace, text: str) -> None:

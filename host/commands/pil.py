@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from kappa.host.commands.common import add_numeric_argument
+from kappa.host.commands.common import add_numeric_argument, baud_rate, warn, with_progress
 from kappa.host.commands.sim import add_scenario_arguments
 
 
@@ -25,7 +25,7 @@ def register(sub) -> None:
     add_scenario_arguments(parser)
     parser.add_argument("--port", default="sim",
                         help="'sim' (emulated board, default), a serial device or a pyserial URL")
-    parser.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
+    parser.add_argument("--baud", type=baud_rate, default=115200, help="serial baud rate (default 115200)")
     add_numeric_argument(parser, "the float32 controller, or the fixed-point one (firmware built with"
                                  " kappa build --numeric fixed)")
     parser.set_defaults(func=run)
@@ -37,9 +37,13 @@ def run(args: argparse.Namespace) -> int:
 
     what = "processor in the loop" + (", fixed point" if args.numeric == "fixed" else "")
     with PilBackend(args.port, spec_name=args.spec, baud=args.baud, numeric=args.numeric) as backend:
-        status = sim.run(args, kappa_backend=backend, what=what)
+        status = sim.run(args, kappa_backend=with_progress(backend, "kappa pil", "building and starting the board"),
+                         what=what)
         for line in step_cycle_lines(backend.controllers):
             print(line, file=sys.stderr)
+        warnings = {c.hello.defaults_warning for c in backend.controllers if getattr(c, "hello", None)} - {None}
+        for line in sorted(warnings):   # a board on its defaults says so (host.board.Hello)
+            warn(args, line)
         return status
 
 

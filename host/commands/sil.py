@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from kappa.host.commands.common import add_numeric_argument
+from kappa.host.commands.common import add_numeric_argument, with_progress
 from kappa.host.commands.sim import add_scenario_arguments
 
 
@@ -34,5 +34,7 @@ def run(args: argparse.Namespace) -> int:
     if args.numeric == "fixed":
         from kappa.host.sil_fixed import fixed_backend
 
-        return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point")
-    return sim.run(args, kappa_backend=sil_backend, what="software in the loop")
+        return sim.run(args, kappa_backend=with_progress(fixed_backend, "kappa sil", "building the fixed-point C"),
+                       what="software in the loop, fixed point")
+    return sim.run(args, kappa_backend=with_progress(sil_backend, "kappa sil", "building the C"),
+                   what="software in the loop")

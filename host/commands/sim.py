@@ -52,14 +52,14 @@ def run(args: argparse.Namespace, kappa_backend=None, what: str = "simulation") 
         raise ScenarioError(f"unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}, all")
     if args.csv and len(names) > 1:
         raise ScenarioError("--csv takes one scenario, not 'all'")
-    spec = load_spec(args.spec)
-    limit = spec.tunable("torque_limit").default
-    for name in names:  # refuse bad overrides before any run starts
-        resolve_settings(spec, SCENARIOS[name], overrides_from(args))
-    with Outputs() as outputs:  # every output whole, or none (host.outputs); refused before the runs
+    with Outputs() as outputs:  # every output whole, or none (host.outputs); refused before any work
         plot_dir = outputs.directory(args.plot, "--plot") if args.plot else None
         csv_path = outputs.file(args.csv, "--csv") if args.csv else None
         report_dir = outputs.directory(args.report, "--report") if args.report else None
+        spec = load_spec(args.spec)
+        limit = spec.tunable("torque_limit").default
+        for name in names:  # refuse bad overrides before any run starts
+            resolve_settings(spec, SCENARIOS[name], overrides_from(args))
         results = []
         for name in names:
             if not args.json:

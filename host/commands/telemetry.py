@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 from contextlib import contextmanager
@@ -78,6 +79,8 @@ def schedule_from(args: argparse.Namespace) -> list:
             sep = ""
         if not sep or not name:
             raise UsageError(f"--set {text!r}: NAME=VALUE[@SECONDS], for instance torque_limit=0.5@2")
+        if not math.isfinite(number_value):
+            raise UsageError(f"--set {text!r}: the value must be a finite number")
         items.append(Scheduled(seconds, "set", name.strip(), number_value))
     actions = [c.name for c in protocol.DEBUG_ACTIONS.codes]
     for text in args.inject:
