@@ -85,7 +85,10 @@ def _firmware_size(spec_name: str) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    result = collect(args.spec, quick=args.quick, variants=not args.no_variants, nmpc=not args.no_nmpc)
+    from kappa.host.progress import step
+
+    with step("kappa bench", "measuring (the AVR on simavr, the host, the NMPC: minutes)"):
+        result = collect(args.spec, quick=args.quick, variants=not args.no_variants, nmpc=not args.no_nmpc)
     if args.json:
         print_json(result)
         return 0
