@@ -38,8 +38,9 @@ exit status:
   {EXIT_BOARD_FAULT}    the board raised a fault or rebooted (a capture names it; the files are kept)
   {EXIT_INTERRUPTED}  interrupted (Ctrl-C); {EXIT_BROKEN_PIPE}: stdout was closed early (a pipe into head)
 
-board commands take their port from --port, then $KAPPA_PORT, then port = "..." in
-$KAPPA_CONFIG or ~/.config/kappa/config.toml (see kappa param --help).
+board commands take their port from --port, then $KAPPA_PORT, then port = "..." in the
+config file ($KAPPA_CONFIG, default ~/.config/kappa/config.toml; it may also set baud = ...).
+Progress lines for steps over a second: on a terminal, or with KAPPA_PROGRESS=1.
 """
 
 

@@ -86,7 +86,12 @@ def _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args) -> Transport
     from kappa.host import firmware
     from kappa.host.emulator import EmulatedBoard, EmulatorError
 
-    elf = Path(elf) if elf is not None else firmware.default_elf()
+    if elf is None:
+        from kappa.host.progress import step
+
+        with step("kappa", "building the emulated board's firmware (avr-gcc)"):
+            elf = firmware.default_elf()
+    elf = Path(elf)
     try:
         board = EmulatedBoard(elf, realtime=realtime, eeprom=Path(eeprom) if eeprom else None,
                               extra_args=extra_args).start()

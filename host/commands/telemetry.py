@@ -6,6 +6,7 @@ import argparse
 import math
 import signal
 import sys
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -119,6 +120,7 @@ def run_capture(args: argparse.Namespace) -> int:
     check_destination(args.out, "--out", "file")
     schedule = schedule_from(args)
     live = sys.stderr.isatty() if args.live is None else args.live
+    started = time.time() - 1.0          # file times are coarse on some file systems
     with _sigterm_stops(), open_board(args, realtime=True) as board:
         for item in schedule:
             if item.kind == "set":
@@ -128,8 +130,13 @@ def run_capture(args: argparse.Namespace) -> int:
             print(f"kappa telemetry capture: recording {args.duration:g} s into {args.out}"
                   f"{' (armed)' if args.arm else ''}; Ctrl-C ends it early and keeps the file",
                   file=sys.stderr, flush=True)
-        summary = capture(board, args.out, args.duration, capture_metadata(board, hello), arm=args.arm, live=live,
-                          schedule=schedule)
+        meta = capture_metadata(board, hello)
+        try:
+            summary = capture(board, args.out, args.duration, meta, arm=args.arm, live=live, schedule=schedule)
+        except Exception:
+            if args.out.exists() and args.out.stat().st_mtime >= started:
+                warn(args, f"the capture stopped early; {args.out} holds what was recorded until then")
+            raise
     if args.json:
         print_json({"file": str(args.out), **summary})
     else:
