@@ -341,7 +341,6 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
     board.event_listeners.append(watch.board_event)
     view = _LiveView(fields, latest, writer, watch) if live else None
     next_counters = 0.0
-    wrote_anything = False
     try:
         try:
             if arm:
@@ -367,8 +366,7 @@ def capture(board: Board, path: Path, duration_s: float | None, metadata: dict[s
             board.telemetry_frames.clear()
         board.discard("counters")
     except BaseException as exc:
-        wrote_anything = writer.count > 0 or writer.event_count > 0
-        if not wrote_anything:
+        if not (writer.count or writer.event_count):   # nothing recorded: no file at all
             writer.abort()
         else:
             writer.close(_file_summary(watch, clock(), board.retry_count - retries_before, warnings,
