@@ -276,6 +276,7 @@ class Board:
         self.event_listeners: list[Callable[[BoardEvent], None]] = []
         self.retries: Counter[str] = Counter()   # resends by request name
         self.in_flight: str | None = None        # the request awaiting its answer, if any
+        self._answer_hooks: list[tuple[str, Callable[[Frame], bool], Callable[[Frame], None]]] = []
         self._last_sent = 0.0
         self.keepalive_s = 0.05
         self.use_manifest(manifest)
@@ -364,6 +365,10 @@ class Board:
         for f in frames:
             for listener in self.frame_listeners:
                 listener(f)
+            for hook in list(self._answer_hooks):   # an answer's event, in its place among the frames
+                if f.name == hook[0] and hook[1](f):
+                    self._answer_hooks.remove(hook)
+                    hook[2](f)
             if f.name == "telemetry":
                 self.telemetry_frames.append(f)
             else:
@@ -397,19 +402,26 @@ class Board:
         self._frames = deque(f for f in self._frames if name is not None and f.name != name)
 
     def request(self, name: str, answer: str, match: Callable[[Frame, list[int]], bool] | None = None,
-                tries: int | None = None, keepalive: bool = False, **fields) -> tuple[Frame, int]:
+                tries: int | None = None, keepalive: bool = False,
+                on_answer: Callable[[Frame], None] | None = None, **fields) -> tuple[Frame, int]:
         """Send `name` and wait for its `answer`, sending again (bounded, see the module doc) when
         none came in time; `match(frame, seqs)` tells an answer to one of the sends (seqs: their
-        sequence numbers). Returns (the answer, how many sends it took)."""
+        sequence numbers). `on_answer(frame)` runs as the answer is read, before the frames after
+        it reach the frame listeners (an event then has its place among them). Returns (the
+        answer, how many sends it took)."""
         tries = self.tries if tries is None else tries
         match = match or (lambda f, seqs: True)
         per_try = self.timeout / tries
         seqs: list[int] = []
         outer, self.in_flight = self.in_flight, name
+        hook = (answer, lambda f: match(f, seqs), on_answer or (lambda f: None))
+        self._answer_hooks.append(hook)
         try:
             return self._tries(name, answer, match, tries, per_try, seqs, keepalive, fields)
         finally:
             self.in_flight = outer
+            if hook in self._answer_hooks:
+                self._answer_hooks.remove(hook)
 
     def _tries(self, name, answer, match, tries, per_try, seqs, keepalive, fields) -> tuple[Frame, int]:
         for attempt in range(1, tries + 1):
@@ -435,14 +447,17 @@ class Board:
             self.pump(0.01)
         self._frames = deque(f for f in self._frames if not (f.name == answer and match(f)))
 
-    def _command(self, name: str, tries: int | None = None, **fields) -> str:
+    def _command(self, name: str, tries: int | None = None, event: BoardEvent | None = None, **fields) -> str:
+        """Send a command answered by ACK; returns the status; `event` is emitted if it is ok."""
         msg_id = spec.message(name).id
+        ok = spec.STATUS.value("ok")
         ack, _ = self.request(name, "ack", lambda f, seqs: f["request_id"] == msg_id and f["request_seq"] in seqs,
-                              tries=tries, **fields)
+                              tries=tries, on_answer=lambda f: event and f["status"] == ok and self._emit(event),
+                              **fields)
         return spec.STATUS.name_of(ack["status"])
 
-    def _checked(self, name: str, **fields) -> None:
-        status = self._command(name, **fields)
+    def _checked(self, name: str, event: BoardEvent | None = None, **fields) -> None:
+        status = self._command(name, event=event, **fields)
         if status != "ok":
             why = _status_doc(status)
             if status == "fault":  # say which: the latched fault bits HELLO reports
@@ -530,7 +545,10 @@ class Board:
         if abs(value) > _F32_MAX and abs(value) != float("inf"):
             raise BoardRefused(f"{self.param_name(pid)} = {value!r} refused: out_of_range (beyond the float32 the"
                                f" board stores, |value| <= {_F32_MAX:.6g})", "out_of_range")
-        f, sends = self.request("param_set", "param_value", lambda f, seqs: f["id"] == pid, id=pid, value=value)
+        ok = spec.STATUS.value("ok")
+        name = self.param_name(pid)
+        f, sends = self.request("param_set", "param_value", lambda f, seqs: f["id"] == pid, id=pid, value=value,
+                                on_answer=lambda f: f["status"] == ok and self._emit(BoardEvent("param", name, f["value"])))
         status = spec.STATUS.name_of(f["status"])
         if status != "ok":
             why = "" if status in ("out_of_range", "not_finite") else f", {_status_doc(status)}"
@@ -539,7 +557,8 @@ class Board:
         applied = f["value"]
         if sends > 1:     # the answer may be a late one of another request for this id: read it back
             applied = self.param_get(pid)
-        self._emit(BoardEvent("param", self.param_name(pid), applied))
+            if applied != f["value"]:
+                self._emit(BoardEvent("param", name, applied))
         return applied
 
     def param_list(self) -> list[ParamInfo]:
@@ -578,21 +597,17 @@ class Board:
         self._checked("param_save")
 
     def load(self) -> None:
-        self._checked("param_load")
-        self._emit(BoardEvent("params", "load"))
+        self._checked("param_load", BoardEvent("params", "load"))
 
     def reset_params(self) -> None:
-        self._checked("param_reset")
-        self._emit(BoardEvent("params", "reset"))
+        self._checked("param_reset", BoardEvent("params", "reset"))
 
     # ------------------------------------------------------------------ running
     def arm(self) -> None:
-        self._checked("arm")
-        self._emit(BoardEvent("arm"))
+        self._checked("arm", BoardEvent("arm"))
 
     def disarm(self) -> None:
-        self._checked("disarm")
-        self._emit(BoardEvent("disarm"))
+        self._checked("disarm", BoardEvent("disarm"))
 
     def heartbeat(self) -> None:
         self.send("heartbeat")
@@ -602,10 +617,8 @@ class Board:
 
     def debug(self, action: str) -> str:
         """A failsafe test (DEBUG_ACTIONS); sent once, never retried (each one injects a fault)."""
-        status = self._command("debug", tries=1, action=spec.DEBUG_ACTIONS.value(action), magic=spec.DEBUG_MAGIC)
-        if status == "ok":
-            self._emit(BoardEvent("debug", action))
-        return status
+        return self._command("debug", tries=1, event=BoardEvent("debug", action),
+                             action=spec.DEBUG_ACTIONS.value(action), magic=spec.DEBUG_MAGIC)
 
     def pil_step(self, y: float, gyro: float, r: float, rd: float, rdd: float, reset: bool = False) -> dict:
         """One kappa_step on the board; returns status, state, cycles, u, u_unc, kappa, xh.

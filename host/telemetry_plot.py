@@ -42,8 +42,12 @@ def plot_time(cap: Capture) -> np.ndarray:
     t_ms = c["t_ms"] * 1e-3
     t = np.empty_like(t_ms)
     starts = [0, *(np.flatnonzero(np.diff(t_ms) < 0) + 1).tolist(), len(t_ms)]
+    step = float(np.median(np.diff(t_ms))) if len(t_ms) > 1 else 0.0
     for a, b in zip(starts[:-1], starts[1:]):
-        t[a:b] = (host[a] - host[0] if a else 0.0) + (t_ms[a:b] - t_ms[a])
+        # the next boot starts at the host's time of its first frame, never before the last boot
+        # ended (the two clocks drift apart: an emulated board on a busy machine runs slow)
+        begin = max(host[a] - host[0], t[a - 1] + max(step, 0.0)) if a else 0.0
+        t[a:b] = begin + (t_ms[a:b] - t_ms[a])
     return t
 
 
@@ -109,7 +113,7 @@ def capture_events(path: Path | Capture, kinds: tuple[str, ...] = ("reboot", "fa
             if not isinstance(missed, int):
                 missed = OverrunCount.missed(counter[0], counter[-1])
             events.append((float(t[moved[0] + 1]), f"overruns ({missed})"))
-    return sorted(events)
+    return sorted(events, key=lambda e: e[0])   # stable: events at one time keep the capture's order
 
 
 def limit_in_force(cap: Capture, t: np.ndarray | None = None,

@@ -114,7 +114,8 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
     kappa("param", "set", "gyro_enable", "1", "--save", *port, check=True)
     bare, moved = tmp_path / "bare.csv", tmp_path / "moved.csv"
     kappa("telemetry", "capture", *port, "--arm", "--duration", "0.5", "--no-live", "--out", str(bare), check=True)
-    kappa("telemetry", "capture", *port, "--plant", *plant_args, "--arm", "--duration", "2", "--no-live",
+    # 4 s of wall time for the 2 s the step needs: a realtime emulated board on a busy machine runs slow
+    kappa("telemetry", "capture", *port, "--plant", *plant_args, "--arm", "--duration", "4", "--no-live",
           "--out", str(moved), check=True)
     b = read_capture(bare).columns
     assert np.all(b["y"] == 0.0) and np.all(b["gyro"] == 0.0)  # no motor, no sensor on the pins
@@ -129,7 +130,8 @@ def test_the_emulated_board_with_plant_moves_the_arm_as_the_simulation_does(tmp_
     c = read_capture(moved).columns
     y, r = c["y"], c["r"]
     np.testing.assert_allclose(y / count, np.round(y / count), atol=1e-3)  # on the encoder's grid
-    assert abs(y[-1] - r[-1]) <= 2 * count                                  # settled on 1 rad
+    last = np.flatnonzero(c["state"].astype(int) & 1)[-1]                  # the last frame before the disarm
+    assert abs(y[last] - r[last]) <= 2 * count                              # settled on 1 rad
     # the overshoot: both quantised by the same encoder, the board's torque through 16-bit PWM
     # duty and the DC-motor model (measured 0.3 count apart)
     assert abs(y.max() - ref.x1.max()) <= 2 * count
@@ -222,13 +224,14 @@ def test_the_emulated_board_runs_another_spec_with_its_plant(tmp_path, fw):
     """--port sim --spec NAME: firmware built for that spec, its manifest, its plant on the pins."""
     out_file = tmp_path / "pendulum.csv"
     kappa("telemetry", "capture", "--port", "sim", "--spec", "damped_pendulum", "--plant", "--arm",
-          "--eeprom", str(tmp_path / "e.bin"), "--duration", "2", "--no-live", "--out", str(out_file), check=True)
+          "--eeprom", str(tmp_path / "e.bin"), "--duration", "4", "--no-live", "--out", str(out_file), check=True)
     cap = read_capture(out_file)
     assert cap.metadata["board.spec_name"] == "damped_pendulum"
     assert cap.metadata["manifest.spec_hash"] == load_spec("damped_pendulum").hash
     y, r = cap.columns["y"], cap.columns["r"]
-    assert y[0] == 0.0 and r[-1] == 1.0
-    assert abs(y[-1] - r[-1]) <= 3 * 2 * np.pi / 2400  # the step settled, to 3 encoder counts
+    last = np.flatnonzero(cap.columns["state"].astype(int) & 1)[-1]         # the last frame before the disarm
+    assert y[0] == 0.0 and r[last] == 1.0
+    assert abs(y[last] - r[last]) <= 3 * 2 * np.pi / 2400  # the step settled, to 3 encoder counts
 
 
 def test_a_board_for_another_spec_is_refused_naming_it(tmp_path, fw):

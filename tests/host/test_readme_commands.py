@@ -72,7 +72,8 @@ def extract(text: str) -> list[str]:
 
 
 def is_synopsis(command: str) -> bool:
-    return any(t in command for t in ("[", "|", "...", "{")) or bool(PLACEHOLDER.search(command))
+    bare = command.replace(" | head", "")          # a pipeline into head is a command line
+    return any(t in bare for t in ("[", "|", "...", "{")) or bool(PLACEHOLDER.search(bare))
 
 
 def commands() -> list[str]:
@@ -99,7 +100,7 @@ def test_every_command_parses():
     for command in commands():
         if is_synopsis(command) or command in NAMES:
             continue
-        argv = shlex.split(command)[1:]
+        argv = shlex.split(command.split(" | ")[0])[1:]
         if argv[-1:] in (["--help"], ["--version"]):
             continue
         try:
@@ -136,6 +137,14 @@ def test_every_command_runs_as_written(served, tmp_path):
 
     for command in commands():
         if is_synopsis(command) or command in NOT_RUN or command in NAMES:
+            continue
+        if " | " in command:                                 # a pipeline: through the shell, as typed
+            kappa_bin = f"{shlex.quote(sys.executable)} -m kappa.host.cli"
+            out = subprocess.run(command.replace("kappa ", kappa_bin + " ", 1), shell=True, cwd=tmp_path, env=env,
+                                 capture_output=True, text=True, timeout=600)
+            ran.append(command)
+            if out.returncode != 0 or out.stderr:
+                failures.append(f"{command!r}: exit {out.returncode}: {out.stderr.strip()[-500:]}")
             continue
         text = DEVICE.sub(f"--port {url}", command)          # the emulated board stands in for the UNO
         argv = shlex.split(text)[1:]
