@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from kappa.host.commands.common import add_numeric_argument
+from kappa.host.commands.common import add_numeric_argument, with_progress
 from kappa.host.commands.sim import add_scenario_arguments
 
 
@@ -33,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.numeric == "fixed":
         return _run_fixed(args)
-    return sim.run(args, kappa_backend=sil_backend, what="software in the loop")
+    return sim.run(args, kappa_backend=with_progress(sil_backend, "kappa sil", "building the C"),
+                   what="software in the loop")
 
 
 def _run_fixed(args: argparse.Namespace) -> int:
@@ -42,13 +43,14 @@ def _run_fixed(args: argparse.Namespace) -> int:
     from kappa.codegen.fixed.backend import format_report
     from kappa.codegen.fixed.progress import terminal_bar
     from kappa.host.commands import sim
+    from kappa.host.progress import step
     from kappa.host.sil_fixed import fixed_backend
 
     designs: dict = {}
 
     def backend(spec, tunables, options, label):
-        with terminal_bar():  # the design (or its cache entry) and the host build, before the run's own bar
-            controller = fixed_backend(spec, tunables, options, label)
+        with terminal_bar(), step("kappa sil", f"building the fixed-point C for {label}"):
+            controller = fixed_backend(spec, tunables, options, label)   # the design or its cache entry
         designs.setdefault((spec.hash, controller.options), controller.library.build)
         return controller
 
