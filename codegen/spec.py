@@ -14,6 +14,7 @@ a message that names the offending part. Builders live in `codegen/specs/*.py`; 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -44,16 +45,33 @@ REQUIRED_TUNABLES: dict[str, str] = {
 
 @dataclass(frozen=True)
 class PhysicalParameter:
-    """A named physical constant of the plant with its nominal value; `symbol` enters the ODE."""
+    """A named physical constant of the plant with its nominal value; `symbol` enters the ODE.
+
+    `uncertainty` is how far the true value may be from `value`, as a fraction of it (0.2: within
+    +-20 %), or None for a parameter known exactly (g). Experiments use it for the true plant of
+    a test ("every uncertain parameter 20 % high"); it is not part of the controller, so it does
+    not enter the spec's hash.
+    """
 
     name: str
     value: float
     unit: str
     doc: str = ""
+    uncertainty: float | None = None
     symbol: ca.SX = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "symbol", ca.SX.sym(self.name))
+        u = self.uncertainty
+        if u is not None and not (isinstance(u, (int, float)) and math.isfinite(u) and 0.0 <= u < 1.0):
+            raise SpecError(f"physical parameter {self.name}: uncertainty {u!r} must be a fraction in [0, 1)"
+                            " of the nominal value, or None")
+
+    def with_value(self, value: float) -> "PhysicalParameter":
+        """The same parameter (same symbol, so the ODE still refers to it) with another value."""
+        new = PhysicalParameter(self.name, float(value), self.unit, self.doc, self.uncertainty)
+        object.__setattr__(new, "symbol", self.symbol)
+        return new
 
 
 @dataclass(frozen=True)
@@ -299,6 +317,25 @@ class PlantSpec:
         for name, value in (overrides or {}).items():
             values[name] = self.tunable(name).check(value)
         return values
+
+    def with_physical(self, values: dict[str, float]) -> "PlantSpec":
+        """A new spec whose physical parameters named in `values` have those nominal values.
+
+        What `kappa generate --params FILE` and an experiment's parameter file apply (identified
+        values become the controller's model); the hash of the result reflects the values. A name
+        the spec does not have, or a value that is not a finite number, is refused (SpecError).
+        """
+        known = [p.name for p in self.physical]
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise SpecError(f"spec {self.name!r} has no physical parameter {', '.join(map(repr, unknown))};"
+                            f" it has {', '.join(known)}")
+        for name, value in values.items():
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value)):
+                raise SpecError(f"spec {self.name!r}: physical parameter {name} = {value!r} is not a finite number")
+        physical = tuple(p.with_value(values[p.name]) if p.name in values else p for p in self.physical)
+        return dataclasses.replace(self, physical=physical).validate()
 
     def physical_value(self, name: str) -> float:
         for p in self.physical:

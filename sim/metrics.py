@@ -8,6 +8,7 @@ compared with the poles (-1 +- j)/h.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import scipy.integrate
@@ -35,29 +36,80 @@ def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
     return float(t[last + 1]) if last + 1 < len(t) else math.nan
 
 
-def run_metrics(trace: Trace, torque_limit: float) -> dict[str, float]:
-    """Summary of one run; error e = x1 - r over the whole run, torque = commanded u [N m].
+#: The lever arm's units: with them the metric keys are rms_error_rad, peak_torque_nm, ...
+DEFAULT_UNITS = {"position": "rad", "velocity": "rad/s", "torque": "N m"}
 
-    The 2 % settling band is 2 % of the largest distance of r from the initial angle x1(0)
-    (the step height for a step from rest); nan when that distance is 0.
+
+def unit_suffix(unit: str) -> str:
+    """A unit as a key suffix: "rad" -> "rad", "N m" -> "nm", "m" -> "m", "N" -> "n"."""
+    return re.sub(r"[^a-z0-9]+", "_", unit.lower().replace(" ", "")).strip("_") or "1"
+
+
+def metric_key(base: str, units: dict[str, str] | None = None) -> str:
+    """The key of a metric in the spec's units: metric_key("rms_error", {"position": "m"}) ->
+    "rms_error_m". Bases: rms_error, max_error, final_error (position), iae (position s),
+    peak_torque, rms_torque (torque); any other base is returned as is."""
+    units = units or DEFAULT_UNITS
+    position, torque = unit_suffix(units["position"]), unit_suffix(units["torque"])
+    return {"rms_error": f"rms_error_{position}", "max_error": f"max_error_{position}",
+            "final_error": f"final_error_{position}", "iae": f"iae_{position}_s",
+            "peak_torque": f"peak_torque_{torque}", "rms_torque": f"rms_torque_{torque}"}.get(base, base)
+
+
+def run_metrics(trace: Trace, torque_limit: float, units: dict[str, str] | None = None) -> dict[str, float]:
+    """Summary of one run; error e = x1 - r over the whole run, torque = commanded u.
+
+    Keys carry the spec's units (`metric_key`; rms_error_rad and peak_torque_nm for the lever
+    arm). The 2 % settling band is 2 % of the largest distance of r from the initial position
+    x1(0) (the step height for a step from rest); nan when that distance is 0.
     """
     e = trace.error
     u = trace.u
     step_size = float(np.max(np.abs(trace.r - trace.x1[0]))) if len(trace.r) else 0.0
     band = 0.02 * step_size if step_size > 0.0 else math.nan
+    key = lambda base: metric_key(base, units)  # noqa: E731
     return {
-        "rms_error_rad": float(np.sqrt(np.mean(e**2))),
-        "max_error_rad": float(np.max(np.abs(e))),
-        "iae_rad_s": float(scipy.integrate.trapezoid(np.abs(e), trace.t)),
-        "final_error_rad": float(abs(e[-1])),
+        key("rms_error"): float(np.sqrt(np.mean(e**2))),
+        key("max_error"): float(np.max(np.abs(e))),
+        key("iae"): float(scipy.integrate.trapezoid(np.abs(e), trace.t)),
+        key("final_error"): float(abs(e[-1])),
         "settling_time_2pct_s": settling_time(trace.t, e, band) if math.isfinite(band) else math.nan,
-        "peak_torque_nm": float(np.max(np.abs(u))),
-        "rms_torque_nm": float(np.sqrt(np.mean(u**2))),
+        key("peak_torque"): float(np.max(np.abs(u))),
+        key("rms_torque"): float(np.sqrt(np.mean(u**2))),
         "saturated_fraction": float(np.mean(np.abs(u) >= torque_limit * (1.0 - SATURATION_TOLERANCE))),
         "min_kappa": float(np.min(trace.kappa)),
         "wall_time_s": float(trace.wall_time_s),
         "total_wall_time_s": float(trace.total_wall_time_s),
         "diverged": float(trace.diverged_at_s is not None),
+    }
+
+
+def window_metrics(trace: Trace, torque_limit: float, start_s: float, end_s: float,
+                   units: dict[str, str] | None = None) -> dict[str, float]:
+    """Tracking and torque numbers over the samples with start_s <= t_k <= end_s.
+
+    The same definitions as `run_metrics` restricted to the window (iae integrates over the
+    window's samples only); "from_s", "to_s" and "samples" say what was scored. A window without
+    samples gives nan.
+    """
+    keep = (trace.t >= start_s - 1e-12) & (trace.t <= end_s + 1e-12)
+    t, e, u = trace.t[keep], trace.error[keep], trace.u[keep]
+    key = lambda base: metric_key(base, units)  # noqa: E731
+    if not len(t):
+        nan = math.nan
+        return {"from_s": float(start_s), "to_s": float(end_s), "samples": 0, key("rms_error"): nan,
+                key("max_error"): nan, key("iae"): nan, key("peak_torque"): nan, key("rms_torque"): nan,
+                "saturated_fraction": nan}
+    return {
+        "from_s": float(start_s),
+        "to_s": float(end_s),
+        "samples": int(len(t)),
+        key("rms_error"): float(np.sqrt(np.mean(e**2))),
+        key("max_error"): float(np.max(np.abs(e))),
+        key("iae"): float(scipy.integrate.trapezoid(np.abs(e), t)),
+        key("peak_torque"): float(np.max(np.abs(u))),
+        key("rms_torque"): float(np.sqrt(np.mean(u**2))),
+        "saturated_fraction": float(np.mean(np.abs(u) >= torque_limit * (1.0 - SATURATION_TOLERANCE))),
     }
 
 

@@ -1,7 +1,8 @@
 """The true plant the controllers are simulated against.
 
-Its physical parameters may differ from the spec's nominal ones (the controller's model), which
-is how the paper's "20 % error in the arm lengths" (figs. 10-13) is reproduced. One control
+Its physical parameters may differ from the spec's nominal ones (the controller's model), scaled
+or set by name, which is how the paper's "20 % error in the arm lengths" (figs. 10-13) is
+reproduced: the spec declares r1 and r2 uncertain by 20 % (`declared_error`). One control
 period is integrated by fixed-step RK4 with the torque held (ZOH) and the disturbance evaluated
 at the RK4 stage times, compiled once per (disturbance, sample time, substeps) into a CasADi
 Function.
@@ -23,6 +24,20 @@ from kappa.sim.disturbances import Disturbance, NoDisturbance
 MAX_SUBSTEP_S = 0.5e-3
 
 
+def declared_error(spec: PlantSpec, direction: str = "upper") -> dict[str, float]:
+    """Scale factors putting every parameter the spec declares uncertain at the edge of its band.
+
+    direction "upper": 1 + uncertainty (the lever arm: r1 and r2 x1.2, the paper's 20 % arm-length
+    error), "lower": 1 - uncertainty, "nominal": none. Parameters declared exact are not scaled.
+    """
+    if direction not in ("upper", "lower", "nominal"):
+        raise ValueError(f"direction {direction!r}: choose upper, lower or nominal")
+    if direction == "nominal":
+        return {}
+    sign = 1.0 if direction == "upper" else -1.0
+    return {p.name: 1.0 + sign * p.uncertainty for p in spec.physical if p.uncertainty}
+
+
 def arm_length_error(spec: PlantSpec, fraction: float) -> dict[str, float]:
     """Scale factors {"r1": 1 + fraction, "r2": 1 + fraction}: arm lengths off by `fraction`."""
     names = {p.name for p in spec.physical}
@@ -30,7 +45,7 @@ def arm_length_error(spec: PlantSpec, fraction: float) -> dict[str, float]:
     if missing:
         raise SpecError(
             f"spec {spec.name!r} has no arm-length parameters {missing} (it has {sorted(names)});"
-            " give physical_scale explicitly for this plant"
+            " use declared_error(spec) (the spec's declared uncertainties) for this plant"
         )
     return {"r1": 1.0 + fraction, "r2": 1.0 + fraction}
 
@@ -78,18 +93,28 @@ class PlantModel:
     """The true plant x'' = f_true(x) + b_true u + d(t) of a spec.
 
     physical_scale : multipliers on the spec's nominal physical values, e.g. {"r1": 1.2, "r2": 1.2}
-        (see `arm_length_error`); None or {} is the nominal plant.
+        (see `declared_error`); None or {} is the nominal plant.
+    physical_set : values [the parameters' units] that replace nominal ones outright; a name may
+        not be both scaled and set.
     """
 
-    def __init__(self, spec: PlantSpec, physical_scale: dict[str, float] | None = None) -> None:
+    def __init__(self, spec: PlantSpec, physical_scale: dict[str, float] | None = None,
+                 physical_set: dict[str, float] | None = None) -> None:
         self.spec = spec
         self.physical_scale = dict(physical_scale or {})
+        self.physical_set = dict(physical_set or {})
         names = [p.name for p in spec.physical]
-        unknown = sorted(set(self.physical_scale) - set(names))
-        if unknown:
-            raise SpecError(f"physical_scale names {unknown} are not parameters of spec {spec.name!r} ({names})")
+        for what, given in (("physical_scale", self.physical_scale), ("physical_set", self.physical_set)):
+            unknown = sorted(set(given) - set(names))
+            if unknown:
+                raise SpecError(f"{what} names {unknown} are not parameters of spec {spec.name!r} ({names})")
+        both = sorted(set(self.physical_scale) & set(self.physical_set))
+        if both:
+            raise SpecError(f"physical parameters {both} are both scaled and set: give one")
         self.physical_values = {
-            p.name: p.value * float(self.physical_scale.get(p.name, 1.0)) for p in spec.physical
+            p.name: float(self.physical_set[p.name]) if p.name in self.physical_set
+            else p.value * float(self.physical_scale.get(p.name, 1.0))
+            for p in spec.physical
         }
         self._p = ca.DM([self.physical_values[n] for n in names])
         self._rhs = spec.plant_function()
@@ -101,10 +126,11 @@ class PlantModel:
         self._periods: dict[tuple, ca.Function] = {}
 
     def describe(self) -> str:
-        if not self.physical_scale:
+        if not self.physical_scale and not self.physical_set:
             return f"{self.spec.name} (nominal)"
-        scaled = ", ".join(f"{k} x{v:g}" for k, v in sorted(self.physical_scale.items()))
-        return f"{self.spec.name} ({scaled})"
+        changes = [f"{k} x{v:g}" for k, v in sorted(self.physical_scale.items())]
+        changes += [f"{k} = {v:g}" for k, v in sorted(self.physical_set.items())]
+        return f"{self.spec.name} ({', '.join(changes)})"
 
     # ----------------------------------------------------------------- integration
     def one_period(
@@ -124,9 +150,10 @@ class PlantModel:
         return self._periods[key]
 
     def _build_period(self, disturbance: Disturbance, sample_time: float, substeps: int) -> ca.Function:
-        x0 = ca.SX.sym("x", 2)
-        u = ca.SX.sym("u")
-        t0 = ca.SX.sym("t0")
+        sym = disturbance.symbol_type  # SX, or MX for a table look-up
+        x0 = sym.sym("x", 2)
+        u = sym.sym("u")
+        t0 = sym.sym("t0")
         dt = sample_time / substeps
 
         def rhs(x: ca.SX, t: ca.SX) -> ca.SX:

@@ -1,7 +1,8 @@
 """PNG figures in the paper's layout, drawn with matplotlib's Agg canvas (never opens a window).
 
-`plot_runs` stacks angle + reference, tracking error, torque with the +-limit, and kappa (for runs
-that report it); `plot_estimation` shows the three ESO estimation errors of fig. 11.
+`plot_runs` stacks position + reference, tracking error, torque with the +-limit, and kappa (for
+runs that report it); `plot_estimation` shows the three ESO estimation errors of fig. 11. Axes carry
+the spec's units (m and N for a linear plant). Files are written through a temporary name.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from kappa.sim.metrics import DEFAULT_UNITS
+from kappa.sim.output_files import replace_atomically
 from kappa.sim.simulate import Trace
 
 _PANEL_HEIGHT_IN = 2.1
@@ -31,14 +34,25 @@ def _new_figure(rows: int) -> tuple[Figure, list]:
 def _save(fig: Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    return path
+    return replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+
+
+def _units(units: dict[str, str] | None) -> dict[str, str]:
+    return {**DEFAULT_UNITS, **(units or {})}
 
 
 def plot_runs(traces: Sequence[Trace], path: str | Path, torque_limit: float, title: str = "",
-              events: Sequence[tuple[float, str]] = ()) -> Path:
-    """One PNG: angle and reference, error x1 - r, torque with dashed +-limit, kappa if reported;
-    `events` (time [s], label), such as a fault the board raised, are dotted red lines on every panel."""
+              events: Sequence[tuple[float, str]] = (), units: dict[str, str] | None = None) -> Path:
+    """One PNG: position and reference, error x1 - r, torque with dashed +-limit, kappa if reported;
+    `events` (time [s], label), such as a fault the board raised, are dotted red lines on every panel.
+    Axes are labelled in `units` (the spec's; rad and N m by default)."""
+    return _save(figure_runs(traces, torque_limit, title, events, units), path)
+
+
+def figure_runs(traces: Sequence[Trace], torque_limit: float, title: str = "",
+                events: Sequence[tuple[float, str]] = (), units: dict[str, str] | None = None) -> Figure:
+    """The Figure `plot_runs` saves."""
+    units = _units(units)
     if not traces:
         raise ValueError("plot_runs needs at least one trace")
     with_kappa = [tr for tr in traces if tr.reports_kappa]
@@ -65,37 +79,44 @@ def plot_runs(traces: Sequence[Trace], path: str | Path, torque_limit: float, ti
             ax.axvline(t_event, color="tab:red", ls=":", lw=1.2)
         angle.annotate(label, (t_event, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
                        textcoords="offset points", color="tab:red", fontsize="small")
-    angle.set_ylabel("angle [rad]")
-    error.set_ylabel("error x1 - r [rad]")
-    torque.set_ylabel("torque [N m]")
+    position = "angle" if units["position"] == "rad" else "position"
+    effort = "torque" if units["torque"] == "N m" else "input"
+    angle.set_ylabel(f"{position} [{units['position']}]")
+    error.set_ylabel(f"error x1 - r [{units['position']}]")
+    torque.set_ylabel(f"{effort} [{units['torque']}]")
     angle.legend(loc="best", fontsize="small")
     if with_kappa:
         axes[3].set_ylabel("kappa [-]")
         axes[3].set_ylim(-0.05, 1.05)
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return fig
 
 
-#: (extras key, true signal attribute, axis label) of the three ESO estimation errors.
-_ESTIMATES = (
-    ("xh1", "x1", "x1 - xh1 [rad]"),
-    ("xh2", "x2", "x2 - xh2 [rad/s]"),
-    ("xh3", "eta", "eta - xh3 [rad/s^2]"),
-)
+#: The extras keys of the three ESO estimates.
+_ESTIMATES = ("xh1", "xh2", "xh3")
 
 
 def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = "",
-                    eta_signal: str = "eta") -> Path:
-    """One PNG with x1 - xh1, x2 - xh2 and eta - xh3 for every trace that has ESO extras.
+                    eta_signal: str = "eta", units: dict[str, str] | None = None) -> Path:
+    """One PNG of the three ESO estimation errors (see `figure_estimation`)."""
+    return _save(figure_estimation(traces, title, eta_signal, units), path)
+
+
+def figure_estimation(traces: Sequence[Trace], title: str = "", eta_signal: str = "eta",
+                      units: dict[str, str] | None = None) -> Figure:
+    """x1 - xh1, x2 - xh2 and eta - xh3 for every trace that has ESO extras.
 
     eta_signal "eta" compares xh3 with the true f_true + d; "eta_effective" with what a
     nominal-b ESO converges to (see Trace), which removes the input-gain bias from the picture.
     """
     if eta_signal not in ("eta", "eta_effective"):
         raise ValueError(f"eta_signal {eta_signal!r}: choose 'eta' or 'eta_effective'")
-    estimates = _ESTIMATES[:2] + (("xh3", eta_signal, f"{eta_signal} - xh3 [rad/s^2]"),)
-    usable = [tr for tr in traces if all(key in tr.extras for key, _, _ in _ESTIMATES)]
+    units = _units(units)
+    accel = f"{units['position']}/s^2"
+    estimates = (("xh1", "x1", f"x1 - xh1 [{units['position']}]"), ("xh2", "x2", f"x2 - xh2 [{units['velocity']}]"),
+                 ("xh3", eta_signal, f"{eta_signal} - xh3 [{accel}]"))
+    usable = [tr for tr in traces if all(key in tr.extras for key in _ESTIMATES)]
     if not usable:
         raise ValueError("plot_estimation: no trace carries xh1, xh2, xh3 in its extras")
     fig, axes = _new_figure(len(estimates))
@@ -107,4 +128,4 @@ def plot_estimation(traces: Sequence[Trace], path: str | Path, title: str = "",
     axes[0].legend(loc="best", fontsize="small")
     if title:
         fig.suptitle(title)
-    return _save(fig, path)
+    return fig

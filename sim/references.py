@@ -183,16 +183,121 @@ class TimeVarying(Reference):
         )
 
 
+class Ramp(Reference):
+    """r rises linearly from 0 at t0 to `amplitude` at t0 + ramp_time and stays there.
+
+    r' is amplitude / ramp_time on the ramp and 0 elsewhere (it jumps at both corners), r'' = 0.
+    """
+
+    name = "ramp"
+
+    def __init__(self, amplitude: float = 1.0, t0: float = 0.0, ramp_time: float = 1.0) -> None:
+        if not ramp_time > 0.0:
+            raise ValueError("ramp_time must be > 0 s")
+        self.amplitude, self.t0, self.ramp_time = float(amplitude), float(t0), float(ramp_time)
+        super().__init__()
+
+    def expression(self, t: ca.SX) -> ca.SX:
+        s = ca.fmin(ca.fmax((t - self.t0) / self.ramp_time, 0.0), 1.0)
+        return self.amplitude * s
+
+    def describe(self) -> str:
+        return f"ramp to {self.amplitude:g} over [{self.t0:g}, {self.t0 + self.ramp_time:g}] s"
+
+
+class PointToPoint(Reference):
+    """A smooth move from `start` to `target` over [t0, t0 + move_time]: the quintic smoothstep.
+
+    r, r' and r'' are continuous, r' and r'' zero at both ends; the largest |r'| is
+    1.875 |target - start| / move_time and the largest |r''| 5.77 |target - start| / move_time^2.
+    """
+
+    name = "point_to_point"
+
+    def __init__(self, target: float = 1.0, start: float = 0.0, t0: float = 0.0, move_time: float = 1.0) -> None:
+        if not move_time > 0.0:
+            raise ValueError("move_time must be > 0 s")
+        self.target, self.start, self.t0, self.move_time = float(target), float(start), float(t0), float(move_time)
+        super().__init__()
+
+    def expression(self, t: ca.SX) -> ca.SX:
+        return self.start + (self.target - self.start) * smoothstep5((t - self.t0) / self.move_time)
+
+    def describe(self) -> str:
+        return (f"point to point {self.start:g} -> {self.target:g} over [{self.t0:g},"
+                f" {self.t0 + self.move_time:g}] s")
+
+
+class SampledReference(Reference):
+    """A reference given by samples (t_i, r_i), e.g. from a CSV file.
+
+    r, r' and r'' are those of a cubic smoothing spline through the samples
+    (`scipy.interpolate.make_smoothing_spline`): it minimises sum (r_i - s(t_i))^2 + lam * int s''^2,
+    with lam chosen by generalised cross-validation unless `smoothing` gives it. The spline, not
+    the raw samples, is the reference (r follows the data to within the smoothing), so its
+    derivatives are consistent with r; r'' is piecewise linear. Outside [t_0, t_last] the spline
+    is not extrapolated: an experiment must lie inside the samples.
+    """
+
+    name = "samples"
+
+    def __init__(self, t: Sequence[float], r: Sequence[float], smoothing: float | None = None,
+                 origin: str = "samples") -> None:
+        import scipy.interpolate
+
+        t = np.asarray(t, dtype=float)
+        r = np.asarray(r, dtype=float)
+        if t.ndim != 1 or t.shape != r.shape or len(t) < 5:
+            raise ValueError("a sampled reference needs at least 5 samples (t, r)")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
+            raise ValueError("a sampled reference needs finite samples")
+        if np.any(np.diff(t) <= 0.0):
+            raise ValueError("the sample times must increase strictly")
+        if smoothing is not None and not smoothing >= 0.0:
+            raise ValueError("smoothing must be >= 0")
+        self.t_samples, self.r_samples, self.origin = t, r, origin
+        self.spline = scipy.interpolate.make_smoothing_spline(t, r, lam=smoothing)
+        self.smoothing = smoothing
+        self._derivatives = (self.spline, self.spline.derivative(1), self.spline.derivative(2))
+        self.function = None  # evaluated by the spline, not a CasADi expression
+
+    @property
+    def span(self) -> tuple[float, float]:
+        return float(self.t_samples[0]), float(self.t_samples[-1])
+
+    def expression(self, t: ca.SX) -> ca.SX:  # pragma: no cover - not a CasADi expression
+        raise NotImplementedError("a sampled reference is evaluated by its spline")
+
+    def sample(self, t: float) -> ReferenceSample:
+        r, rd, rdd = self.evaluate(np.array([float(t)]))
+        return ReferenceSample(float(r[0]), float(rd[0]), float(rdd[0]))
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        lo, hi = self.span
+        if t.size and (t.min() < lo - 1e-9 or t.max() > hi + 1e-9):
+            raise ValueError(f"{self.describe()}: asked for t in [{t.min():g}, {t.max():g}] s, outside the"
+                             f" samples' [{lo:g}, {hi:g}] s")
+        return tuple(np.asarray(f(t), dtype=float) for f in self._derivatives)
+
+    def describe(self) -> str:
+        lam = "by GCV" if self.smoothing is None else f"lam {self.smoothing:g}"
+        return f"{self.origin}: {len(self.t_samples)} samples, cubic smoothing spline ({lam})"
+
+
 REFERENCES: dict[str, type[Reference]] = {
     "step": Step,
+    "ramp": Ramp,
     "harmonic": Harmonic,
     "periodic": PeriodicMultiSine,
     "time_varying": TimeVarying,
+    "point_to_point": PointToPoint,
 }
 
 
 def make_reference(name: str, **kwargs) -> Reference:
-    """Build a reference by name ("step", "harmonic", "periodic", "time_varying")."""
+    """Build a reference by name ("step", "ramp", "harmonic", "periodic", "time_varying",
+    "point_to_point"); sampled references are built from their samples (`SampledReference`)."""
     try:
         cls = REFERENCES[name.replace("-", "_")]
     except KeyError:

@@ -4,7 +4,7 @@
   nearest count (|error| <= resolution / 2): the zero of a real encoder is set at a count, and
   rounding keeps the model unbiased, which floor would not.
 - `Gyro`: the MPU6050 rate at its own rate (50 Hz in the paper), held between its samples,
-  with optional Gaussian noise from a seeded numpy Generator.
+  with optional Gaussian noise from a seeded numpy Generator and a constant bias.
 - `SensorSuite`: both, plus a measurement delay in whole control samples.
 """
 
@@ -40,7 +40,7 @@ class Encoder:
     def describe(self) -> str:
         if self.resolution_rad == 0.0:
             return "exact encoder"
-        return f"encoder {math.degrees(self.resolution_rad):.3g} deg/count"
+        return f"encoder {self.resolution_rad:.4g}/count"
 
 
 class Gyro:
@@ -51,11 +51,13 @@ class Gyro:
     divides the control rate (50 Hz vs 500 Hz) the gyro instants are exact.
     """
 
-    def __init__(self, rate_hz: float | None = 50.0, noise_std_rad_s: float = 0.0, seed: int = 0) -> None:
+    def __init__(self, rate_hz: float | None = 50.0, noise_std_rad_s: float = 0.0, seed: int = 0,
+                 bias_rad_s: float = 0.0) -> None:
         if rate_hz is not None and rate_hz <= 0.0:
             raise ValueError(f"gyro rate must be > 0 Hz, got {rate_hz}")
         self.rate_hz = rate_hz
         self.noise_std_rad_s = float(noise_std_rad_s)
+        self.bias_rad_s = float(bias_rad_s)
         self.seed = seed
         self.reset()
 
@@ -69,6 +71,8 @@ class Gyro:
         if self.rate_hz is None or t >= self._next_due - 1e-9:
             noise = self._rng.normal(0.0, self.noise_std_rad_s) if self.noise_std_rad_s > 0.0 else 0.0
             self._held = rate_rad_s + noise
+            if self.bias_rad_s:
+                self._held += self.bias_rad_s
             if self.rate_hz is not None:
                 period = 1.0 / self.rate_hz
                 # next tick strictly after t (ticks at whole multiples of the period)
@@ -77,8 +81,9 @@ class Gyro:
 
     def describe(self) -> str:
         rate = "every sample" if self.rate_hz is None else f"{self.rate_hz:g} Hz"
-        noise = f", noise {self.noise_std_rad_s:g} rad/s" if self.noise_std_rad_s else ""
-        return f"gyro {rate}{noise}"
+        noise = f", noise {self.noise_std_rad_s:g}" if self.noise_std_rad_s else ""
+        bias = f", bias {self.bias_rad_s:g}" if self.bias_rad_s else ""
+        return f"gyro {rate}{noise}{bias}"
 
 
 class SensorSuite:

@@ -4,6 +4,8 @@
 
 The Coulomb term is smoothed with tanh so the ODE stays differentiable for the NMPC baseline;
 b = 1 / J. It exists to show that nothing in the toolchain is special to the lever arm.
+Declared uncertain: the bob mass (10 %, a bob with a clamp), the rod length (5 %, to the bob's
+centre of mass) and both frictions (50 %: friction is never known better).
 """
 
 import math
@@ -17,10 +19,10 @@ def build() -> PlantSpec:
     phi = ca.SX.sym("phi")
     phi_dot = ca.SX.sym("phi_dot")
     tau = ca.SX.sym("tau")
-    m = PhysicalParameter("m", 0.3, "kg", "bob mass")
-    l = PhysicalParameter("l", 0.25, "m", "rod length")
-    c = PhysicalParameter("c", 0.01, "N m s/rad", "viscous friction")
-    fc = PhysicalParameter("F_c", 0.02, "N m", "Coulomb friction torque")
+    m = PhysicalParameter("m", 0.3, "kg", "bob mass", uncertainty=0.1)
+    l = PhysicalParameter("l", 0.25, "m", "rod length", uncertainty=0.05)
+    c = PhysicalParameter("c", 0.01, "N m s/rad", "viscous friction", uncertainty=0.5)
+    fc = PhysicalParameter("F_c", 0.02, "N m", "Coulomb friction torque", uncertainty=0.5)
     vs = PhysicalParameter("v_s", 0.05, "rad/s", "smoothing speed of the Coulomb term")
     g = PhysicalParameter("g", 9.81, "m/s^2", "gravitational acceleration")
     inertia = m.symbol * l.symbol**2

@@ -5,7 +5,9 @@ applies the torque tau through a belt:
 
     I_o theta'' + G(theta) = tau,   I_o = m1 r1^2 + m2 r2^2,   G = (m1 g r1 - m2 g r2) cos(theta)
 
-so f = -G / I_o and b = 1 / I_o, with |tau| <= 0.98 N m.
+so f = -G / I_o and b = 1 / I_o, with |tau| <= 0.98 N m. The arm lengths r1 and r2 are declared
+uncertain by 20 % (the paper's "20 % error in the arm lengths" of figs. 10-13); the masses were
+weighed and g is known.
 """
 
 import math
@@ -23,8 +25,9 @@ def build() -> PlantSpec:
     tau = ca.SX.sym("tau")
     m1 = PhysicalParameter("m1", 0.5, "kg", "point mass on the first side of the pivot")
     m2 = PhysicalParameter("m2", 0.6, "kg", "point mass on the second side of the pivot")
-    r1 = PhysicalParameter("r1", 0.14, "m", "distance of m1 from the pivot")
-    r2 = PhysicalParameter("r2", 0.15, "m", "distance of m2 from the pivot")
+    # the paper's figs. 10-13 test the ESO against a 20 % error in the arm lengths
+    r1 = PhysicalParameter("r1", 0.14, "m", "distance of m1 from the pivot", uncertainty=0.2)
+    r2 = PhysicalParameter("r2", 0.15, "m", "distance of m2 from the pivot", uncertainty=0.2)
     g = PhysicalParameter("g", 9.81, "m/s^2", "gravitational acceleration")
     inertia = m1.symbol * r1.symbol**2 + m2.symbol * r2.symbol**2
     gravity_torque = (m1.symbol * g.symbol * r1.symbol - m2.symbol * g.symbol * r2.symbol) * ca.cos(theta)

@@ -1,8 +1,9 @@
-"""`kappa sil SCENARIO`: run a paper scenario with the generated C in place of the Python law.
+"""`kappa sil EXPERIMENT`: run an experiment with the generated C in place of the Python law.
 
 Same arguments and the same JSON shape as `kappa sim` (`--json`): every kappa-law run of the
-scenario is a `host.sil.SilController`, i.e. the C from `kappa generate` for that run's options,
-built for the host and called through ctypes; the plant, sensors and baselines are unchanged.
+experiment (implementation "auto") is a `host.sil.SilController`, i.e. the C from `kappa generate`
+for that run's options, built for the host and called through ctypes; the plant, sensors and
+baselines are unchanged.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from kappa.host.commands.sim import add_scenario_arguments
 
 
 def register(sub) -> None:
-    parser = sub.add_parser("sil", help="run a paper scenario with the generated C (software in the loop)")
+    parser = sub.add_parser("sil", help="run an experiment with the generated C (software in the loop)")
     add_scenario_arguments(parser)
     add_numeric_argument(parser, "the float32 C, or the fixed-point C (through its float API, as the"
                                  " firmware)")
@@ -22,7 +23,7 @@ def register(sub) -> None:
 
 
 def sil_backend(spec, tunables, options, label):
-    """The KappaBackend of sim.scenarios: a SilController with the Python controller's signature."""
+    """The KappaBackend of sim.experiment_run: a SilController with the Python controller's signature."""
     from kappa.host.sil import SilController
 
     return SilController(spec, tunables, options, label)
@@ -34,5 +35,6 @@ def run(args: argparse.Namespace) -> int:
     if args.numeric == "fixed":
         from kappa.host.sil_fixed import fixed_backend
 
-        return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point")
-    return sim.run(args, kappa_backend=sil_backend, what="software in the loop")
+        return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point",
+                       auto_implementation="fixed_c")
+    return sim.run(args, kappa_backend=sil_backend, what="software in the loop", auto_implementation="float_c")

@@ -1,4 +1,12 @@
-"""`kappa sim`: run the paper's scenarios in simulation (Python reference controller)."""
+"""`kappa sim EXPERIMENT`: run an experiment in simulation (the Python reference controller).
+
+EXPERIMENT is a paper experiment's name (fig3 ... fig13, see --list), `all` of them, or an
+experiment file (.toml; or a .json echo of an earlier run, which reproduces it bit for bit).
+`--set key.path=value` changes any key of the file (repeatable); `--spec` runs it for another
+spec; --h, --eps, --ts and --duration are shorthands. The experiment is checked before any run
+starts, so a bad file or value writes nothing. `kappa sil` and `kappa pil` take the same
+arguments and run the same experiment with the generated C and on the board.
+"""
 
 from __future__ import annotations
 
@@ -7,26 +15,32 @@ import sys
 from pathlib import Path
 
 from kappa.codegen.errors import ScenarioError
-from kappa.host.commands.common import add_spec_argument, print_json
+from kappa.host.commands.common import print_json
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
-    """Scenario name and overrides, shared by `kappa sim`, `kappa sil` and `kappa pil`."""
-    parser.add_argument("scenario", nargs="?", help="scenario name (see --list), or 'all'")
-    parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
-    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    """Experiment and overrides, shared by `kappa sim`, `kappa sil` and `kappa pil`."""
+    parser.add_argument("scenario", nargs="?", metavar="EXPERIMENT",
+                        help="a paper experiment (see --list), 'all', or an experiment file (.toml, or a .json echo)")
+    parser.add_argument("--list", action="store_true", help="list the paper experiments and exit")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", dest="sets",
+                        help="change a key of the experiment (repeatable), e.g. --set duration=5"
+                             " --set controllers.0.tunables.observer_eps=0.03")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object on stdout (metrics, windows, and the resolved experiment)")
     parser.add_argument("--plot", type=Path, metavar="DIR", help="write PNG plots into DIR")
     parser.add_argument("--csv", type=Path, metavar="FILE", help="write the traces as CSV")
-    parser.add_argument("--report", type=Path, metavar="DIR", help="with 'all': write DIR/report.md")
-    parser.add_argument("--h", type=float, help="prediction time h [s]")
-    parser.add_argument("--eps", type=float, help="observer eps [s]")
-    parser.add_argument("--ts", type=float, help="control sample time [s]")
-    parser.add_argument("--duration", type=float, help="simulated time [s]")
-    add_spec_argument(parser)
+    parser.add_argument("--report", type=Path, metavar="DIR", help="write DIR/report.md with the claims checked")
+    parser.add_argument("--h", type=float, help="shorthand: prediction time h [s] of every controller")
+    parser.add_argument("--eps", type=float, help="shorthand: observer eps [s] of every controller")
+    parser.add_argument("--ts", type=float, help="shorthand: --set sample_time=TS [s]")
+    parser.add_argument("--duration", type=float, help="shorthand: --set duration=T [s]")
+    parser.add_argument("--spec", default=None,
+                        help="run the experiment for this spec (built-in name or path to a spec .py file)")
 
 
 def register(sub) -> None:
-    parser = sub.add_parser("sim", help="run a paper scenario in simulation")
+    parser = sub.add_parser("sim", help="run an experiment (a paper figure or your file) in simulation")
     add_scenario_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -35,38 +49,67 @@ def overrides_from(args: argparse.Namespace) -> dict[str, float]:
     return {k: getattr(args, k) for k in ("h", "eps", "ts", "duration") if getattr(args, k) is not None}
 
 
-def run(args: argparse.Namespace, kappa_backend=None, what: str = "simulation") -> int:
-    from kappa.codegen.specs import load_spec
+def host_implementations() -> dict:
+    """The generated C back ends an experiment may ask for by name (implementation = ...)."""
+    from kappa.host.sil import SilController
+    from kappa.host.sil_fixed import fixed_backend
+
+    return {"float_c": lambda spec, tunables, options, label: SilController(spec, tunables, options, label),
+            "fixed_c": fixed_backend}
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse output paths that cannot be written before anything runs."""
+    for option, directory in (("--plot", args.plot), ("--report", args.report)):
+        if directory is not None and directory.exists() and not directory.is_dir():
+            raise ScenarioError(f"{option} {directory}: is a file; allowed: a directory (made if missing)")
+    if args.csv is not None:
+        if args.csv.is_dir():
+            raise ScenarioError(f"--csv {args.csv}: is a directory; allowed: a file name")
+        for parent in args.csv.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise ScenarioError(f"--csv {args.csv}: {parent} is a file; allowed: a file in a directory")
+                break
+
+
+def load_all(args: argparse.Namespace) -> list:
+    """Every experiment the command line names, resolved and checked (nothing has run yet)."""
+    from kappa.sim.experiment import load_experiment, paper_names
+
+    if not args.scenario:
+        raise ScenarioError(f"name an experiment: {', '.join(paper_names())}, all, or a .toml file")
+    names = paper_names() if args.scenario == "all" else [args.scenario]
+    if args.csv and len(names) > 1:
+        raise ScenarioError("--csv takes one experiment, not 'all'")
+    _check_outputs(args)
+    return [load_experiment(name, args.sets, spec=args.spec, shorthands=overrides_from(args)) for name in names]
+
+
+def run(args: argparse.Namespace, kappa_backend=None, what: str = "simulation", auto_implementation: str = "python",
+        experiments: list | None = None) -> int:
     from kappa.sim import report
-    from kappa.sim.scenarios import SCENARIOS, resolve_settings, run_scenario
+    from kappa.sim.experiment_run import run_experiment
+    from kappa.sim.scenarios import SCENARIOS
 
     if args.list:
         for name, scenario in SCENARIOS.items():
             print(f"{name:7s} {scenario.title}")
         return 0
-    if not args.scenario:
-        raise ScenarioError(f"name a scenario: {', '.join(SCENARIOS)} or all")
-    names = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
-    if names[0] not in SCENARIOS:
-        raise ScenarioError(f"unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}, all")
-    if args.csv and len(names) > 1:
-        raise ScenarioError("--csv takes one scenario, not 'all'")
-    spec = load_spec(args.spec)
-    limit = spec.tunable("torque_limit").default
-    for name in names:  # refuse bad overrides before any run starts
-        resolve_settings(spec, SCENARIOS[name], overrides_from(args))
+    experiments = experiments if experiments is not None else load_all(args)
     results = []
-    for name in names:
+    for experiment in experiments:
         if not args.json:
-            print(f"running {name} ({what}) ...", file=sys.stderr)
-        results.append(run_scenario(name, overrides_from(args), kappa_backend, spec, progress=not args.json))
+            print(f"running {experiment.name} ({what}) ...", file=sys.stderr)
+        results.append(run_experiment(experiment, kappa_backend, host_implementations(), progress=not args.json,
+                                      auto_implementation=auto_implementation))
     for result in results:
         if args.plot:
-            report.write_plot(result, args.plot, limit)
+            report.write_plot(result, args.plot)
         if args.csv:
             report.write_csv(result, args.csv)
     if args.report:
-        path = report.write_report(results, args.report, limit)
+        path = report.write_report(results, args.report)
         if not args.json:
             print(f"report written to {path}", file=sys.stderr)
     if args.json:
@@ -74,21 +117,41 @@ def run(args: argparse.Namespace, kappa_backend=None, what: str = "simulation") 
     else:
         for result in results:
             _print_summary(result)
+    return _diverged(results, args.command)
+
+
+def _diverged(results, command: str) -> int:
+    """Exit status 1, with one line, if any run diverged (its plant state stopped being finite)."""
+    for result in results:
+        for r in result.runs:
+            if r.trace.diverged_at_s is not None:
+                print(f"kappa {command}: error: run {r.label!r} of {result.name} diverged at t ="
+                      f" {r.trace.diverged_at_s:g} s (the plant state was no longer finite)", file=sys.stderr)
+                return 1
     return 0
 
 
 def _print_summary(result) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
+    pos, torque = result.units["position"], result.units["torque"]
+    windows = [w for w in (result.runs[0].windows if result.runs else {}) if w != "whole"]
     table = Table(title=f"{result.name}: {result.title}")
-    for col in ("run", "RMS err [rad]", "max err [rad]", "peak tau [N m]", "RMS tau [N m]", "saturated"):
+    columns = ["run", "sensors", f"RMS err [{pos}]", f"max err [{pos}]", f"peak tau [{torque}]",
+               f"RMS tau [{torque}]", "saturated"] + [f"RMS err, {result.window_label(w)} [{pos}]" for w in windows]
+    for col in columns:
         table.add_column(col)
     for r in result.runs:
-        m = r.metrics
-        table.add_row(r.label, f"{m['rms_error_rad']:.4f}", f"{m['max_error_rad']:.4f}",
-                      f"{m['peak_torque_nm']:.3f}", f"{m['rms_torque_nm']:.3f}", f"{m['saturated_fraction']:.3f}")
+        cells = [f"{r.metric('rms_error'):.4f}", f"{r.metric('max_error'):.4f}", f"{r.metric('peak_torque'):.3f}",
+                 f"{r.metric('rms_torque'):.3f}", f"{r.metrics['saturated_fraction']:.3f}"]
+        cells += [f"{r.metric('rms_error', w):.4f}" for w in windows]
+        table.add_row(escape(r.label), r.sensors_used, *cells)
     console = Console()
     console.print(table)
     for c in result.claims:
-        console.print(f"  [{'green' if c.holds else 'red'}]{'holds' if c.holds else 'FAILS'}[/] {c.text}: {c.measured}")
+        note = f" ({c.note})" if c.note else ""
+        detail = escape(f"[{c.window}]{note} {c.text}: {c.measured}")
+        console.print(f"  [{'green' if c.holds else 'red'}]{'holds' if c.holds else 'FAILS'}[/] {detail}",
+                      highlight=False)
