@@ -119,9 +119,13 @@ class PilBackend:
     """
 
     def __init__(self, url: str = "sim", *, spec_name: str | None = None, baud: int = 115200,
-                 numeric: str = "float", **transport_kwargs) -> None:
+                 numeric: str = "float", spec: PlantSpec | None = None, **transport_kwargs) -> None:
+        """spec_name: the spec file (name or path) the emulated board's firmware is generated from;
+        spec: the spec object itself when it differs from that file's (an experiment's parameter
+        file gives new nominal values): firmware is then generated for `spec`."""
         self.url = url
         self.spec_name = spec_name
+        self.spec = spec
         self.baud = baud
         self.numeric = numeric
         self.transport_kwargs = transport_kwargs
@@ -133,12 +137,21 @@ class PilBackend:
         if key not in self.boards:
             kwargs = dict(self.transport_kwargs)
             if self.url == "sim" and "elf" not in kwargs:
-                from kappa.host import firmware
-
-                kwargs["elf"] = firmware.build(spec=self.spec_name, options=options, baud=self.baud,
-                                              numeric=self.numeric).elf
+                kwargs["elf"] = self.firmware_for(options).elf
             self.boards[key] = Board.open(self.url, baudrate=self.baud, **kwargs)
         return self.boards[key]
+
+    def firmware_for(self, options: ControllerOptions):
+        """Firmware for the emulated board: the spec file's, or generated for `self.spec`."""
+        from kappa.codegen.specs import DEFAULT_SPEC, load_spec
+        from kappa.host import firmware
+
+        if self.spec is None or self.spec.hash == load_spec(self.spec_name or DEFAULT_SPEC).hash:
+            return firmware.build(spec=self.spec_name, options=options, baud=self.baud, numeric=self.numeric)
+        build_dir = firmware.default_build_dir(self.spec_name, options, self.baud, self.numeric)
+        build_dir = build_dir.with_name(f"{build_dir.name}-{self.spec.hash[:12]}")
+        generated = _generate_for(self.spec, options, self.numeric, build_dir / "generated")
+        return firmware.build(build_dir, generated=generated, baud=self.baud, numeric=self.numeric)
 
     def __call__(self, spec, tunables, options, label) -> PilController:
         options = (options or ControllerOptions()).validate()
@@ -157,6 +170,25 @@ class PilBackend:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _generate_for(spec: PlantSpec, options: ControllerOptions, numeric: str, out) -> object:
+    """The generated C for a spec object (not a file), once per generator fingerprint."""
+    from kappa.codegen.generate import generate
+    from kappa.host.emulator import directory_lock
+    from kappa.host.firmware import generator_fingerprint
+
+    with directory_lock(out, ".generate.lock"):
+        stamp = out / ".generated-by"
+        key = generator_fingerprint(spec, options, numeric)
+        if not (stamp.exists() and stamp.read_text() == key):
+            generate(spec, options, out)
+            if numeric == "fixed":
+                from kappa.codegen.fixed.backend import generate_fixed
+
+                generate_fixed(spec, options, out)
+            stamp.write_text(key)
+    return out
 
 
 @contextlib.contextmanager

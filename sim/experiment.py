@@ -302,11 +302,13 @@ class _Resolver:
         else:
             builtin = config.spec in BUILTIN_SPECS
             self.spec_source = config.spec if builtin else str(_path(base, config.spec).resolve())
+            if not builtin and not Path(self.spec_source).is_file():
+                raise ExperimentError(f"spec: {config.spec!r} is neither a built-in spec nor a file; allowed:"
+                                      f" {', '.join(BUILTIN_SPECS)} or the path of a spec .py file")
             try:
                 spec = load_spec(self.spec_source)
             except SpecError as exc:
-                raise ExperimentError(f"spec: {exc}; allowed: a built-in ({', '.join(BUILTIN_SPECS)}) or a spec"
-                                      " .py file") from None
+                raise ExperimentError(f"spec: {exc}") from None
         self.parameters = None
         if config.parameters is not None:
             self.parameters = str(_path(base, config.parameters).resolve())

@@ -142,13 +142,13 @@ def kappa_options(cfg: schema.KappaOptions) -> ControllerOptions:
 def sensors_used(cfg) -> str:
     """Which measurements a controller reads (the report and README say it per controller)."""
     if isinstance(cfg, schema.KappaLaw):
-        return "encoder + gyro" if cfg.options.velocity_source == "gyro" else "encoder only (velocity from the ESO)"
+        return "encoder + gyro" if cfg.options.velocity_source == "gyro" else "encoder (ESO velocity)"
     if isinstance(cfg, schema.NmpcController):
         return "encoder + gyro (full state)"
     if isinstance(cfg, schema.PidController):
-        return "encoder only"
+        return "encoder"
     velocity = getattr(cfg, "velocity", "gyro")
-    return "encoder + gyro" if velocity == "gyro" else "encoder only (filtered difference for velocity)"
+    return "encoder + gyro" if velocity == "gyro" else "encoder (differenced velocity)"
 
 
 def build_controller(plan: RunPlan, experiment: Experiment, reference: Reference, kappa_backend: KappaBackend,

@@ -1,10 +1,11 @@
-"""`kappa pil SCENARIO`: run a paper scenario with the firmware in the loop.
+"""`kappa pil EXPERIMENT`: run an experiment with the firmware in the loop.
 
 Same arguments and the same JSON shape as `kappa sim` (`--json`), plus `--port`: every
-kappa-law run of the scenario is a `host.pil.PilController`, i.e. the firmware on a board
+kappa-law run of the experiment is a `host.pil.PilController`, i.e. the firmware on a board
 computing each step from the measurements the host sends over the serial protocol (PIL_STEP),
 while the plant, sensors and baselines run on the host. `--port sim` (the default) starts the
-emulated board (simavr) with firmware built for the spec and each run's controller options;
+emulated board (simavr) with firmware built for the experiment's spec (with its parameter file's
+values, if it has one) and each run's controller options;
 a real port needs a board flashed with firmware for the options the scenario uses. After the
 runs, stderr gets each kappa run's step cycles as the firmware counted them.
 """
@@ -21,7 +22,7 @@ from kappa.host.commands.sim import add_scenario_arguments
 
 
 def register(sub) -> None:
-    parser = sub.add_parser("pil", help="run a paper scenario with the firmware in the loop (PIL_STEP)")
+    parser = sub.add_parser("pil", help="run an experiment with the firmware in the loop (PIL_STEP)")
     add_scenario_arguments(parser)
     parser.add_argument("--port", default="sim",
                         help="'sim' (emulated board, default), a serial device or a pyserial URL")
@@ -32,12 +33,21 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from kappa.codegen.errors import ScenarioError
     from kappa.host.commands import sim
     from kappa.host.pil import PilBackend
 
+    if args.list:
+        return sim.run(args)
+    experiments = sim.load_all(args)  # every experiment checked before a board starts
+    if len({e.spec.hash for e in experiments}) > 1:
+        raise ScenarioError("these experiments are for different specs; allowed: one spec per kappa pil")
+    spec = experiments[0]
     what = "processor in the loop" + (", fixed point" if args.numeric == "fixed" else "")
-    with PilBackend(args.port, spec_name=args.spec, baud=args.baud, numeric=args.numeric) as backend:
-        status = sim.run(args, kappa_backend=backend, what=what)
+    with PilBackend(args.port, spec_name=spec.config.spec, spec=spec.spec, baud=args.baud,
+                    numeric=args.numeric) as backend:
+        status = sim.run(args, kappa_backend=backend, what=what, auto_implementation="board",
+                         experiments=experiments)
         for line in step_cycle_lines(backend.controllers):
             print(line, file=sys.stderr)
         return status

@@ -140,7 +140,7 @@ def _print_summary(result) -> None:
     windows = [w for w in (result.runs[0].windows if result.runs else {}) if w != "whole"]
     table = Table(title=f"{result.name}: {result.title}")
     columns = ["run", "sensors", f"RMS err [{pos}]", f"max err [{pos}]", f"peak tau [{torque}]",
-               f"RMS tau [{torque}]", "saturated"] + [f"RMS err, {result.window_label(w)} [{pos}]" for w in windows]
+               f"RMS tau [{torque}]", "saturated"] + [f"RMS err {w} [{pos}]" for w in windows]
     for col in columns:
         table.add_column(col)
     for r in result.runs:

@@ -13,7 +13,7 @@ def kappa(*args):
     return subprocess.run([sys.executable, "-m", "kappa.host.cli", *args], capture_output=True, text=True)
 
 
-def test_list_names_every_scenario():
+def test_list_names_every_paper_experiment():
     out = kappa("sim", "--list")
     assert out.returncode == 0
     for name in ("fig3", "fig4", "fig5", "fig6", "fig10", "fig11", "fig12", "fig13"):
@@ -43,15 +43,15 @@ def test_override_applies(tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["sim", "fig99"], "unknown scenario 'fig99'; known: fig3"),
-        (["sim", "fig4", "--h", "5"], r"prediction_time: 5 s is outside [0.02, 1]"),
-        (["sim", "fig4", "--duration", "-1"], "duration -1 s: allowed 0 < duration <= 600"),
-        (["sim", "fig4", "--spec", "nowhere.py"], "no spec 'nowhere.py'"),
+        (["sim", "fig99"], "no experiment 'fig99': not a paper experiment (fig3, fig4"),
+        (["sim", "fig4", "--h", "5"], "tunables.prediction_time: 5 s is not allowed; allowed: [0.02, 1] s"),
+        (["sim", "fig4", "--duration", "-1"], "duration: -1.0 is not allowed; allowed: a number > 0 and <= 600"),
+        (["sim", "fig4", "--spec", "nowhere.py"], "is neither a built-in spec nor a file; allowed: lever_arm"),
     ],
 )
 def test_bad_input_is_one_line_and_nonzero(args, message):
     out = kappa(*args)
-    assert out.returncode != 0
+    assert out.returncode == 2
     assert "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
     assert message in out.stderr

@@ -122,21 +122,43 @@ def test_fig12_eso_error_at_most_a_third(results):
     assert claim(r, "at most a third").holds
 
 
-def test_fig13_reports_a_winner_on_error_and_effort(results):
+def test_fig13_scores_each_condition_on_both_windows(results):
+    """Whole run and after start-up (t >= 2 s), side by side, for the three conditions. With the
+    2 s window backstepping tracks better in all three (the issue's numbers: hardware 0.00246 vs
+    0.00504 rad, exact sensors 0.00173 vs 0.00508, no disturbance 0.00245 vs 0.00504); over the
+    whole run the ESO law does, so each claim says it holds on the whole run only."""
     r = results("fig13")
-    for fragment in ("lower error", "less control effort"):
-        c = claim(r, fragment)
-        assert "ESO" in c.measured and "backstepping" in c.measured
+    tracking = [c for c in r.claims if "lower error" in c.text]
+    assert [c.window for c in tracking] == ["whole run", "after start-up, t >= 2 s"] * 3
+    assert [c.holds for c in tracking] == [True, False] * 3
+    assert all(c.note == "holds on the whole run only" for c in tracking)
+    expected = {"ESO law": 0.00504, "backstepping": 0.00246, "ESO law (exact sensors)": 0.00508,
+                "backstepping (exact sensors)": 0.00173, "ESO law (no disturbance)": 0.00504,
+                "backstepping (no disturbance)": 0.00245}
+    for label, rms in expected.items():
+        run = r.run(label)
+        keep = run.trace.t >= 2.0
+        independent = float(np.sqrt(np.mean((run.trace.x1[keep] - run.trace.r[keep]) ** 2)))
+        assert run.metric("rms_error", "after_startup") == pytest.approx(independent, rel=1e-12)
+        assert independent == pytest.approx(rms, abs=5e-6), label  # the issue's three digits
+    c = claim(r, "less control effort")
+    assert "ESO" in c.measured and "backstepping" in c.measured and c.window == "whole run"
 
 
 def test_claims_can_fail():
     """The checks are not foregone: reversed numbers make them fail."""
     class FakeRun:
         def __init__(self, label, rms, torque):
-            self.label, self.metrics = label, {"rms_error_rad": rms, "rms_torque_nm": torque,
-                                              "peak_torque_nm": 0.5}
+            self.label, self.tunables = label, {"torque_limit": TORQUE_LIMIT}
+            self.values = {"rms_error": rms, "rms_torque": torque, "peak_torque": 0.5}
+
+        def metric(self, base, window="whole"):
+            return self.values[base]
 
     class FakeResult:
+        units = {"position": "rad", "velocity": "rad/s", "torque": "N m"}
+        torque_limit = TORQUE_LIMIT
+
         def __init__(self, runs):
             self.runs = runs
 
@@ -144,8 +166,15 @@ def test_claims_can_fail():
             return next(r for r in self.runs if r.label == label)
 
     bad = FakeResult([FakeRun("with ESO", 0.1, 0.5), FakeRun("without ESO", 0.2, 0.4)])
-    checked = claim_checks.fig12(bad, TORQUE_LIMIT)
+    checked = claim_checks.fig12(bad)
     assert [c.holds for c in checked] == [True, False, False]
     over = FakeResult([FakeRun("with ESO", 0.01, 0.5), FakeRun("without ESO", 0.2, 0.6)])
-    over.runs[0].metrics["peak_torque_nm"] = 1.2
-    assert claim_checks.fig12(over, TORQUE_LIMIT)[0].holds is False
+    over.runs[0].values["peak_torque"] = 1.2
+    assert claim_checks.fig12(over)[0].holds is False
+
+
+def test_window_notes_say_where_a_claim_holds():
+    both = [claim_checks.Claim("x", "", True, "whole run"), claim_checks.Claim("x", "", True, "after start-up")]
+    assert [c.note for c in claim_checks.with_window_notes(both)] == ["", ""]
+    split = [claim_checks.Claim("x", "", False, "whole run"), claim_checks.Claim("x", "", True, "after start-up")]
+    assert {c.note for c in claim_checks.with_window_notes(split)} == {"holds on the after start-up only"}
