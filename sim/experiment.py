@@ -117,7 +117,7 @@ def apply_set(data: dict, assignment: str) -> None:
         raise ExperimentError(f"--set {assignment!r}: expected key.path=value")
     parts = key.strip().split(".")
     value = parse_value(text.strip())
-    if key.strip() in PATH_KEYS and isinstance(value, str) and not (key == "spec" and value in BUILTIN_SPECS):
+    if key.strip() in PATH_KEYS and isinstance(value, str) and Path(value).exists():
         value = str(Path(value).resolve())  # given on the command line: relative to the working directory
     node: object = data
     for depth, part in enumerate(parts):
@@ -213,8 +213,8 @@ def load_experiment(source: str | Path, sets: list[str] | tuple = (), spec: str 
     if isinstance(spec, PlantSpec):
         spec_object, spec = spec.validate(), None
         data["spec"] = spec_object.name
-    if spec is not None:
-        data["spec"] = spec if spec in BUILTIN_SPECS else str(Path(spec).resolve())
+    if spec is not None:  # given on the command line: a path is relative to the working directory
+        data["spec"] = str(Path(spec).resolve()) if spec not in BUILTIN_SPECS and Path(spec).is_file() else spec
     for key, value in (shorthands or {}).items():
         if value is not None:
             if key in SHORTHANDS:

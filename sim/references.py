@@ -65,7 +65,7 @@ class Reference:
             if lo < rng.min or hi > rng.max:
                 raise ValueError(
                     f"{self.describe()}: {key} spans [{lo:.4g}, {hi:.4g}] {rng.unit}, outside the"
-                    f" spec's range [{rng.min:g}, {rng.max:g}] on [0, {duration_s:g}] s"
+                    f" spec's range [{rng.min:g}, {rng.max:g}] {rng.unit} on [0, {duration_s:g}] s"
                 )
 
     def __repr__(self) -> str:

@@ -138,17 +138,17 @@ def _print_summary(result) -> None:
 
     pos, torque = result.units["position"], result.units["torque"]
     windows = [w for w in (result.runs[0].windows if result.runs else {}) if w != "whole"]
-    table = Table(title=f"{result.name}: {result.title}")
+    table = Table(title=escape(f"{result.name}: {result.title}"))
     columns = ["run", "sensors", f"RMS err [{pos}]", f"max err [{pos}]", f"peak tau [{torque}]",
                f"RMS tau [{torque}]", "saturated"] + [f"RMS err {w} [{pos}]" for w in windows]
     for col in columns:
-        table.add_column(col)
+        table.add_column(escape(col))  # "[m]" would be read as markup
     for r in result.runs:
         cells = [f"{r.metric('rms_error'):.4f}", f"{r.metric('max_error'):.4f}", f"{r.metric('peak_torque'):.3f}",
                  f"{r.metric('rms_torque'):.3f}", f"{r.metrics['saturated_fraction']:.3f}"]
         cells += [f"{r.metric('rms_error', w):.4f}" for w in windows]
         table.add_row(escape(r.label), r.sensors_used, *cells)
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 200)  # a pipe or file gets whole lines
     console.print(table)
     for c in result.claims:
         note = f" ({c.note})" if c.note else ""

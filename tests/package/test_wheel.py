@@ -42,7 +42,8 @@ def test_the_wheel_carries_templates_specs_and_firmware(installed):
     names = set(zipfile.ZipFile(installed[2]).namelist())
     for needed in ("kappa/codegen/templates/kappa_controller.c.j2", "kappa/codegen/specs/lever_arm.py",
                    "kappa/firmware/src/app.c", "kappa/firmware/Makefile", "kappa/firmware/emulator/harness.c",
-                   "kappa/firmware/generated/kappa_manifest.json", "kappa/host/cli.py"):
+                   "kappa/firmware/generated/kappa_manifest.json", "kappa/host/cli.py",
+                   "kappa/sim/experiments/paper/fig4.toml", "kappa/sim/experiments/paper/fig13.toml"):
         assert needed in names
     assert not any(n.startswith(("codegen/", "sim/", "host/", "tests/")) for n in names)  # nothing at the top level
     assert not any(n.endswith((".o", ".elf", ".so")) for n in names)
