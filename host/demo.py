@@ -184,7 +184,7 @@ def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
     ]
     for result in paper:
         for c in result.claims:
-            lines.append(f"- {result.name}: **{'holds' if c.holds else 'does NOT hold'}**: {c.text}")
+            lines.append(f"- {result.name}: **{'holds' if c.holds else 'does NOT hold'}** ({c.window}): {c.text}")
     lines += [
         "",
         "## On your own",

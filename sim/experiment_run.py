@@ -210,13 +210,13 @@ def check_reference(experiment: Experiment) -> None:
 
 # ----------------------------------------------------------------------------- results
 def _json_numbers(values: dict) -> dict:
-    """NaN (e.g. a settling time never reached) is not JSON: it becomes null."""
+    """NaN (a settling time never reached) and inf (a diverged run) are not JSON: they become null."""
     out = {}
     for k, v in values.items():
         if isinstance(v, dict):
             out[k] = _json_numbers(v)
         else:
-            out[k] = None if isinstance(v, float) and math.isnan(v) else v
+            out[k] = None if isinstance(v, float) and not math.isfinite(v) else v
     return out
 
 

@@ -68,20 +68,21 @@ def run_metrics(trace: Trace, torque_limit: float, units: dict[str, str] | None 
     step_size = float(np.max(np.abs(trace.r - trace.x1[0]))) if len(trace.r) else 0.0
     band = 0.02 * step_size if step_size > 0.0 else math.nan
     key = lambda base: metric_key(base, units)  # noqa: E731
-    return {
-        key("rms_error"): float(np.sqrt(np.mean(e**2))),
-        key("max_error"): float(np.max(np.abs(e))),
-        key("iae"): float(scipy.integrate.trapezoid(np.abs(e), trace.t)),
-        key("final_error"): float(abs(e[-1])),
-        "settling_time_2pct_s": settling_time(trace.t, e, band) if math.isfinite(band) else math.nan,
-        key("peak_torque"): float(np.max(np.abs(u))),
-        key("rms_torque"): float(np.sqrt(np.mean(u**2))),
-        "saturated_fraction": float(np.mean(np.abs(u) >= torque_limit * (1.0 - SATURATION_TOLERANCE))),
-        "min_kappa": float(np.min(trace.kappa)),
-        "wall_time_s": float(trace.wall_time_s),
-        "total_wall_time_s": float(trace.total_wall_time_s),
-        "diverged": float(trace.diverged_at_s is not None),
-    }
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's numbers are inf, not warnings
+        return {
+            key("rms_error"): float(np.sqrt(np.mean(e**2))),
+            key("max_error"): float(np.max(np.abs(e))),
+            key("iae"): float(scipy.integrate.trapezoid(np.abs(e), trace.t)),
+            key("final_error"): float(abs(e[-1])),
+            "settling_time_2pct_s": settling_time(trace.t, e, band) if math.isfinite(band) else math.nan,
+            key("peak_torque"): float(np.max(np.abs(u))),
+            key("rms_torque"): float(np.sqrt(np.mean(u**2))),
+            "saturated_fraction": float(np.mean(np.abs(u) >= torque_limit * (1.0 - SATURATION_TOLERANCE))),
+            "min_kappa": float(np.min(trace.kappa)),
+            "wall_time_s": float(trace.wall_time_s),
+            "total_wall_time_s": float(trace.total_wall_time_s),
+            "diverged": float(trace.diverged_at_s is not None),
+        }
 
 
 def window_metrics(trace: Trace, torque_limit: float, start_s: float, end_s: float,
@@ -100,17 +101,18 @@ def window_metrics(trace: Trace, torque_limit: float, start_s: float, end_s: flo
         return {"from_s": float(start_s), "to_s": float(end_s), "samples": 0, key("rms_error"): nan,
                 key("max_error"): nan, key("iae"): nan, key("peak_torque"): nan, key("rms_torque"): nan,
                 "saturated_fraction": nan}
-    return {
-        "from_s": float(start_s),
-        "to_s": float(end_s),
-        "samples": int(len(t)),
-        key("rms_error"): float(np.sqrt(np.mean(e**2))),
-        key("max_error"): float(np.max(np.abs(e))),
-        key("iae"): float(scipy.integrate.trapezoid(np.abs(e), t)),
-        key("peak_torque"): float(np.max(np.abs(u))),
-        key("rms_torque"): float(np.sqrt(np.mean(u**2))),
-        "saturated_fraction": float(np.mean(np.abs(u) >= torque_limit * (1.0 - SATURATION_TOLERANCE))),
-    }
+    with np.errstate(over="ignore", invalid="ignore"):
+        return {
+            "from_s": float(start_s),
+            "to_s": float(end_s),
+            "samples": int(len(t)),
+            key("rms_error"): float(np.sqrt(np.mean(e**2))),
+            key("max_error"): float(np.max(np.abs(e))),
+            key("iae"): float(scipy.integrate.trapezoid(np.abs(e), t)),
+            key("peak_torque"): float(np.max(np.abs(u))),
+            key("rms_torque"): float(np.sqrt(np.mean(u**2))),
+            "saturated_fraction": float(np.mean(np.abs(u) >= torque_limit * (1.0 - SATURATION_TOLERANCE))),
+        }
 
 
 def _prony_guess(t: np.ndarray, e: np.ndarray) -> tuple[float, float]:

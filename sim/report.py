@@ -79,8 +79,8 @@ def claim_lines(result: ExperimentResult) -> list[str]:
     lines = []
     for claim in result.claims:
         mark = "holds" if claim.holds else "does NOT hold"
-        note = f" ({claim.note})" if claim.note else ""
-        lines.append(f"- **{mark}** on the {claim.window}{note}: {claim.text}. Measured: {claim.measured}.")
+        note = f"; {claim.note}" if claim.note else ""
+        lines.append(f"- **{mark}** (scored on: {claim.window}{note}): {claim.text}. Measured: {claim.measured}.")
     return lines
 
 

@@ -207,3 +207,14 @@ def test_figs_10_to_13_run_for_other_plants(capsys, name, spec):
     assert obj["claims"] and all(c["window"] for c in obj["claims"])
     declared = {"damped_pendulum": {"m": 1.1, "l": 1.05, "c": 1.5, "F_c": 1.5}}.get(spec, {"m": 1.1, "c": 1.3, "k": 1.2})
     assert obj["experiment"]["plant"]["scale"] == pytest.approx(declared, rel=1e-15)
+
+
+def test_a_diverged_run_exits_non_zero_and_says_when(capsys):
+    """fig3's unconstrained law against a plant 100x lighter than its model: the loop gain is 100x
+    the design's and the sampled loop blows up; the JSON still comes (with diverged = 1), exit 1."""
+    status, out, err = kappa(capsys, "sim", "fig3", "--h", "0.05", "--set", "plant.scale={m1 = 0.01, m2 = 0.01}",
+                             "--json")
+    assert status == 1
+    assert json.loads(out)["runs"][0]["diverged"] == 1.0
+    assert err.strip().splitlines() == ["kappa sim: error: run 'h=0.05' of fig3 diverged at t = 0.712 s (the plant"
+                                        " state was no longer finite)"]

@@ -178,3 +178,18 @@ def test_window_notes_say_where_a_claim_holds():
     assert [c.note for c in claim_checks.with_window_notes(both)] == ["", ""]
     split = [claim_checks.Claim("x", "", False, "whole run"), claim_checks.Claim("x", "", True, "after start-up")]
     assert {c.note for c in claim_checks.with_window_notes(split)} == {"holds on the after start-up only"}
+
+
+def test_the_report_shows_fig13_on_both_windows_with_numbers(results, tmp_path):
+    from kappa.sim.report import write_report
+
+    text = write_report([results("fig13")], tmp_path).read_text()
+    rows = {line.split(" | ")[0].strip("| "): line for line in text.splitlines()
+            if line.startswith(("| hardware", "| exact sensors", "| no disturbance"))}
+    assert set(rows) == {"hardware", "exact sensors", "no disturbance"}
+    assert "| 0.00808 | 0.00857 | ESO law | 0.00504 | 0.00246 | backstepping |" in rows["hardware"]
+    assert "| 0.00812 | 0.00888 | ESO law | 0.00508 | 0.00173 | backstepping |" in rows["exact sensors"]
+    assert "| 0.00808 | 0.00856 | ESO law | 0.00504 | 0.00245 | backstepping |" in rows["no disturbance"]
+    assert "after start-up, t >= 2 s [rad]" in text
+    assert text.count("(scored on: after start-up, t >= 2 s; holds on the whole run only)") == 3
+    assert "| ESO law | kappa | encoder (ESO velocity) |" in text and "| backstepping | backstepping | encoder + gyro |" in text
