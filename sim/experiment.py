@@ -165,11 +165,6 @@ class Experiment:
     source: str = ""
 
     @property
-    def _spec_object(self) -> PlantSpec | None:
-        """The spec to reuse for a variant: it cannot change within one experiment's variants."""
-        return self.spec
-
-    @property
     def title(self) -> str:
         return self.config.title
 
@@ -186,8 +181,7 @@ class Experiment:
         data = self.echo()
         for key, value in changes.items():
             data[key] = value.model_dump(mode="json", exclude_none=True) if hasattr(value, "model_dump") else value
-        return resolve(data, Path("/"), self.name, self.source,
-                       spec=None if self.config.parameters else self._spec_object)
+        return resolve(data, Path("/"), self.name, self.source, spec=self.spec)
 
     def with_plant(self, scale: dict[str, float] | None = None, set: dict[str, float] | None = None) -> "Experiment":
         """The same experiment against another true plant (the seam a Monte Carlo run samples)."""
@@ -297,8 +291,8 @@ class _Resolver:
     def __init__(self, config: schema.ExperimentFile, base: Path, spec: PlantSpec | None = None) -> None:
         self.raw = config
         self.base = base
-        if spec is not None:
-            self.spec_source = spec.name
+        if spec is not None:  # built in Python, or reused by Experiment.replace
+            self.spec_source = config.spec
         else:
             builtin = config.spec in BUILTIN_SPECS
             self.spec_source = config.spec if builtin else str(_path(base, config.spec).resolve())
@@ -513,6 +507,7 @@ class _Resolver:
             for key, value in zip(("kp", "ki", "kd"), designed):
                 update[key] = getattr(c, key) if getattr(c, key) is not None else value
         elif isinstance(c, schema.NmpcController):
+            self.physical_names(c.model, f"{where}.model")
             if c.control_horizon > c.horizon:
                 raise ExperimentError(f"{where}.control_horizon: {c.control_horizon} is not allowed; allowed: <="
                                       f" horizon ({c.horizon})")

@@ -174,7 +174,8 @@ def build_controller(plan: RunPlan, experiment: Experiment, reference: Reference
                                  label=plan.label)
         if isinstance(c, schema.NmpcController):
             return NMPC(spec, reference, t, sample_time=t["sample_time"], horizon=c.horizon,
-                        control_horizon=c.control_horizon, solver=c.solver, tracking_weight=c.tracking_weight,
+                        control_horizon=c.control_horizon, solver=c.solver, model=dict(c.model) or "nominal",
+                        tracking_weight=c.tracking_weight,
                         input_weight=c.input_weight, label=plan.label)
         if isinstance(c, schema.BacksteppingController):
             return AdaptiveBackstepping(spec, t, c1=c.c1, c2=c.c2, theta_gain=c.theta_gain, p_gain=c.p_gain,

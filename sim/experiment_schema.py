@@ -279,7 +279,8 @@ class NominalLaw(ControllerBase):
 
 class NmpcController(ControllerBase):
     kind: Literal["nmpc"]
-    solver: Literal["sqpmethod", "ipopt", "qrqp", "osqp"] = "sqpmethod"
+    solver: Literal["sqpmethod", "ipopt"] = "sqpmethod"  # sqpmethod with qrqp, or ipopt
+    model: dict[str, Number] = {}  # physical values of the NMPC's model by name; empty: the nominal ones
     horizon: Annotated[int, Field(ge=1, le=200)] = 10
     control_horizon: Annotated[int, Field(ge=1, le=200)] = 5
     tracking_weight: Positive = 1.0

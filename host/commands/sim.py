@@ -50,12 +50,19 @@ def overrides_from(args: argparse.Namespace) -> dict[str, float]:
 
 
 def host_implementations() -> dict:
-    """The generated C back ends an experiment may ask for by name (implementation = ...)."""
-    from kappa.host.sil import SilController
-    from kappa.host.sil_fixed import fixed_backend
+    """The generated C back ends an experiment may ask for by name (implementation = ...),
+    imported only when a run uses one."""
+    def float_c(spec, tunables, options, label):
+        from kappa.host.sil import SilController
 
-    return {"float_c": lambda spec, tunables, options, label: SilController(spec, tunables, options, label),
-            "fixed_c": fixed_backend}
+        return SilController(spec, tunables, options, label)
+
+    def fixed_c(spec, tunables, options, label):
+        from kappa.host.sil_fixed import fixed_backend
+
+        return fixed_backend(spec, tunables, options, label)
+
+    return {"float_c": float_c, "fixed_c": fixed_c}
 
 
 def _check_outputs(args: argparse.Namespace) -> None:

@@ -218,3 +218,24 @@ def test_a_diverged_run_exits_non_zero_and_says_when(capsys):
     assert json.loads(out)["runs"][0]["diverged"] == 1.0
     assert err.strip().splitlines() == ["kappa sim: error: run 'h=0.05' of fig3 diverged at t = 0.712 s (the plant"
                                         " state was no longer finite)"]
+
+
+@pytest.mark.slow
+def test_one_experiment_compares_the_python_law_the_float_c_and_the_fixed_c(capsys, tmp_path):
+    """Three implementations of one law side by side in `kappa sim` (fig4's h = 0.2 run, 1 s): the
+    float32 C within 1e-4 rad RMS of float64 (exact sensors), the fixed-point C within 2 %."""
+    path = tmp_path / "three.toml"
+    path.write_text('duration = 1.0\nposition_scale = "range"\n[reference]\nkind = "step"\n'
+                    '[sensors]\nencoder = { kind = "perfect" }\ngyro = { kind = "rate" }\n'
+                    + "".join(f'[[controllers]]\nkind = "kappa"\nlabel = "{impl}"\nimplementation = "{impl}"\n'
+                              for impl in ("python", "float_c", "fixed_c")))
+    status, out, err = kappa(capsys, "sim", path, "--json", "--csv", tmp_path / "three.csv")
+    assert status == 0, err
+    runs = {r["label"]: r for r in json.loads(out)["runs"]}
+    assert [r["implementation"] for r in runs.values()] == ["python", "float_c", "fixed_c"]
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "three.csv").open()))
+    x1 = {impl: np.array([float(r["x1"]) for r in rows if r["run"] == impl]) for impl in runs}
+    assert float(np.sqrt(np.mean((x1["float_c"] - x1["python"]) ** 2))) <= 1e-4
+    assert runs["fixed_c"]["rms_error_rad"] == pytest.approx(runs["python"]["rms_error_rad"], rel=0.02)

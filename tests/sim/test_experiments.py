@@ -290,3 +290,31 @@ def test_metric_keys_and_plot_axes_carry_the_spec_units():
     assert labels[:3] == ["position [m]", "error x1 - r [m]", "input [N]"]
     est = plots.figure_estimation([result.runs[0].trace], units=result.units)
     assert [ax.get_ylabel() for ax in est.axes] == ["x1 - xh1 [m]", "x2 - xh2 [m/s]", "eta - xh3 [m/s^2]"]
+
+
+def test_an_experiment_built_in_python_and_sampled_over_its_uncertain_parameters():
+    """The seam kappa tune will use: build from data, sample the declared bands, run each variant."""
+    e = resolved(minimal(spec=str(MSD), duration=0.2, reference={"kind": "step", "amplitude": 0.02},
+                         sensors={"encoder": {"kind": "perfect"}, "gyro": {"kind": "none"}}))
+    assert e.uncertain_parameters == {"m": 0.1, "c": 0.3, "k": 0.2}
+    rng = np.random.default_rng(7)
+    seen = []
+    for _ in range(3):
+        scale = {name: float(1.0 + rng.uniform(-u, u)) for name, u in e.uncertain_parameters.items()}
+        variant = e.with_plant(scale=scale)
+        assert variant.config.plant.scale == scale and variant.echo()["spec"] == e.echo()["spec"]
+        (plan,) = plans(variant)
+        from kappa.sim.experiment_run import build_plant
+
+        values = build_plant(variant, plan.plant).physical_values
+        assert values == {p.name: p.value * scale[p.name] for p in e.spec.physical}
+        seen.append(run_experiment(variant).runs[0].metric("rms_error"))
+    assert len(set(seen)) == 3  # three plants, three different runs
+    with pytest.raises(ExperimentError, match=r"plant.scale.q: not a physical parameter"):
+        e.with_plant(scale={"q": 1.1})
+
+
+def test_the_generated_c_is_named_by_implementation_and_sim_alone_says_it_needs_the_host():
+    e = resolved(minimal(controllers=[{"kind": "kappa", "label": "c", "implementation": "float_c"}]))
+    with pytest.raises(ExperimentError, match=r"controllers\[0\].implementation: 'float_c' needs the generated C"):
+        run_experiment(e)

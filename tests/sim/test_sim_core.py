@@ -170,6 +170,25 @@ def test_arm_length_error_needs_r1_r2():
         PlantModel(SPEC, {"r3": 1.1})
 
 
+def test_declared_error_scales_what_the_spec_declares_uncertain():
+    from kappa.sim.plant import declared_error
+
+    assert declared_error(SPEC) == {"r1": 1.2, "r2": 1.2}
+    assert declared_error(SPEC, "lower") == {"r1": 0.8, "r2": 0.8}
+    assert declared_error(load_spec("damped_pendulum")) == {"m": 1.1, "l": 1.05, "c": 1.5, "F_c": 1.5}
+    assert declared_error(SPEC, "nominal") == {}
+
+
+def test_a_plant_parameter_can_be_set_outright():
+    plant = PlantModel(SPEC, {"r1": 1.2}, {"m2": 0.7})
+    assert plant.physical_values["m2"] == 0.7 and plant.physical_values["r1"] == 0.14 * 1.2
+    inertia = 0.5 * (0.14 * 1.2) ** 2 + 0.7 * 0.15**2
+    assert plant.b_true == pytest.approx(1.0 / inertia, rel=1e-14)
+    assert plant.describe() == "lever_arm (r1 x1.2, m2 = 0.7)"
+    with pytest.raises(SpecError, match="both scaled and set"):
+        PlantModel(SPEC, {"r1": 1.2}, {"r1": 0.2})
+
+
 def test_default_substeps_keep_substep_at_most_half_ms():
     for ts in (0.001, 0.002, 0.005, 0.02, 0.0007):
         assert ts / default_substeps(ts) <= 0.5e-3 + 1e-15
