@@ -502,6 +502,11 @@ class _Resolver:
                 raise ExperimentError(f"{where}.c1: {exc}") from None
             update["c1"] = c.c1 if c.c1 is not None else gain
             update["c2"] = c.c2 if c.c2 is not None else gain
+            for key in ("theta_bounds", "p_ratio_bounds"):
+                lo, hi = getattr(c, key)
+                if not lo <= 1.0 <= hi:
+                    raise ExperimentError(f"{where}.{key}: [{lo:g}, {hi:g}] is not allowed; allowed: [low, high]"
+                                          " around the nominal 1")
         elif isinstance(c, schema.PidController):
             designed = pid_gains(self.spec.b_nominal, h, c.integral_pole)
             for key, value in zip(("kp", "ki", "kd"), designed):

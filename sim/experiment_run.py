@@ -186,7 +186,7 @@ def build_controller(plan: RunPlan, experiment: Experiment, reference: Reference
             cutoff = None if c.derivative_cutoff_hz == "none" else c.derivative_cutoff_hz
             return ArduinoPID(spec, t, kp=c.kp, ki=c.ki, kd=c.kd, integral_pole=c.integral_pole,
                               derivative_cutoff_hz=cutoff, label=plan.label)
-    except (ValueError, TypeError) as exc:
+    except ValueError as exc:  # a setting the controller refuses (ParameterError included)
         if isinstance(exc, ExperimentError):
             raise
         raise ExperimentError(f"{where}: {exc}") from None

@@ -135,6 +135,11 @@ def test_set_changes_any_key_and_values_parse_as_toml(tmp_path):
      "controllers[0].tunables.sample_time: set sample_time at the top level"),
     (minimal(controllers=[{"kind": "kappa", "label": "a"}, {"kind": "pid", "label": "a"}]),
      "controllers: label 'a' is used twice"),
+    (minimal(controllers=[{"kind": "backstepping", "theta_bounds": [1.5, 4.0]}]),
+     "controllers[0].theta_bounds: [1.5, 4] is not allowed; allowed: [low, high] around the nominal 1"),
+    (minimal(controllers=[{"kind": "nmpc", "horizon": 4, "control_horizon": 6}]),
+     "controllers[0].control_horizon: 6 is not allowed; allowed: <= horizon (4)"),
+    (minimal(windows={"named": {"whole": [0.0, 0.4]}}), "windows.named.whole: the name is taken"),
 ])
 def test_bad_input_names_the_key_path_and_what_is_allowed(data, message):
     with pytest.raises(ExperimentError) as info:
