@@ -115,13 +115,14 @@ def print_table(title: str, columns: list[str], rows: list[list[str]], right: tu
     or a file (a title line, a header line, one line per row, columns two spaces apart)."""
     if sys.stdout.isatty():
         from rich.console import Console
+        from rich.markup import escape
         from rich.table import Table
 
-        table = Table(title=title)
+        table = Table(title=escape(title))   # names and units are text, never markup ("[m]")
         for col in columns:
-            table.add_column(col, justify="right" if col in right else "left", overflow="fold")
+            table.add_column(escape(col), justify="right" if col in right else "left", overflow="fold")
         for row in rows:
-            table.add_row(*row)
+            table.add_row(*(escape(str(c)) for c in row))
         Console().print(table)
         return
     widths = [max(len(str(c)) for c in [col, *(r[i] for r in rows)]) for i, col in enumerate(columns)]
