@@ -67,18 +67,13 @@ def host_implementations() -> dict:
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
-    """Refuse output paths that cannot be written before anything runs."""
-    for option, directory in (("--plot", args.plot), ("--report", args.report)):
-        if directory is not None and directory.exists() and not directory.is_dir():
-            raise ScenarioError(f"{option} {directory}: is a file; allowed: a directory (made if missing)")
-    if args.csv is not None:
-        if args.csv.is_dir():
-            raise ScenarioError(f"--csv {args.csv}: is a directory; allowed: a file name")
-        for parent in args.csv.parents:
-            if parent.exists():
-                if not parent.is_dir():
-                    raise ScenarioError(f"--csv {args.csv}: {parent} is a file; allowed: a file in a directory")
-                break
+    """Refuse output paths that cannot be written before anything runs (host.outputs' rules,
+    the same lines as every other command's outputs)."""
+    from kappa.host.outputs import check_destination
+
+    for option, path, kind in (("--plot", args.plot, "dir"), ("--report", args.report, "dir"), ("--csv", args.csv, "file")):
+        if path is not None:
+            check_destination(path, option, kind)
 
 
 def load_all(args: argparse.Namespace) -> list:

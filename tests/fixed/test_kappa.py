@@ -21,12 +21,13 @@ from kappa.host.sil_fixed import FixedSilController
 from kappa.sim.disturbances import Sinusoid
 from kappa.sim.plant import PlantModel, arm_length_error
 from kappa.sim.references import make_reference
-from kappa.sim.scenarios import GYRO_NOISE_RAD_S, UNCERTAINTY
 from kappa.sim.sensors import Encoder, Gyro, SensorSuite
 from kappa.sim.simulate import simulate
 from support.fixed import build_and_library, random_cases, random_tunables
 
 N_CASES = 20_000
+UNCERTAINTY = 0.2        # +20 % arm lengths, as fig. 12 (sim/experiments/paper/fig12.toml)
+GYRO_NOISE_RAD_S = 0.01  # fig. 12's gyro noise [rad/s]
 
 
 def _kappa_cases(spec, options, seed):

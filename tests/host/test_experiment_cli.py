@@ -87,7 +87,7 @@ def test_an_output_path_inside_a_file_is_refused_before_anything_runs(capsys, tm
     blocker = tmp_path / "afile"
     blocker.write_text("x")
     status, out, err = kappa(capsys, "sim", "fig4", "--plot", tmp_path / "plots", "--csv", blocker / "x.csv")
-    assert status == 2 and "is a file; allowed: a file in a directory" in err
+    assert status == 2 and "afile is a file, not a folder" in err
     assert not (tmp_path / "plots").exists()
 
 
@@ -149,7 +149,7 @@ def check_linear_plant_output(capsys, tmp_path, command: str, *extra) -> dict:
     status, out, err = kappa(capsys, command, MSD_EXPERIMENT, *extra, "--json", "--plot", tmp_path)
     assert status == 0, err
     obj = json.loads(out)
-    assert obj["units"] == MSD_UNITS and obj["spec"]["name"] == "mass_spring_damper"
+    assert obj["units"] == MSD_UNITS and obj["spec"]["name"] == "mass_spring"
     for run in obj["runs"]:
         assert {"rms_error_m", "max_error_m", "iae_m_s", "peak_torque_n", "rms_torque_n"} <= set(run)
         assert not any(k.endswith(("_rad", "_nm")) for k in run)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from support import SPECS
+from support import REPO, SPECS
 from kappa.codegen import params_file
 from kappa.codegen.errors import SpecError
 from kappa.codegen.specs import load_spec
@@ -176,7 +176,8 @@ def test_uncertainty_is_not_part_of_the_hash():
     """The committed firmware's hash is unchanged: uncertainty describes tests, not the controller."""
     spec = load_spec()
     plain = spec.with_physical({})
-    assert plain.hash == spec.hash == "4fd4778f1cb8557a8b82084956bbd24934724f978ac97f84830f8432897e6963"
+    committed = json.loads((REPO / "firmware" / "generated" / "kappa_manifest.json").read_text())["spec"]["hash"]
+    assert plain.hash == spec.hash == committed
 
 
 @pytest.mark.parametrize("suffix", [".toml", ".json"])

@@ -22,7 +22,7 @@ def build() -> PlantSpec:
     k = PhysicalParameter("k", 20.0, "N/m", "spring stiffness", uncertainty=0.2)
     accel = (force - c.symbol * v - k.symbol * x) / m.symbol
     return PlantSpec(
-        name="mass_spring_damper",
+        name="mass_spring",
         doc="Cart on a spring with viscous damping (metres and newtons)",
         position=x,
         velocity=v,
