@@ -467,7 +467,11 @@ class Board:
 
     # ------------------------------------------------------------------ identity
     def hello(self) -> Hello:
-        frame, _ = self.request("hello_request", "hello", lambda f, seqs: f["request_seq"] in seqs)
+        """The board's HELLO. A boot HELLO counts as the answer: a UNO resets when its port opens
+        (DTR), so the first request may reach the bootloader, which drops it and starts the
+        firmware; the firmware's boot HELLO then says the same things as an answer would."""
+        frame, _ = self.request("hello_request", "hello",
+                                lambda f, seqs: f["request_seq"] in seqs or f["request_seq"] == BOOT_HELLO)
         return Hello.from_frame(frame)
 
     def boots(self) -> list[Hello]:

@@ -167,12 +167,10 @@ def test_kappa_flash_writes_the_board_through_optiboot_and_it_boots_the_new_firm
 
 
 @needs_optiboot
-@pytest.mark.xfail(strict=True, reason="host.board asks HELLO at once after opening the port, while the reset"
-                   " it caused still runs the bootloader, which takes the request for junk and starts the"
-                   " firmware; the boot HELLO that follows is not taken as a cue to ask again")
 def test_kappa_commands_talk_to_a_board_whose_port_resets_it(capsys):
-    """Every UNO as shipped resets when its port opens (DTR), as this emulated board does. Here
-    `kappa param get` times out ("no HELLO from the board within 5 s"), on a real UNO too."""
+    """Every UNO as shipped resets when its port opens (DTR), as this emulated board does: the
+    first HELLO request reaches optiboot, which drops it and starts the firmware; its boot HELLO
+    is taken as the answer (host.board.Board.hello), and the command goes on."""
     with EmulatedBoard(firmware.default_elf(), bootloader=True) as emulated:
         assert main(["param", "get", "prediction_time", "--port", emulated.port]) == 0
 

@@ -177,7 +177,8 @@ def test_a_capture_that_faults_the_board_says_so(tmp_path, fw):
     assert np.abs(cap["y"][after][0]) > np.pi  # measured beyond the range when it tripped
     from kappa.host.telemetry_plot import capture_events, plot_capture
 
-    assert capture_events(out_file) == [((int(t_ms) - cap["t_ms"][0]) / 1000, "fault_range")]
+    [(t_event, what)] = capture_events(out_file)   # seconds from the first record; ms / 1000 in both: 1e-9 s
+    assert what == "fault_range" and t_event == pytest.approx((int(t_ms) - cap["t_ms"][0]) / 1000, abs=1e-9)
     assert plot_capture(out_file, tmp_path / "runaway.png", 0.98).stat().st_size > 0  # marked on the plot
 
 
