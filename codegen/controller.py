@@ -215,6 +215,17 @@ class Controller:
             list(STEP_OUTPUTS),
         )
 
+    @cached_property
+    def reduction_factor_function(self) -> ca.Function:
+        """kappa_reduction_factor(u, u_unc, derived): eq. 22, kappa_w where u_unc is 0. Kept out of
+        `step` in the generated C (it is only reported), so outside the step's cycle budget."""
+        u, u_unc = ca.SX.sym("u"), ca.SX.sym("u_unc")
+        derived = ca.SX.sym("derived", len(self.derived_names))
+        kappa_w = derived[self.derived_names.index("law_kappa_w")]
+        kappa = control_law.reduction_factor(u, u_unc, kappa_w)
+        return ca.Function("kappa_reduction_factor", [u, u_unc, derived], [kappa],
+                           ["u", "u_unc", "derived"], ["kappa"])
+
     def initial_state(self, y0: float = 0.0) -> np.ndarray:
         """ESO prior at start-up: at the first measurement, at rest, no perturbation."""
         return np.array([y0, 0.0, 0.0])

@@ -35,21 +35,19 @@ assert the equivalence tolerance of generated C against the CasADi Function in f
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 
 from kappa.codegen import float_functions
-from kappa.codegen.errors import SpecError
+from kappa.codegen.c_format import c_float, c_float_toward_zero  # noqa: F401 (float_c.c_float, ...)
 from kappa.codegen.sx_ops import KIND_BY_NAME, OpList
 
 #: float32 unit roundoff: one correctly rounded op is within UNIT * |result| of the exact value.
 UNIT = 2.0**-24
 #: allowance for a libm function (sinf, expf, ...), in units of UNIT times max(|result|, scale).
 LIBM_ULPS = 4.0
-FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 #: kind -> (C format with {0}, {1} for the arguments, libm function or None)
 _FORMATS: dict[str, tuple[str, str | None]] = {
@@ -96,31 +94,6 @@ _EXACT_SUMS = {"add": "kappa_add({0}, {1})", "sub": "kappa_sub({0}, {1})"}
 _BOOL_ARGS = {"not": (0,), "and": (0, 1), "or": (0, 1), "if_else_zero": (0,)}
 
 
-def c_float(value: float, what: str = "constant") -> str:
-    """The shortest C float literal that rounds to float32(value): 42.918455f, 1e-09f, (-0.98f)."""
-    value = float(value)
-    if not math.isfinite(value) or abs(value) > FLOAT32_MAX:
-        raise SpecError(f"{what} {value!r} has no float32 value")
-    text = str(np.float32(value))
-    if "e" not in text and "." not in text and "inf" not in text:
-        text += ".0"
-    if text.startswith("-"):
-        return f"({text}f)"
-    return f"{text}f"
-
-
-def c_float_toward_zero(value: float, what: str = "constant") -> str:
-    """Like `c_float`, but the float32 nearest `value` that is not farther from zero than it.
-
-    For bounds that must hold in real numbers: 0.98 rounds to 0.98000002f, toward zero to
-    0.97999996f, which never exceeds the bound it stands for.
-    """
-    f = np.float32(value)
-    if abs(float(f)) > abs(float(value)):
-        f = np.nextafter(f, np.float32(0.0))
-    return c_float(float(f), what)
-
-
 @dataclass(frozen=True)
 class Emitted:
     """C statements (no indentation) and the libm functions they call."""
@@ -141,6 +114,7 @@ def emit(
     unit_inputs: frozenset[tuple[int, int]] | set = frozenset(),
     clamp_guard: str | None = None,
     exact_sums: bool = False,
+    reserved: tuple[str, ...] = (),
 ) -> Emitted:
     """C statements computing `ops`.
 

@@ -1,7 +1,10 @@
-"""The generation pipeline: spec + options -> op lists -> C fragments -> templates -> files.
+"""The float32 back end's pipeline: spec + options -> op lists -> C fragments -> templates -> files.
 
     generate(spec, options, out_dir)        # writes kappa_config.h, kappa_controller.{h,c},
                                             # kappa_manifest.json into out_dir
+
+`FloatBackend` is this pipeline as a `codegen.backends.Backend` (numeric "float"); the CLI, SIL,
+PIL and the firmware build reach it through that table.
 
 Steps (each a plain function, so each can be tested alone):
 
@@ -23,27 +26,23 @@ details, so generation is byte-identical across runs and machines.
 
 from __future__ import annotations
 
-import hashlib
-import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import casadi as ca
-import jinja2
 
-from kappa.codegen import paths
-from kappa.codegen import control_law, float_c, float_functions, manifest, sx_ops, templating
+from kappa.codegen import float_c, float_functions, manifest, quantities, sx_ops, templating
+from kappa.codegen.backends import (GENERATOR_NAME, GENERATOR_VERSION, HostLibrary, Rendering, content_hash,
+                                    write_files)
+from kappa.codegen.c_format import c_comment, c_float, c_float_toward_zero, c_macro, c_string
 from kappa.codegen.controller import Controller, ControllerOptions
-from kappa.codegen.errors import KappaError, SpecError
+from kappa.codegen.errors import SpecError
 from kappa.codegen.spec import PlantSpec
 
-GENERATOR_NAME = "kappa-codegen"
-# 0.2: the ESO's third state is eta / b [N m]; 0.3: innovation limit; 0.4: fixed point rounds the
-# torque bounds inward and has kappa_input_to_q / kappa_output_from_q; 0.5: the float step's sums
-# and differences go through kappa_add / kappa_sub (exact_sums.c.j2)
-GENERATOR_VERSION = "0.5.0"
-NUMERIC_BACKENDS = ("float",)
+__all__ = ["FloatBackend", "GENERATOR_NAME", "GENERATOR_VERSION", "build_context", "content_hash", "differences",
+           "emitted_functions", "generate", "render", "write_files"]
+
+NUMERIC = "float"
 
 #: step outputs computed per sample (kappa is computed by kappa_reduction_factor)
 STEP_OUTPUTS = ("u", "state_next", "u_unc", "estimate")
@@ -53,25 +52,19 @@ STEP_INPUT_C = {
     "rdd": "in->rdd",
 }
 STEP_OUTPUT_C = {"u": "u", "state_next": "xn[{e}]", "u_unc": "out->u_unc", "estimate": "out->xh[{e}]"}
-STEP_COMMENTS = {
-    "u": "eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi)",
-    "state_next": "ESO update for the next sample (eq. 41, discretised), torque u held over Ts; xh[2] = eta / b",
-    "u_unc": "eq. 12: unconstrained torque",
-    "estimate": "ESO estimate the law used at this sample (eq. 41-45); xh[2] = eta / b [N m]",
-}
-#: what the derived constants are, by name prefix or name (comments only)
-DERIVED_DOCS = {
-    "law_k_e": "2 / (b h^2): gain on e = y - r (eq. 12)",
-    "law_k_v": "2 / (b h): gain on x2 - r' (eq. 12)",
-    "law_k_a": "1 / b: gain on r'' (eq. 12; eta / b is the ESO's third state)",
-    "law_kappa_w": "1 / (1 + 4 w / (h^4 b^2)) (eq. 11)",
-    "u_lo": "lower torque bound max(U_min, -limit) (eq. 21)",
-    "u_hi": "upper torque bound min(U_max, limit) (eq. 21)",
-    "obs_": "ESO discretisation constant (eq. 41-45)",
-}
-DERIVED_UNITS = {"law_k_e": "N m/rad", "law_k_v": "N m s/rad", "law_k_a": "N m s^2/rad",
-                 "u_lo": "N m", "u_hi": "N m", "obs_ts": "s",
-                 "obs_half_ts": "s"}
+#: C names kappa_step already uses (its parameters and locals): no named quantity may take them
+STEP_RESERVED = ("s", "d", "in", "out", "u", "xn")
+
+
+def step_comments(spec: PlantSpec) -> dict[str, str]:
+    """The comment before each step output's first assignment (units from codegen.quantities)."""
+    third = quantities.STATE[2].with_unit(spec)
+    return {
+        "u": "eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi)",
+        "state_next": f"ESO update for the next sample (eq. 41, discretised), torque u held over Ts; xh[2] = {third}",
+        "u_unc": "eq. 12: unconstrained torque",
+        "estimate": f"ESO estimate the law used at this sample (eq. 41-45); xh[2] = {third}",
+    }
 
 
 @dataclass(frozen=True)
@@ -93,13 +86,7 @@ def emitted_functions(spec: PlantSpec, options: ControllerOptions | None = None)
     step_c = ca.Function("kappa_step", symbols, [results[i] for i in keep],
                          [step.name_in(i) for i in range(step.n_in())], list(STEP_OUTPUTS),
                          {"live_variables": False})
-    u, u_unc = ca.SX.sym("u"), ca.SX.sym("u_unc")
-    derived = ca.SX.sym("derived", len(controller.derived_names))
-    kappa_w = derived[controller.derived_names.index("law_kappa_w")]
-    kappa = control_law.reduction_factor(u, u_unc, kappa_w)
-    kappa_fn = ca.Function("kappa_reduction_factor", [u, u_unc, derived], [kappa],
-                           ["u", "u_unc", "derived"], ["kappa"])
-    return EmittedFunctions(controller, controller.derived, step_c, kappa_fn)
+    return EmittedFunctions(controller, controller.derived, step_c, controller.reduction_factor_function)
 
 
 def check_spec_ops(spec: PlantSpec) -> None:
@@ -111,30 +98,6 @@ def check_spec_ops(spec: PlantSpec) -> None:
 
 
 # --------------------------------------------------------------------------- C fragments
-def c_macro(name: str) -> str:
-    """A C macro name from a spec name (both back ends name their constants this way)."""
-    return re.sub(r"[^A-Za-z0-9]+", "_", name).upper()
-
-
-def _c_string(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
-def c_comment(text: str) -> str:
-    """Text that is safe inside a C block comment."""
-    return text.replace("*/", "* /")
-
-
-def derived_doc(name: str) -> str:
-    """What a derived constant is (DERIVED_DOCS, by name or name prefix), for comments."""
-    if name in DERIVED_DOCS:
-        return DERIVED_DOCS[name]
-    for prefix, doc in DERIVED_DOCS.items():
-        if prefix.endswith("_") and name.startswith(prefix):
-            return doc
-    return "derived constant"
-
-
 def _inputs_map(ops: sx_ops.OpList, table: dict[str, str], derived_names: list[str]) -> dict:
     mapping = {}
     for i, port in enumerate(ops.inputs):
@@ -158,8 +121,7 @@ def used_inputs(ops: sx_ops.OpList) -> list[str]:
     return [p.name for i, p in enumerate(ops.inputs) if i in used]
 
 
-def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunctions,
-                  numeric: str = "float") -> dict:
+def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunctions) -> dict:
     """Every value the kappa_*.j2 templates substitute."""
     controller = fns.controller
     derived_names = controller.derived_names
@@ -181,7 +143,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     unit_inputs = {(derived_port, e) for e, v in enumerate(defaults) if float(v) == 1.0}
     step_code = float_c.emit(
         step_ops, _inputs_map(step_ops, STEP_INPUT_C, derived_names), _outputs_map(step_ops, STEP_OUTPUT_C),
-        comments={o: STEP_COMMENTS[p.name] for o, p in enumerate(step_ops.outputs)},
+        comments={o: step_comments(spec)[p.name] for o, p in enumerate(step_ops.outputs)}, reserved=STEP_RESERVED,
         unit_inputs=unit_inputs, clamp_guard="u_unc", exact_sums=True,
     )
     kappa_ops = sx_ops.from_function(fns.kappa, f"spec {spec.name!r}: kappa")
@@ -210,14 +172,14 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
             raise SpecError(f"spec {spec.name!r}: int tunable {t.name} does not fit 32 bits")
         params.append({
             "name": t.name, "id_macro": macro, "table_name": c_macro(t.name), "min_macro": f"{base}_MIN", "max_macro": f"{base}_MAX",
-            "default_macro": f"{base}_DEFAULT", "min": float_c.c_float(t.min, f"{t.name} min"),
-            "max": float_c.c_float(t.max, f"{t.name} max"),
-            "default": float_c.c_float(t.default, f"{t.name} default"),
+            "default_macro": f"{base}_DEFAULT", "min": c_float(t.min, f"{t.name} min"),
+            "max": c_float(t.max, f"{t.name} max"),
+            "default": c_float(t.default, f"{t.name} default"),
             "unit": t.unit or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": c_comment(t.doc),
         })
-    ranges = [{"macro": f"KAPPA_RANGE_{c_macro(name)}", "min": float_c.c_float(r.min), "max": float_c.c_float(r.max),
+    ranges = [{"macro": f"KAPPA_RANGE_{c_macro(name)}", "min": c_float(r.min), "max": c_float(r.max),
                "unit": r.unit, "doc": c_comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
-    derived = [{"name": n, "doc": c_comment(derived_doc(n)), "unit": DERIVED_UNITS.get(n, "")}
+    derived = [{"name": n, "doc": c_comment(quantities.derived(n).doc), "unit": quantities.derived(n).unit(spec)}
                for n in derived_names]
     c_types = {"uint32": "uint32_t", "uint16": "uint16_t", "float32": "float", "int16": "int16_t",
                "int32": "int32_t", "uint8": "uint8_t", "int8": "int8_t"}
@@ -231,22 +193,23 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "generator_version": GENERATOR_VERSION,
         "generator_version_code": f"0x{manifest.version_code(GENERATOR_VERSION):04X}u",
         "spec_name": spec.name,
-        "spec_name_c": _c_string(spec.name),
+        "spec_name_c": c_string(spec.name),
         "spec_doc": c_comment(spec.doc),
         "spec_hash": spec.hash,
         "spec_hash32": f"0x{spec.hash32:08X}UL",
-        "numeric": numeric,
+        "numeric": NUMERIC,
         "options": options,
         "options_label": options.label,
-        "discretisation_c": _c_string(options.discretisation),
+        "discretisation_c": c_string(options.discretisation),
         "model_assisted": int(options.model_assisted),
         "velocity_gyro": int(options.velocity_source == "gyro"),
-        "innovation_limit_c": float_c.c_float(options.innovation_limit or 0.0, "innovation_limit"),
+        "innovation_limit_c": c_float(options.innovation_limit or 0.0, "innovation_limit"),
         "innovation_limit_doc": "none" if options.innovation_limit is None else f"{options.innovation_limit:g} rad",
-        "b_nominal": float_c.c_float(spec.b_nominal, "b"),
+        "b_nominal": c_float(spec.b_nominal, "b"),
         "units": spec.units,
-        "u_min": float_c.c_float_toward_zero(lo, "U_min"),
-        "u_max": float_c.c_float_toward_zero(hi, "U_max"),
+        **api_context(spec),
+        "u_min": c_float_toward_zero(lo, "U_min"),
+        "u_max": c_float_toward_zero(hi, "U_max"),
         "params": params,
         "param_count": len(params),
         "ranges": ranges,
@@ -265,74 +228,81 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     }
 
 
+def api_context(spec: PlantSpec) -> dict:
+    """The comments of the float API's structs (kappa_api.h.j2), which both back ends' headers
+    declare: the same words and units (codegen.quantities) in either."""
+    return {
+        "api_inputs": [{"name": q.name, "doc": c_comment(q.with_unit(spec))} for q in quantities.INPUTS],
+        "state_units": c_comment(quantities.state_units(spec)),
+        "torque_unit": c_comment(spec.units["torque"]),
+    }
+
+
 # --------------------------------------------------------------------------- rendering
-def template_environment() -> jinja2.Environment:
-    """The project's Jinja2 environment (codegen.templating)."""
-    return templating.environment()
-
-
 C_TEMPLATES = {
     "kappa_config.h": "kappa_config.h.j2",
     "kappa_controller.h": "kappa_controller.h.j2",
     "kappa_controller.c": "kappa_controller.c.j2",
 }
+MANIFEST = "kappa_manifest.json"
+FILES = (*C_TEMPLATES, MANIFEST)
+#: the host shim of the SIL library (batches and a timing loop in C)
+HOST_SHIM = "bench_host.c"
 
 
-def render(spec: PlantSpec, options: ControllerOptions | None = None, numeric: str = "float") -> dict[str, str]:
+def render(spec: PlantSpec, options: ControllerOptions | None = None) -> dict[str, str]:
     """File name -> content of every generated file (nothing written)."""
-    if numeric not in NUMERIC_BACKENDS:
-        raise KappaError(f"numeric back end {numeric!r} is not available; choose from {', '.join(NUMERIC_BACKENDS)}")
     spec = spec.validate()
     options = (options or ControllerOptions()).validate()
     check_spec_ops(spec)
     fns = emitted_functions(spec, options)
-    context = build_context(spec, options, fns, numeric)
-    env = template_environment()
+    context = build_context(spec, options, fns)
+    env = templating.environment()
     files = {name: env.get_template(template).render(**context) for name, template in C_TEMPLATES.items()}
-    doc = manifest.build_manifest(spec, options, fns.controller, numeric=numeric,
+    doc = manifest.build_manifest(spec, options, fns.controller, numeric=NUMERIC,
                                   generator=GENERATOR_NAME, generator_version=GENERATOR_VERSION,
                                   files=files)
-    files["kappa_manifest.json"] = manifest.dumps(doc)
+    files[MANIFEST] = manifest.dumps(doc)
     return files
 
 
-def generate(spec: PlantSpec, options: ControllerOptions | None = None, out_dir: Path | str | None = None,
-             numeric: str = "float") -> dict[str, Path]:
-    """Render and write the generated files into `out_dir` (default firmware/generated/).
+def generate(spec: PlantSpec, options: ControllerOptions | None = None,
+             out_dir: Path | str | None = None) -> dict[str, Path]:
+    """Render and write the float back end's files into `out_dir` (default firmware/generated/).
 
     Files whose content is unchanged are not rewritten. Returns file name -> path.
     """
-    files = render(spec, options, numeric)  # any error before anything is written
-    return write_files(files, Path(out_dir) if out_dir is not None else paths.default_generate_dir())
+    from kappa.codegen import backends
+
+    return backends.generate(spec, options, out_dir, NUMERIC).paths
 
 
-def write_files(files: dict[str, str], out: Path) -> dict[str, Path]:
-    """Write name -> text into `out`, each atomically, leaving unchanged files untouched."""
-    out.mkdir(parents=True, exist_ok=True)
-    written = {}
-    for name, text in files.items():
-        path = out / name
-        if not path.exists() or path.read_text() != text:
-            tmp = path.with_suffix(path.suffix + ".tmp")
-            tmp.write_text(text)
-            tmp.replace(path)
-        written[name] = path
-    return written
+def differences(spec: PlantSpec, out_dir: Path | str, options: ControllerOptions | None = None) -> list[str]:
+    """Names of the float back end's files that are missing from or differ in `out_dir`."""
+    from kappa.codegen import backends
+
+    return backends.differences(backends.render(spec, options, NUMERIC), out_dir)
 
 
-def differences(spec: PlantSpec, out_dir: Path | str, options: ControllerOptions | None = None,
-                numeric: str = "float") -> list[str]:
-    """Names of generated files that are missing from or differ in `out_dir` (empty: up to date)."""
-    out = Path(out_dir)
-    return [name for name, text in render(spec, options, numeric).items()
-            if not (out / name).exists() or (out / name).read_text() != text]
+class FloatBackend:
+    """The float32 back end as a `codegen.backends.Backend`."""
 
+    numeric = NUMERIC
+    description = "float32 C (kappa_controller.{h,c}, kappa_config.h, kappa_manifest.json)"
+    run_label = ""
+    code_label = "C"
+    firmware_file_names = FILES
 
-def content_hash(files: dict[str, str], extra: Iterable[str] = ()) -> str:
-    """SHA-256 over file names and contents (and `extra` strings): a build-cache key."""
-    h = hashlib.sha256()
-    for name in sorted(files):
-        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
-    for item in extra:
-        h.update(item.encode() + b"\0")
-    return h.hexdigest()
+    def render(self, spec: PlantSpec, options: ControllerOptions) -> Rendering:
+        files = render(spec, options)
+        return Rendering(NUMERIC, files, {"files": sorted(files)})
+
+    def firmware_files(self, spec: PlantSpec, options: ControllerOptions) -> dict[str, str]:
+        return render(spec, options)
+
+    def host_library(self, spec: PlantSpec, options: ControllerOptions) -> HostLibrary:
+        from kappa.codegen import paths
+
+        files = dict(render(spec, options))
+        files[HOST_SHIM] = (paths.FIRMWARE_DIR / "bench" / HOST_SHIM).read_text()
+        return HostLibrary(files, ("kappa_controller.c", HOST_SHIM), "libkappa_sil.so", "sil", spec.name)

@@ -1,21 +1,23 @@
-"""Exact cycle counts of the controller step on an emulated ATmega328P (simavr, 16 MHz).
+"""Exact cycle counts of the controller step on an emulated ATmega328P (simavr, 16 MHz), and its
+results on the target, for both numerics.
 
-For one spec and option set this module
+Each bench firmware is built with avr-gcc -Os against the generated C (cached by content under
+build/bench/ and build/bench_fixed/), run in the simavr harness (`host.emulator.run_cycles`),
+and read back from its GPIOR0 cycle markers, Timer1 counts (GPIOR2) and results (GPIOR1):
 
-1. records controller inputs (y, gyro, r, rd, rdd) from a closed-loop run of the Python
-   reference controller on the nominal plant (`recorded_inputs`);
-2. builds the bench firmware (firmware/bench: one main, one adapter per implementation) with
-   avr-gcc -Os against the generated float C (`kappa`), or casadi's own CodeGenerator output
-   (`casadi_real=float`, `casadi_int=int`) of the same Functions: the step with the derived
-   constants computed inside it (`casadi`, the controller as one casadi Function: the baseline
-   of the 60 % target), or the same derived/step split as ours (`casadi-split`);
-3. runs it in the simavr harness (`host.emulator.run_cycles`) and reads back the GPIOR0 cycle
-   markers, the Timer1 counts (GPIOR2) and the results (GPIOR1) of every step.
+- firmware/bench (`bench`): the generated float C (`kappa`), or casadi's own CodeGenerator
+  output (`casadi_real=float`, `casadi_int=int`) of the same Functions: the step with the derived
+  constants computed inside it (`casadi`, the controller as one casadi Function: the baseline of
+  the 60 % target), or the same derived/step split as ours (`casadi-split`). Step cycles are
+  (end marker - begin marker) - (the same for an empty interval), per recorded sample: the call
+  of the step with its argument set-up, nothing else. Timer1 gives the same numbers from inside
+  the firmware (up to a constant offset, see `BenchRun.timer_agrees`).
+- firmware/bench_fixed (`fixed_benchmark`): kappa_step_q (integer inputs and outputs) and
+  kappa_step (the float API) per recorded sample, one kappa_param_set, and the integer results
+  of recorded, check and random cases, compared with codegen.fixed.int_model (`mismatches`);
+  `step_profile` says where the step's cycles go.
 
-Step cycles are (end marker - begin marker) - (the same for an empty interval), per recorded
-sample: the call of the step with its argument set-up, nothing else. Timer1 gives the same
-numbers from inside the firmware (up to a constant offset, see `BenchRun.timer_agrees`).
-Builds are cached by content hash under build/bench/.
+The inputs and cases are host.bench_cases; the sections of `kappa bench`, host.bench_report.
 """
 
 from __future__ import annotations
@@ -31,23 +33,25 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from kappa.codegen import paths
-from kappa.codegen import generate as gen
-from kappa.codegen.controller import Controller, ControllerOptions
+from kappa.codegen import backends, paths
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.fixed.avr_asm import NOT_ONE
+from kappa.codegen.fixed.avr_peephole import path_cycles
+from kappa.codegen.fixed.backend import cached_build, host_sources, saturation_box
+from kappa.codegen.fixed.design import FixedOptions
+from kappa.codegen.generate import emitted_functions
 from kappa.codegen.spec import PlantSpec
-from kappa.sim.interfaces import Measurement, ReferenceSample
-from kappa.sim.kappa_controller import KappaController
+from kappa.host.bench_cases import (CHECKS, RANDOM_CASES, data_header, check_cases, inputs_header, model_outputs,
+                                    model_sequence, parameter_sets, random_draws, recorded_inputs)
 
 BENCH_DIR = paths.FIRMWARE_DIR / "bench"
+FIXED_BENCH_DIR = paths.FIRMWARE_DIR / "bench_fixed"
 DEFAULT_BUILD_DIR = paths.build_dir("bench")
-SAMPLES = 48
+FIXED_BUILD_DIR = paths.build_dir("bench_fixed")
 MARK_CAL = (1, 2)
 MARK_STEP = (3, 4)
 MARK_KAPPA = (5, 6)
 MARK_DONE = 7
-#: the firmware's (not the bench's) markers: firmware/src/hal_system.h
-HAL_MARK_STEP_BEGIN = 2
-HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END = 11, 12
 #: kappa: the generated float C; casadi: casadi's CodeGenerator output of the step with the
 #: derived constants computed inside it; casadi-split: casadi's output of the same split
 IMPLEMENTATIONS = ("kappa", "casadi", "casadi-split")
@@ -100,39 +104,7 @@ class BenchRun:
         return out
 
 
-# --------------------------------------------------------------------------- recorded inputs
-def recorded_inputs(spec: PlantSpec, options: ControllerOptions | None = None, samples: int = SAMPLES,
-                    stride: int = 10) -> np.ndarray:
-    """(samples, 5) float32 rows y, gyro, r, rd, rdd from a closed loop of the Python controller.
-
-    Reference 0.3 + 0.8 sin(2 pi 0.5 t) from rest at 0: saturated at first, then tracking;
-    every `stride`-th control sample is kept. The plant is the spec's nominal model (RK4).
-    """
-    controller = KappaController(spec, options=options)
-    ts = controller.sample_time
-    plant = spec.plant_function()
-    p = spec.physical_nominal
-    x = np.zeros(2)
-    w = 2 * math.pi * 0.5
-    rows = []
-    controller.reset(Measurement(0.0, 0.0, 0.0), ReferenceSample(0.3, 0.8 * w, 0.0))
-    for k in range(samples * stride):
-        t = k * ts
-        ref = ReferenceSample(0.3 + 0.8 * math.sin(w * t), 0.8 * w * math.cos(w * t), -0.8 * w * w * math.sin(w * t))
-        meas = Measurement(t, float(x[0]), float(x[1]))
-        u = controller.step(meas, ref).torque
-        if k % stride == 0:
-            rows.append([meas.position, meas.gyro, ref.r, ref.rd, ref.rdd])
-        f = lambda xx: np.array(plant(xx, u, 0.0, p)).ravel()  # noqa: E731
-        k1 = f(x)
-        k2 = f(x + 0.5 * ts * k1)
-        k3 = f(x + 0.5 * ts * k2)
-        k4 = f(x + ts * k3)
-        x = x + ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return np.array(rows, dtype=np.float32)
-
-
-# --------------------------------------------------------------------------- sources
+# --------------------------------------------------------------------------- the float bench
 def casadi_functions(spec: PlantSpec, options: ControllerOptions | None = None,
                      composed: bool = True) -> list[ca.Function]:
     """The Functions handed to casadi's CodeGenerator, with casadi's default options.
@@ -143,7 +115,7 @@ def casadi_functions(spec: PlantSpec, options: ControllerOptions | None = None,
     kappa_casadi_step(state, y, gyro, r, rd, rdd, derived). The step has the float C's outputs
     (controller.step without kappa).
     """
-    fns = gen.emitted_functions(spec, options)
+    fns = emitted_functions(spec, options)
     derived = _casadi_copy("kappa_casadi_derived", fns.derived)
     if not composed:
         return [derived, _casadi_copy("kappa_casadi_step", fns.step)]
@@ -171,7 +143,8 @@ def _casadi_copy(name: str, fn: ca.Function) -> ca.Function:
     return ca.Function(name, syms, fn.call(syms), fn.name_in(), fn.name_out())
 
 
-def _casadi_sizes(spec: PlantSpec, options: ControllerOptions | None) -> dict[str, int]:
+def casadi_sizes(spec: PlantSpec, options: ControllerOptions | None) -> dict[str, int]:
+    """casadi's work sizes (arg, res, iw, w) over the Functions of both casadi benches."""
     fs = casadi_functions(spec, options, True) + casadi_functions(spec, options, False)
     return {
         "arg": max(f.sz_arg() for f in fs), "res": max(f.sz_res() for f in fs),
@@ -179,25 +152,6 @@ def _casadi_sizes(spec: PlantSpec, options: ControllerOptions | None) -> dict[st
     }
 
 
-def inputs_header(spec: PlantSpec, options: ControllerOptions | None, inputs: np.ndarray) -> str:
-    """bench_inputs.h: the recorded inputs, the tunable defaults and casadi's work sizes."""
-    from kappa.codegen.float_c import c_float
-
-    controller = Controller(spec, options)
-    sizes = _casadi_sizes(spec, options)
-    env = gen.template_environment()
-    return env.get_template("bench_inputs.h.j2").render(
-        spec_name=spec.name, spec_hash=spec.hash, options_label=controller.options.label,
-        generator_version=gen.GENERATOR_VERSION,
-        rows=[", ".join(c_float(v) for v in row) for row in inputs],
-        samples=len(inputs),
-        tunables=", ".join(c_float(v) for v in controller.tunable_vector()),
-        tunable_count=len(controller.tunable_names), derived_count=len(controller.derived_names),
-        sizes=sizes,
-    )
-
-
-# --------------------------------------------------------------------------- build and run
 def build_elf(spec: PlantSpec, options: ControllerOptions | None = None, implementation: str = "kappa",
               build_dir: Path | str | None = None, inputs: np.ndarray | None = None) -> Path:
     """Build (or reuse) the bench ELF for one implementation; returns its path."""
@@ -207,14 +161,15 @@ def build_elf(spec: PlantSpec, options: ControllerOptions | None = None, impleme
         raise ValueError(f"implementation {implementation!r}: choose from {IMPLEMENTATIONS}")
     options = (options or ControllerOptions()).validate()
     inputs = recorded_inputs(spec, options) if inputs is None else inputs
-    sources = {"bench_inputs.h": inputs_header(spec, options, inputs)}
+    sources = {"bench_inputs.h": inputs_header(spec, options, inputs, casadi_sizes(spec, options))}
     adapter = "kappa" if implementation == "kappa" else "casadi"
     if implementation == "kappa":
-        sources.update({k: v for k, v in gen.render(spec, options).items() if k.endswith((".c", ".h"))})
+        sources.update({k: v for k, v in backends.get("float").render(spec, options).files.items()
+                        if k.endswith((".c", ".h"))})
     else:
         sources.update(casadi_sources(spec, options, composed=implementation == "casadi"))
     fixed = [(BENCH_DIR / n).read_text() for n in ("Makefile", "bench.h", "bench_main.c", f"bench_{adapter}.c")]
-    key = gen.content_hash(sources, fixed + [_avr_gcc_id()])[:16]
+    key = backends.content_hash(sources, fixed + [_avr_gcc_id()])[:16]
     root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
     work = root / f"{spec.name}-{options.label}-{implementation}-{key}"
     elf = work / f"bench_{adapter}.elf"
@@ -306,156 +261,214 @@ def option_variants() -> list[ControllerOptions]:
             for d in observer.DISCRETISATIONS for m in (False, True)]
 
 
-# --------------------------------------------------------------------------- the whole benchmark
-#: the issue's targets for the default configuration
-TARGET_STEP_CYCLES = 3500
-TARGET_RATIO_TO_CASADI = 0.60
+# --------------------------------------------------------------------------- the fixed-point bench
+def _make(work: Path) -> None:
+    import subprocess
+
+    from kappa.host.emulator import EmulatorError
+
+    cmd = ["make", "-s", "-C", str(FIXED_BENCH_DIR), f"BUILD={work}", f"GEN={work / 'gen'}", f"DATA={work / 'gen'}",
+           f"{work}/bench_fixed.elf"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise EmulatorError(f"{' '.join(cmd)} failed:\n{proc.stdout}{proc.stderr}")
 
 
-def benchmark(spec: PlantSpec, options: ControllerOptions | None = None, variants: bool = True,
-              build_dir: Path | str | None = None) -> dict:
-    """The "avr" section of `kappa bench`: cycles and flash of the step, see `host.commands.bench`."""
-    options = (options or ControllerOptions()).validate()
-    inputs = recorded_inputs(spec, options)
-    ours = bench(spec, options, "kappa", build_dir, inputs)
-    casadi = bench(spec, options, "casadi", build_dir, inputs)
-    split = bench(spec, options, "casadi-split", build_dir, inputs)
-    ratio = ours.max_cycles / casadi.max_cycles
-    out = {
-        "options": options.label,
-        "samples": len(ours.step_cycles),
-        "float_step_cycles": ours.max_cycles,
-        "float_step_cycles_mean": round(ours.mean_cycles, 1),
-        "float_step_cycles_min": min(ours.step_cycles),
-        "float_kappa_cycles": max(ours.kappa_cycles),
-        "casadi_step_cycles": casadi.max_cycles,
-        "casadi_step_cycles_mean": round(casadi.mean_cycles, 1),
-        "casadi_split_step_cycles": split.max_cycles,
-        "float_to_casadi": round(ratio, 4),
-        "float_to_casadi_split": round(ours.max_cycles / split.max_cycles, 4),
-        "step_flash_bytes": ours.flash["step_bytes"],
-        "controller_flash_bytes": ours.flash["controller_bytes"],
-        "casadi_step_flash_bytes": casadi.flash["step_bytes"],
-        "casadi_split_step_flash_bytes": split.flash["step_bytes"],
-        "timer1_agrees": ours.timer_agrees,
-        "timer1_offset_cycles": ours.timer_offset,
-        "targets": {
-            "float_step_cycles_max": TARGET_STEP_CYCLES,
-            "float_to_casadi_max": TARGET_RATIO_TO_CASADI,
-            "float_step_cycles_met": ours.max_cycles <= TARGET_STEP_CYCLES,
-            "float_to_casadi_met": ratio <= TARGET_RATIO_TO_CASADI,
-        },
-    }
-    if variants:
-        table = {}
-        for variant in option_variants():
-            rows = recorded_inputs(spec, variant)
-            mine = bench(spec, variant, "kappa", build_dir, rows)
-            theirs = bench(spec, variant, "casadi", build_dir, rows)
-            table[variant.label] = {
-                "float_step_cycles": mine.max_cycles,
-                "float_step_cycles_mean": round(mine.mean_cycles, 1),
-                "casadi_step_cycles": theirs.max_cycles,
-                "float_to_casadi": round(mine.max_cycles / theirs.max_cycles, 4),
-                "step_flash_bytes": mine.flash["step_bytes"],
-            }
-        out["variants"] = table
-    return out
+def _int32s(data: list[tuple[int, int, int]], reg: int) -> list[int]:
+    raw = bytes(v for _, v, r in data if r == reg)
+    return list(struct.unpack(f"<{len(raw) // 4}i", raw[: len(raw) // 4 * 4]))
 
 
-def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0, numeric: str = "float") -> dict:
-    """Cycles of the step inside the firmware, in closed loop (PIL on the emulated board).
+def _bench_files(build, checks: int) -> tuple[dict[str, str], dict]:
+    """The bench firmware's generated files (the step, config and recorded data) and the data:
+    the float bench's recorded inputs and `checks` random cases over the whole box."""
+    inputs_f = recorded_inputs(build.design.spec, build.design.options)
+    states, inputs_q_check = check_cases(build, checks)
+    header, q_rows = data_header(build, np.asarray(inputs_f, dtype=np.float32), states, inputs_q_check)
+    files = {k: v for k, v in host_sources(build).items() if k != "kappa_fixed_host.c"}
+    files["bench_fixed_data.h"] = header
+    return files, {"inputs_f": inputs_f, "states": states, "inputs_q_check": inputs_q_check, "q_rows": q_rows}
 
-    The recorded inputs above come from a loop with exact sensors; here the plant is read
-    through the default sensors (0.3 deg encoder, 50 Hz gyro), tracking the same reference.
-    A soft-float sum costs more when it cancels bits (avr-libc normalises at 9 cycles a bit;
-    the step's kappa_add / kappa_sub do it a byte and a nibble at a time where the result is
-    exact), so a loop that tracks well (tiny innovations and errors) costs more per step than
-    the recorded transient: this is the figure to budget a control period with. The firmware counts its
-    call site too (the bench's figure + 6 cycles, tests/test_firmware_loop.py). With numeric
-    "fixed" the firmware runs the fixed-point controller and times kappa_step_q (keys
-    fixed_step_*; + 9 cycles of call site, tests/test_firmware_fixed.py).
+
+def _built_elf(spec: PlantSpec, files: dict[str, str], build_dir: Path | None) -> Path:
+    """bench_fixed.elf for these generated files, built once per content."""
+    key = backends.content_hash(files, [(FIXED_BENCH_DIR / src).read_text() for src in ("bench_fixed.c", "Makefile")])
+    root = Path(build_dir) if build_dir else FIXED_BUILD_DIR
+    work = root / f"{spec.name}-{key[:16]}"
+    elf = work / "bench_fixed.elf"
+    if not elf.exists():
+        (work / "gen").mkdir(parents=True, exist_ok=True)
+        for name, text in files.items():
+            (work / "gen" / name).write_text(text)
+        _make(work)
+    return elf
+
+
+#: first GPIOR0 value of the section markers `step_profile` adds (bench_fixed.c uses 1-9)
+PROFILE_MARK_BASE = 20
+
+
+def instrument_step(source: str, build=None) -> tuple[str, list[str]]:
+    """kappa_step_q with a GPIOR0 marker after its entry and after every store to an output or
+    to the stored state; returns the source and each section's label. The assembly step (if
+    the file has one) is generated again with its markers; otherwise the C step gets them."""
+    head = '__asm__ (\n    "    .pushsection .text.kappa_step_q'
+    if build is not None and head in source:
+        from kappa.codegen.fixed.backend import assembly_step, derived_formats, step_layout
+
+        design = build.design
+        program = design.chosen.program
+        step, _ = assembly_step(design, step_layout(design, program, derived_formats(design, program)),
+                                marker=PROFILE_MARK_BASE)
+        start = source.index("\n", source.index(head) + len("__asm__ (\n")) + 1
+        end = source.index('    "    .popsection', start)
+        source = source[:start] + "".join(f"    {line}\n" for line in step.c_strings()) + source[end:]
+        return source, ["call and entry"] + [f"until {x}" for x in step.stores] + ["return"]
+    start = source.index("int16_t kappa_step_q(")
+    open_brace = source.index("{\n", start) + 2
+    end = source.index("\n}\n", open_brace)
+    lines = source[open_brace:end].split("\n")
+    labels = ["call and entry"]
+    body = [f"    GPIOR0 = {PROFILE_MARK_BASE};"]
+    for line in lines:
+        body.append(line)
+        text = line.strip()
+        if text.startswith(("q->out.", "q->s.")) and "=" in text:
+            body.append(f"    GPIOR0 = {PROFILE_MARK_BASE + len(labels)};")
+            labels.append(f"until {text.split('=')[0].strip()}")
+    labels.append("return")
+    out = source[:open_brace] + "\n".join(body) + source[end:]
+    return out.replace('#include "kappa_controller_fixed.h"', '#include "kappa_controller_fixed.h"\n#include <avr/io.h>', 1), labels
+
+
+def step_profile(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
+                 build_dir: Path | None = None) -> list[dict]:
+    """Where kappa_step_q's cycles go: mean cycles per section over the recorded samples.
+
+    A diagnostic: a marker is an LDI and an OUT (one cycle of it subtracted per section) and
+    pins the order of the code around it, so the sections add up to a little more than the
+    step's mean (about 2.5 % for the lever arm).
     """
-    from kappa.host.pil import pil_session
-    from kappa.sim.plant import PlantModel
-    from kappa.sim.references import Harmonic
-    from kappa.sim.sensors import SensorSuite
-    from kappa.sim.simulate import simulate
+    from kappa.host import emulator
 
-    with pil_session("sim", spec_name=spec.name, numeric=numeric) as backend:
-        controller = backend(spec, None, None, "bench-closed-loop")
-        simulate(controller, PlantModel(spec), Harmonic(0.8, 0.5, 0.3), duration_s, SensorSuite())
-    cycles = np.array(controller.cycles)
-    out = {
-        f"{numeric}_step_cycles_closed_loop": int(cycles.max()),
-        f"{numeric}_step_cycles_closed_loop_mean": round(float(cycles.mean()), 1),
-        f"{numeric}_step_cycles_closed_loop_steps": int(cycles.size),
-    }
-    if numeric == "float":
-        out["float_step_closed_loop_over_target"] = round(float(np.mean(cycles > TARGET_STEP_CYCLES)), 4)
-    return out
-
-
-def armed_periods(markers: list[tuple[int, int]]) -> list[int]:
-    """Cycles of each control period's work that ran the step (TICK_BEGIN ... STEP_BEGIN ...
-    TICK_END in the firmware's marker log)."""
-    out, start, stepped = [], None, False
-    for cycle, value in markers:
-        if value == HAL_MARK_TICK_BEGIN:
-            start, stepped = cycle, False
-        elif value == HAL_MARK_STEP_BEGIN and start is not None:
-            stepped = True
-        elif value == HAL_MARK_TICK_END and start is not None:
-            if stepped:
-                out.append(cycle - start)
-            start = None
-    return out
+    build = cached_build(spec, options, fixed)
+    files, bench = _bench_files(build, 8)
+    q_rows = bench["q_rows"]
+    files["kappa_controller_fixed.c"], labels = instrument_step(files["kappa_controller_fixed.c"], build)
+    elf = _built_elf(spec, files, build_dir)
+    run = emulator.run_cycles(elf, max_cycles=200_000_000, timeout_s=120.0, exit_on_marker=9)
+    sections = np.zeros(len(labels))
+    samples, previous = 0, None
+    for cycle, value in run.markers:
+        if value == 3:
+            previous = cycle
+        elif previous is not None and (value == 4 or value >= PROFILE_MARK_BASE):
+            index = len(labels) - 1 if value == 4 else value - PROFILE_MARK_BASE
+            sections[index] += cycle - previous - 1
+            previous = None if value == 4 else cycle
+            samples += value == 4
+            if samples >= len(q_rows):
+                break
+    return [{"section": label, "cycles": round(float(c) / max(samples, 1), 1)} for label, c in zip(labels, sections)]
 
 
-def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float = 2.0) -> dict:
-    """The firmware's whole control period (encoder, gyro, reference, step, motor, telemetry,
-    nested interrupts) at the fastest sample time the spec allows, with the periodic path, the
-    gyro read every period and telemetry at 100 Hz, armed on the emulated board's pins: what is
-    left of a period.
+def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
+                    checks: int = CHECKS, build_dir: Path | None = None, c_step: bool = False) -> dict:
+    """Build, run in simavr, check against the model; see the module docstring.
 
-    From the firmware's TICK_BEGIN / TICK_END markers in simavr's log, over the periods that ran
-    the step (`_steps` of them); `_counted` is the firmware's own maximum over all its periods
-    (COUNTERS.period_cycles_max), which must agree to the cycle.
+    c_step : compile the generated C step even where the file has the assembly one
+        (-DKAPPA_STEP_C), to measure the two side by side.
     """
-    from kappa.host import firmware
-    from kappa.host.board import Board, load_manifest
-    from kappa.host.emulator import F_CPU_HZ
-    from kappa.host.pins import PinPlant
+    from kappa.host import emulator
 
-    ts = spec.tunable("sample_time").min
-    built = firmware.build(spec=spec.name, numeric=numeric)
-    manifest = load_manifest(built.generated / "kappa_manifest.json")
-    with PinPlant(spec, gyro=True) as plant:
-        with Board.open("sim", manifest=manifest, elf=built.elf, extra_args=plant.harness_args) as board:
-            plant.start()
-            board.param_set("heartbeat_timeout", 10.0)
-            board.param_set("sample_time", ts)
-            board.param_set("telemetry_decimation", round(0.01 / ts))   # 100 Hz
-            board.param_set("gyro_enable", 1)
-            board.param_set("reference_mode", 2)
-            board.arm()
-            plant.wait_until(duration_s, keepalive=board)
-            board.disarm()
-            counters = board.counters()
-            markers = board.transport.board.markers()
-    work = np.array(armed_periods(markers))
-    return {f"{numeric}_period_cycles_max": int(work.max()), f"{numeric}_period_cycles_mean": round(float(work.mean()), 1),
-            f"{numeric}_period_steps": int(work.size),
-            f"{numeric}_period_cycles_max_counted": counters["period_cycles_max"],
-            f"{numeric}_period_overruns": counters["overruns"], f"{numeric}_period_tx_dropped": counters["tx_dropped"],
-            "period_cycles_available": round(ts * F_CPU_HZ), "period_sample_time_s": ts}
+    build = cached_build(spec, options, fixed)
+    files, bench = _bench_files(build, checks)
+    if c_step:
+        files["kappa_controller_fixed.c"] = ("#define KAPPA_STEP_C 1   /* the C step, for comparison */\n"
+                                             + files["kappa_controller_fixed.c"])
+    inputs_f, states, inputs_q_check, q_rows = (bench[k] for k in ("inputs_f", "states", "inputs_q_check", "q_rows"))
+    elf = _built_elf(spec, files, build_dir)
+    run = emulator.run_cycles(elf, max_cycles=200_000_000, timeout_s=120.0, exit_on_marker=9)
+    cal = run.delta(1, 2)
+    step, float_api = [], []
+    after = -1
+    for _ in range(len(q_rows)):
+        c3 = run.cycle_of(3, after)
+        c4 = run.cycle_of(4, c3)
+        c5 = run.cycle_of(5, c4)
+        c6 = run.cycle_of(6, c5)
+        step.append(c4 - c3 - cal)
+        float_api.append(c6 - c5 - cal)
+        after = c6
+    set_cycles = run.delta(7, 8) - cal
+    words = _int32s(run.data, 1)
+    n_d = len(build.design.controller.derived_names)
+    derived = np.array(words[:n_d], dtype=np.int64)
+    fixed_part = 8 * (len(q_rows) + len(states))
+    body = np.array(words[n_d:n_d + fixed_part], dtype=np.int64).reshape(-1, 8)
+    seq_avr, check_avr = body[: len(q_rows)], body[len(q_rows):]
+    n_sets = len(parameter_sets(spec))
+    rand_states, rand_inputs = random_draws(build, n_sets, RANDOM_CASES)
+    at = n_d + fixed_part
+    random_mismatches, random_values = 0, 0
+    for k in range(n_sets):
+        set_derived = np.array(words[at:at + n_d], dtype=np.int64)
+        at += n_d
+        got = np.array(words[at:at + 8 * RANDOM_CASES], dtype=np.int64).reshape(-1, 8)
+        at += 8 * RANDOM_CASES
+        rows = slice(k * RANDOM_CASES, (k + 1) * RANDOM_CASES)
+        want = model_outputs(build, rand_states[rows], rand_inputs[rows], set_derived)
+        random_mismatches += int(np.sum(got != want))
+        random_values += int(got.size)
+    # the model from the same initial state (kappa_state_init on the AVR = quantised y0)
+    init = build.design.controller.initial_state(float(np.float32(inputs_f[0][0])))
+    program = build.design.chosen.program
+    y0_state = []
+    for e, f in enumerate(program.state_formats):
+        lo_q, hi_q = saturation_box(build.design, program, e)
+        v = float(np.float32(init[e])) * 2.0**f.f
+        q = math.floor(v + 0.5) if v >= 0 else -math.floor(-v + 0.5)
+        y0_state.append(min(max(q, lo_q), hi_q))
+    seq_model = model_sequence(build, np.array(y0_state), q_rows, derived)
+    check_model = model_outputs(build, states, inputs_q_check, derived)
+    mismatches = int(np.sum(seq_avr != seq_model) + np.sum(check_avr != check_model))
+    timer = [t for t in _uint16s(run.data)]
+    return {
+        "elf": str(elf),
+        "step_cycles": step,
+        "float_api_cycles": float_api,
+        "set_cycles": set_cycles,
+        "derived": derived.tolist(),
+        "mismatches": mismatches + random_mismatches,
+        "compared_values": int(seq_avr.size + check_avr.size) + random_values,
+        "random_cases": n_sets * RANDOM_CASES,
+        "timer_cycles": timer[1:],
+        "timer_calibration": timer[0] if timer else None,
+        "flash": _flash(elf),
+    }
 
 
-def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, steps: int = 200_000) -> dict:
-    """The "host" section: ns per generated float step, timed in a C loop inside the SIL library."""
-    from kappa.host.sil import SilController
+def _uint16s(data) -> list[int]:
+    raw = bytes(v for _, v, r in data if r == 2)
+    return list(struct.unpack(f"<{len(raw) // 2}H", raw[: len(raw) // 2 * 2]))
 
-    controller = SilController(spec, options=options)
-    inputs = recorded_inputs(spec, options)
-    runs = [controller.time_step_ns(inputs, steps) for _ in range(5)]
-    return {"float_step_ns": round(float(np.median(runs)), 2), "steps_timed": steps, "repeats": len(runs)}
+
+def _flash(elf: Path) -> dict:
+    import subprocess
+
+    proc = subprocess.run(["avr-size", "-A", str(elf)], capture_output=True, text=True)
+    out = {}
+    for line in proc.stdout.splitlines():
+        f = line.split()
+        if len(f) >= 2 and f[0] in (".text", ".data", ".bss") and f[1].isdigit():
+            out[f[0]] = int(f[1])
+    return out
+
+
+def step_path_cycles(build) -> list[int] | None:
+    """[shortest, longest] cycles of kappa_step_q's own instructions (entry to RET, the call
+    not included) at the default tunables (kappa_w = 1: its product skipped), by the
+    datasheet (avr_peephole.path_cycles); None for the C step. Every path, also those the
+    recorded inputs do not take (all three ESO states saturating in one step)."""
+    lines = build.context["step_asm_lines"]
+    return list(path_cycles(lines, never=NOT_ONE)) if lines else None

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kappa.codegen import backends
 from kappa.codegen.specs import load_spec
 from kappa.host import firmware
 from kappa.host.board import Board, load_manifest
@@ -104,12 +105,7 @@ def run_host_twins(duration_s: float = DURATION_S, numeric: str = "float") -> li
     """The same experiment with the board's generated C on the host (SIL) and with the Python
     reference, same quantisation."""
     spec = load_spec()
-    if numeric == "fixed":
-        from kappa.host.sil_fixed import FixedSilController
-
-        sil = FixedSilController(spec, label="SIL (generated fixed-point C)")
-    else:
-        sil = SilController(spec, label="SIL (generated C)")
+    sil = SilController(spec, label=f"SIL (generated {backends.get(numeric).code_label})", numeric=numeric)
     runs = []
     for label, controller in ((sil.label, sil), ("Python reference", KappaController(spec, label="Python reference"))):
         plant = PlantModel(spec, arm_length_error(spec, UNCERTAINTY))

@@ -1,10 +1,11 @@
 """Building the firmware ELF (firmware/Makefile) and reading its size, for `kappa build`,
 the "sim" transport and the tests.
 
-The default spec builds against the committed `firmware/generated/`; another spec, other
-options, the fixed-point controller (or a missing `firmware/generated/`) are generated first
-into `<build>/generated` by `codegen.generate.generate` (and `codegen.fixed.backend.
-generate_fixed`), once: `.generated-by` there holds `generator_fingerprint`. Builds are
+The default spec and options build against the committed `firmware/generated/` (it holds the
+files of both back ends); another spec or other options (or a `firmware/generated/` without the
+back end's files) are generated first into `<build>/generated` by the back end of `numeric`
+(`codegen.backends`: its `firmware_files`), once: `.generated-by` there holds
+`generator_fingerprint`. Builds are
 serialised across processes (pytest-xdist) by `host.emulator.run_make`'s lock, and make only
 rebuilds what changed.
 """
@@ -18,7 +19,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from kappa.codegen import paths
+from kappa.codegen import backends, paths
 from kappa.codegen.errors import KappaError
 
 FIRMWARE_DIR = paths.FIRMWARE_DIR
@@ -28,7 +29,7 @@ DEFAULT_BUILD_DIR = paths.build_dir("firmware")
 APT_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr"
 FLASH_BYTES = 32768
 SRAM_BYTES = 2048
-NUMERICS = ("float", "fixed")  # the controller's arithmetic (make NUMERIC=...)
+NUMERICS = backends.NUMERICS  # the controller's arithmetic (make NUMERIC=..., codegen.backends)
 
 __all__ = ["BuildResult", "FirmwareError", "NUMERICS", "build", "default_build_dir", "default_elf", "sizes",
            "generated_dir_for"]
@@ -57,35 +58,31 @@ class BuildResult:
 
 def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, numeric: str = "float") -> Path:
     """Where the generated C for `spec_name`, `options` and `numeric` comes from (generating it
-    if needed): the committed firmware/generated for the default spec and options in float, else
-    build_dir/generated (for fixed point: the float files, which hold kappa_config.h and the
-    manifest, and kappa_controller_fixed.{c,h} beside them)."""
+    if needed): the committed firmware/generated for the default spec and options when it holds
+    every file the back end's firmware build reads, else build_dir/generated (written by the
+    back end's `firmware_files`: for fixed point the float files too, which hold kappa_config.h
+    and the manifest)."""
+    from kappa.codegen import backends
     from kappa.codegen.controller import ControllerOptions
     from kappa.codegen.specs import DEFAULT_SPEC, load_spec
 
     name = spec_name or DEFAULT_SPEC
     options = (options or ControllerOptions()).validate()
-    _check_numeric(numeric)
-    if (numeric == "float" and name == DEFAULT_SPEC and options == ControllerOptions()
-            and (GENERATED_DIR / "kappa_controller.c").exists()):
+    backend = _backend(numeric)
+    wanted = backend.firmware_file_names
+    if (name == DEFAULT_SPEC and options == ControllerOptions()
+            and all((GENERATED_DIR / f).exists() for f in wanted)):
         return GENERATED_DIR
-    from kappa.codegen.generate import generate
-
     from kappa.host.emulator import directory_lock
 
     out = Path(build_dir) / "generated"
     with directory_lock(out, ".generate.lock"):
         spec = load_spec(name)
         stamp = out / ".generated-by"
-        key = generator_fingerprint(spec, options, numeric)
-        wanted = ["kappa_controller.c"] + (["kappa_controller_fixed.c"] if numeric == "fixed" else [])
+        key = generator_fingerprint(spec, options, backend.numeric)
         if stamp.exists() and stamp.read_text() == key and all((out / f).exists() for f in wanted):
             return out  # the fixed-point design search takes about 30 s: not again for the same inputs
-        generate(spec, options, out)
-        if numeric == "fixed":
-            from kappa.codegen.fixed.backend import generate_fixed
-
-            generate_fixed(spec, options, out)
+        backends.write_files(backend.firmware_files(spec, options), out)
         stamp.write_text(key)
     return out
 
@@ -100,9 +97,13 @@ def generator_fingerprint(spec, options, numeric: str) -> str:
     return h.hexdigest()
 
 
-def _check_numeric(numeric: str) -> None:
+def _backend(numeric: str):
+    """The back end (codegen.backends) of `numeric`; FirmwareError for another name."""
+    from kappa.codegen import backends
+
     if numeric not in NUMERICS:
         raise FirmwareError(f"numeric must be one of {', '.join(NUMERICS)}, not {numeric!r}")
+    return backends.get(numeric)
 
 
 def default_build_dir(spec: str | None = None, options=None, baud: int = 115200, numeric: str = "float") -> Path:
@@ -128,7 +129,7 @@ def build(build_dir: Path | str | None = None, *, spec: str | None = None, optio
     numeric "fixed" runs the fixed-point controller (make NUMERIC=fixed)."""
     from kappa.host.emulator import EmulatorError, run_make
 
-    _check_numeric(numeric)
+    _backend(numeric)
     if shutil.which("avr-gcc") is None:
         raise FirmwareError(f"avr-gcc not found; install the AVR toolchain: {APT_HINT}")
     build_dir = Path(build_dir or default_build_dir(spec, options, baud, numeric)).resolve()

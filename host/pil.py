@@ -21,7 +21,7 @@ from typing import Iterator
 
 import numpy as np
 
-from kappa.codegen import generate as gen, manifest as manifest_module
+from kappa.codegen import backends, manifest as manifest_module
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.errors import KappaError
 from kappa.codegen.spec import PlantSpec
@@ -43,7 +43,7 @@ def spec_manifest(spec: PlantSpec, options: ControllerOptions | None = None) -> 
         "parameters": manifest_module.parameter_table(spec),
         "telemetry": manifest_module.telemetry_fields(spec),
         "options": options.to_json(),
-        "generator": {"name": gen.GENERATOR_NAME, "version": gen.GENERATOR_VERSION},
+        "generator": {"name": backends.GENERATOR_NAME, "version": backends.GENERATOR_VERSION},
     }
 
 
@@ -55,8 +55,8 @@ class PilController:
     spec, tunables, options, label : as for KappaController. The board's firmware must have been
         generated for this spec and these options (HELLO reports both); else PilError.
     board : an open `host.board.Board` (may be shared between controllers; not closed here).
-    numeric : "float" (the float32 controller) or "fixed" (the fixed-point one); the board's
-        firmware must run that one (HELLO numeric); else PilError.
+    numeric : the back end (codegen.backends): "float" (the float32 controller) or "fixed" (the
+        fixed-point one); the board's firmware must run that one (HELLO numeric); else PilError.
     """
 
     def __init__(self, spec: PlantSpec, tunables: dict[str, float] | None = None,
@@ -64,7 +64,7 @@ class PilController:
                  board: Board, numeric: str = "float") -> None:
         self.spec = spec
         self.options = (options or ControllerOptions()).validate()
-        self.numeric = numeric
+        self.numeric = numeric = backends.get(numeric).numeric
         self.board = board
         self.label = label
         self.tunables = spec.tunable_values(tunables)
@@ -112,8 +112,8 @@ class PilBackend:
     """A kappa_backend for sim.scenarios.run_scenario that runs every kappa law on a board.
 
     With url "sim" each distinct option set gets its own emulated board running firmware
-    generated and built for the spec, those options and `numeric` (host.firmware.build: "float"
-    or "fixed"); with a real port
+    generated and built for the spec, those options and the back end of `numeric`
+    (host.firmware.build through codegen.backends: "float" or "fixed"); with a real port
     (or any other URL) all runs share that one board, which must hold firmware for the options
     the scenario asks for. Close it (or use it as a context manager) to stop the boards.
     """
@@ -123,7 +123,7 @@ class PilBackend:
         self.url = url
         self.spec_name = spec_name
         self.baud = baud
-        self.numeric = numeric
+        self.numeric = backends.get(numeric).numeric
         self.transport_kwargs = transport_kwargs
         self.boards: dict[str, Board] = {}
         self.controllers: list[PilController] = []

@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kappa.codegen import paths
-from kappa.codegen import float_c, float_functions, generate as gen
+from kappa.codegen import backends, float_c, float_functions, quantities, templating
+from kappa.codegen.backends import HostLibrary, Rendering
+from kappa.codegen.c_format import c_comment, c_float, c_macro
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.errors import KappaError
 from kappa.codegen.fixed import avr_asm, fixed_c
@@ -142,15 +143,15 @@ def _q(fmt: Fmt) -> str:
 
 
 def _lit(x: float) -> str:
-    return float_c.c_float(x)
+    return c_float(x)
 
 
 def _lsb(fmt: Fmt) -> str:
-    return float_c.c_float(math.ldexp(1.0, -fmt.f))
+    return c_float(math.ldexp(1.0, -fmt.f))
 
 
 def _scale(fmt: Fmt) -> str:
-    return float_c.c_float(math.ldexp(1.0, fmt.f))
+    return c_float(math.ldexp(1.0, fmt.f))
 
 
 def derived_formats(design: FixedDesign, program) -> list[Fmt]:
@@ -201,7 +202,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         if (i, 0) not in program.input_formats:
             continue
         if saturate:
-            m = f"KAPPA_Q_{gen.c_macro(name)}"
+            m = f"KAPPA_Q_{c_macro(name)}"
             pre_lines.append(f"const int16_t {name} = (q->in.{name} < {m}_MIN_Q) ? (int16_t){m}_MIN_Q :"
                              f" ((q->in.{name} > {m}_MAX_Q) ? (int16_t){m}_MAX_Q : q->in.{name});")
             inputs[(i, 0)] = name
@@ -232,7 +233,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
 
     # ----------------------------------------------------------------- the setter (float)
     derived_ops = from_function(controller.derived, design.context)
-    tunable_in = {(0, j): f"p->values[KAPPA_PARAM_{gen.c_macro(t.name)}]" for j, t in enumerate(spec.tunables)}
+    tunable_in = {(0, j): f"p->values[KAPPA_PARAM_{c_macro(t.name)}]" for j, t in enumerate(spec.tunables)}
     derive = float_c.emit(derived_ops, tunable_in, {(0, e): f"c[{e}]" for e in range(len(names))})
     quantise = []
     lo_b, hi_b = spec.input_bounds
@@ -277,7 +278,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     convert_in = []
     for n in SIGNALS:
         if n in used:
-            m = f"KAPPA_Q_{gen.c_macro(n)}"
+            m = f"KAPPA_Q_{c_macro(n)}"
             convert_in.append(f"q->{n} = kappa_input_q(in->{n}, {m}_FRAC, {m}_MIN_Q, {m}_MAX_Q);")
         else:
             convert_in.append(f"q->{n} = 0;   /* not read by this controller */")
@@ -290,8 +291,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                    f"out->u_unc = kappa_q_to_float(o->u_unc, {out_fmt['u_unc'].f});"]
     convert_out += [f"out->xh[{e}] = kappa_q_to_float(o->xh{e + 1}, {out_fmt[f'xh{e + 1}'].f});" for e in range(3)]
     hold = [f"out->xh[{e}] = kappa_q_to_float(s->{STATE_FIELDS[e]}, {state_fmt[e].f});" for e in range(3)]
-    fns = gen.emitted_functions(spec, options)
-    kappa_ops = from_function(fns.kappa, design.context)
+    kappa_ops = from_function(controller.reduction_factor_function, design.context)
     kd = kappa_ops.input_index("derived")
     kin = {(kappa_ops.input_index("u"), 0): "u", (kappa_ops.input_index("u_unc"), 0): "u_unc"}
     for e, (n, fmt) in enumerate(zip(names, dfmt)):
@@ -305,10 +305,10 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     report["avr_step"] = step_asm_note
     formats = []
     for n in SIGNALS:
-        formats.append({"macro": f"KAPPA_Q_{gen.c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
+        formats.append({"macro": f"KAPPA_Q_{c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
                         "doc": f"input {n}", "unit": ""})
     for k, fmt in out_fmt.items():
-        formats.append({"macro": f"KAPPA_Q_{gen.c_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
+        formats.append({"macro": f"KAPPA_Q_{c_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
                         "unit": ""})
     for e, fmt in enumerate(state_fmt):
         formats.append({"macro": f"KAPPA_Q_{STATE_FIELDS[e].upper()}", "frac": fmt.f, "q": _q(fmt),
@@ -317,9 +317,9 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     for n in SIGNALS:
         lo, hi = design.signal_range(n)
         f = sfmt[n]
-        signals.append({"name": n, "macro": f"KAPPA_Q_{gen.c_macro(n)}", "q": _q(f),
+        signals.append({"name": n, "macro": f"KAPPA_Q_{c_macro(n)}", "q": _q(f),
                         "lo_q": max(math.ceil(lo * 2.0 ** f.f), -f.qmax), "hi_q": min(math.floor(hi * 2.0 ** f.f), f.qmax)})
-    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": gen.c_comment(gen.derived_doc(n))}
+    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": c_comment(quantities.derived(n).doc)}
                    for n, f in zip(names, dfmt)]
     state_ctx = []
     for e, f in enumerate(state_fmt):
@@ -341,12 +341,12 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     bounds = report["bounds"]
     params = []
     for t in spec.tunables:
-        base = f"KAPPA_{gen.c_macro(t.name)}"
-        params.append({"id_macro": f"KAPPA_PARAM_{gen.c_macro(t.name)}", "min_macro": f"{base}_MIN",
+        base = f"KAPPA_{c_macro(t.name)}"
+        params.append({"id_macro": f"KAPPA_PARAM_{c_macro(t.name)}", "min_macro": f"{base}_MIN",
                        "max_macro": f"{base}_MAX", "default_macro": f"{base}_DEFAULT", "is_int": t.kind == "int"})
     context = {
-        "generator": gen.GENERATOR_NAME, "generator_version": gen.GENERATOR_VERSION,
-        "spec_name": spec.name, "spec_doc": gen.c_comment(spec.doc), "spec_hash": spec.hash,
+        "generator": backends.GENERATOR_NAME, "generator_version": backends.GENERATOR_VERSION,
+        "spec_name": spec.name, "spec_doc": c_comment(spec.doc), "spec_hash": spec.hash,
         "spec_hash32": f"0x{spec.hash32:08X}UL", "options_label": design.options.label,
         "bound_u_all": f"{bounds['u']['all']:.3g}", "bound_u_default": f"{bounds['u']['default']:.3g}",
         "bound_u_float_all": f"{bounds['u_float_api']['all']:.3g}",
@@ -364,7 +364,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "step_asm_lines": list(step_asm.lines) if step_asm else [],   # (for the bench's path count)
         "offset_checks": layout.fields if step_asm else [],
     }
-    env = gen.template_environment()
+    env = templating.environment()
     files = {
         "kappa_controller_fixed.h": env.get_template("fixed_header.j2").render(**context),
         "kappa_controller_fixed.c": env.get_template("fixed_source.j2").render(**context),
@@ -542,14 +542,9 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
 
 def generate_fixed(spec: PlantSpec, options: ControllerOptions | None = None, out_dir: Path | str | None = None,
                    fixed: FixedOptions | None = None) -> dict:
-    """Write the fixed-point files into out_dir (default firmware/generated/); return the report."""
-    build = cached_build(spec, options, fixed)
-    out = Path(out_dir) if out_dir is not None else paths.default_generate_dir()
-    files = dict(build.files)
-    if not (out / "kappa_config.h").exists():
-        files["kappa_config.h"] = gen.render(spec, options)["kappa_config.h"]
-    gen.write_files(files, out)
-    return build.report
+    """Write the fixed-point files into out_dir (default firmware/generated/), and the float back
+    end's kappa_config.h where missing; return the report (`FixedBackend` through codegen.backends)."""
+    return backends.generate(spec, options, out_dir, FixedBackend(fixed)).rendering.report
 
 
 def format_report(report: dict) -> str:
@@ -574,3 +569,58 @@ def format_report(report: dict) -> str:
         lines.append("  the declared ESO box is not invariant over one step: the stored state is saturated")
     lines.append(f"  kappa_step_q on the AVR: {report['avr_step']}")
     return "\n".join(lines)
+
+
+class FixedBackend:
+    """The fixed-point back end as a `codegen.backends.Backend` (numeric "fixed").
+
+    fixed : the design's FixedOptions (default FixedOptions()). Its files sit beside the float
+    back end's kappa_config.h (the parameter ids, defaults and ranges both share), which it
+    writes where missing; the firmware build reads both back ends' files.
+    """
+
+    numeric = "fixed"
+    description = ("fixed point with a proven error bound (kappa_controller_fixed.{h,c} and kappa_fixed.json,"
+                   " beside the float files)")
+    run_label = "fixed point"
+    code_label = "fixed-point C"
+
+    def __init__(self, fixed: FixedOptions | None = None) -> None:
+        self.fixed = fixed
+
+    @property
+    def firmware_file_names(self) -> tuple[str, ...]:
+        return (*backends.get("float").firmware_file_names, *FILES)
+
+    def build(self, spec: PlantSpec, options: ControllerOptions | None = None) -> FixedBuild:
+        """The design and its files (cached_build: once per inputs)."""
+        return cached_build(spec, options, self.fixed)
+
+    def render(self, spec: PlantSpec, options: ControllerOptions) -> Rendering:
+        build = self.build(spec, options)
+        config = {"kappa_config.h": backends.get("float").render(spec, options).files["kappa_config.h"]}
+        return Rendering(self.numeric, dict(build.files), build.report, tuple(format_report(build.report).splitlines()),
+                         shared=config, brief={"bounds": build.report["bounds"]})
+
+    def firmware_files(self, spec: PlantSpec, options: ControllerOptions) -> dict[str, str]:
+        return {**backends.get("float").firmware_files(spec, options), **self.build(spec, options).files}
+
+    def host_library(self, spec: PlantSpec, options: ControllerOptions) -> HostLibrary:
+        return host_library(self.build(spec, options))
+
+
+def host_sources(build: FixedBuild) -> dict[str, str]:
+    """The files the host (SIL) library of `build` is compiled from: the generated C, the float
+    back end's kappa_config.h and the host shim (fixed_host.j2)."""
+    design = build.design
+    files = {k: v for k, v in build.files.items() if k.endswith((".c", ".h"))}
+    files["kappa_config.h"] = backends.get("float").render(design.spec, design.options).files["kappa_config.h"]
+    files["kappa_fixed_host.c"] = templating.environment().get_template("fixed_host.j2").render(
+        derived=build.context["derived"], state=build.context["state"], signals=build.context["signal_names"],
+        derived_count=build.context["derived_count"])
+    return files
+
+
+def host_library(build: FixedBuild) -> HostLibrary:
+    return HostLibrary(host_sources(build), ("kappa_controller_fixed.c", "kappa_fixed_host.c"), "libkappa_fixed.so",
+                       "sil_fixed", build.design.spec.name)

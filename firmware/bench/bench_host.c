@@ -16,6 +16,18 @@ int kappa_sil_derived_count(void)
     return (int)(sizeof(kappa_derived_t) / sizeof(float));
 }
 
+/* bytes of kappa_params_t, kappa_derived_t, kappa_state_t, kappa_output_t (which = 0..3), as
+ * every back end's SIL library exports them (host/sil.py) */
+int kappa_sil_sizes(int which)
+{
+    switch (which) {
+    case 0: return (int)sizeof(kappa_params_t);
+    case 1: return (int)sizeof(kappa_derived_t);
+    case 2: return (int)sizeof(kappa_state_t);
+    default: return (int)sizeof(kappa_output_t);
+    }
+}
+
 int kappa_sil_param_count(void)
 {
     return KAPPA_PARAM_COUNT;

@@ -351,7 +351,7 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
     out->xh[1] = t10;
     const float t13 = d->obs_lc3_over_b * t6;
     const float t15 = kappa_add(s->xh[2], t13);
-    /* ESO update for the next sample (eq. 41, discretised), torque u held over Ts; xh[2] = eta / b */
+    /* ESO update for the next sample (eq. 41, discretised), torque u held over Ts; xh[2] = eta / b [N m] */
     xn[2] = t15;
     out->xh[2] = t15;
     const float t19 = kappa_sub(t10, in->rd);

@@ -39,8 +39,9 @@ def register(sub) -> None:
 
 
 def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bool = True) -> dict:
+    from kappa.codegen import backends
     from kappa.codegen.specs import load_spec
-    from kappa.host import bench_avr, emulator
+    from kappa.host import bench_report, emulator
 
     spec = load_spec(spec_name)
     result: dict = {"spec": spec.name, "hash32": f"0x{spec.hash32:08X}"}
@@ -48,19 +49,16 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     if missing:
         result["avr"] = {"skipped": f"missing {', '.join(missing)}; install with: {emulator.APT_HINT}"}
     else:
-        result["avr"] = bench_avr.benchmark(spec, variants=variants)
-        result["avr"].update(_firmware_size(spec_name))
-        result["avr"].update(bench_avr.closed_loop_benchmark(spec))
-        from kappa.host.bench_avr_fixed import bench_section
-
-        result["avr"].update(bench_section(spec, float_cycles=result["avr"]["float_step_cycles"]))
-        avr = result["avr"]
-        avr.update(bench_avr.closed_loop_benchmark(spec, numeric="fixed"))
+        avr = result["avr"] = bench_report.benchmark(spec, variants=variants)
+        avr.update(_firmware_size(spec_name))
+        avr.update(bench_report.bench_section(spec, float_cycles=avr["float_step_cycles"]))
+        for numeric in backends.NUMERICS:
+            avr.update(bench_report.closed_loop_benchmark(spec, numeric=numeric))
         avr["fixed_to_float_closed_loop"] = round(avr["fixed_step_cycles_closed_loop"]
                                                   / avr["float_step_cycles_closed_loop"], 4)
-        for numeric in ("float", "fixed"):
-            avr.update(bench_avr.period_benchmark(spec, numeric))
-    result["host"] = bench_avr.host_benchmark(spec)
+        for numeric in backends.NUMERICS:
+            avr.update(bench_report.period_benchmark(spec, numeric))
+    result["host"] = bench_report.host_benchmark(spec)
     if nmpc:
         try:
             from kappa.sim.bench_nmpc import nmpc_benchmark
@@ -122,7 +120,7 @@ def print_summary(result: dict) -> None:
                   f" {avr['fixed_step_cycles_without_innovation_limit']} cycles, |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_without_innovation_limit']:.3g} N m at the defaults")
         if "fixed_step_cycles_at_loose_budget" in avr:
-            from kappa.host.bench_avr_fixed import LOOSE_BUDGET_FACTOR
+            from kappa.host.bench_report import LOOSE_BUDGET_FACTOR
 
             print(f"    designed for a {LOOSE_BUDGET_FACTOR}x looser torque budget (formats only; |u - u_real| <= "
                   f"{avr['fixed_u_bound_default_at_loose_budget']:.3g} N m at the defaults)"

@@ -16,7 +16,9 @@ def add_spec_argument(parser: argparse.ArgumentParser) -> None:
 
 def add_numeric_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
     """--numeric float|fixed: the float32 controller (default) or the fixed-point one."""
-    parser.add_argument("--numeric", default="float", choices=("float", "fixed"), help=help_text)
+    from kappa.codegen.backends import DEFAULT_NUMERIC, NUMERICS
+
+    parser.add_argument("--numeric", default=DEFAULT_NUMERIC, choices=NUMERICS, help=help_text)
 
 
 def print_json(obj: object) -> None:

@@ -1,11 +1,13 @@
 """`kappa generate`: write the controller C, its headers and the manifest for a spec.
 
-    kappa generate [--spec NAME|PATH] [--numeric float] [--out DIR]
+    kappa generate [--spec NAME|PATH] [--numeric float|fixed] [--out DIR]
                    [--discretisation euler|zoh|current] [--model-assisted] [--velocity-source observer|gyro]
                    [--check] [--json]
 
 Default output is firmware/generated/ (the committed copy for the default spec and options).
-`--check` writes nothing and exits 1 if DIR differs from a fresh generation.
+`--check` writes nothing and exits 1 if DIR differs from a fresh generation. Both numerics go
+through `codegen.backends` (render, write, compare); the text output is the written paths and the
+back end's summary (the fixed point's proven bounds).
 """
 
 from __future__ import annotations
@@ -70,49 +72,31 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from kappa.codegen import generate as gen
+    """Either back end (codegen.backends): render, then compare (--check) or write and report."""
+    from kappa.codegen import backends
     from kappa.codegen.specs import load_spec
 
     spec = load_spec(args.spec)
     options = options_from(args)
-    out = args.out if args.out is not None else paths.default_generate_dir()
-    if args.numeric == "fixed":
-        return _run_fixed(args, spec, options, Path(out))
+    out = Path(args.out if args.out is not None else paths.default_generate_dir())
     if args.check:
-        differ = gen.differences(spec, out, options, args.numeric)
+        differ = backends.differences(backends.render(spec, options, args.numeric), out)
         if args.json:
-            print_json({"out": str(out), "up_to_date": not differ, "differ": differ})
+            print_json({"out": str(out), "numeric": args.numeric, "up_to_date": not differ, "differ": differ})
         elif differ:
-            print(f"kappa generate: {out} is stale: {', '.join(differ)} differ; run `kappa generate`", file=sys.stderr)
+            print(f"kappa generate: {out} is stale: {', '.join(differ)} differ; run `kappa generate"
+                  f" --numeric {args.numeric}`", file=sys.stderr)
         else:
             print(f"{out} is up to date", file=sys.stderr)
         return 1 if differ else 0
-    written = gen.generate(spec, options, out, args.numeric)
+    done = backends.generate(spec, options, out, args.numeric)
     if args.json:
         print_json({"spec": spec.name, "hash32": f"0x{spec.hash32:08X}", "options": options.label,
-                    "numeric": args.numeric, "files": {k: str(v) for k, v in written.items()}})
+                    "numeric": args.numeric, "out": str(out), "files": {k: str(v) for k, v in done.paths.items()},
+                    **done.rendering.brief})
     else:
-        for path in written.values():
+        for path in done.paths.values():
             print(path)
-    return 0
-
-
-def _run_fixed(args: argparse.Namespace, spec, options, out: Path) -> int:
-    """The fixed-point back end: analysis, proof, emission; prints the proven bounds."""
-    from kappa.codegen.fixed.backend import format_report, generate_fixed, render_fixed
-
-    if args.check:
-        files = render_fixed(spec, options).files
-        differ = [n for n, text in files.items() if not (out / n).exists() or (out / n).read_text() != text]
-        if args.json:
-            print_json({"out": str(out), "up_to_date": not differ, "differ": differ})
-        elif differ:
-            print(f"kappa generate: {out} is stale: {', '.join(differ)} differ", file=sys.stderr)
-        return 1 if differ else 0
-    report = generate_fixed(spec, options, out)
-    if args.json:
-        print_json({"spec": spec.name, "options": options.label, "numeric": "fixed", "out": str(out),
-                    "bounds": report["bounds"]})
-    else:
-        print(format_report(report))
+        for line in done.rendering.summary:
+            print(line)
     return 0

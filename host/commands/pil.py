@@ -35,7 +35,10 @@ def run(args: argparse.Namespace) -> int:
     from kappa.host.commands import sim
     from kappa.host.pil import PilBackend
 
-    what = "processor in the loop" + (", fixed point" if args.numeric == "fixed" else "")
+    from kappa.codegen import backends
+
+    label = backends.get(args.numeric).run_label
+    what = "processor in the loop" + (f", {label}" if label else "")
     with PilBackend(args.port, spec_name=args.spec, baud=args.baud, numeric=args.numeric) as backend:
         status = sim.run(args, kappa_backend=backend, what=what)
         for line in step_cycle_lines(backend.controllers):

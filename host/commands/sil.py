@@ -22,17 +22,17 @@ def register(sub) -> None:
 
 
 def sil_backend(spec, tunables, options, label):
-    """The KappaBackend of sim.scenarios: a SilController with the Python controller's signature."""
+    """The KappaBackend of sim.scenarios: a float SilController with the Python controller's signature."""
     from kappa.host.sil import SilController
 
     return SilController(spec, tunables, options, label)
 
 
 def run(args: argparse.Namespace) -> int:
+    from kappa.codegen import backends
     from kappa.host.commands import sim
+    from kappa.host.sil import sil_backend as backend_for
 
-    if args.numeric == "fixed":
-        from kappa.host.sil_fixed import fixed_backend
-
-        return sim.run(args, kappa_backend=fixed_backend, what="software in the loop, fixed point")
-    return sim.run(args, kappa_backend=sil_backend, what="software in the loop")
+    label = backends.get(args.numeric).run_label
+    return sim.run(args, kappa_backend=backend_for(args.numeric),
+                   what="software in the loop" + (f", {label}" if label else ""))

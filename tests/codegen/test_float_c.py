@@ -318,9 +318,18 @@ def test_cli_innovation_limit(tmp_path, capsys):
             ControllerOptions(innovation_limit=bad).validate()
 
 
-def test_unknown_numeric_back_end_is_refused():
-    with pytest.raises(Exception, match="numeric back end 'fixed' is not available"):
-        gen.render(load_spec(), numeric="fixed")
+def test_both_numerics_are_registered_and_an_unknown_one_is_refused():
+    """codegen.backends is the one table: --numeric's choices, each entry a Backend whose
+    numeric is its key; another name is refused with the choices."""
+    from kappa.codegen import backends
+    from kappa.codegen.errors import KappaError
+
+    assert backends.NUMERICS == ("float", "fixed")
+    for numeric in backends.NUMERICS:
+        backend = backends.get(numeric)
+        assert isinstance(backend, backends.Backend) and backend.numeric == numeric
+    with pytest.raises(KappaError, match="numeric back end 'double' is not available; choose from float, fixed"):
+        backends.get("double")
 
 
 # --------------------------------------------------------------------------- equivalence

@@ -51,11 +51,11 @@ def test_pil_refuses_a_board_running_the_other_controller(fw_fixed):
 def test_fixed_firmware_in_the_loop_is_the_fixed_sil_bit_for_bit(fw_fixed):
     """fig12 for 4 s (arm 20 % long, disturbance, quantised encoder): torque and ESO estimates
     equal the host build of the same C at every step; each reported count is simavr's."""
-    from kappa.host.sil_fixed import fixed_backend
+    from kappa.host.sil import sil_backend
     from kappa.sim.scenarios import run_scenario
 
     overrides = {"duration": 4.0}
-    sil = run_scenario("fig12", overrides, kappa_backend=fixed_backend)
+    sil = run_scenario("fig12", overrides, kappa_backend=sil_backend("fixed"))
     with PilBackend(numeric="fixed") as backend:
         pil = run_scenario("fig12", overrides, kappa_backend=backend)
         (board,) = backend.boards.values()
@@ -77,7 +77,7 @@ def test_fixed_firmware_in_the_loop_is_the_fixed_sil_bit_for_bit(fw_fixed):
 def test_cycles_per_step_equal_the_fixed_bench_figure(fw_fixed):
     """The recorded inputs of the bench, one PIL_STEP each: the firmware's count is the fixed
     bench's kappa_step_q count plus one constant, sample by sample."""
-    from kappa.host.bench_avr_fixed import fixed_benchmark
+    from kappa.host.bench_avr import fixed_benchmark
 
     spec = load_spec()
     bench = fixed_benchmark(spec)

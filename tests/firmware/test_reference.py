@@ -15,7 +15,7 @@ from support import REPO
 from kappa.codegen import sine_table
 from kappa.codegen.host_library import shared_library
 from kappa.codegen.specs import load_spec
-from kappa.host.bench_avr import period_benchmark
+from kappa.host.bench_report import period_benchmark
 from kappa.sim.references import Harmonic, PeriodicMultiSine
 
 

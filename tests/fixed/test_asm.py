@@ -18,7 +18,8 @@ from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.fixed import avr_asm, int_model
 from kappa.codegen.fixed.avr_peephole import (add_to_cleared, compare_with_zero, drop_dead, forward_copies, path_cycles,
                                        peephole, static_cycles, zero_once)
-from kappa.host.bench_avr_fixed import CHECKS, RANDOM_CASES, SIGNALS, check_cases, fixed_benchmark, parameter_sets
+from kappa.host.bench_avr import fixed_benchmark
+from kappa.host.bench_cases import CHECKS, RANDOM_CASES, SIGNALS, check_cases, parameter_sets
 from kappa.codegen.fixed.backend import assembly_step, cached_build, derived_formats, state_aliases, step_layout
 from kappa.codegen.fixed.program import FNode
 from kappa.codegen.specs import load_spec
@@ -269,7 +270,7 @@ def test_early_saturation_moves_the_stored_state_up_and_keeps_the_integers(build
 
 
 def check_case_values(build) -> list[np.ndarray]:
-    """int_model's value of every node on the bench's check cases (host.bench_avr_fixed.
+    """int_model's value of every node on the bench's check cases (host.bench_cases.
     check_cases), the derived constants at the defaults."""
     design = build.design
     program = design.chosen.program
@@ -310,7 +311,7 @@ def test_stored_saturations_copy_nothing_and_the_bench_reaches_both_bounds(build
     unsigned compare); its bounds are whole steps of the top byte (program.
     aligned_saturation), so it compares no other byte; lo and hi differ in the top byte alone,
     so one store of the bound serves both sides, the argument's sign bit picking its top byte
-    (SBRC); and the bench's check cases (host.bench_avr_fixed.check_cases) take each one to
+    (SBRC); and the bench's check cases (host.bench_cases.check_cases) take each one to
     both bounds and inside (int_model at the defaults), so the target's zero mismatches cover
     all three stores."""
     design = build.design

@@ -9,7 +9,8 @@ shifts, which the host build does not). Cycle counts are exact simavr cycles (av
 import numpy as np
 import pytest
 
-from kappa.host.bench_avr_fixed import TARGET_FRACTION_OF_FLOAT, TARGET_STEP_CYCLES, bench_section, fixed_benchmark
+from kappa.host.bench_avr import fixed_benchmark
+from kappa.host.bench_report import TARGET_FRACTION_OF_FLOAT, TARGET_STEP_CYCLES, bench_section
 from kappa.host import emulator
 
 pytestmark = pytest.mark.avr
@@ -28,7 +29,7 @@ def test_avr_results_equal_the_integer_model(section):
 def test_avr_derived_constants_are_within_the_setter_bound(spec):
     """The AVR's own float setter (avr-libc) quantises within the error the analysis allows."""
     from kappa.codegen.fixed.backend import derived_formats
-    from kappa.host.sil_fixed import cached_build
+    from kappa.codegen.fixed.backend import cached_build
 
     r = fixed_benchmark(spec)
     design = cached_build(spec).design
@@ -52,7 +53,7 @@ def test_innovation_limit_buys_16_bit_observer_products(section, spec):
     16 x 16 products; the paper's unclamped ESO (innovation over two position boxes) needs
     wider ones and more cycles, at a similar bound at the defaults."""
     from kappa.codegen.controller import ControllerOptions
-    from kappa.host.sil_fixed import cached_build
+    from kappa.codegen.fixed.backend import cached_build
 
     limited = cached_build(spec).report["products"]
     paper = cached_build(spec, ControllerOptions(innovation_limit=None)).report["products"]
@@ -97,9 +98,9 @@ def test_fixed_step_meets_the_issue_cycle_target(section):
     alone). The emulator agrees with that count: the call's cycles (min - shortest path, at
     least the true ones) bring the longest path above every measured step, and that path
     meets the target too."""
-    assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES
+    assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES["fixed"]
     shortest, longest = section["fixed_step_path_cycles"]
     call = section["fixed_step_cycles_min"] - shortest
     assert 0 <= call <= 12   # CALL (4), RET's return is in the path; argument moves
     assert section["fixed_step_cycles"] <= longest + call
-    assert longest + call <= TARGET_STEP_CYCLES   # every path at the defaults, inputs or not
+    assert longest + call <= TARGET_STEP_CYCLES["fixed"]   # every path at the defaults, inputs or not

@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 
 from kappa.codegen.fixed import error_bound, int_model
 from kappa.codegen.fixed.backend import SIGNALS, saturation_box
-from kappa.host.sil_fixed import FixedLibrary, cached_build
+from kappa.codegen.fixed.backend import cached_build
+from kappa.host.sil import FixedLibrary
 from support.fixed import random_cases, random_tunables, real_outputs, scales, signal_scales, state_scales
 
 COLUMNS = ("u", "u_unc", "xh1", "xh2", "xh3", "x1", "x2", "x3")

@@ -1,6 +1,6 @@
 """Closed loop with the fixed-point C (software in the loop) on the paper's fig. 12 scenario.
 
-The fixed-point controller (host.sil_fixed.FixedSilController: the generated C through its
+The fixed-point controller (host.sil.SilController with numeric "fixed": the generated C through its
 float API, as the firmware calls it) replaces the Python float64 law; its angle trajectory must
 stay within 5 % of the float run's RMS tracking error of the float run's trajectory.
 """
@@ -8,7 +8,7 @@ stay within 5 % of the float run's RMS tracking error of the float run's traject
 import numpy as np
 import pytest
 
-from kappa.host.sil_fixed import FixedSilController, fixed_backend
+from kappa.host.sil import SilController, sil_backend
 from kappa.sim.scenarios import run_scenario
 
 pytestmark = pytest.mark.slow
@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def runs():
-    return run_scenario("fig12"), run_scenario("fig12", kappa_backend=fixed_backend)
+    return run_scenario("fig12"), run_scenario("fig12", kappa_backend=sil_backend("fixed"))
 
 
 def test_fig12_fixed_tracks_like_float(runs):
@@ -35,6 +35,6 @@ def test_fig12_claims_come_out_as_with_the_float_controller(runs):
 
 
 def test_fixed_sil_controller_has_the_python_controllers_interface(spec):
-    c = FixedSilController(spec, {"prediction_time": 0.3}, label="x")
+    c = SilController(spec, {"prediction_time": 0.3}, label="x", numeric="fixed")
     assert c.label == "x" and c.sample_time == spec.tunable("sample_time").default
     assert c.tunables["prediction_time"] == 0.3

@@ -1,6 +1,6 @@
 """Generated fixed-point C vs the bit-exact Python integer model (codegen.fixed.int_model).
 
-The C is built for the host with gcc -std=c99 -Wall -Wextra -Werror -pedantic (host.sil_fixed)
+The C is built for the host with gcc -std=c99 -Wall -Wextra -Werror -pedantic (host.sil)
 and run on 10^5 random integer cases (states in the ESO box, inputs in their declared ranges,
 derived constants quantised by the C's own setter for random tunables, box corners included):
 every integer result must equal the model's. The model also checks every container (no
@@ -12,11 +12,12 @@ import pytest
 
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.fixed import int_model
-from kappa.host.bench_avr_fixed import to_q
+from kappa.host.bench_cases import to_q
 from kappa.codegen.fixed.backend import derived_formats, derived_signs, saturation_box
 from kappa.codegen.fixed.design import FixedOptions
 from kappa.codegen.fixed.program import unit_q
-from kappa.host.sil_fixed import FixedLibrary, cached_build
+from kappa.host.sil import FixedLibrary
+from kappa.codegen.fixed.backend import cached_build
 from kappa.codegen.host_library import CFLAGS
 from support.fixed import build_and_library, model_outputs, random_cases, random_tunables, scales, signal_scales
 

@@ -7,7 +7,7 @@ import pytest
 from kappa.codegen import paths
 from kappa.codegen import generate as gen
 from kappa.codegen.fixed.backend import FILES, format_report, generate_fixed
-from kappa.host.sil_fixed import cached_build
+from kappa.codegen.fixed.backend import cached_build
 
 
 @pytest.fixture(scope="module")

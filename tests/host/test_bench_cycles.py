@@ -16,7 +16,7 @@ import pytest
 
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.specs import load_spec
-from kappa.host import bench_avr
+from kappa.host import bench_avr, bench_cases, bench_report
 from kappa.host.sil import SilController
 
 pytestmark = pytest.mark.avr
@@ -28,7 +28,7 @@ EULER = ControllerOptions(discretisation="euler")
 @pytest.fixture(scope="module")
 def default_runs():
     spec = load_spec()
-    inputs = bench_avr.recorded_inputs(spec, DEFAULT)
+    inputs = bench_cases.recorded_inputs(spec, DEFAULT)
     return {impl: bench_avr.bench(spec, DEFAULT, impl, inputs=inputs) for impl in bench_avr.IMPLEMENTATIONS}, inputs
 
 
@@ -36,7 +36,7 @@ def test_cycle_counts_are_exact_and_repeatable(default_runs):
     runs, inputs = default_runs
     again = bench_avr.run_elf(runs["kappa"].elf, "kappa", DEFAULT)
     assert again.step_cycles == runs["kappa"].step_cycles
-    assert len(runs["kappa"].step_cycles) == len(inputs) == bench_avr.SAMPLES
+    assert len(runs["kappa"].step_cycles) == len(inputs) == bench_cases.SAMPLES
     assert len(set(runs["kappa"].step_cycles)) > 10  # soft float: the cost depends on the data
 
 
@@ -60,7 +60,7 @@ def test_avr_results_equal_the_host_build_of_the_same_c(default_runs):
 
 def test_generated_step_is_at_most_60_percent_of_casadi(default_runs):
     runs, _ = default_runs
-    assert runs["kappa"].max_cycles <= bench_avr.TARGET_RATIO_TO_CASADI * runs["casadi"].max_cycles
+    assert runs["kappa"].max_cycles <= bench_report.TARGET_RATIO_TO_CASADI * runs["casadi"].max_cycles
     # with the same split (derived constants precomputed) casadi's output is still slower
     assert runs["kappa"].max_cycles < runs["casadi-split"].max_cycles
     assert runs["kappa"].flash["step_bytes"] < runs["casadi"].flash["step_bytes"]
@@ -76,31 +76,31 @@ def test_default_step_meets_3500(default_runs):
     """On the bench's recorded inputs (measured 3366). In closed loop with the quantised encoder
     the same step peaks higher (3445 in fig12): tests/test_pil.py::test_closed_loop_step_cycles_meet_3500."""
     runs, _ = default_runs
-    assert runs["kappa"].max_cycles <= bench_avr.TARGET_STEP_CYCLES
+    assert runs["kappa"].max_cycles <= bench_report.TARGET_STEP_CYCLES["float"]
 
 
 def test_euler_step_meets_3500():
     run = bench_avr.bench(load_spec(), EULER, "kappa")
-    assert run.max_cycles <= bench_avr.TARGET_STEP_CYCLES
+    assert run.max_cycles <= bench_report.TARGET_STEP_CYCLES["float"]
 
 
 @pytest.mark.parametrize("options", bench_avr.option_variants(), ids=lambda o: o.label)
 def test_every_variant_beats_casadi(options):
     spec = load_spec()
-    inputs = bench_avr.recorded_inputs(spec, options)
+    inputs = bench_cases.recorded_inputs(spec, options)
     ours = bench_avr.bench(spec, options, "kappa", inputs=inputs)
     theirs = bench_avr.bench(spec, options, "casadi", inputs=inputs)
-    assert ours.max_cycles <= bench_avr.TARGET_RATIO_TO_CASADI * theirs.max_cycles
+    assert ours.max_cycles <= bench_report.TARGET_RATIO_TO_CASADI * theirs.max_cycles
     assert ours.max_cycles <= (4000 if not options.model_assisted else 6200)
 
 
 def test_second_plant_benches_with_no_special_case():
     spec = load_spec("damped_pendulum")
     options = ControllerOptions(model_assisted=True)
-    inputs = bench_avr.recorded_inputs(spec, options)
+    inputs = bench_cases.recorded_inputs(spec, options)
     ours = bench_avr.bench(spec, options, "kappa", inputs=inputs)
     theirs = bench_avr.bench(spec, options, "casadi", inputs=inputs)
-    assert ours.max_cycles <= bench_avr.TARGET_RATIO_TO_CASADI * theirs.max_cycles
+    assert ours.max_cycles <= bench_report.TARGET_RATIO_TO_CASADI * theirs.max_cycles
     host = SilController(spec, options=options).sequence(inputs)
     np.testing.assert_allclose(ours.results[:, 0], host[:, 0], rtol=1e-4, atol=1e-5)
 

@@ -121,11 +121,11 @@ def test_closed_loop_step_cycles_meet_3500(fig12_pil):
     """Issue #3's 3500 cycles, in closed loop: fig12 on the board (10001 steps of a loop that
     tracks well, so the sums cancel bits; measured max 3445, mean 3168). With avr-libc's own
     add/sub (before exact_sums.c.j2) the same run peaked at 3691."""
-    from kappa.host import bench_avr
+    from kappa.host import bench_report
 
     _, controller = fig12_pil
     # PIL counts the call site too (the bench's figure + 6 cycles, test_firmware_loop.py)
-    assert max(controller.cycles) - 6 <= bench_avr.TARGET_STEP_CYCLES
+    assert max(controller.cycles) - 6 <= bench_report.TARGET_STEP_CYCLES["float"]
 
 
 def test_pil_refuses_a_board_for_another_spec(fw):

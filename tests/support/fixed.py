@@ -7,15 +7,15 @@ import math
 import numpy as np
 
 from kappa.codegen.fixed import int_model
-from kappa.codegen.fixed.backend import SIGNALS, signal_formats
-from kappa.host.sil_fixed import FixedLibrary, cached_build
+from kappa.codegen.fixed.backend import SIGNALS, cached_build, signal_formats
+from kappa.host.sil import FixedLibrary
 
 
 def model_feed(build, n: int, seed: int) -> dict:
     """int_model's input feed for n random cases: the 3 states and 5 signals drawn as the
-    bench draws them (host.bench_avr_fixed.random_boxes), the derived constants at the
+    bench draws them (host.bench_cases.random_boxes), the derived constants at the
     defaults."""
-    from kappa.host.bench_avr_fixed import random_boxes
+    from kappa.host.bench_cases import random_boxes
     from kappa.codegen.fixed.backend import derived_formats
 
     design = build.design

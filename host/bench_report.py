@@ -1,0 +1,259 @@
+"""The "avr" and "host" sections of `kappa bench`, for both numerics: the step benches with their
+targets (host.bench_avr), the step inside the whole firmware in closed loop (PIL on the emulated
+board) and over a whole control period, and the float step's time on the host (SIL).
+
+Keys are prefixed with the numeric (`float_step_cycles`, `fixed_step_cycles`, ...); host.commands.
+bench assembles and prints them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.fixed.backend import cached_build
+from kappa.codegen.fixed.design import FixedOptions
+from kappa.codegen.spec import PlantSpec
+from kappa.host.bench_avr import bench, fixed_benchmark, option_variants, step_path_cycles, step_profile, symbol_sizes
+from kappa.host.bench_cases import recorded_inputs
+
+#: the firmware's (not the bench's) markers: firmware/src/hal_system.h
+HAL_MARK_STEP_BEGIN = 2
+HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END = 11, 12
+#: the issue's targets for the step's cycles on the AVR (default configuration), per numeric
+TARGET_STEP_CYCLES = {"float": 3500, "fixed": 600}
+TARGET_RATIO_TO_CASADI = 0.60
+TARGET_STRETCH_CYCLES = 400  # the fixed step's stretch goal
+TARGET_FRACTION_OF_FLOAT = 0.25  # the fixed step against the float one
+
+
+# --------------------------------------------------------------------------- step benches
+def benchmark(spec: PlantSpec, options: ControllerOptions | None = None, variants: bool = True,
+              build_dir: Path | str | None = None) -> dict:
+    """The "avr" section of `kappa bench`: cycles and flash of the step, see `host.commands.bench`."""
+    options = (options or ControllerOptions()).validate()
+    inputs = recorded_inputs(spec, options)
+    ours = bench(spec, options, "kappa", build_dir, inputs)
+    casadi = bench(spec, options, "casadi", build_dir, inputs)
+    split = bench(spec, options, "casadi-split", build_dir, inputs)
+    ratio = ours.max_cycles / casadi.max_cycles
+    out = {
+        "options": options.label,
+        "samples": len(ours.step_cycles),
+        "float_step_cycles": ours.max_cycles,
+        "float_step_cycles_mean": round(ours.mean_cycles, 1),
+        "float_step_cycles_min": min(ours.step_cycles),
+        "float_kappa_cycles": max(ours.kappa_cycles),
+        "casadi_step_cycles": casadi.max_cycles,
+        "casadi_step_cycles_mean": round(casadi.mean_cycles, 1),
+        "casadi_split_step_cycles": split.max_cycles,
+        "float_to_casadi": round(ratio, 4),
+        "float_to_casadi_split": round(ours.max_cycles / split.max_cycles, 4),
+        "step_flash_bytes": ours.flash["step_bytes"],
+        "controller_flash_bytes": ours.flash["controller_bytes"],
+        "casadi_step_flash_bytes": casadi.flash["step_bytes"],
+        "casadi_split_step_flash_bytes": split.flash["step_bytes"],
+        "timer1_agrees": ours.timer_agrees,
+        "timer1_offset_cycles": ours.timer_offset,
+        "targets": {
+            "float_step_cycles_max": TARGET_STEP_CYCLES["float"],
+            "float_to_casadi_max": TARGET_RATIO_TO_CASADI,
+            "float_step_cycles_met": ours.max_cycles <= TARGET_STEP_CYCLES["float"],
+            "float_to_casadi_met": ratio <= TARGET_RATIO_TO_CASADI,
+        },
+    }
+    if variants:
+        table = {}
+        for variant in option_variants():
+            rows = recorded_inputs(spec, variant)
+            mine = bench(spec, variant, "kappa", build_dir, rows)
+            theirs = bench(spec, variant, "casadi", build_dir, rows)
+            table[variant.label] = {
+                "float_step_cycles": mine.max_cycles,
+                "float_step_cycles_mean": round(mine.mean_cycles, 1),
+                "casadi_step_cycles": theirs.max_cycles,
+                "float_to_casadi": round(mine.max_cycles / theirs.max_cycles, 4),
+                "step_flash_bytes": mine.flash["step_bytes"],
+            }
+        out["variants"] = table
+    return out
+
+
+def _without_innovation_limit(spec: PlantSpec, options: ControllerOptions, fixed: FixedOptions | None) -> dict:
+    """The same design for the paper's ESO (no innovation limit): its innovation spans the whole
+    position box (+-2 pi rad for the lever arm), which is what costs the 32-bit products."""
+    if options.innovation_limit is None:
+        return {}
+    paper = replace(options, innovation_limit=None)
+    r = fixed_benchmark(spec, paper, fixed, checks=8)
+    bounds = cached_build(spec, paper, fixed).report["bounds"]
+    return {"fixed_step_cycles_without_innovation_limit": max(r["step_cycles"]),
+            "fixed_u_bound_default_without_innovation_limit": bounds["u"]["default"]}
+
+
+#: how much looser than the design's own the torque budget of `_at_a_loose_budget` is
+LOOSE_BUDGET_FACTOR = 20
+
+
+def _at_a_loose_budget(spec: PlantSpec, options: ControllerOptions, fixed: FixedOptions | None) -> dict:
+    """What the formats alone can buy: the same step designed for a torque budget
+    LOOSE_BUDGET_FACTOR (20) times the design's, with no drift and no range budget (a bound no user would want, about 14 % of the
+    torque limit for the lever arm). Its cycles are the floor of this program on this back end:
+    what is left is the products, loads, stores, clamps and saved registers of the step itself."""
+    base = fixed or FixedOptions()
+    loose = replace(base, u_budget_fraction=LOOSE_BUDGET_FACTOR * base.u_budget_fraction,
+                    drift_budget_fraction=None, range_budget_fraction=None)
+    r = fixed_benchmark(spec, options, loose, checks=8)
+    bounds = cached_build(spec, options, loose).report["bounds"]
+    return {"fixed_step_cycles_at_loose_budget": max(r["step_cycles"]),
+            "fixed_u_bound_default_at_loose_budget": bounds["u"]["default"],
+            "fixed_loose_budget_mismatches": r["mismatches"]}
+
+
+def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
+                  float_cycles: int | None = None) -> dict:
+    """The fixed-point entries of `kappa bench`'s "avr" section (keys prefixed fixed_).
+
+    float_cycles : the float step's max cycles on the same recorded inputs (measured here with
+        host.bench_avr.bench when not given).
+    """
+    options = (options or ControllerOptions()).validate()
+    r = fixed_benchmark(spec, options, fixed)
+    if float_cycles is None:
+        float_cycles = bench(spec, options, "kappa", None, recorded_inputs(spec, options)).max_cycles
+    build = cached_build(spec, options, fixed)
+    sizes = symbol_sizes(Path(r["elf"]))
+    step = max(r["step_cycles"])
+    bounds = build.report["bounds"]
+    c_step = fixed_benchmark(spec, options, fixed, c_step=True)   # avr-gcc's code, same inputs
+    return {
+        "fixed_step_cycles": step,
+        "fixed_avr_step": build.report["avr_step"],
+        "fixed_step_cycles_c_step": max(c_step["step_cycles"]),
+        "fixed_asm_to_c_step": round(step / max(c_step["step_cycles"]), 4),
+        "fixed_c_step_vs_model_mismatches": c_step["mismatches"],
+        "fixed_step_cycles_mean": round(float(np.mean(r["step_cycles"])), 1),
+        "fixed_step_cycles_min": min(r["step_cycles"]),
+        "fixed_step_path_cycles": step_path_cycles(build),
+        "fixed_float_api_step_cycles": max(r["float_api_cycles"]),
+        "fixed_param_set_cycles": r["set_cycles"],
+        "fixed_to_float": round(step / float_cycles, 4),
+        "fixed_step_flash_bytes": sizes.get("kappa_step_q", 0),
+        "fixed_avr_vs_model_mismatches": r["mismatches"],
+        "fixed_avr_values_compared": r["compared_values"],
+        "fixed_u_bound": bounds["u"]["all"],
+        "fixed_u_bound_default": bounds["u"]["default"],
+        "fixed_u_bound_float_api": bounds["u_float_api"]["all"],
+        "fixed_u_drift_bound_default": bounds["u_drift_from_state_rounding"]["default"],
+        "fixed_step_sections": step_profile(spec, options, fixed),
+        **_without_innovation_limit(spec, options, fixed),
+        **_at_a_loose_budget(spec, options, fixed),
+        "fixed_targets": {
+            "fixed_step_cycles_max": TARGET_STEP_CYCLES["fixed"],
+            "fixed_step_cycles_stretch": TARGET_STRETCH_CYCLES,
+            "fixed_to_float_max": TARGET_FRACTION_OF_FLOAT,
+            "fixed_step_cycles_met": step <= TARGET_STEP_CYCLES["fixed"],
+            "fixed_to_float_met": step <= TARGET_FRACTION_OF_FLOAT * float_cycles,
+        },
+    }
+
+
+# --------------------------------------------------------------------------- the firmware and the host
+def closed_loop_benchmark(spec: PlantSpec, duration_s: float = 10.0, numeric: str = "float") -> dict:
+    """Cycles of the step inside the firmware, in closed loop (PIL on the emulated board).
+
+    The recorded inputs above come from a loop with exact sensors; here the plant is read
+    through the default sensors (0.3 deg encoder, 50 Hz gyro), tracking the same reference.
+    A soft-float sum costs more when it cancels bits (avr-libc normalises at 9 cycles a bit;
+    the step's kappa_add / kappa_sub do it a byte and a nibble at a time where the result is
+    exact), so a loop that tracks well (tiny innovations and errors) costs more per step than
+    the recorded transient: this is the figure to budget a control period with. The firmware counts its
+    call site too (the bench's figure + 6 cycles, tests/test_firmware_loop.py). With numeric
+    "fixed" the firmware runs the fixed-point controller and times kappa_step_q (keys
+    fixed_step_*; + 9 cycles of call site, tests/test_firmware_fixed.py).
+    """
+    from kappa.host.pil import pil_session
+    from kappa.sim.plant import PlantModel
+    from kappa.sim.references import Harmonic
+    from kappa.sim.sensors import SensorSuite
+    from kappa.sim.simulate import simulate
+
+    with pil_session("sim", spec_name=spec.name, numeric=numeric) as backend:
+        controller = backend(spec, None, None, "bench-closed-loop")
+        simulate(controller, PlantModel(spec), Harmonic(0.8, 0.5, 0.3), duration_s, SensorSuite())
+    cycles = np.array(controller.cycles)
+    out = {
+        f"{numeric}_step_cycles_closed_loop": int(cycles.max()),
+        f"{numeric}_step_cycles_closed_loop_mean": round(float(cycles.mean()), 1),
+        f"{numeric}_step_cycles_closed_loop_steps": int(cycles.size),
+    }
+    out[f"{numeric}_step_closed_loop_over_target"] = round(float(np.mean(cycles > TARGET_STEP_CYCLES[numeric])), 4)
+    return out
+
+
+def armed_periods(markers: list[tuple[int, int]]) -> list[int]:
+    """Cycles of each control period's work that ran the step (TICK_BEGIN ... STEP_BEGIN ...
+    TICK_END in the firmware's marker log)."""
+    out, start, stepped = [], None, False
+    for cycle, value in markers:
+        if value == HAL_MARK_TICK_BEGIN:
+            start, stepped = cycle, False
+        elif value == HAL_MARK_STEP_BEGIN and start is not None:
+            stepped = True
+        elif value == HAL_MARK_TICK_END and start is not None:
+            if stepped:
+                out.append(cycle - start)
+            start = None
+    return out
+
+
+def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float = 2.0) -> dict:
+    """The firmware's whole control period (encoder, gyro, reference, step, motor, telemetry,
+    nested interrupts) at the fastest sample time the spec allows, with the periodic path, the
+    gyro read every period and telemetry at 100 Hz, armed on the emulated board's pins: what is
+    left of a period.
+
+    From the firmware's TICK_BEGIN / TICK_END markers in simavr's log, over the periods that ran
+    the step (`_steps` of them); `_counted` is the firmware's own maximum over all its periods
+    (COUNTERS.period_cycles_max), which must agree to the cycle.
+    """
+    from kappa.host import firmware
+    from kappa.host.board import Board, load_manifest
+    from kappa.host.emulator import F_CPU_HZ
+    from kappa.host.pins import PinPlant
+
+    ts = spec.tunable("sample_time").min
+    built = firmware.build(spec=spec.name, numeric=numeric)
+    manifest = load_manifest(built.generated / "kappa_manifest.json")
+    with PinPlant(spec, gyro=True) as plant:
+        with Board.open("sim", manifest=manifest, elf=built.elf, extra_args=plant.harness_args) as board:
+            plant.start()
+            board.param_set("heartbeat_timeout", 10.0)
+            board.param_set("sample_time", ts)
+            board.param_set("telemetry_decimation", round(0.01 / ts))   # 100 Hz
+            board.param_set("gyro_enable", 1)
+            board.param_set("reference_mode", 2)
+            board.arm()
+            plant.wait_until(duration_s, keepalive=board)
+            board.disarm()
+            counters = board.counters()
+            markers = board.transport.board.markers()
+    work = np.array(armed_periods(markers))
+    return {f"{numeric}_period_cycles_max": int(work.max()), f"{numeric}_period_cycles_mean": round(float(work.mean()), 1),
+            f"{numeric}_period_steps": int(work.size),
+            f"{numeric}_period_cycles_max_counted": counters["period_cycles_max"],
+            f"{numeric}_period_overruns": counters["overruns"], f"{numeric}_period_tx_dropped": counters["tx_dropped"],
+            "period_cycles_available": round(ts * F_CPU_HZ), "period_sample_time_s": ts}
+
+
+def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, steps: int = 200_000) -> dict:
+    """The "host" section: ns per generated float step, timed in a C loop inside the SIL library."""
+    from kappa.host.sil import SilController
+
+    controller = SilController(spec, options=options)
+    inputs = recorded_inputs(spec, options)
+    runs = [controller.time_step_ns(inputs, steps) for _ in range(5)]
+    return {"float_step_ns": round(float(np.median(runs)), 2), "steps_timed": steps, "repeats": len(runs)}
