@@ -115,18 +115,18 @@ def c_int(value: int, w: int) -> str:
     return f"((int32_t){value}L)"
 
 
-def unique_names(names: list[str | None], fallback: list[str]) -> list[str]:
-    """One C name per value: its own name where it has one (a repeated name gets _2, _3, ...
-    in order), else the fallback (a numbered temporary), never two alike."""
-    taken = {n for n in fallback}
+def unique_names(names: list[str | None], fallback: list[str], reserved: tuple[str, ...] | list[str] = ()) -> list[str]:
+    """One C name per value: its own name where it has one, else its fallback (a numbered
+    temporary). A name that repeats, or that is reserved (already in scope) or some other
+    value's fallback, gets _2, _3, ...: never two alike."""
+    taken = set(reserved) | {f for f, n in zip(fallback, names) if not n}
     out, seen = [], set()
     for name, other in zip(names, fallback):
+        candidate = name or other
         if name:
-            candidate, k = name, 2
-            while candidate in seen or (candidate in taken and candidate != other):
+            k = 2
+            while candidate in seen or candidate in taken:
                 candidate, k = f"{name}_{k}", k + 1
-        else:
-            candidate = other
         seen.add(candidate)
         out.append(candidate)
     return out

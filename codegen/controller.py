@@ -12,6 +12,11 @@ One control step, from one measurement, is
 
 Everything that depends only on tunables (gains of h, eps, Ts, w and the limit) is a separate
 `derived` Function, evaluated when a parameter changes, never inside `step`.
+
+The step's key quantities are named as they are built (innovation, x1_estimate ..., eta_over_b,
+tracking_error, u_unc, u_weighted, the clamp's stages u_above_lo and u_constrained, held_torque,
+x1_next ...; codegen.sx_ops.Names): `named_step` is `step` with those names marked, which the C
+back ends walk, so the generated C says what each value is. The names change no operation.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from kappa.codegen import control_law, observer
+from kappa.codegen import control_law, observer, sx_ops
 from kappa.codegen.errors import SpecError
 from kappa.codegen.spec import PlantSpec
 
@@ -188,8 +193,10 @@ class Controller:
 
     # ----------------------------------------------------------------- the full step
     @cached_property
-    def step(self) -> ca.Function:
-        """(u, kappa, state_next, u_unc, estimate) = step(state, y, gyro, r, rd, rdd, derived)."""
+    def _step_graph(self) -> tuple[list[ca.SX], dict[str, ca.SX], sx_ops.Names]:
+        """(inputs, outputs by name, named quantities) of one step, as SX: built once, so `step`
+        and `named_step` are Functions of the very same graph."""
+        names = sx_ops.Names()
         state = ca.SX.sym("state", 3)
         y, gyro, r, rd, rdd = (ca.SX.sym(n) for n in ("y", "gyro", "r", "rd", "rdd"))
         derived = ca.SX.sym("derived", len(self.derived_names))
@@ -197,23 +204,41 @@ class Controller:
         form = self.options.discretisation
 
         limit = self.options.innovation_limit
-        xh = observer.estimate(form, state, y, c, limit)
+        xh = observer.estimate(form, state, y, c, limit, names)
         velocity = gyro if self.options.velocity_source == "gyro" else xh[1]
         # f_nom / b: casadi folds the division into f_nom's constant factor (no product in the step)
-        drift_torque = self.spec.nominal_drift(y, velocity) / self.b if self.options.model_assisted else 0.0
-        eta_torque = xh[2] + drift_torque  # eta / b [N m]
-        u_unc = -(c["law_k_e"] * (y - r) + c["law_k_v"] * (velocity - rd) + eta_torque
-                  - c["law_k_a"] * rdd)
-        u = control_law.constrained_torque(c["law_kappa_w"] * u_unc, c["u_lo"], c["u_hi"])
+        drift_torque = (names("drift_torque", self.spec.nominal_drift(y, velocity) / self.b)
+                        if self.options.model_assisted else 0.0)
+        eta_torque = names("eta_over_b", xh[2] + drift_torque, first=True)  # eta / b [N m]
+        # eq. 12 as u_unc = -(k_e e + k_v (x2 - r') + eta / b - k_a r'')
+        feedback = names("feedback", names("error_term", c["law_k_e"] * names("tracking_error", y - r))
+                         + names("velocity_term", c["law_k_v"] * names("velocity_error", velocity - rd)))
+        minus_u_unc = names("minus_u_unc", names("feedback_with_eta", feedback + eta_torque)
+                            - names("feedforward_term", c["law_k_a"] * rdd))
+        u_unc = names("u_unc", -minus_u_unc)
+        u = control_law.constrained_torque(names("u_weighted", c["law_kappa_w"] * u_unc), c["u_lo"], c["u_hi"])
+        names("u_constrained", u)
+        if u.is_op(ca.OP_FMIN):   # the clamp's first stage, max(u_weighted, u_lo)
+            names("u_above_lo", u.dep(0))
         kappa = control_law.reduction_factor(u, u_unc, c["law_kappa_w"])
-        state_next = observer.update(form, state, xh, y, u + drift_torque, c, limit)
-        return ca.Function(
-            "kappa_step",
-            [state, y, gyro, r, rd, rdd, derived],
-            [u, kappa, state_next, u_unc, xh],
-            list(STEP_INPUTS),
-            list(STEP_OUTPUTS),
-        )
+        state_next = observer.update(form, state, xh, y, names("eso_torque", u + drift_torque), c, limit, names)
+        outputs = {"u": u, "kappa": kappa, "state_next": state_next, "u_unc": u_unc, "estimate": xh}
+        return [state, y, gyro, r, rd, rdd, derived], outputs, names
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """(u, kappa, state_next, u_unc, estimate) = step(state, y, gyro, r, rd, rdd, derived)."""
+        inputs, outputs, _ = self._step_graph
+        return ca.Function("kappa_step", inputs, [outputs[n] for n in STEP_OUTPUTS], list(STEP_INPUTS),
+                           list(STEP_OUTPUTS))
+
+    def named_step(self, outputs: tuple[str, ...] = STEP_OUTPUTS, name: str = "kappa_step") -> ca.Function:
+        """The step with only `outputs` (in that order), its named quantities (innovation,
+        eta_over_b, u_unc, ...) marked for the C back ends (codegen.sx_ops.named_function): the
+        same computation and evaluation order as `step`, and the names reach the generated C."""
+        inputs, graph, names = self._step_graph
+        return sx_ops.named_function(name, inputs, [graph[n] for n in outputs], list(STEP_INPUTS), list(outputs),
+                                     names)
 
     @cached_property
     def reduction_factor_function(self) -> ca.Function:

@@ -2,9 +2,12 @@
 
 `emit(ops, inputs, outputs)` returns one C declaration per computed value,
 
-    const float t12 = t10 * t11;
+    const float velocity_error = kappa_sub(x2_estimate, in->rd);
+    const float t21 = d->law_k_v * velocity_error;
 
-in evaluation order, then the output assignments. Inputs and constants are not given locals:
+in evaluation order, then the output assignments. A value the controller named (`Op.name`:
+innovation, eta_over_b, u_unc, ...) is declared under its name; the others are numbered by their
+position in the prepared op list. Inputs and constants are not given locals:
 an input is read where used through the C expression the caller maps it to (`in->y`,
 `d->law_k_e`), and a constant is written as the shortest f-suffixed literal that rounds to the same
 float32 (`42.918455f`). `sx_ops.OpList.simplify` runs first, so identical constants and identical
@@ -41,7 +44,7 @@ from typing import Mapping
 import numpy as np
 
 from kappa.codegen import float_functions
-from kappa.codegen.c_format import c_float, c_float_toward_zero  # noqa: F401 (float_c.c_float, ...)
+from kappa.codegen.c_format import c_float, c_float_toward_zero, c_identifier, unique_names  # noqa: F401
 from kappa.codegen.sx_ops import KIND_BY_NAME, OpList
 
 #: float32 unit roundoff: one correctly rounded op is within UNIT * |result| of the exact value.
@@ -132,6 +135,8 @@ def emit(
     exact_sums : additions and subtractions call kappa_add / kappa_sub (exact_sums.c.j2), which
         are a + b and a - b, correctly rounded like the library's, but on the AVR take a fast path
         where the result is exact: the time-critical step uses them, the setter need not.
+    reserved : C names already in scope where the lines go (the function's parameters and
+        locals): a named value never takes one of them (it gets a suffix, as repeated names do).
     """
     ops = prepare(ops)
     comments = dict(comments or {})
@@ -148,6 +153,10 @@ def emit(
             commented.add(o)
         lines.append(line)
 
+    local = [op.kind not in ("input", "const", "output") for op in ops.ops]
+    names = unique_names([c_identifier(op.name, "quantity name") if op.name and keep else None
+                          for op, keep in zip(ops.ops, local)],
+                         [f"{prefix}{k}" for k in range(len(ops.ops))], reserved)
     guarded = set(ops.clamped_operands(clamp_guard)) if clamp_guard else set()
     flags: list[str] = []
     used_sums = False
@@ -189,7 +198,7 @@ def emit(
             elif not want_bool and is_bool[a]:
                 text = f"({text} ? 1.0f : 0.0f)"
             args.append(text)
-        name = f"{prefix}{k}"
+        name = names[k]
         ctype = "bool" if op.logical else "float"
         text = fmt.format(*args)
         if op.kind == "mul":

@@ -10,8 +10,10 @@ Steps (each a plain function, so each can be tested alone):
 
 1. `emitted_functions`: the Functions that become C, all taken from `codegen.controller`:
    `derived` (tunables -> constants, emitted into the parameter setter), the `step` without its
-   kappa output (ESO update + law + clamp, the per-sample work), and `kappa_reduction_factor`
-   (eq. 22 from u and u_unc, only reported, so kept out of the step's cycle budget).
+   kappa output (ESO update + law + clamp, the per-sample work; `Controller.named_step`, so the
+   controller's names of its quantities become the C's local names), and
+   `kappa_reduction_factor` (eq. 22 from u and u_unc, only reported, so kept out of the step's
+   cycle budget).
 2. `sx_ops.from_function` walks each into an op list; the spec's own ode is walked too, so an
    operation the emitter lacks is reported against the spec even when the chosen options do not
    put the model in the step.
@@ -73,20 +75,14 @@ class EmittedFunctions:
 
     controller: Controller
     derived: ca.Function
-    step: ca.Function  # controller.step restricted to STEP_OUTPUTS
+    step: ca.Function  # controller.named_step restricted to STEP_OUTPUTS (codegen.sx_ops.without_names: plain)
     kappa: ca.Function  # (u, u_unc, derived) -> kappa of eq. 22
 
 
 def emitted_functions(spec: PlantSpec, options: ControllerOptions | None = None) -> EmittedFunctions:
     controller = Controller(spec, options)
-    step = controller.step
-    symbols = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-    results = step(*symbols)
-    keep = [step.index_out(name) for name in STEP_OUTPUTS]
-    step_c = ca.Function("kappa_step", symbols, [results[i] for i in keep],
-                         [step.name_in(i) for i in range(step.n_in())], list(STEP_OUTPUTS),
-                         {"live_variables": False})
-    return EmittedFunctions(controller, controller.derived, step_c, controller.reduction_factor_function)
+    return EmittedFunctions(controller, controller.derived, controller.named_step(STEP_OUTPUTS),
+                            controller.reduction_factor_function)
 
 
 def check_spec_ops(spec: PlantSpec) -> None:
@@ -207,7 +203,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "innovation_limit_doc": "none" if options.innovation_limit is None else f"{options.innovation_limit:g} rad",
         "b_nominal": c_float(spec.b_nominal, "b"),
         "units": spec.units,
-        **api_context(spec),
+        **quantities.float_api_context(spec),
         "u_min": c_float_toward_zero(lo, "U_min"),
         "u_max": c_float_toward_zero(hi, "U_max"),
         "params": params,
@@ -225,16 +221,6 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "libm": libm,
         "needs_math_h": bool(libm),
         **float_functions.template_context(derived_code.helpers | step_code.helpers | kappa_code.helpers),
-    }
-
-
-def api_context(spec: PlantSpec) -> dict:
-    """The comments of the float API's structs (kappa_api.h.j2), which both back ends' headers
-    declare: the same words and units (codegen.quantities) in either."""
-    return {
-        "api_inputs": [{"name": q.name, "doc": c_comment(q.with_unit(spec))} for q in quantities.INPUTS],
-        "state_units": c_comment(quantities.state_units(spec)),
-        "torque_unit": c_comment(spec.units["torque"]),
     }
 
 

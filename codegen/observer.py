@@ -132,58 +132,81 @@ def discrete_matrices(kind: str, eps: float, ts: float) -> tuple[np.ndarray, np.
 
 
 # --------------------------------------------------------------------------- step pieces
-def limited_innovation(innovation, limit: float | None):
+def _unnamed(name: str, value):
+    return value
+
+
+def limited_innovation(innovation, limit: float | None, names=_unnamed, name: str = "innovation"):
     """The innovation clamped to [-limit, limit] [rad] (None: as is, the paper's ESO); an
-    integer-order clamp on the AVR, two comparisons."""
+    integer-order clamp on the AVR, two comparisons. names, name: the clamp's stages are named
+    <name>_above_lo and <name>_limited (codegen.sx_ops.Names)."""
     if limit is None:
         return innovation
-    return ca.fmin(ca.fmax(innovation, -limit), limit)
+    above_lo = names(f"{name}_above_lo", ca.fmax(innovation, -limit))
+    return names(f"{name}_limited", ca.fmin(above_lo, limit))
 
 
-def estimate(form: str, prior, y, c: dict, limit: float | None = None):
-    """The state estimate the law uses at sample k, from the stored prior and y[k]."""
+def estimate(form: str, prior, y, c: dict, limit: float | None = None, names=_unnamed):
+    """The state estimate the law uses at sample k, from the stored prior and y[k].
+
+    names : a codegen.sx_ops.Names that gets the quantities computed here (innovation, the
+        corrections and the estimate x1..x3); the math is the same without it.
+    """
     if form == "current":
-        e = limited_innovation(y - prior[0], limit)
-        return prior + ca.vertcat(c["obs_lc1"], c["obs_lc2"], c["obs_lc3_over_b"]) * e
+        e = limited_innovation(names("innovation", y - prior[0]), limit, names)
+        correction = ca.vertcat(c["obs_lc1"], c["obs_lc2"], c["obs_lc3_over_b"]) * e
+        xh = prior + correction
+        for i in range(3):
+            names(f"x{i + 1}_correction", correction[i])
+            names(f"x{i + 1}_estimate", xh[i])
+        return xh
     return prior
 
 
-def update(form: str, prior, current_estimate, y, torque, c: dict, limit: float | None = None):
+def update(form: str, prior, current_estimate, y, torque, c: dict, limit: float | None = None, names=_unnamed):
     """The stored observer state (x1, x2, d) for sample k+1.
 
     torque [N m] is u (+ f_nom / b when model-assisted), held over the sample; d = eta / b;
-    limit as for `limited_innovation`.
+    limit as for `limited_innovation`; names as for `estimate` (here: x1_next ... x3_next and
+    what they are built of).
     """
     x1, x2, d = prior[0], prior[1], prior[2]
     if form == "euler":
-        e = limited_innovation(x1 - y, limit)  # minus the innovation (the clamp is symmetric)
-        return ca.vertcat(
+        # minus the innovation (the clamp is symmetric)
+        e = limited_innovation(names("minus_innovation", x1 - y), limit, names, "minus_innovation")
+        return _named_next(names, ca.vertcat(
             x1 + c["obs_ts"] * x2 - c["obs_ts_o1"] * e,
-            x2 + c["obs_ts_b"] * (d + torque) - c["obs_ts_o2"] * e,
+            x2 + c["obs_ts_b"] * names("held_torque", d + torque) - c["obs_ts_o2"] * e,
             d - c["obs_ts_o3_over_b"] * e,
-        )
+        ))
     if form == "zoh":
-        e = limited_innovation(y - x1, limit)
-        x1_pred, x2_pred = _triple_integrator(x1, x2, d + torque, c)
-        return ca.vertcat(
+        e = limited_innovation(names("innovation", y - x1), limit, names)
+        x1_pred, x2_pred = _triple_integrator(x1, x2, names("held_torque", d + torque), c, names)
+        return _named_next(names, ca.vertcat(
             x1_pred + c["obs_lp1"] * e,
             x2_pred + c["obs_lp2"] * e,
             d + c["obs_lp3_over_b"] * e,
-        )
+        ))
     x1, x2, d = current_estimate[0], current_estimate[1], current_estimate[2]
-    x1_pred, x2_pred = _triple_integrator(x1, x2, d + torque, c)
-    return ca.vertcat(x1_pred, x2_pred, d)
+    x1_pred, x2_pred = _triple_integrator(x1, x2, names("held_torque", d + torque), c, names)
+    return _named_next(names, ca.vertcat(x1_pred, x2_pred, d))
 
 
-def _triple_integrator(x1, x2, total_torque, c: dict):
+def _named_next(names, state_next):
+    for i in range(3):
+        names(f"x{i + 1}_next", state_next[i])
+    return state_next
+
+
+def _triple_integrator(x1, x2, total_torque, c: dict, names=_unnamed):
     """Exact ZOH prediction of (x1, x2) over Ts with the acceleration b (d + torque) held.
 
     x2' = x2 + Ts b (d + torque) and x1' = x1 + Ts x2 + Ts^2/2 b (d + torque), the latter written
     as x1 + Ts/2 (x2 + x2'): the same number, one product fewer (a soft-float multiply is ~150 AVR
     cycles).
     """
-    x2_next = x2 + c["obs_ts_b"] * total_torque
-    return x1 + c["obs_half_ts"] * (x2 + x2_next), x2_next
+    x2_next = x2 + names("x2_increment", c["obs_ts_b"] * total_torque)
+    return x1 + names("x1_increment", c["obs_half_ts"] * names("x2_sum", x2 + x2_next)), x2_next
 
 
 def _check_form(form: str) -> None:

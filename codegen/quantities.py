@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from kappa.codegen.c_format import c_comment
 from kappa.codegen.spec import PlantSpec
 
 
@@ -88,3 +89,24 @@ def derived(name: str) -> Quantity:
         if prefix.endswith("_") and name.startswith(prefix):
             return Quantity(name, q.doc, q.dimension)
     return Quantity(name, "derived constant")
+
+
+#: the float API's outputs besides the estimate (kappa_output_t)
+OUTPUTS = (
+    Quantity("u", "applied torque", "torque"),
+    Quantity("u_unc", "unconstrained torque", "torque"),
+)
+_INPUT_NOTES = {"gyro": " (read only if KAPPA_VELOCITY_FROM_GYRO)"}
+_OUTPUT_NOTES = {"u": ", inside [u_lo, u_hi] (eq. 21)", "u_unc": " (eq. 12)"}
+
+
+def float_api_context(spec: PlantSpec) -> dict:
+    """The field lines of the float API's structs (kappa_api.h.j2: kappa_input_t, kappa_output_t),
+    which both back ends' headers declare: the same words and units in either."""
+    def field(ctype: str, name: str, width: int, comment: str) -> str:
+        return f"{ctype} {name};".ljust(width) + f"/* {c_comment(comment)} */"
+
+    inputs = [field("float", q.name, 14, q.with_unit(spec) + _INPUT_NOTES.get(q.name, "")) for q in INPUTS]
+    outputs = [field("float", q.name, 15, q.with_unit(spec) + _OUTPUT_NOTES.get(q.name, "")) for q in OUTPUTS]
+    outputs.append(field("float", "xh[3]", 15, f"ESO estimate the law used at this sample: {state_units(spec)}"))
+    return {"api_input_fields": inputs, "api_output_fields": outputs, "state_units": c_comment(state_units(spec))}

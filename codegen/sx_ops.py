@@ -5,12 +5,20 @@
 evaluation order, where each value-defining op is referred to by its position in the list (casadi's
 work slots are reused, so they are resolved here once and never seen again). An op is
 
-    Op(kind, args, value=None, port=None)
+    Op(kind, args, value=None, port=None, name=None)
 
 - ``kind``: "input", "output", "const" or an operation name from `KINDS` ("add", "cos", ...);
 - ``args``: positions of the earlier ops whose values it reads;
 - ``value``: the number of a "const";
-- ``port``: (input index, element) of an "input", (output index, element) of an "output".
+- ``port``: (input index, element) of an "input", (output index, element) of an "output";
+- ``name``: what the value is ("innovation", "u_unc"), where the controller named it.
+
+Names: CasADi's SX graph has no names for intermediate values, so the controller marks the ones
+it wants to see in the C (`Names`, `named_function`): each becomes one more output of the
+Function, named "name:<quantity>" and appended after the real outputs, so casadi's evaluation
+order of everything else is unchanged. `from_function` turns those outputs back into `Op.name`
+and drops them; every pass below keeps a name on the op that carries its value (a merged or
+rewritten op takes it over; a negation absorbed into a difference names it "minus_<name>").
 
 Every op except "output" defines one value. Comparisons and logic ("lt", "not", ...) define a
 truth value, as casadi does (1.0 or 0.0); `KINDS` says which kinds those are, so a back end can
@@ -24,6 +32,7 @@ its range analysis, so everything here is a plain function of the list, independ
 - `absorb_negations`: -(a - b) as b - a, and the like (the fixed-point step's);
 - `schedule`: an evaluation order with short live ranges;
 - `inputs_reaching`: which inputs an output depends on.
+- `named`: op position -> name.
 
 An operation the emitters lack raises `UnsupportedOpError` naming the op, the Function and the
 outputs that depend on it.
@@ -121,6 +130,7 @@ class Op:
     args: tuple[int, ...] = ()
     value: float | None = None
     port: tuple[int, int] | None = None
+    name: str | None = None
 
     @property
     def defines_value(self) -> bool:
@@ -138,6 +148,70 @@ class Port:
 
     name: str
     size: int
+
+
+#: output-name prefix of the outputs `named_function` adds for named quantities
+NAME_PREFIX = "name:"
+
+
+class Names:
+    """Named quantities of an SX graph, collected while it is built:
+
+        names = Names()
+        e = names("innovation", y - xh[0])      # returns the value itself
+
+    Only non-constant scalar SX values are kept (a constant or a float has nothing to name);
+    a quantity marked twice keeps its first value. Where one value gets several names the first
+    marked wins, unless a later one is marked with first=True (it then goes before the others).
+    A negation's operand is named too, minus_<name> (casadi writes c * (-x) as -(c * x)).
+    """
+
+    def __init__(self) -> None:
+        self._items: list[tuple[str, ca.SX]] = []
+
+    def __call__(self, name: str, value, first: bool = False):
+        if not name.isidentifier():
+            raise ValueError(f"quantity name {name!r} is not an identifier")
+        if isinstance(value, ca.SX) and value.is_scalar() and not value.is_constant() \
+                and name not in {n for n, _ in self._items}:
+            if first:
+                self._items.insert(0, (name, value))
+            else:
+                self._items.append((name, value))
+            if value.is_op(ca.OP_NEG):
+                self(_minus(name), value.dep(0))
+        return value
+
+    def items(self) -> list[tuple[str, ca.SX]]:
+        return list(self._items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+def named_function(name: str, inputs: Sequence[ca.SX], outputs: Sequence[ca.SX], input_names: Sequence[str],
+                   output_names: Sequence[str], names: Names | None) -> ca.Function:
+    """ca.Function(name, inputs, outputs, ...) with one more output per named quantity (see the
+    module docstring): `from_function` reads them as names, the real outputs are unchanged."""
+    marks = names.items() if names is not None else []
+    return ca.Function(name, list(inputs), list(outputs) + [v for _, v in marks], list(input_names),
+                       list(output_names) + [NAME_PREFIX + n for n, _ in marks], {"live_variables": False})
+
+
+def without_names(fn: ca.Function) -> ca.Function:
+    """`fn` without the outputs `named_function` added (for casadi's own code generator)."""
+    keep = [i for i in range(fn.n_out()) if not fn.name_out(i).startswith(NAME_PREFIX)]
+    if len(keep) == fn.n_out():
+        return fn
+    syms = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+    outs = fn.call(syms)
+    return ca.Function(fn.name(), syms, [outs[i] for i in keep], fn.name_in(), [fn.name_out(i) for i in keep],
+                       {"live_variables": False})
+
+
+def _minus(name: str) -> str:
+    """The name of -x for x named `name`: minus_x, or x for minus_x."""
+    return name[len("minus_"):] if name.startswith("minus_") else f"minus_{name}"
 
 
 @dataclass(frozen=True)
@@ -212,6 +286,10 @@ class OpList:
     def count(self, kind: str) -> int:
         return sum(op.kind == kind for op in self.ops)
 
+    def named(self) -> dict[int, str]:
+        """op position -> name, for the ops the controller named."""
+        return {k: op.name for k, op in enumerate(self.ops) if op.name}
+
     # ----------------------------------------------------------------- passes
     def select_outputs(self, names: Sequence[str]) -> "OpList":
         """The same computation with only the outputs `names` (in that order), dead ops removed."""
@@ -252,19 +330,21 @@ class OpList:
             op = replace(op, args=tuple(remap[a] for a in op.args))
             if op.kind == "assign":  # a copy: alias the argument
                 remap[k] = op.args[0]
+                _give_name(ops, remap[k], op.name)
                 continue
             if op.kind not in ("input", "output", "const") and all(ops[a].kind == "const" for a in op.args):
                 fn = KIND_BY_NAME[op.kind].numpy
                 with np.errstate(all="ignore"):
                     folded = float(fn(*[np.float64(ops[a].value) for a in op.args]))
                 if math.isfinite(folded):
-                    op = Op("const", value=folded)
+                    op = Op("const", value=folded, name=op.name)
             if op.kind == "output":
                 ops.append(op)
                 continue
             key = (op.kind, op.args, _const_key(op.value), op.port)
             if key in seen:
                 remap[k] = seen[key]
+                _give_name(ops, remap[k], op.name)
                 continue
             seen[key] = remap[k] = len(ops)
             ops.append(op)
@@ -289,7 +369,14 @@ class OpList:
             return len(ops) - 1
 
         def negated(k: int, depth: int = 0) -> int | None:
-            """A new op (or an old one) yielding -value(k) without a negation, else None."""
+            """A new op (or an old one) yielding -value(k) without a negation, else None; it
+            is named after k's name where it has none (`_minus`)."""
+            result = negation(k, depth)
+            if result is not None and ops[k].name:
+                _give_name(ops, result, _minus(ops[k].name))
+            return result
+
+        def negation(k: int, depth: int) -> int | None:
             op = ops[k]
             if op.kind == "sub":
                 x, y = op.args
@@ -319,9 +406,12 @@ class OpList:
         for k, op in enumerate(self.ops):
             op = replace(op, args=tuple(remap[a] for a in op.args))
             if op.kind == "neg":
+                fresh = len(ops)
                 direct = negated(op.args[0])
                 if direct is not None:
                     remap[k] = direct
+                    if op.name and (direct >= fresh or not ops[direct].name):  # the negation's own name first
+                        ops[direct] = replace(ops[direct], name=op.name)
                     continue
             remap[k] = add(op)
         return replace(self, ops=tuple(ops)).simplify()
@@ -339,7 +429,7 @@ class OpList:
                 c = self.ops[op.args[1]].value
                 if c != 0.0 and math.isfinite(1.0 / c):
                     extra.append(Op("const", value=1.0 / c))
-                    ops[k] = Op("mul", args=(op.args[0], len(self.ops) + len(extra) - 1))
+                    ops[k] = replace(op, kind="mul", args=(op.args[0], len(self.ops) + len(extra) - 1))
         if not extra:
             return self
         # constants go first: renumber everything after them
@@ -388,7 +478,7 @@ class OpList:
             if not math.isfinite(product) or product == 0.0:
                 continue
             extra.append(Op("const", value=product))
-            ops[k] = Op("mul", args=(n + len(extra) - 1, x))
+            ops[k] = replace(op, kind="mul", args=(n + len(extra) - 1, x))
         if not extra:
             return self
         shift = len(extra)
@@ -488,8 +578,15 @@ class OpList:
                  f" -> ({', '.join(f'{p.name}[{p.size}]' for p in self.outputs)})"]
         for k, op in enumerate(self.ops):
             extra = f" {op.value!r}" if op.kind == "const" else f" {op.port}" if op.port else ""
-            lines.append(f"  {k:4d} {op.kind:<12}{list(op.args) if op.args else ''}{extra}")
+            named = f"  ({op.name})" if op.name else ""
+            lines.append(f"  {k:4d} {op.kind:<12}{list(op.args) if op.args else ''}{extra}{named}")
         return "\n".join(lines)
+
+
+def _give_name(ops: list[Op], k: int, name: str | None) -> None:
+    """ops[k] takes `name` if it has none (a value keeps the first name it was given)."""
+    if name and not ops[k].name:
+        ops[k] = replace(ops[k], name=name)
 
 
 def _const_key(value: float | None):
@@ -510,6 +607,10 @@ def from_function(fn: ca.Function, context: str = "") -> OpList:
     for i in range(fn.n_in()):
         if not fn.sparsity_in(i).is_dense():
             raise SpecError(f"{context or fn.name()}: input {fn.name_in(i)} of {fn.name()} is not dense")
+    marks = {o: fn.name_out(o)[len(NAME_PREFIX):] for o in range(fn.n_out()) if fn.name_out(o).startswith(NAME_PREFIX)}
+    real = [o for o in range(fn.n_out()) if o not in marks]
+    if real != list(range(len(real))):
+        raise SpecError(f"{context or fn.name()}: {fn.name()}'s named quantities must come after its outputs")
     for o in range(fn.n_out()):
         if fn.size2_out(o) != 1:
             raise SpecError(f"{context or fn.name()}: output {fn.name_out(o)} of {fn.name()} is not a column")
@@ -526,6 +627,9 @@ def from_function(fn: ca.Function, context: str = "") -> OpList:
             op = Op("input", port=(int(ins[0]), int(ins[1])))
         elif code == ca.OP_OUTPUT:
             o, nz = int(outs[0]), int(outs[1])
+            if o in marks:  # a named quantity: the name goes onto the op that computes it
+                _give_name(ops, slot_value[ins[0]], marks[o])
+                continue
             element = int(rows[o][nz])  # outputs are columns: the element is the row
             ops.append(Op("output", args=(slot_value[ins[0]],), port=(o, element)))
             written.add((o, element))
@@ -541,8 +645,8 @@ def from_function(fn: ca.Function, context: str = "") -> OpList:
         slot_value[outs[0]] = len(ops)
         ops.append(op)
     inputs = tuple(Port(fn.name_in(i), fn.numel_in(i)) for i in range(fn.n_in()))
-    outputs = tuple(Port(fn.name_out(o), fn.numel_out(o)) for o in range(fn.n_out()))
-    zeros = frozenset((o, e) for o in range(fn.n_out()) for e in range(outputs[o].size)) - written
+    outputs = tuple(Port(fn.name_out(o), fn.numel_out(o)) for o in real)
+    zeros = frozenset((o, e) for o in real for e in range(outputs[o].size)) - written
     result = OpList(fn.name(), inputs, outputs, tuple(ops), frozenset(zeros))
     if unsupported:
         _raise_unsupported(result, unsupported, fn, context)

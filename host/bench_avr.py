@@ -41,6 +41,7 @@ from kappa.codegen.fixed.backend import cached_build, host_sources, saturation_b
 from kappa.codegen.fixed.design import FixedOptions
 from kappa.codegen.generate import emitted_functions
 from kappa.codegen.spec import PlantSpec
+from kappa.codegen.sx_ops import without_names
 from kappa.host.bench_cases import (CHECKS, RANDOM_CASES, data_header, check_cases, inputs_header, model_outputs,
                                     model_sequence, parameter_sets, random_draws, recorded_inputs)
 
@@ -117,9 +118,9 @@ def casadi_functions(spec: PlantSpec, options: ControllerOptions | None = None,
     """
     fns = emitted_functions(spec, options)
     derived = _casadi_copy("kappa_casadi_derived", fns.derived)
+    step = without_names(fns.step)   # casadi's code computes the step's outputs only
     if not composed:
-        return [derived, _casadi_copy("kappa_casadi_step", fns.step)]
-    step = fns.step
+        return [derived, _casadi_copy("kappa_casadi_step", step)]
     syms = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in() - 1)]
     tunables = ca.SX.sym("tunables", fns.derived.sparsity_in(0))
     outs = step.call(syms + [fns.derived.call([tunables])[0]])

@@ -17,7 +17,8 @@ Modules, in pipeline order:
 - `design`: the whole analysis for a spec and options, and the word-length search.
 - `int_model`: bit-exact numpy model of the generated arithmetic.
 - `fixed_c`, `primitives`: the C of the step (with AVR inline-assembly products and shifts).
-- `backend`: templates fixed_header.j2 / fixed_source.j2, the report (kappa_fixed.json).
-- `sil`: the host build (ctypes), `FixedSilController` for sim.scenarios.
-(The host side of fixed point, its SIL library and its AVR bench, is in kappa.host: sil_fixed, bench_avr_fixed.)
+- `backend`: templates fixed_header.j2 / fixed_source.j2, the report (kappa_fixed.json), the
+  host library's sources, and `FixedBackend`, this back end in the table of codegen.backends.
+(The host side of fixed point, its SIL library and its AVR bench, is in kappa.host: sil, bench_avr,
+bench_cases, the same modules as the float back end's.)
 """

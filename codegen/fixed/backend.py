@@ -38,7 +38,6 @@ from kappa.codegen.sx_ops import from_function
 FILES = ("kappa_controller_fixed.h", "kappa_controller_fixed.c", "kappa_fixed.json")
 SIGNALS = ("y", "gyro", "r", "rd", "rdd")
 STATE_FIELDS = ("x1", "x2", "x3")
-STATE_UNITS = ("position", "velocity", "eta")
 REPORT_VERSION = 1
 
 
@@ -133,9 +132,16 @@ def _drift_by_node(design: FixedDesign, program) -> list[dict]:
     """The largest terms of the drift bound: node, its rounding, its gain, their product."""
     gains, local = design.drift_gains(program), design.local_rounding(program)
     terms = sorted(((gains[i] * local[i], i) for i in range(len(gains)) if gains[i] * local[i] > 0), reverse=True)
-    return [{"node": i, "kind": program.nodes[i].kind, "format": program.nodes[i].fmt.describe(),
+    return [{"node": i, "name": program.nodes[i].name, "kind": program.nodes[i].kind,
+             "format": program.nodes[i].fmt.describe(),
              "rounding": _r(float(local[i])), "gain": _r(float(gains[i])), "term": _r(float(t))}
             for t, i in terms[:8]]
+
+
+def _state_unit(spec: PlantSpec, e: int) -> str:
+    """The stored state element's unit, and what it is where its name does not say: "N m (eta / b)"."""
+    q = quantities.STATE[e]
+    return q.unit(spec) if q.doc == q.dimension else f"{q.unit(spec)} ({q.doc})"
 
 
 def _q(fmt: Fmt) -> str:
@@ -303,36 +309,41 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     # ----------------------------------------------------------------- report and context
     report = build_report(design, analysis, dfmt, sfmt, out_fmt)
     report["avr_step"] = step_asm_note
+    # units (codegen.quantities): the float header's, so both say the same of each value
+    unit_of = {q.name: q.unit(spec) for q in quantities.INPUTS + quantities.OUTPUTS}
+    unit_of.update({f"xh{e + 1}": q.unit(spec) for e, q in enumerate(quantities.STATE)})
     formats = []
     for n in SIGNALS:
         formats.append({"macro": f"KAPPA_Q_{c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
-                        "doc": f"input {n}", "unit": ""})
+                        "doc": f"input {n}", "unit": unit_of[n]})
     for k, fmt in out_fmt.items():
         formats.append({"macro": f"KAPPA_Q_{c_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
-                        "unit": ""})
+                        "unit": unit_of[k]})
     for e, fmt in enumerate(state_fmt):
         formats.append({"macro": f"KAPPA_Q_{STATE_FIELDS[e].upper()}", "frac": fmt.f, "q": _q(fmt),
-                        "doc": f"ESO state {STATE_FIELDS[e]}", "unit": ""})
+                        "doc": f"ESO state {STATE_FIELDS[e]}", "unit": quantities.STATE[e].unit(spec)})
     signals = []
     for n in SIGNALS:
         lo, hi = design.signal_range(n)
         f = sfmt[n]
         signals.append({"name": n, "macro": f"KAPPA_Q_{c_macro(n)}", "q": _q(f),
                         "lo_q": max(math.ceil(lo * 2.0 ** f.f), -f.qmax), "hi_q": min(math.floor(hi * 2.0 ** f.f), f.qmax)})
-    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": c_comment(quantities.derived(n).doc)}
-                   for n, f in zip(names, dfmt)]
+    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f),
+                    "doc": c_comment(quantities.derived(n).with_unit(spec))} for n, f in zip(names, dfmt)]
     state_ctx = []
     for e, f in enumerate(state_fmt):
         lo_q, hi_q = saturation_box(design, program, e)
         state_ctx.append({"field": STATE_FIELDS[e], "ctype": f.ctype, "q": _q(f),
                           "lo": f"{f.value(lo_q):.6g}", "hi": f"{f.value(hi_q):.6g}",
                           "box_lo": f"{design.state_ranges[e][0]:.6g}", "box_hi": f"{design.state_ranges[e][1]:.6g}",
-                          "unit": "N m (eta / b)" if e == 2 else spec.ranges[STATE_UNITS[e]].unit})
-    outputs_q = [{"field": "u", "ctype": out_fmt["u"].ctype, "q": _q(out_fmt["u"]), "doc": "applied torque (eq. 21)"},
+                          "unit": c_comment(_state_unit(spec, e))})
+    outputs_q = [{"field": "u", "ctype": out_fmt["u"].ctype, "q": _q(out_fmt["u"]),
+                  "doc": c_comment(quantities.OUTPUTS[0].with_unit(spec, "applied torque (eq. 21)"))},
                  {"field": "u_unc", "ctype": out_fmt["u_unc"].ctype, "q": _q(out_fmt["u_unc"]),
-                  "doc": "unconstrained torque (eq. 12)"}]
+                  "doc": c_comment(quantities.OUTPUTS[1].with_unit(spec, "unconstrained torque (eq. 12)"))}]
     outputs_q += [{"field": f"xh{e + 1}", "ctype": out_fmt[f"xh{e + 1}"].ctype, "q": _q(out_fmt[f"xh{e + 1}"]),
-                   "doc": f"ESO estimate x{e + 1}"} for e in range(3)]
+                   "doc": c_comment(f"ESO estimate x{e + 1}: {q.with_unit(spec)}")}
+                  for e, q in enumerate(quantities.STATE)]
     tables = []
     for name, values in step.tables:
         rows = [", ".join(str(v) for v in values[i:i + 12]) + "," for i in range(0, len(values), 12)]
@@ -353,7 +364,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "bound_u_all_c": _lit(bounds["u"]["all"]), "bound_u_float_all_c": _lit(bounds["u_float_api"]["all"]),
         "formats": formats, "signals": signals, "derived": derived_ctx, "derived_count": len(names),
         "state": state_ctx, "outputs_q": outputs_q, "u_ctype": out_fmt["u"].ctype,
-        "needs_math_h": bool(libm), "libm": libm, "tables": tables,
+        "needs_math_h": bool(libm), "libm": libm, "tables": tables, **quantities.float_api_context(spec),
         **float_functions.template_context(derive.helpers | kappa.helpers),
         "primitives": primitive_sources(step.primitives, design.fixed.avr_asm) + list(step.shifts),
         "derive_lines": derive.lines, "quantise_lines": quantise, "params": params,
@@ -442,7 +453,7 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
     nodes = []
     for i, n in enumerate(program.nodes):
         r = errors.real[i]
-        nodes.append({"node": i, "kind": n.kind + (f" {n.prim}" if n.prim else ""), "op": n.op,
+        nodes.append({"node": i, "name": n.name, "kind": n.kind + (f" {n.prim}" if n.prim else ""), "op": n.op,
                       "format": _q(n.fmt), "range": [_r(float(np.min(r.lo))), _r(float(np.max(r.hi)))],
                       "error": _r(float(np.max(errors.bound(i)))),
                       **({"rounding": n.rounding} if n.post < 0 else {})})

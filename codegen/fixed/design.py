@@ -163,7 +163,7 @@ class FixedDesign:
     # ----------------------------------------------------------------- op lists
     @cached_property
     def step_ops(self) -> OpList:
-        ops = from_function(self.controller.step, self.context)
+        ops = from_function(self.controller.named_step(), self.context)   # names reach the C (Op.name)
         return ops.select_outputs(FIXED_OUTPUTS).simplify().absorb_negations().schedule()
 
     @cached_property

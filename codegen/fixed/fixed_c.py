@@ -2,9 +2,12 @@
 
 `emit(program, inputs, outputs)` returns one declaration per node that computes something,
 
-    const int32_t t12 = kappa_m32x16(d->obs_lc2, t10);
+    const int32_t x2_correction = kappa_m16(d->obs_lc2, innovation_limited);
 
-in evaluation order, then the output assignments. Inputs (state, measurements, derived
+in evaluation order, then the output assignments. Each node is declared under its name
+(`FNode.name`: the controller's name for the value, else t<index>); a node's helper locals are
+its name with a suffix: _w its working value before the final shift, _x and _y a min/max's
+operands, _s and _a a saturation's value, _p a table's phase. Inputs (state, measurements, derived
 constants) are read where used through the C expression the caller maps them to; nodes that
 only re-interpret a value (a product with 2^k) get no local. Every C fragment is computed here;
 the templates only place the lines.
@@ -25,19 +28,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
+from kappa.codegen.c_format import c_int  # noqa: F401 (fixed_c.c_int)
 from kappa.codegen.fixed.primitives import shift_source
 from kappa.codegen.fixed.program import FixedProgram, FNode, operand_bits
 
 PRIMITIVES = ("m16", "m32x16", "m32x32")
 
 
-def c_int(value: int, w: int) -> str:
-    """An integer literal of type int{w}_t: (int16_t)-12, 123456L."""
-    if w == 16:
-        return f"((int16_t){value})" if value < 0 else f"((int16_t){value})"
-    if value == -(1 << 31):
-        return "((int32_t)(-2147483647L - 1L))"
-    return f"((int32_t){value}L)"
 
 
 @dataclass(frozen=True)
@@ -51,20 +48,19 @@ class Emitted:
 
 
 class _Emitter:
-    def __init__(self, program: FixedProgram, inputs: Mapping[tuple[int, int], str], prefix: str,
-                 avr_asm: bool = True) -> None:
+    def __init__(self, program: FixedProgram, inputs: Mapping[tuple[int, int], str], avr_asm: bool = True) -> None:
         self.avr_asm = avr_asm
         self.shift_helpers: dict[str, str] = {}
         self.p = program
         self.inputs = inputs
-        self.prefix = prefix
         self.expr: dict[int, str] = {}
         self.lines: list[str] = []
         self.prims: set[str] = set()
         self.tables: dict[tuple[int, ...], str] = {}
 
-    def name(self, i: int) -> str:
-        return f"{self.prefix}{i}"
+    def name(self, i: int, helper: str = "") -> str:
+        """Node i's C name, or with helper (e.g. "w") that of one of its helper locals."""
+        return f"{self.p.nodes[i].name}_{helper}" if helper else self.p.nodes[i].name
 
     def width(self, i: int) -> int:
         return self.p.nodes[i].fmt.w
@@ -107,7 +103,7 @@ class _Emitter:
     def result(self, i: int, n: FNode, work_expr: str) -> None:
         """Declare node i from its working-value expression (post shift and narrowing)."""
         if n.post != 0:
-            wname = f"w{i}"
+            wname = self.name(i, "w")
             self.lines.append(f"const int{n.work}_t {wname} = {work_expr};")
             spare = self.headroom(n, n.work_f, n.work)
             if n.post > 0:   # a left shift's helper needs the spare bits of its result
@@ -145,7 +141,7 @@ class _Emitter:
     def _extremum(self, i, n):
         a, b = n.args
         x, y = self.shifted(a, n.align[0], n.work), self.shifted(b, n.align[1], n.work)
-        xa, yb = f"x{i}", f"y{i}"
+        xa, yb = self.name(i, "x"), self.name(i, "y")
         self.lines.append(f"const int{n.work}_t {xa} = {x};")
         self.lines.append(f"const int{n.work}_t {yb} = {y};")
         cmp = "<" if n.kind == "fmin" else ">"
@@ -176,7 +172,7 @@ class _Emitter:
         if n.fmt.w == 32 and w_other == 16:
             x = f"(int32_t){x}"
         bypass = self.round_shift(x, n.fmt.f - self.p.nodes[other].fmt.f, n.rounding, max(n.fmt.w, w_other))
-        wname = f"w{i}"
+        wname = self.name(i, "w")
         product = self.round_shift(wname, n.post, n.rounding, 32)
         ctype = n.fmt.ctype
         test = self.expr[n.args[j]]
@@ -223,8 +219,9 @@ class _Emitter:
         phase = self.round_shift(product, t.shift, "floor", 32)
         table = self._table_name(t.values, "sin")
         offset = f" + {t.offset}u" if t.offset else ""
-        self.lines.append(f"const uint16_t p{i} = (uint16_t)((uint16_t)({phase}){offset});")
-        self.declare(i, "int16_t", f"kappa_interpolate({table}, p{i})")
+        p = self.name(i, "p")
+        self.lines.append(f"const uint16_t {p} = (uint16_t)((uint16_t)({phase}){offset});")
+        self.declare(i, "int16_t", f"kappa_interpolate({table}, {p})")
 
     _sin = _periodic
     _cos = _periodic
@@ -233,35 +230,37 @@ class _Emitter:
         t = n.table
         a = n.args[0]
         x = self.expr[a] if self.width(a) == 32 else f"(int32_t){self.expr[a]}"
+        a, p = self.name(i, "a"), self.name(i, "p")
         if t.shift >= 0:
             limit = 1 << max(15 - t.shift, 0)
-            self.lines.append(f"int32_t a{i} = {x};")
-            self.lines.append(f"if (a{i} > {c_int(limit, 32)}) a{i} = {c_int(limit, 32)};")
-            self.lines.append(f"if (a{i} < {c_int(-limit, 32)}) a{i} = {c_int(-limit, 32)};")
-            shifted = self.shift(f"a{i}", t.shift, 32)
+            self.lines.append(f"int32_t {a} = {x};")
+            self.lines.append(f"if ({a} > {c_int(limit, 32)}) {a} = {c_int(limit, 32)};")
+            self.lines.append(f"if ({a} < {c_int(-limit, 32)}) {a} = {c_int(-limit, 32)};")
+            shifted = self.shift(a, t.shift, 32)
         else:
             shifted = self.shift(x, t.shift, 32)
-        self.lines.append(f"int32_t p{i} = {shifted};")
-        self.lines.append(f"if (p{i} > 32767L) p{i} = 32767L;")
-        self.lines.append(f"if (p{i} < -32768L) p{i} = -32768L;")
+        self.lines.append(f"int32_t {p} = {shifted};")
+        self.lines.append(f"if ({p} > 32767L) {p} = 32767L;")
+        self.lines.append(f"if ({p} < -32768L) {p} = -32768L;")
         table = self._table_name(t.values, "tanh")
-        self.declare(i, "int16_t", f"kappa_interpolate({table}, (uint16_t)(p{i} + {t.offset}L))")
+        self.declare(i, "int16_t", f"kappa_interpolate({table}, (uint16_t)({p} + {t.offset}L))")
 
     def _sat(self, i, n):
         a = n.args[0]
         x = self.expr[a] if self.width(a) == 32 else f"(int32_t){self.expr[a]}"
         lo, hi = c_int(n.lo_q, 32), c_int(n.hi_q, 32)
+        a, sat = self.name(i, "a"), self.name(i, "s")
         if n.post > 0:
             pre_lo, pre_hi = c_int(n.lo_q >> n.post, 32), c_int(-((-n.hi_q) >> n.post), 32)
-            self.lines.append(f"int32_t a{i} = {x};")
-            self.lines.append(f"if (a{i} < {pre_lo}) a{i} = {pre_lo};")
-            self.lines.append(f"if (a{i} > {pre_hi}) a{i} = {pre_hi};")
-            x = f"a{i}"
+            self.lines.append(f"int32_t {a} = {x};")
+            self.lines.append(f"if ({a} < {pre_lo}) {a} = {pre_lo};")
+            self.lines.append(f"if ({a} > {pre_hi}) {a} = {pre_hi};")
+            x = a
         shifted = self.round_shift(x, n.post, n.rounding, 32)
-        self.lines.append(f"int32_t s{i} = {shifted};")
-        self.lines.append(f"if (s{i} < {lo}) s{i} = {lo};")
-        self.lines.append(f"if (s{i} > {hi}) s{i} = {hi};")
-        self.declare(i, n.fmt.ctype, f"({n.fmt.ctype})s{i}")
+        self.lines.append(f"int32_t {sat} = {shifted};")
+        self.lines.append(f"if ({sat} < {lo}) {sat} = {lo};")
+        self.lines.append(f"if ({sat} > {hi}) {sat} = {hi};")
+        self.declare(i, n.fmt.ctype, f"({n.fmt.ctype}){sat}")
 
 
 def headroom(n: FNode, f: int, w: int) -> int:
@@ -280,7 +279,7 @@ def headroom(n: FNode, f: int, w: int) -> int:
 
 def emit(program: FixedProgram, inputs: Mapping[tuple[int, int], str],
          outputs: Mapping[tuple[int, int], str], comments: Mapping[int, str] | None = None,
-         prefix: str = "t", avr_asm: bool = True,
+         avr_asm: bool = True,
          aliases: Mapping[tuple[int, int], tuple[int, int]] | None = None) -> Emitted:
     """C statements computing `program`.
 
@@ -290,7 +289,7 @@ def emit(program: FixedProgram, inputs: Mapping[tuple[int, int], str],
         the input it overwrites: aliases maps such an output to that input (the ESO state).
     comments : output index -> comment placed before that output's first assignment.
     """
-    e = _Emitter(program, inputs, prefix, avr_asm)
+    e = _Emitter(program, inputs, avr_asm)
     ready = store_ready(program, aliases)
     comments = dict(comments or {})
     done: set[int] = set()

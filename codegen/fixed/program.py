@@ -42,7 +42,9 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Mapping
 
+from kappa.codegen.c_format import c_identifier, unique_names
 from kappa.codegen.fixed.formats import Fmt, frac_bits
+from kappa.codegen.quantities import STATE
 from kappa.codegen.sx_ops import OpList, UnsupportedOpError
 
 #: table length (entries = TABLE_N + 1) and the interpolation fraction bits of every table
@@ -102,7 +104,7 @@ class FNode:
     fits24: tuple[bool, ...] = ()  # mul m32x16: the 32-bit operand's integer fits 24 bits (`operand_bits`)
     unit: tuple[int, int] | None = None  # mul: (j, q): if operand j's integer is q (the value 1), q = sh(other)
     mag: float = 0.0  # bound on |value| the format was chosen for
-    name: str = ""
+    name: str = ""  # its C name: the op's name where the controller named it (u_unc, x2_next), else t<index>
 
 
 @dataclass(frozen=True)
@@ -262,8 +264,23 @@ class _Lowering:
             outputs[op.port] = node
         for o, e in ops.zeros:
             outputs[(o, e)] = self.const_node(0.0)
-        named = tuple(replace(n, name=f"t{i}") for i, n in enumerate(self.nodes))
+        named = tuple(replace(n, name=name) for n, name in zip(self.nodes, self.node_names(outputs)))
         return FixedProgram(ops.name, named, outputs, ops, self.state_formats, dict(self.input_formats))
+
+    def node_names(self, outputs: Mapping[tuple[int, int], int]) -> list[str]:
+        """Each node's name: the name of the op whose value it carries (`Op.name`), the stored
+        ESO state's saturation x<e>_stored, else t<index>; unique (codegen.c_format.unique_names)."""
+        carries = {node: k for k, node in self.of_op.items()}
+        wanted: list[str | None] = []
+        for i, n in enumerate(self.nodes):
+            name = None
+            if n.kind == "sat":
+                element = next(e for (o, e), node in outputs.items() if node == i)
+                name = f"{STATE[element].name}_stored"
+            elif i in carries and n.kind not in ("state", "in", "const"):
+                name = self.ops.ops[carries[i]].name
+            wanted.append(c_identifier(name, "quantity name") if name else None)
+        return unique_names(wanted, [f"t{i}" for i in range(len(self.nodes))])
 
     def _input(self, k, op):
         i, e = op.port

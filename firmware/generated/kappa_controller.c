@@ -341,48 +341,48 @@ float kappa_step(kappa_state_t *s, const kappa_derived_t *d, const kappa_input_t
 {
     float u;
     float xn[3];
-    const float t2 = kappa_sub(in->y, s->xh[0]);
-    const bool t2_finite = kappa_finite(t2);
-    const float t4 = kappa_fmaxf(t2, (-0.05f));
-    const float t6 = kappa_fminf(t4, 0.05f);
-    const float t8 = d->obs_lc2 * t6;
-    const float t10 = kappa_add(s->xh[1], t8);
+    const float innovation = kappa_sub(in->y, s->xh[0]);
+    const bool innovation_finite = kappa_finite(innovation);
+    const float innovation_above_lo = kappa_fmaxf(innovation, (-0.05f));
+    const float innovation_limited = kappa_fminf(innovation_above_lo, 0.05f);
+    const float x2_correction = d->obs_lc2 * innovation_limited;
+    const float x2_estimate = kappa_add(s->xh[1], x2_correction);
     /* ESO estimate the law used at this sample (eq. 41-45); xh[2] = eta / b [N m] */
-    out->xh[1] = t10;
-    const float t13 = d->obs_lc3_over_b * t6;
-    const float t15 = kappa_add(s->xh[2], t13);
+    out->xh[1] = x2_estimate;
+    const float x3_correction = d->obs_lc3_over_b * innovation_limited;
+    const float eta_over_b = kappa_add(s->xh[2], x3_correction);
     /* ESO update for the next sample (eq. 41, discretised), torque u held over Ts; xh[2] = eta / b [N m] */
-    xn[2] = t15;
-    out->xh[2] = t15;
-    const float t19 = kappa_sub(t10, in->rd);
-    const float t21 = d->law_k_v * t19;
-    const float t23 = kappa_sub(in->y, in->r);
-    const float t25 = d->law_k_e * t23;
-    const float t26 = kappa_add(t25, t21);
-    const float t27 = kappa_add(t26, t15);
-    const float t30 = d->law_k_a * in->rdd;
-    const float t31 = kappa_sub(t27, t30);
-    const float t33 = kappa_is_one(d->law_kappa_w) ? t31 : d->law_kappa_w * t31;
-    const float t34 = -t33;
-    const float t36 = kappa_fmaxf(t34, d->u_lo);
-    const float t38 = kappa_fminf(t36, d->u_hi);
+    xn[2] = eta_over_b;
+    out->xh[2] = eta_over_b;
+    const float velocity_error = kappa_sub(x2_estimate, in->rd);
+    const float velocity_term = d->law_k_v * velocity_error;
+    const float tracking_error = kappa_sub(in->y, in->r);
+    const float error_term = d->law_k_e * tracking_error;
+    const float feedback = kappa_add(error_term, velocity_term);
+    const float feedback_with_eta = kappa_add(feedback, eta_over_b);
+    const float feedforward_term = d->law_k_a * in->rdd;
+    const float minus_u_unc = kappa_sub(feedback_with_eta, feedforward_term);
+    const float minus_u_weighted = kappa_is_one(d->law_kappa_w) ? minus_u_unc : d->law_kappa_w * minus_u_unc;
+    const float u_weighted = -minus_u_weighted;
+    const float u_above_lo = kappa_fmaxf(u_weighted, d->u_lo);
+    const float u_constrained = kappa_fminf(u_above_lo, d->u_hi);
     /* eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi) */
-    u = t38;
-    const float t41 = d->obs_lc1 * t6;
-    const float t42 = kappa_add(s->xh[0], t41);
-    out->xh[0] = t42;
-    const float t44 = kappa_add(t15, t38);
-    const float t46 = d->obs_ts_b * t44;
-    const float t47 = kappa_add(t10, t46);
-    xn[1] = t47;
-    const float t49 = kappa_add(t10, t47);
-    const float t51 = d->obs_half_ts * t49;
-    const float t52 = kappa_add(t42, t51);
-    xn[0] = t52;
-    const float t54 = -t31;
+    u = u_constrained;
+    const float x1_correction = d->obs_lc1 * innovation_limited;
+    const float x1_estimate = kappa_add(s->xh[0], x1_correction);
+    out->xh[0] = x1_estimate;
+    const float held_torque = kappa_add(eta_over_b, u_constrained);
+    const float x2_increment = d->obs_ts_b * held_torque;
+    const float x2_next = kappa_add(x2_estimate, x2_increment);
+    xn[1] = x2_next;
+    const float x2_sum = kappa_add(x2_estimate, x2_next);
+    const float x1_increment = d->obs_half_ts * x2_sum;
+    const float x1_next = kappa_add(x1_estimate, x1_increment);
+    xn[0] = x1_next;
+    const float u_unc = -minus_u_unc;
     /* eq. 12: unconstrained torque */
-    out->u_unc = t54;
-    if (!kappa_finite(out->u_unc) || !(t2_finite)) {
+    out->u_unc = u_unc;
+    if (!kappa_finite(out->u_unc) || !(innovation_finite)) {
         /* a non-finite input (or an estimate that overflowed): no torque and no ESO update; an
          * estimate that is itself not finite restarts from the measurement */
         if (!(kappa_finite(s->xh[0]) && kappa_finite(s->xh[1]) && kappa_finite(s->xh[2]))) {

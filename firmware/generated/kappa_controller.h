@@ -40,22 +40,22 @@ typedef struct {
 
 /* ESO state carried from one sample to the next (eq. 40-45) */
 typedef struct {
-    float xh[3];   /* [rad], [rad/s], [eta] */
+    float xh[3];   /* position [rad], velocity [rad/s], eta / b [N m] */
 } kappa_state_t;
 
-/* one sample's measurement and reference */
+/* one sample's measurement and reference, and what a step gives back */
 typedef struct {
     float y;      /* measured position [rad] */
     float gyro;   /* measured velocity [rad/s] (read only if KAPPA_VELOCITY_FROM_GYRO) */
     float r;      /* reference position [rad] */
     float rd;     /* reference velocity [rad/s] */
-    float rdd;    /* reference acceleration */
+    float rdd;    /* reference acceleration [rad/s^2] */
 } kappa_input_t;
 
 typedef struct {
     float u;       /* applied torque [N m], inside [u_lo, u_hi] (eq. 21) */
     float u_unc;   /* unconstrained torque [N m] (eq. 12) */
-    float xh[3];   /* ESO estimate the law used at this sample */
+    float xh[3];   /* ESO estimate the law used at this sample: position [rad], velocity [rad/s], eta / b [N m] */
 } kappa_output_t;
 
 typedef enum {

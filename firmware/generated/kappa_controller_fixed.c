@@ -1097,74 +1097,74 @@ __asm__ (
 #else
 int16_t kappa_step_q(kappa_q_t *q, const kappa_derived_t *d)
 {
-    const int32_t w2 = kappa_shl32_15h((int32_t)q->in.y) - q->s.x1;
-    const int32_t t2 = kappa_asr32_1(w2);
-    const int32_t x4 = t2;
-    const int32_t y4 = kappa_shl32_8((int32_t)((int16_t)-26214));
-    const int32_t t4 = ((x4 > y4) ? x4 : y4);
-    const int32_t x6 = t4;
-    const int32_t y6 = kappa_shl32_8((int32_t)((int16_t)26214));
-    const int32_t w6 = ((x6 < y6) ? x6 : y6);
-    const int16_t t6 = (int16_t)(kappa_asr32_8(w6));
-    const int32_t t8 = kappa_m16(d->obs_lc2, t6);
-    const int32_t t10 = q->s.x2 + t8;
+    const int32_t innovation_w = kappa_shl32_15h((int32_t)q->in.y) - q->s.x1;
+    const int32_t innovation = kappa_asr32_1(innovation_w);
+    const int32_t innovation_above_lo_x = innovation;
+    const int32_t innovation_above_lo_y = kappa_shl32_8((int32_t)((int16_t)-26214));
+    const int32_t innovation_above_lo = ((innovation_above_lo_x > innovation_above_lo_y) ? innovation_above_lo_x : innovation_above_lo_y);
+    const int32_t innovation_limited_x = innovation_above_lo;
+    const int32_t innovation_limited_y = kappa_shl32_8((int32_t)((int16_t)26214));
+    const int32_t innovation_limited_w = ((innovation_limited_x < innovation_limited_y) ? innovation_limited_x : innovation_limited_y);
+    const int16_t innovation_limited = (int16_t)(kappa_asr32_8(innovation_limited_w));
+    const int32_t x2_correction = kappa_m16(d->obs_lc2, innovation_limited);
+    const int32_t x2_estimate = q->s.x2 + x2_correction;
     /* ESO estimate the law used at this sample (eq. 41-45) */
-    q->out.xh2 = t10;
-    const int32_t t12 = kappa_m16(d->obs_lc3_over_b, t6);
-    const int32_t t14 = q->s.x3 + kappa_shl32_1(t12);
-    q->out.xh3 = t14;
-    const int32_t w16 = kappa_shl32_15h((int32_t)q->in.rd) - t10;
-    const int16_t t16 = (int16_t)(kappa_asr32_16((w16 + ((int32_t)32768L))));
-    const int32_t t18 = kappa_m16(d->law_k_v, t16);
-    const int16_t t20 = (int16_t)(kappa_asr16_1(q->in.r) - kappa_asr16_1(q->in.y));
-    const int32_t t22 = kappa_m16(d->law_k_e, t20);
-    const int32_t t23 = kappa_shl32_1(t22) + kappa_asr32_1(t18);
-    const int32_t t26 = kappa_m16(d->law_k_a, q->in.rdd);
-    const int32_t t27 = t26 - t14;
-    const int32_t t28 = t23 + kappa_asr32_5(t27);
+    q->out.xh2 = x2_estimate;
+    const int32_t x3_correction = kappa_m16(d->obs_lc3_over_b, innovation_limited);
+    const int32_t eta_over_b = q->s.x3 + kappa_shl32_1(x3_correction);
+    q->out.xh3 = eta_over_b;
+    const int32_t minus_velocity_error_w = kappa_shl32_15h((int32_t)q->in.rd) - x2_estimate;
+    const int16_t minus_velocity_error = (int16_t)(kappa_asr32_16((minus_velocity_error_w + ((int32_t)32768L))));
+    const int32_t minus_velocity_term = kappa_m16(d->law_k_v, minus_velocity_error);
+    const int16_t minus_tracking_error = (int16_t)(kappa_asr16_1(q->in.r) - kappa_asr16_1(q->in.y));
+    const int32_t minus_error_term = kappa_m16(d->law_k_e, minus_tracking_error);
+    const int32_t minus_feedback = kappa_shl32_1(minus_error_term) + kappa_asr32_1(minus_velocity_term);
+    const int32_t feedforward_term = kappa_m16(d->law_k_a, q->in.rdd);
+    const int32_t t27 = feedforward_term - eta_over_b;
+    const int32_t u_unc = minus_feedback + kappa_asr32_5(t27);
     /* eq. 12: unconstrained torque (u = clamp(kappa_w u_unc)) */
-    q->out.u_unc = t28;
-    int32_t t30;
+    q->out.u_unc = u_unc;
+    int32_t u_weighted;
     if (d->law_kappa_w == ((int32_t)67108864L)) {   /* exactly 1: x * 1 = x */
-        t30 = (int32_t)(kappa_asr32_6(t28));
+        u_weighted = (int32_t)(kappa_asr32_6(u_unc));
     } else {
-        const int32_t w30 = kappa_m32x32(d->law_kappa_w, t28);
-        t30 = (int32_t)(w30);
+        const int32_t u_weighted_w = kappa_m32x32(d->law_kappa_w, u_unc);
+        u_weighted = (int32_t)(u_weighted_w);
     }
-    const int32_t x32 = t30;
-    const int32_t y32 = (int32_t)d->u_lo;
-    const int32_t t32 = ((x32 > y32) ? x32 : y32);
-    const int32_t x34 = t32;
-    const int32_t y34 = (int32_t)d->u_hi;
-    const int16_t t34 = (int16_t)(((x34 < y34) ? x34 : y34));
+    const int32_t u_above_lo_x = u_weighted;
+    const int32_t u_above_lo_y = (int32_t)d->u_lo;
+    const int32_t u_above_lo = ((u_above_lo_x > u_above_lo_y) ? u_above_lo_x : u_above_lo_y);
+    const int32_t u_constrained_x = u_above_lo;
+    const int32_t u_constrained_y = (int32_t)d->u_hi;
+    const int16_t u_constrained = (int16_t)(((u_constrained_x < u_constrained_y) ? u_constrained_x : u_constrained_y));
     /* eq. 10-11 and 21: u = clamp(kappa_w u_unc, u_lo, u_hi) */
-    q->out.u = t34;
-    const int32_t t36 = kappa_m16(d->obs_lc1, t6);
-    const int32_t t37 = q->s.x1 + t36;
-    q->out.xh1 = t37;
-    const int32_t w38 = t14 + kappa_shl32_11((int32_t)t34);
-    const int32_t t38 = kappa_asr32_8(w38);
-    const int32_t t40 = kappa_m32x16(t38, d->obs_ts_b);
-    const int32_t t41 = t10 + kappa_shl32_8(t40);
-    const int32_t t42 = kappa_asr32_1(t10) + kappa_asr32_1(t41);
-    const int32_t t44 = kappa_m32x16(t42, d->obs_half_ts);
-    const int32_t t45 = t37 + t44;
-    int32_t s46 = t14;
-    if (s46 < ((int32_t)-184549376L)) s46 = ((int32_t)-184549376L);
-    if (s46 > ((int32_t)184549376L)) s46 = ((int32_t)184549376L);
-    const int32_t t46 = (int32_t)s46;
+    q->out.u = u_constrained;
+    const int32_t x1_correction = kappa_m16(d->obs_lc1, innovation_limited);
+    const int32_t x1_estimate = q->s.x1 + x1_correction;
+    q->out.xh1 = x1_estimate;
+    const int32_t held_torque_w = eta_over_b + kappa_shl32_11((int32_t)u_constrained);
+    const int32_t held_torque = kappa_asr32_8(held_torque_w);
+    const int32_t x2_increment = kappa_m32x16(held_torque, d->obs_ts_b);
+    const int32_t x2_next = x2_estimate + kappa_shl32_8(x2_increment);
+    const int32_t x2_sum = kappa_asr32_1(x2_estimate) + kappa_asr32_1(x2_next);
+    const int32_t x1_increment = kappa_m32x16(x2_sum, d->obs_half_ts);
+    const int32_t x1_next = x1_estimate + x1_increment;
+    int32_t x3_stored_s = eta_over_b;
+    if (x3_stored_s < ((int32_t)-184549376L)) x3_stored_s = ((int32_t)-184549376L);
+    if (x3_stored_s > ((int32_t)184549376L)) x3_stored_s = ((int32_t)184549376L);
+    const int32_t x3_stored = (int32_t)x3_stored_s;
     /* ESO update for the next sample (eq. 41, discretised), saturated to the state box */
-    q->s.x3 = t46;
-    int32_t s47 = t41;
-    if (s47 < ((int32_t)-838860800L)) s47 = ((int32_t)-838860800L);
-    if (s47 > ((int32_t)838860800L)) s47 = ((int32_t)838860800L);
-    const int32_t t47 = (int32_t)s47;
-    q->s.x2 = t47;
-    int32_t s48 = t45;
-    if (s48 < ((int32_t)-1040187392L)) s48 = ((int32_t)-1040187392L);
-    if (s48 > ((int32_t)1040187392L)) s48 = ((int32_t)1040187392L);
-    const int32_t t48 = (int32_t)s48;
-    q->s.x1 = t48;
+    q->s.x3 = x3_stored;
+    int32_t x2_stored_s = x2_next;
+    if (x2_stored_s < ((int32_t)-838860800L)) x2_stored_s = ((int32_t)-838860800L);
+    if (x2_stored_s > ((int32_t)838860800L)) x2_stored_s = ((int32_t)838860800L);
+    const int32_t x2_stored = (int32_t)x2_stored_s;
+    q->s.x2 = x2_stored;
+    int32_t x1_stored_s = x1_next;
+    if (x1_stored_s < ((int32_t)-1040187392L)) x1_stored_s = ((int32_t)-1040187392L);
+    if (x1_stored_s > ((int32_t)1040187392L)) x1_stored_s = ((int32_t)1040187392L);
+    const int32_t x1_stored = (int32_t)x1_stored_s;
+    q->s.x1 = x1_stored;
     return q->out.u;
 }
 #endif

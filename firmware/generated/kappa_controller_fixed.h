@@ -34,19 +34,19 @@ extern "C" {
 #define KAPPA_FIXED_U_BOUND_FLOAT_API 0.0940406f   /* the same with kappa_step */
 
 /* Q formats: a value x is the integer round(x * 2^FRAC) (FRAC may be negative) */
-#define KAPPA_Q_Y_FRAC 13   /* input y: Q2.13 (int16) */
-#define KAPPA_Q_GYRO_FRAC 10   /* input gyro: Q5.10 (int16) */
-#define KAPPA_Q_R_FRAC 13   /* input r: Q2.13 (int16) */
-#define KAPPA_Q_RD_FRAC 10   /* input rd: Q5.10 (int16) */
-#define KAPPA_Q_RDD_FRAC 8   /* input rdd: Q7.8 (int16) */
-#define KAPPA_Q_U_FRAC 15   /* output u: Q0.15 (int16) */
-#define KAPPA_Q_U_UNC_FRAC 21   /* output u_unc: Q10.21 (int32) */
-#define KAPPA_Q_XH1_FRAC 28   /* output xh1: Q3.28 (int32) */
-#define KAPPA_Q_XH2_FRAC 25   /* output xh2: Q6.25 (int32) */
-#define KAPPA_Q_XH3_FRAC 26   /* output xh3: Q5.26 (int32) */
-#define KAPPA_Q_X1_FRAC 28   /* ESO state x1: Q3.28 (int32) */
-#define KAPPA_Q_X2_FRAC 25   /* ESO state x2: Q6.25 (int32) */
-#define KAPPA_Q_X3_FRAC 26   /* ESO state x3: Q5.26 (int32) */
+#define KAPPA_Q_Y_FRAC 13   /* input y: Q2.13 (int16) [rad] */
+#define KAPPA_Q_GYRO_FRAC 10   /* input gyro: Q5.10 (int16) [rad/s] */
+#define KAPPA_Q_R_FRAC 13   /* input r: Q2.13 (int16) [rad] */
+#define KAPPA_Q_RD_FRAC 10   /* input rd: Q5.10 (int16) [rad/s] */
+#define KAPPA_Q_RDD_FRAC 8   /* input rdd: Q7.8 (int16) [rad/s^2] */
+#define KAPPA_Q_U_FRAC 15   /* output u: Q0.15 (int16) [N m] */
+#define KAPPA_Q_U_UNC_FRAC 21   /* output u_unc: Q10.21 (int32) [N m] */
+#define KAPPA_Q_XH1_FRAC 28   /* output xh1: Q3.28 (int32) [rad] */
+#define KAPPA_Q_XH2_FRAC 25   /* output xh2: Q6.25 (int32) [rad/s] */
+#define KAPPA_Q_XH3_FRAC 26   /* output xh3: Q5.26 (int32) [N m] */
+#define KAPPA_Q_X1_FRAC 28   /* ESO state x1: Q3.28 (int32) [rad] */
+#define KAPPA_Q_X2_FRAC 25   /* ESO state x2: Q6.25 (int32) [rad/s] */
+#define KAPPA_Q_X3_FRAC 26   /* ESO state x3: Q5.26 (int32) [N m] */
 /* declared input ranges in Q units (kappa_step_q requires its inputs inside them) */
 #define KAPPA_Q_Y_MIN_Q -25735
 #define KAPPA_Q_Y_MAX_Q 25735
@@ -66,14 +66,14 @@ typedef struct {
 
 /* constants derived from the parameters, quantised; recomputed by kappa_param_set() */
 typedef struct {
-    int16_t law_k_e;   /* Q7.8 (int16): 2 / (b h^2): gain on e = y - r (eq. 12) */
-    int16_t law_k_v;   /* Q2.13 (int16): 2 / (b h): gain on x2 - r' (eq. 12) */
-    int16_t law_k_a;   /* Q-3.18 (int16): 1 / b: gain on r'' (eq. 12; eta / b is the ESO's third state) */
+    int16_t law_k_e;   /* Q7.8 (int16): 2 / (b h^2): gain on e = y - r (eq. 12) [N m/rad] */
+    int16_t law_k_v;   /* Q2.13 (int16): 2 / (b h): gain on x2 - r' (eq. 12) [N m s/rad] */
+    int16_t law_k_a;   /* Q-3.18 (int16): 1 / b: gain on r'' (eq. 12; eta / b is the ESO's third state) [N m s^2/rad] */
     int32_t law_kappa_w;   /* Q5.26 (int32): 1 / (1 + 4 w / (h^4 b^2)) (eq. 11) */
-    int16_t u_lo;   /* Q0.15 (int16): lower torque bound max(U_min, -limit) (eq. 21) */
-    int16_t u_hi;   /* Q0.15 (int16): upper torque bound min(U_max, limit) (eq. 21) */
+    int16_t u_lo;   /* Q0.15 (int16): lower torque bound max(U_min, -limit) (eq. 21) [N m] */
+    int16_t u_hi;   /* Q0.15 (int16): upper torque bound min(U_max, limit) (eq. 21) [N m] */
     int16_t obs_ts_b;   /* Q0.15 (int16): ESO discretisation constant (eq. 41-45) */
-    int16_t obs_half_ts;   /* Q-5.20 (int16): ESO discretisation constant (eq. 41-45) */
+    int16_t obs_half_ts;   /* Q-5.20 (int16): ESO discretisation constant (eq. 41-45) [s] */
     int16_t obs_lc1;   /* Q6.9 (int16): ESO discretisation constant (eq. 41-45) */
     int16_t obs_lc2;   /* Q9.6 (int16): ESO discretisation constant (eq. 41-45) */
     int16_t obs_lc3_over_b;   /* Q9.6 (int16): ESO discretisation constant (eq. 41-45) */
@@ -88,19 +88,19 @@ typedef struct {
     int32_t x3;   /* Q5.26 (int32) in [-2.75, 2.75] N m (eta / b) (box [-2.9125, 2.9125]) */
 } kappa_state_t;
 
-/* one sample's measurement and reference (float API) */
+/* one sample's measurement and reference, and what a step gives back (float API) */
 typedef struct {
-    float y;      /* measured position */
-    float gyro;   /* measured velocity (read only if KAPPA_VELOCITY_FROM_GYRO) */
-    float r;      /* reference position */
-    float rd;     /* reference velocity */
-    float rdd;    /* reference acceleration */
+    float y;      /* measured position [rad] */
+    float gyro;   /* measured velocity [rad/s] (read only if KAPPA_VELOCITY_FROM_GYRO) */
+    float r;      /* reference position [rad] */
+    float rd;     /* reference velocity [rad/s] */
+    float rdd;    /* reference acceleration [rad/s^2] */
 } kappa_input_t;
 
 typedef struct {
     float u;       /* applied torque [N m], inside [u_lo, u_hi] (eq. 21) */
     float u_unc;   /* unconstrained torque [N m] (eq. 12) */
-    float xh[3];   /* ESO estimate the law used at this sample */
+    float xh[3];   /* ESO estimate the law used at this sample: position [rad], velocity [rad/s], eta / b [N m] */
 } kappa_output_t;
 
 /* the same in Q formats (integer API) */
@@ -113,11 +113,11 @@ typedef struct {
 } kappa_input_q_t;
 
 typedef struct {
-    int16_t u;   /* Q0.15 (int16): applied torque (eq. 21) */
-    int32_t u_unc;   /* Q10.21 (int32): unconstrained torque (eq. 12) */
-    int32_t xh1;   /* Q3.28 (int32): ESO estimate x1 */
-    int32_t xh2;   /* Q6.25 (int32): ESO estimate x2 */
-    int32_t xh3;   /* Q5.26 (int32): ESO estimate x3 */
+    int16_t u;   /* Q0.15 (int16): applied torque (eq. 21) [N m] */
+    int32_t u_unc;   /* Q10.21 (int32): unconstrained torque (eq. 12) [N m] */
+    int32_t xh1;   /* Q3.28 (int32): ESO estimate x1: position [rad] */
+    int32_t xh2;   /* Q6.25 (int32): ESO estimate x2: velocity [rad/s] */
+    int32_t xh3;   /* Q5.26 (int32): ESO estimate x3: eta / b [N m] */
 } kappa_output_q_t;
 
 /* one sample of the integer step: the ESO state it carries, this sample's Q inputs (the caller

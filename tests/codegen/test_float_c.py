@@ -301,10 +301,17 @@ def test_cli_innovation_limit(tmp_path, capsys):
         assert manifest["options"]["innovation_limit"] == (None if literal is None else 0.1)
         source = (out / "kappa_controller.c").read_text()
         config = (out / "kappa_config.h").read_text()
+        options = ControllerOptions(innovation_limit=None if literal is None else 0.1)
+        ops = float_c.prepare(sx_ops.from_function(gen.emitted_functions(load_spec(), options).step))
+        clamp = {op.name: op for op in ops.ops if op.name in ("innovation_above_lo", "innovation_limited")}
         if literal is None:
-            assert "kappa_fmaxf(t2" not in source and "#define KAPPA_INNOVATION_LIMIT 0.0f" in config
-        else:
-            assert f"kappa_fminf(t4, {literal})" in source and f"#define KAPPA_INNOVATION_LIMIT {literal}" in config
+            assert not clamp and "#define KAPPA_INNOVATION_LIMIT 0.0f" in config
+        else:   # the op list clamps the innovation to [-0.1, 0.1], and the C computes that op list
+            lo, hi = clamp["innovation_above_lo"], clamp["innovation_limited"]
+            assert lo.kind == "fmax" and hi.kind == "fmin" and ops.ops.index(lo) in hi.args
+            assert {ops.ops[a].value for a in lo.args + hi.args if ops.ops[a].kind == "const"} == {-0.1, 0.1}
+            assert f"kappa_fminf(innovation_above_lo, {literal})" in source
+            assert f"#define KAPPA_INNOVATION_LIMIT {literal}" in config
     for bad in ("-1", "0", "inf", "lots"):
         with pytest.raises(SystemExit) as stop:
             main(["generate", "--innovation-limit", bad, "--out", str(tmp_path / "bad")])

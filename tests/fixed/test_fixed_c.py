@@ -208,7 +208,7 @@ def test_left_result_shift_uses_the_byte_trick_only_with_room_in_the_result(spec
 
     program = cached_build(spec).design.chosen.program
     node = FNode(kind="add", fmt=Fmt(32, 25), args=(0, 0), work=32, work_f=20, post=5, mag=result_magnitude)
-    e = fixed_c._Emitter(program, {}, "t", avr_asm=True)
+    e = fixed_c._Emitter(program, {}, avr_asm=True)
     e.result(0, node, "x")
     assert ("kappa_shl32_5h" in e.shift_helpers) == trick
     assert ("kappa_shl32_5" in e.shift_helpers) == (not trick)
@@ -292,3 +292,28 @@ def test_setter_gives_what_the_assembly_relies_on(built):
     assert np.any(derived[:, lo] == 0) and np.any(derived[:, hi] == 0)   # torque_limit = 0 at a corner
     signs = derived_signs(design, fmts)
     assert signs[(d, lo)] == -1 and signs[(d, hi)] == 1
+
+
+def test_the_program_carries_the_controllers_names(built):
+    """The fixed program's nodes take the op list's names (what the controller named), so the C
+    and the assembly's comments say innovation, u_unc, x1_next ...: the nodes of the outputs u
+    and u_unc, the innovation (y - xh1, before the clamp) and the stored ESO state are named,
+    every name is unique, and the C step declares each computed node under its name."""
+    build, _ = built
+    design = build.design
+    program = design.chosen.program
+    names = [n.name for n in program.nodes]
+    assert len(set(names)) == len(names)
+    ou = design.out_port
+    assert program.nodes[program.outputs[(ou["u"], 0)]].name == "u_constrained"
+    assert program.nodes[program.outputs[(ou["u_unc"], 0)]].name == "u_unc"
+    assert [program.nodes[program.outputs[(ou["state_next"], e)]].name for e in range(3)] == \
+        ["x1_stored", "x2_stored", "x3_stored"]
+    innovation = next(n for n in program.nodes if n.name == "innovation")
+    assert innovation.kind == "sub" and {program.nodes[a].kind for a in innovation.args} == {"in", "state"}
+    source = build.files["kappa_controller_fixed.c"]
+    start = source.index("int16_t kappa_step_q(kappa_q_t *q, const kappa_derived_t *d)\n{")
+    step = source[start:source.index("\n}\n", start)]
+    for n in program.nodes:
+        if n.kind in ("mul", "add", "sub", "fmin", "fmax", "sat"):
+            assert f" {n.name} = " in step or f" {n.name};" in step, n.name
