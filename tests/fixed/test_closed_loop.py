@@ -37,4 +37,4 @@ def test_fig12_claims_come_out_as_with_the_float_controller(runs):
 def test_fixed_sil_controller_has_the_python_controllers_interface(spec):
     c = SilController(spec, {"prediction_time": 0.3}, label="x", numeric="fixed")
     assert c.label == "x" and c.sample_time == spec.tunable("sample_time").default
-    assert c.tunables["prediction_time"] == 0.3
+    assert c.tunables["prediction_time"] == float(np.float32(0.3))   # what the C holds (kappa_param_set)
