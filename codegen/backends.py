@@ -21,7 +21,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Protocol, runtime_checkable
+from typing import Callable, ContextManager, Iterable, Mapping, Protocol, runtime_checkable
 
 from kappa.codegen import paths
 from kappa.codegen.errors import KappaError
@@ -40,9 +40,11 @@ class Rendering:
     files : its own files (name -> text): written by `generate`, compared by `differences`.
     report : JSON-able account of what it did (the fixed-point back end: every proven bound).
     summary : a few lines for the terminal (may be empty).
-    brief : the parts of `report` that `kappa generate --json` prints (the fixed point's bounds).
+    brief : the parts of `report` that `kappa generate --json` prints (the fixed point's bounds
+        and verdict).
     shared : files it needs beside its own that another back end owns (the fixed point's
         kappa_config.h is the float back end's): written only where missing, never compared.
+    notes : lines for stderr about how it was made (the fixed point's design read from the cache).
     """
 
     numeric: str
@@ -51,6 +53,7 @@ class Rendering:
     summary: tuple[str, ...] = ()
     shared: Mapping[str, str] = field(default_factory=dict)
     brief: Mapping = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,16 @@ class Backend(Protocol):
 
     def firmware_files(self, spec, options) -> dict[str, str]:
         """Every file of `firmware_file_names`, rendered."""
+        ...
+
+    def summary(self, spec, options) -> tuple[str, ...]:
+        """Lines a command prints after using this back end for `spec` and `options` (the fixed
+        point: its proven bound, ending with the verdict line; the float one: none)."""
+        ...
+
+    def progress(self) -> ContextManager:
+        """A context that shows the progress of this back end's slow work done inside it (the
+        fixed point: a bar on a terminal for a design that runs over a second)."""
         ...
 
 

@@ -50,34 +50,36 @@ def c_identifier(name: str, what: str = "name") -> str:
 
 
 def c_comment(text: str) -> str:
-    """Text that is safe inside a one-line C block comment: `*/` and `/*` are broken apart (one
-    would end the comment, the other makes gcc -Wcomment warn), line breaks become spaces and
-    `??` gets a space (no trigraph)."""
-    text = re.sub(r"[\r\n\t\v\f]", " ", str(text))
-    while "*/" in text or "/*" in text:
-        text = text.replace("*/", "* /").replace("/*", "/ *")
-    while "??" in text:
-        text = text.replace("??", "? ?")
-    return text
+    """`text` made safe inside a one-line C block comment, whatever characters it holds.
+
+    Control characters (newlines too) become spaces; "*/" and "/*" get a space between their
+    characters (the comment cannot end early, and -Wcomment has nothing to say); "??" gets one too
+    (no trigraph); a backslash is never last (no line splice); anything outside printable ASCII
+    is written <U+XXXX>, so generated files stay ASCII (no bidi controls, no encoding questions).
+    """
+    text = "".join(ch if " " <= ch <= "~" else " " if ch.isspace() or ord(ch) < 32 or ord(ch) == 127
+                   else f"<U+{ord(ch):04X}>" for ch in str(text))
+    text = re.sub(r"/(?=\*)", "/ ", text)
+    text = re.sub(r"\*(?=/)", "* ", text)
+    text = re.sub(r"\?(?=\?)", "? ", text)
+    return text + " " if text.endswith("\\") else text
+
+
+_C_ESCAPES = {"\\": "\\\\", '"': '\\"', "?": "\\?", "\n": "\\n", "\t": "\\t", "\r": "\\r"}
 
 
 def c_string(text: str) -> str:
-    """A C string literal with the bytes of `text` (UTF-8): quotes, backslashes, control and
-    non-ASCII bytes escaped (octal, so no following digit can extend the escape), `?` after `?`
-    escaped (no trigraph)."""
+    """A C string literal holding `text` exactly (UTF-8), in printable ASCII: quotes, backslashes,
+    ? (trigraphs) and control characters escaped, other bytes as three-digit octal escapes (a hex
+    escape would swallow the hex digits after it)."""
     out = []
-    previous = ""
-    for byte in str(text).encode("utf-8"):
-        ch = chr(byte)
-        if ch in ('"', "\\"):
-            out.append("\\" + ch)
-        elif ch == "?" and previous == "?":
-            out.append("\\?")
-        elif 0x20 <= byte < 0x7F:
+    for ch in str(text):
+        if ch in _C_ESCAPES:
+            out.append(_C_ESCAPES[ch])
+        elif " " <= ch <= "~":
             out.append(ch)
         else:
-            out.append(f"\\{byte:03o}")
-        previous = ch
+            out.extend(f"\\{byte:03o}" for byte in ch.encode("utf-8"))
     return '"' + "".join(out) + '"'
 
 

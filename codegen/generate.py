@@ -28,8 +28,10 @@ details, so generation is byte-identical across runs and machines.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ContextManager
 
 import casadi as ca
 
@@ -39,6 +41,7 @@ from kappa.codegen.backends import (GENERATOR_NAME, GENERATOR_VERSION, HostLibra
 from kappa.codegen.c_format import c_comment, c_float, c_float_toward_zero, c_macro, c_string
 from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.errors import SpecError
+from kappa.codegen.protocol import ARMED
 from kappa.codegen.spec import PlantSpec
 
 __all__ = ["FloatBackend", "GENERATOR_NAME", "GENERATOR_VERSION", "build_context", "content_hash", "differences",
@@ -90,7 +93,7 @@ def check_spec_ops(spec: PlantSpec) -> None:
     symbols = [spec.position, spec.velocity, spec.torque, spec.physical_symbols]
     fn = ca.Function(f"{spec.name}_ode", symbols, [spec.acceleration], ["position", "velocity", "torque", "physical"],
                      ["x2_dot"], {"live_variables": False})
-    sx_ops.from_function(fn, context=f"spec {spec.name!r}: ode[1] (x2')")
+    sx_ops.from_function(fn, context=f"{spec.label}: ode[1] (x2')")
 
 
 # --------------------------------------------------------------------------- C fragments
@@ -139,7 +142,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     unit_inputs = {(derived_port, e) for e, v in enumerate(defaults) if float(v) == 1.0}
     step_code = float_c.emit(
         step_ops, _inputs_map(step_ops, STEP_INPUT_C, derived_names), _outputs_map(step_ops, STEP_OUTPUT_C),
-        comments={o: step_comments(spec)[p.name] for o, p in enumerate(step_ops.outputs)}, reserved=STEP_RESERVED,
+        comments={o: c_comment(step_comments(spec)[p.name]) for o, p in enumerate(step_ops.outputs)}, reserved=STEP_RESERVED,
         unit_inputs=unit_inputs, clamp_guard="u_unc", exact_sums=True,
     )
     kappa_ops = sx_ops.from_function(fns.kappa, f"spec {spec.name!r}: kappa")
@@ -171,15 +174,16 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
             "default_macro": f"{base}_DEFAULT", "min": c_float(t.min, f"{t.name} min"),
             "max": c_float(t.max, f"{t.name} max"),
             "default": c_float(t.default, f"{t.name} default"),
-            "unit": t.unit or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": c_comment(t.doc),
+            "unit": c_comment(t.unit) or "-", "kind": t.kind, "is_int": t.kind == "int", "doc": c_comment(t.doc),
+            "armed": t.armed, "armed_macro": f"{base}_ARMED", "armed_code": ARMED.value(t.armed),
         })
     ranges = [{"macro": f"KAPPA_RANGE_{c_macro(name)}", "min": c_float(r.min), "max": c_float(r.max),
-               "unit": r.unit, "doc": c_comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
-    derived = [{"name": n, "doc": c_comment(quantities.derived(n).doc), "unit": quantities.derived(n).unit(spec)}
+               "unit": c_comment(r.unit), "doc": c_comment(r.doc or name)} for name, r in sorted(spec.ranges.items())]
+    derived = [{"name": n, "doc": c_comment(quantities.derived(n).doc), "unit": c_comment(quantities.derived(n).unit(spec))}
                for n in derived_names]
     c_types = {"uint32": "uint32_t", "uint16": "uint16_t", "float32": "float", "int16": "int16_t",
                "int32": "int32_t", "uint8": "uint8_t", "int8": "int8_t"}
-    telemetry = [{"name": f["name"], "c_type": c_types[f["type"]], "unit": f["unit"] or "-",
+    telemetry = [{"name": f["name"], "c_type": c_types[f["type"]], "unit": c_comment(f["unit"]) or "-",
                   "doc": c_comment(f["doc"])} for f in manifest.telemetry_fields(spec)]
     lo, hi = spec.input_bounds
     return {
@@ -202,7 +206,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
         "innovation_limit_c": c_float(options.innovation_limit or 0.0, "innovation_limit"),
         "innovation_limit_doc": "none" if options.innovation_limit is None else f"{options.innovation_limit:g} rad",
         "b_nominal": c_float(spec.b_nominal, "b"),
-        "units": spec.units,
+        "units": {role: c_comment(unit) for role, unit in spec.units.items()},
         **quantities.float_api_context(spec),
         "u_min": c_float_toward_zero(lo, "U_min"),
         "u_max": c_float_toward_zero(hi, "U_max"),
@@ -285,6 +289,12 @@ class FloatBackend:
 
     def firmware_files(self, spec: PlantSpec, options: ControllerOptions) -> dict[str, str]:
         return render(spec, options)
+
+    def summary(self, spec: PlantSpec, options: ControllerOptions) -> tuple[str, ...]:
+        return ()
+
+    def progress(self) -> ContextManager:
+        return contextlib.nullcontext()   # a render takes well under a second
 
     def host_library(self, spec: PlantSpec, options: ControllerOptions) -> HostLibrary:
         from kappa.codegen import paths

@@ -14,9 +14,12 @@ a message that names the offending part. Builders live in `codegen/specs/*.py`; 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
+import numbers
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -41,19 +44,46 @@ REQUIRED_TUNABLES: dict[str, str] = {
     "sample_time": "control period Ts",
 }
 
+#: a spec's name: it becomes part of C identifiers, file names and CasADi Function names (letters,
+#: digits and single underscores inside), and HELLO carries it in 16 bytes
+SPEC_NAME = re.compile(r"[A-Za-z][A-Za-z0-9]*(?:_[A-Za-z0-9]+)*")
+SPEC_NAME_MAX = 16
+#: symbols, physical parameters, tunables and range keys: C identifiers (tunables become macros)
+IDENTIFIER = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+IDENTIFIER_MAX = 32
+#: the three signals a spec names: its symbol fields and the keys of PlantSpec.units
+SIGNAL_ROLES = ("position", "velocity", "torque")
+
 
 @dataclass(frozen=True)
 class PhysicalParameter:
-    """A named physical constant of the plant with its nominal value; `symbol` enters the ODE."""
+    """A named physical constant of the plant with its nominal value; `symbol` enters the ODE.
+
+    `uncertainty` is how far the true value may be from `value`, as a fraction of it (0.2: within
+    +-20 %), or None for a parameter known exactly (g). Experiments use it for the true plant of
+    a test ("every uncertain parameter 20 % high"); it is not part of the controller, so it does
+    not enter the spec's hash.
+    """
 
     name: str
     value: float
     unit: str
     doc: str = ""
+    uncertainty: float | None = None
     symbol: ca.SX = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "symbol", ca.SX.sym(self.name))
+        u = self.uncertainty
+        if u is not None and not (isinstance(u, (int, float)) and math.isfinite(u) and 0.0 <= u < 1.0):
+            raise SpecError(f"physical parameter {self.name}: uncertainty {u!r} must be a fraction in [0, 1)"
+                            " of the nominal value, or None")
+
+    def with_value(self, value: float) -> "PhysicalParameter":
+        """The same parameter (same symbol, so the ODE still refers to it) with another value."""
+        new = PhysicalParameter(self.name, float(value), self.unit, self.doc, self.uncertainty)
+        object.__setattr__(new, "symbol", self.symbol)
+        return new
 
 
 @dataclass(frozen=True)
@@ -70,11 +100,19 @@ class SignalRange:
         return self.min <= value <= self.max
 
 
+#: When a tunable may change (Tunable.armed); the same names as codegen.protocol.ARMED.
+ARMED_CLASSES = ("safe", "lower_only", "disarmed_only")
+
+
 @dataclass(frozen=True)
 class Tunable:
     """A parameter the user may change at run time (over serial), with bounds and a default.
 
     `kind` is "float" or "int"; an "int" tunable holds whole numbers only (a mode selector).
+    `armed` says when the board takes a new value (ARMED_CLASSES): "safe" armed or not,
+    "lower_only" armed only to a value no higher than the one in force (a limit), "disarmed_only"
+    only while the motor is off. A tunable that does not say is "disarmed_only": a value nobody
+    classed is not changed under a running motor.
     """
 
     name: str
@@ -84,6 +122,12 @@ class Tunable:
     unit: str
     doc: str = ""
     kind: str = "float"
+    armed: str = "disarmed_only"
+
+    def __post_init__(self) -> None:
+        if self.armed not in ARMED_CLASSES:
+            raise SpecError(f"tunable {self.name}: armed must be one of {', '.join(ARMED_CLASSES)},"
+                            f" not {self.armed!r}")
 
     def check(self, value: float) -> float:
         """Return `value` as stored, or raise ParameterError saying why it is refused."""
@@ -114,6 +158,8 @@ class PlantSpec:
     ranges : SignalRange for each name in REQUIRED_RANGES.
     tunables : Tunable for each name in REQUIRED_TUNABLES, plus any extras (reference settings).
     units : units of position, velocity and torque, for tables and plots.
+    source : the file the spec was loaded from (codegen.specs.load_spec sets it), for messages;
+        not part of the spec's identity.
     """
 
     name: str
@@ -129,15 +175,73 @@ class PlantSpec:
     units: dict[str, str] = field(
         default_factory=lambda: {"position": "rad", "velocity": "rad/s", "torque": "N m"}
     )
+    source: str | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def label(self) -> str:
+        """How messages name the spec: spec 'name', and the file it came from if any."""
+        return f"spec {self.name!r}" + (f" (file {self.source})" if self.source else "")
 
     # ----------------------------------------------------------------- validation
     def validate(self) -> "PlantSpec":
-        """Check the spec is of the supported form; return it, or raise SpecError naming the part."""
+        """Check the spec is of the supported form; return it, or raise SpecError naming the part.
+
+        A spec is untrusted input: names must match `SPEC_NAME` / `IDENTIFIER` (they are pasted
+        into C, file names and CasADi); units and docs may hold any text (the generator escapes
+        them where it pastes them) but must be strings; numbers must be real numbers.
+        """
+        self._validate_names_and_types()
         self._validate_symbols()
         self._validate_ode()
         self._validate_bounds_and_ranges()
         self._validate_tunables()
         return self
+
+    def _validate_names_and_types(self) -> None:
+        if not isinstance(self.name, str) or not SPEC_NAME.fullmatch(self.name) or len(self.name) > SPEC_NAME_MAX:
+            raise SpecError(
+                f"spec name {self.name!r} is not allowed: up to {SPEC_NAME_MAX} letters, digits and single"
+                " underscores, starting with a letter (it becomes part of C names and file names)"
+            )
+        where = f"spec {self.name!r}"
+        _check_text(self.doc, f"{where}: doc")
+        for what, items, kind in (("physical", self.physical, PhysicalParameter),
+                                  ("tunables", self.tunables, Tunable)):
+            if not isinstance(items, (tuple, list)) or not all(isinstance(x, kind) for x in items):
+                raise SpecError(f"{where}: {what} must be a tuple of {kind.__name__}")
+        if not isinstance(self.ranges, dict) or not all(isinstance(r, SignalRange) for r in self.ranges.values()):
+            raise SpecError(f"{where}: ranges must be a dict of name -> SignalRange")
+        if not isinstance(self.units, dict) or sorted(self.units) != sorted(SIGNAL_ROLES):
+            raise SpecError(f"{where}: units must be a dict with exactly the keys {', '.join(SIGNAL_ROLES)}")
+        for role, unit in self.units.items():
+            _check_text(unit, f"{where}: unit of {role}")
+        if not (isinstance(self.input_bounds, (tuple, list)) and len(self.input_bounds) == 2
+                and all(_is_real(v) for v in self.input_bounds)):
+            raise SpecError(f"{where}: input_bounds must be two numbers (U_min, U_max)")
+        symbols = [getattr(self, role).name() for role in SIGNAL_ROLES if isinstance(getattr(self, role), ca.SX)
+                   and getattr(self, role).is_symbolic()]
+        for kind, name in ([("symbol", n) for n in symbols] + [("physical parameter", p.name) for p in self.physical]
+                           + [("tunable", t.name) for t in self.tunables]
+                           + [("range", key) for key in self.ranges]):
+            _check_identifier(name, f"{where}: {kind}")
+        for p in self.physical:
+            _check_numbers(f"{where}: physical parameter {p.name}", value=p.value)
+            _check_text(p.unit, f"{where}: unit of physical parameter {p.name}")
+            _check_text(p.doc, f"{where}: doc of physical parameter {p.name}")
+        for key, r in self.ranges.items():
+            _check_numbers(f"{where}: range {key!r}", min=r.min, max=r.max)
+            _check_text(r.unit, f"{where}: unit of range {key!r}")
+            _check_text(r.doc, f"{where}: doc of range {key!r}")
+        for t in self.tunables:
+            _check_numbers(f"{where}: tunable {t.name}", default=t.default, min=t.min, max=t.max)
+            _check_text(t.unit, f"{where}: unit of tunable {t.name}")
+            _check_text(t.doc, f"{where}: doc of tunable {t.name}")
+        clash = sorted({n for n in symbols if symbols.count(n) > 1} | (set(symbols) & {p.name for p in self.physical}))
+        if clash:
+            raise SpecError(f"{where}: the names {clash} are used by more than one symbol or physical parameter")
+        names = [t.name for t in self.tunables]
+        if len({n.upper() for n in names}) != len(set(names)):
+            raise SpecError(f"{where}: tunable names repeat when upper-cased (C macros): {names}")
 
     def _validate_symbols(self) -> None:
         for role in ("position", "velocity", "torque"):
@@ -300,6 +404,25 @@ class PlantSpec:
             values[name] = self.tunable(name).check(value)
         return values
 
+    def with_physical(self, values: dict[str, float]) -> "PlantSpec":
+        """A new spec whose physical parameters named in `values` have those nominal values.
+
+        What `kappa generate --params FILE` and an experiment's parameter file apply (identified
+        values become the controller's model); the hash of the result reflects the values. A name
+        the spec does not have, or a value that is not a finite number, is refused (SpecError).
+        """
+        known = [p.name for p in self.physical]
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise SpecError(f"spec {self.name!r} has no physical parameter {', '.join(map(repr, unknown))};"
+                            f" it has {', '.join(known)}")
+        for name, value in values.items():
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value)):
+                raise SpecError(f"spec {self.name!r}: physical parameter {name} = {value!r} is not a finite number")
+        physical = tuple(p.with_value(values[p.name]) if p.name in values else p for p in self.physical)
+        return dataclasses.replace(self, physical=physical).validate()
+
     def physical_value(self, name: str) -> float:
         for p in self.physical:
             if p.name == name:
@@ -319,7 +442,8 @@ class PlantSpec:
                 k: [repr(float(r.min)), repr(float(r.max)), r.unit] for k, r in sorted(self.ranges.items())
             },
             "tunables": [
-                [t.name, t.kind, repr(float(t.default)), repr(float(t.min)), repr(float(t.max)), t.unit]
+                [t.name, t.kind, repr(float(t.default)), repr(float(t.min)), repr(float(t.max)), t.unit,
+                 t.armed]
                 for t in self.tunables
             ],
             "units": dict(sorted(self.units.items())),
@@ -337,6 +461,34 @@ class PlantSpec:
         return int(self.hash[:8], 16)
 
 
+def _is_real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _check_numbers(where: str, **values) -> None:
+    for key, value in values.items():
+        if not _is_real(value):
+            raise SpecError(f"{where}: {key} must be a number, got {type(value).__name__} {value!r}")
+
+
+def _check_identifier(name, where: str) -> None:
+    if not isinstance(name, str) or not IDENTIFIER.fullmatch(name) or len(name) > IDENTIFIER_MAX:
+        raise SpecError(
+            f"{where} name {name!r} is not allowed: up to {IDENTIFIER_MAX} letters, digits and underscores,"
+            " starting with a letter (it becomes part of C names)"
+        )
+
+
+def _check_text(text, where: str) -> None:
+    """Units and docs: any characters (escaped where pasted), but a str that UTF-8 can encode."""
+    if not isinstance(text, str):
+        raise SpecError(f"{where} must be a string, got {type(text).__name__}")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        raise SpecError(f"{where} {text!r} is not valid text: {exc.reason} at index {exc.start}") from None
+
+
 def standard_tunables(
     torque_limit: float,
     prediction_time: float = 0.2,
@@ -345,23 +497,27 @@ def standard_tunables(
     reference_amplitude: float = 1.0,
     reference_frequency: float = 0.2,
 ) -> tuple[Tunable, ...]:
-    """The tunables every spec needs, with the paper's lever-arm choices as defaults."""
+    """The tunables every spec needs, with the paper's lever-arm choices as defaults.
+
+    Arm-time classes: the gains and the references may change armed within their ranges; the
+    torque limit may be lowered armed, not raised; the sample time (the period and the ESO's
+    discretisation) only disarmed."""
     return (
         Tunable("prediction_time", prediction_time, 0.02, 1.0, "s",
-                "prediction time h of eq. 10: closed-loop poles at (-1 +- j)/h (eq. 14)"),
+                "prediction time h of eq. 10: closed-loop poles at (-1 +- j)/h (eq. 14)", armed="safe"),
         Tunable("observer_eps", observer_eps, 0.005, 0.5, "s",
-                "ESO time constant eps: observer poles at -1/eps (eq. 41-45)"),
+                "ESO time constant eps: observer poles at -1/eps (eq. 41-45)", armed="safe"),
         Tunable("torque_limit", torque_limit, 0.0, torque_limit, "N m",
-                "symmetric torque limit; the clamp of eq. 21 uses [-limit, limit]"),
+                "symmetric torque limit; the clamp of eq. 21 uses [-limit, limit]", armed="lower_only"),
         Tunable("control_weight", 0.0, 0.0, 10.0, "rad^2/(N m)^2",
-                "weight w on u^2 in J (eq. 10-11); 0 gives the constrained law of eq. 21"),
+                "weight w on u^2 in J (eq. 10-11); 0 gives the constrained law of eq. 21", armed="safe"),
         Tunable("sample_time", sample_time, 0.001, 0.02, "s",
-                "control period Ts; the ESO is discretised for it"),
+                "control period Ts; the ESO is discretised for it", armed="disarmed_only"),
         Tunable("reference_mode", 0, 0, 3, "",
                 "on-board reference: 0 step, 1 harmonic, 2 periodic multi-sine, 3 streamed",
-                kind="int"),
+                kind="int", armed="safe"),
         Tunable("reference_amplitude", reference_amplitude, -3.0, 3.0, "rad",
-                "step height or sine amplitude of the on-board reference"),
+                "step height or sine amplitude of the on-board reference", armed="safe"),
         Tunable("reference_frequency", reference_frequency, 0.0, 5.0, "Hz",
-                "base frequency of the harmonic and periodic references"),
+                "base frequency of the harmonic and periodic references", armed="safe"),
     )

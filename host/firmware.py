@@ -62,7 +62,6 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, nume
     every file the back end's firmware build reads, else build_dir/generated (written by the
     back end's `firmware_files`: for fixed point the float files too, which hold kappa_config.h
     and the manifest)."""
-    from kappa.codegen import backends
     from kappa.codegen.controller import ControllerOptions
     from kappa.codegen.specs import DEFAULT_SPEC, load_spec
 
@@ -73,15 +72,24 @@ def generated_dir_for(spec_name: str | None, build_dir: Path, options=None, nume
     if (name == DEFAULT_SPEC and options == ControllerOptions()
             and all((GENERATED_DIR / f).exists() for f in wanted)):
         return GENERATED_DIR
+    return generate_into(load_spec(name), options, numeric, Path(build_dir) / "generated")
+
+
+def generate_into(spec, options, numeric: str, out: Path) -> Path:
+    """The firmware's generated files for a spec object, `options` and `numeric` in `out`
+    (the back end's `firmware_files`), written once per generator fingerprint: `.generated-by`
+    holds it, and a lock keeps concurrent builds from writing at once."""
+    from kappa.codegen import backends
     from kappa.host.emulator import directory_lock
 
-    out = Path(build_dir) / "generated"
+    backend = _backend(numeric)
+    out = Path(out)
     with directory_lock(out, ".generate.lock"):
-        spec = load_spec(name)
         stamp = out / ".generated-by"
         key = generator_fingerprint(spec, options, backend.numeric)
-        if stamp.exists() and stamp.read_text() == key and all((out / f).exists() for f in wanted):
-            return out  # the fixed-point design search takes about 30 s: not again for the same inputs
+        if (stamp.exists() and stamp.read_text() == key
+                and all((out / f).exists() for f in backend.firmware_file_names)):
+            return out  # the fixed-point design: not again for the same inputs
         backends.write_files(backend.firmware_files(spec, options), out)
         stamp.write_text(key)
     return out

@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     from kappa.codegen.fixed.backend import FixedBuild
 
 __all__ = ["FixedLibrary", "OUTPUT_COLUMNS", "OUT_COLUMNS", "SilController", "SilLibrary", "build_library",
-           "sil_backend"]
+           "implementation_name", "sil_backend"]
 
 #: columns of the float shim's kappa_sil_batch / kappa_sil_sequence outputs
 OUTPUT_COLUMNS = ("u", "u_unc", "kappa", "xh1", "xh2", "xh3", "next1", "next2", "next3")
@@ -203,6 +203,15 @@ class SilController:
 def sil_backend(numeric: str | Backend = "float"):
     """The KappaBackend of sim.scenarios (spec, tunables, options, label) -> SilController."""
     return partial(SilController, numeric=numeric)
+
+
+def implementation_name(numeric: str | Backend = "float") -> str:
+    """What an experiment calls the generated C of a back end (its `implementation`): "float_c",
+    "fixed_c" (sim.experiment_schema). A name is not looked up (the fixed back end stays unimported)."""
+    name = numeric if isinstance(numeric, str) else numeric.numeric
+    if name not in backends.NUMERICS:
+        raise KappaError(f"numeric back end {name!r} is not available; choose from {', '.join(backends.NUMERICS)}")
+    return f"{name}_c"
 
 
 # --------------------------------------------------------------------------- the integer API

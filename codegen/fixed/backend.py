@@ -31,6 +31,7 @@ from kappa.codegen.fixed import avr_asm, fixed_c
 from kappa.codegen.fixed.design import FixedDesign, FixedOptions
 from kappa.codegen.fixed.formats import Fmt, frac_bits
 from kappa.codegen.fixed.primitives import primitive_sources
+from kappa.codegen.fixed import progress
 from kappa.codegen.fixed.program import TABLE_N
 from kappa.codegen.spec import PlantSpec
 from kappa.codegen.sx_ops import from_function
@@ -48,7 +49,8 @@ class FixedBuild:
     files: dict[str, str]
     report: dict
     design: FixedDesign
-    context: dict  # what the templates got (the host shim of host.sil_fixed reuses it)
+    context: dict  # what the templates got (the host shim, host_sources, reuses it)
+    cached_from: Path | None = None  # the disk-cache entry it was read from (None: computed here)
 
 
 def state_aliases(design: FixedDesign) -> dict[tuple[int, int], tuple[int, int]]:
@@ -230,7 +232,9 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     step = fixed_c.emit(program, inputs, outputs, comments, avr_asm=design.fixed.avr_asm,
                         aliases=state_aliases(design))
     layout = step_layout(design, program, dfmt)
+    progress.report("AVR assembly step", 0, 1)
     step_asm, step_asm_note = assembly_step(design, layout)
+    progress.report("C sources", 0, 1)
     out_nodes = {
         "u": program.outputs[(ou["u"], 0)], "u_unc": program.outputs[(ou["u_unc"], 0)],
         **{f"xh{e + 1}": program.outputs[(ou["estimate"], e)] for e in range(3)},
@@ -304,14 +308,18 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         kin[(kd, e)] = f"((float)d->{n} * {_lsb(fmt)})"
     kappa = float_c.emit(kappa_ops, kin, {(0, 0): "kappa"},
                          comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"})
+    # where the step did not clamp, kappa is kappa_w exactly: u = kappa_w u_unc as the law computes
+    # it, whatever the separate roundings of u and u_unc (their ratio was 0.67 at a small u_unc)
+    kappa_of = {n: f"((float)d->{n} * {_lsb(fmt)})" for n, fmt in zip(names, dfmt)
+                if n in ("u_lo", "u_hi", "law_kappa_w")}
     libm = sorted(derive.libm | kappa.libm | {"lroundf"})  # lroundf: kappa_quantise at set time
 
     # ----------------------------------------------------------------- report and context
     report = build_report(design, analysis, dfmt, sfmt, out_fmt)
     report["avr_step"] = step_asm_note
     # units (codegen.quantities): the float header's, so both say the same of each value
-    unit_of = {q.name: q.unit(spec) for q in quantities.INPUTS + quantities.OUTPUTS}
-    unit_of.update({f"xh{e + 1}": q.unit(spec) for e, q in enumerate(quantities.STATE)})
+    unit_of = {q.name: c_comment(q.unit(spec)) for q in quantities.INPUTS + quantities.OUTPUTS}
+    unit_of.update({f"xh{e + 1}": c_comment(q.unit(spec)) for e, q in enumerate(quantities.STATE)})
     formats = []
     for n in SIGNALS:
         formats.append({"macro": f"KAPPA_Q_{c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
@@ -321,7 +329,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                         "unit": unit_of[k]})
     for e, fmt in enumerate(state_fmt):
         formats.append({"macro": f"KAPPA_Q_{STATE_FIELDS[e].upper()}", "frac": fmt.f, "q": _q(fmt),
-                        "doc": f"ESO state {STATE_FIELDS[e]}", "unit": quantities.STATE[e].unit(spec)})
+                        "doc": f"ESO state {STATE_FIELDS[e]}", "unit": c_comment(quantities.STATE[e].unit(spec))})
     signals = []
     for n in SIGNALS:
         lo, hi = design.signal_range(n)
@@ -371,6 +379,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "state_init_lines": state_init, "step_lines": pre_lines + list(step.lines),
         "finite_check": finite_check, "hold_lines": hold, "convert_in_lines": convert_in,
         "convert_out_lines": convert_out, "kappa_lines": kappa.lines,
+        "kappa_u_lo": kappa_of["u_lo"], "kappa_u_hi": kappa_of["u_hi"], "kappa_w": kappa_of["law_kappa_w"],
         "step_asm": step_asm.c_strings() if step_asm else [],
         "step_asm_lines": list(step_asm.lines) if step_asm else [],   # (for the bench's path count)
         "offset_checks": layout.fields if step_asm else [],
@@ -391,13 +400,22 @@ _BUILDS: dict[tuple, FixedBuild] = {}
 
 def cached_build(spec: PlantSpec, options: ControllerOptions | None = None,
                  fixed: FixedOptions | None = None) -> FixedBuild:
-    """render_fixed, once per (spec, options, fixed options) in a process (the analysis takes
-    a few seconds: SIL, tests and the bench share it)."""
+    """render_fixed, once per (spec, options, fixed options): remembered in the process and
+    on disk (`codegen.fixed.cache`: a second generate, sil or pil with the same inputs, or
+    another test worker, reads the design and the emitted step instead of searching again)."""
+    from kappa.codegen.fixed import cache
+
     options = (options or ControllerOptions()).validate()
-    key = (spec.hash, options, repr(fixed or FixedOptions()))
+    fixed = fixed or FixedOptions()
+    key = (spec.hash, options, repr(fixed))
     if key not in _BUILDS:
-        _BUILDS[key] = render_fixed(spec, options, fixed)
+        _BUILDS[key], _ = cache.cached_fixed_build(spec, options, fixed, render_fixed)
     return _BUILDS[key]
+
+
+def forget_builds() -> None:
+    """Drop the builds `cached_build` remembers in this process (the disk cache stays)."""
+    _BUILDS.clear()
 
 
 def _sha(text: str) -> str:
@@ -579,7 +597,33 @@ def format_report(report: dict) -> str:
     if not report["ranges_consistent"]:
         lines.append("  the declared ESO box is not invariant over one step: the stored state is saturated")
     lines.append(f"  kappa_step_q on the AVR: {report['avr_step']}")
+    lines.append(verdict(report))
     return "\n".join(lines)
+
+
+def meets_budget(report: dict) -> bool:
+    """The design's targets hold: the one-step torque bound within its budget (at the default
+    tunables, or over the whole box with budget_scope "all"), the drift bound within its
+    budget (where it has one), and no overflow."""
+    b = report["bounds"]
+    scope = "all" if report["fixed_options"]["budget_scope"] == "all" else "default"
+    drift = b["u_drift_from_state_rounding"]
+    drift_ok = report["fixed_options"]["drift_budget_fraction"] is None or drift["default"] <= drift["budget"]
+    return b["u"][scope] <= b["u_budget"] and drift_ok and report["overflow"]["proved"]
+
+
+def verdict(report: dict) -> str:
+    """One line: the proven torque bound against its budget, and whether the design meets it."""
+    b = report["bounds"]
+    scope = "all" if report["fixed_options"]["budget_scope"] == "all" else "default"
+    where = "over the whole tunable range" if scope == "all" else "at the default tunables"
+    drift = b["u_drift_from_state_rounding"]
+    parts = [f"|u - u_real| <= {b['u'][scope]:.3g} N m {where} against a budget of {b['u_budget']:.3g} N m"]
+    if report["fixed_options"]["drift_budget_fraction"] is not None:
+        parts.append(f"drift {drift['default']:.3g} against {drift['budget']:.3g}")
+    if not report["overflow"]["proved"]:
+        parts.append("overflow NOT proved")
+    return f"verdict: {', '.join(parts)}: {'meets' if meets_budget(report) else 'does not meet'}"
 
 
 class FixedBackend:
@@ -610,8 +654,20 @@ class FixedBackend:
     def render(self, spec: PlantSpec, options: ControllerOptions) -> Rendering:
         build = self.build(spec, options)
         config = {"kappa_config.h": backends.get("float").render(spec, options).files["kappa_config.h"]}
-        return Rendering(self.numeric, dict(build.files), build.report, tuple(format_report(build.report).splitlines()),
-                         shared=config, brief={"bounds": build.report["bounds"]})
+        report = build.report
+        brief = {"bounds": report["bounds"], "meets_budget": meets_budget(report), "verdict": verdict(report),
+                 "design_from_cache": build.cached_from is not None}
+        notes = () if build.cached_from is None else (f"fixed-point design read from the cache ({build.cached_from})",)
+        return Rendering(self.numeric, dict(build.files), report, self.summary(spec, options), shared=config,
+                         brief=brief, notes=notes)
+
+    def summary(self, spec: PlantSpec, options: ControllerOptions) -> tuple[str, ...]:
+        """The proven bound, ending with the verdict line (`format_report`)."""
+        return tuple(format_report(self.build(spec, options).report).splitlines())
+
+    def progress(self):
+        """The design's bar (codegen.fixed.progress.terminal_bar)."""
+        return progress.terminal_bar()
 
     def firmware_files(self, spec: PlantSpec, options: ControllerOptions) -> dict[str, str]:
         return {**backends.get("float").firmware_files(spec, options), **self.build(spec, options).files}

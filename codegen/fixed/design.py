@@ -45,9 +45,11 @@ import numpy as np
 
 from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.fixed import error_bound, program as prog
+from kappa.codegen.fixed.progress import report
 from kappa.codegen.fixed.fixed_c import headroom
 from kappa.codegen.fixed.formats import CostModel
-from kappa.codegen.fixed.ranges import Interval, evaluate_intervals, input_dependencies, tunable_partition
+from kappa.codegen.fixed.ranges import (Interval, RangeError, evaluate_intervals, input_dependencies,
+                                        tunable_partition)
 from kappa.codegen.spec import PlantSpec
 from kappa.codegen.sx_ops import OpList, from_function
 
@@ -146,6 +148,25 @@ class Analysis:
     nearest: frozenset = frozenset()  # ops whose result rounds to nearest (`nearest_roundings`)
     words: dict = field(default_factory=dict)  # the word lengths analysed (op -> 16/32)
     state_words: tuple = ()
+    shifts: list = field(default_factory=list)  # error_bound.ShiftCheck of every shift the C makes
+
+
+def _choice_key(words: dict, state_words: tuple, drops: dict | None, nearest: frozenset) -> tuple:
+    """A hashable key of one word-length / alignment / rounding choice."""
+    return (tuple(sorted(words.items())), tuple(state_words), tuple(sorted((drops or {}).items())),
+            frozenset(nearest))
+
+
+#: entries a memo table keeps (the oldest go first): a program is about 10 kB; an analysis
+#: holds error intervals over every tunable box, about 17 MB for the lever arm, so only the last
+#: few (the searches ask again for the one they just accepted)
+MEMO_SIZE = 256
+ANALYSIS_MEMO = 4
+
+
+def _trim(memo: dict, size: int = MEMO_SIZE) -> None:
+    while len(memo) > size:
+        del memo[next(iter(memo))]
 
 
 class FixedDesign:
@@ -248,30 +269,38 @@ class FixedDesign:
         names = self.controller.tunable_names
         out_op = {op.port: op.args[0] for op in ops.ops if op.kind == "output"}
         n_derived = ops.outputs[0].size
+        # constants over the same tunables share one pass over their sub-cells (the same
+        # intervals, evaluated once instead of once per constant)
+        groups: dict[tuple[str, ...], list[int]] = {}
+        for j in range(n_derived):
+            if (0, j) in out_op:
+                groups.setdefault(tuple(sorted({names[e] for _, e in deps.get((0, j), set())})), []).append(j)
+        found: dict[int, tuple] = {}
+        for g, (dims, members) in enumerate(groups.items()):
+            report("ranges of the derived constants", g, len(groups))
+            fine = FINE_SPLITS if dims else 1
+            hulls = self._fine_derived(ops, box, list(dims), fine, [out_op[(0, j)] for j in members])
+            found.update(zip(members, hulls))
         ranges: list[Interval] = []
         errors: list[np.ndarray] = []
         for j in range(n_derived):
-            dims = sorted({names[e] for _, e in deps.get((0, j), set())})
-            k = out_op.get((0, j))
-            if k is None:  # a structural zero
+            if j not in found:  # a structural zero
                 z = np.zeros(box.size)
                 ranges.append(Interval(z, z.copy()))
                 errors.append(z.copy())
                 continue
-            fine = FINE_SPLITS if dims else 1
-            lo, hi, err = self._fine_derived(ops, box, dims, fine, k)
+            lo, hi, err = found[j]
             ranges.append(Interval(lo, hi))
             errors.append(err)
         return ranges, errors
 
-    def _fine_derived(self, ops: OpList, box, dims: list[str], fine: int, k: int):
-        """Hull of the derived op k's interval over `fine`^len(dims) sub-cells of every box."""
+    def _fine_derived(self, ops: OpList, box, dims: list[str], fine: int, ks: list[int]) -> list[tuple]:
+        """Per derived op k in ks: the hull (lo, hi, float32 error) of its interval over
+        `fine`^len(dims) sub-cells of every box."""
         grids = np.meshgrid(*[np.arange(fine) for _ in dims], indexing="ij") if dims else []
         cells = [g.ravel() for g in grids]
         n_cells = len(cells[0]) if dims else 1
-        lo_acc = np.full(box.size, np.inf)
-        hi_acc = np.full(box.size, -np.inf)
-        err_acc = np.zeros(box.size)
+        acc = [(np.full(box.size, np.inf), np.full(box.size, -np.inf), np.zeros(box.size)) for _ in ks]
         for c in range(n_cells):
             lo, hi = dict(box.lo), dict(box.hi)
             for d, cell in zip(dims, cells):
@@ -286,10 +315,9 @@ class FixedDesign:
                 hi[d] = np.where(i == fine - 1, b, gb)
             iv = evaluate_intervals(ops, self._derived_input_box(lo, hi), context=self.context)
             fe = error_bound.float32_errors(ops, iv)
-            lo_acc = np.minimum(lo_acc, iv[k].lo)
-            hi_acc = np.maximum(hi_acc, iv[k].hi)
-            err_acc = np.maximum(err_acc, fe[k])
-        return lo_acc, hi_acc, err_acc
+            acc = [(np.minimum(lo_acc, iv[k].lo), np.maximum(hi_acc, iv[k].hi), np.maximum(err_acc, fe[k]))
+                   for k, (lo_acc, hi_acc, err_acc) in zip(ks, acc)]
+        return acc
 
     @cached_property
     def state_ranges(self) -> tuple[tuple[float, float], ...]:
@@ -359,16 +387,20 @@ class FixedDesign:
 
     @cached_property
     def step_intervals(self) -> list[Interval | None]:
+        self.step_boxes
+        report("ranges of the step", 0, 1)
         return evaluate_intervals(self.step_ops, self.step_boxes, self.input_names, self.context)
 
     # ----------------------------------------------------------------- planning
+    @cached_property
+    def real_magnitudes(self) -> dict[int, float]:
+        """Per op: max |real value| over every box (what `magnitudes` starts from)."""
+        return {k: float(np.max(iv.mag)) for k, iv in enumerate(self.step_intervals) if iv is not None}
+
     def magnitudes(self, errors: error_bound.NodeErrors | None = None,
                    program: prog.FixedProgram | None = None, boxes: np.ndarray | None = None) -> dict[int, float]:
         """Per op: bound on |real + error| over the boxes (all boxes for the real part)."""
-        mags = {}
-        for k, iv in enumerate(self.step_intervals):
-            if iv is not None:
-                mags[k] = float(np.max(iv.mag))
+        mags = dict(self.real_magnitudes)
         if errors is not None and program is not None:
             values = error_bound.value_intervals(program, errors)
             for k, i in program.node_of_op().items():
@@ -418,54 +450,93 @@ class FixedDesign:
 
     def input_errors(self, program: prog.FixedProgram, float_api: bool) -> dict:
         """Errors of the integer inputs: derived constants always, signals with the float API."""
-        _, derr = self.derived_ranges
         out = {}
         d = self.port["derived"]
+        memo = self._memo("input_errors")
         for port, fmt in program.input_formats.items():
             i, e = port
             if i == d:
                 # rounded to nearest; the torque bounds toward zero, by one step of the torque
                 # output (torque_bound_step), and inside [U_min, U_max]
-                lsb = 0.5 * fmt.lsb
-                if self.controller.derived_names[e] in ("u_lo", "u_hi"):
-                    lsb = self.torque_bound_step(program, fmt) * fmt.lsb
-                m = derr[e] + lsb
-                lo, hi = -m, m
-                # a point box (the defaults): when every float32 value within the setter's error
-                # rounds to the same integer, the quantisation error is that integer's, exactly
-                r = self.derived_ranges[0][e]
-                c = 0.5 * (r.lo + r.hi)
-                width = 0.5 * (r.hi - r.lo)
-                cap = self.unit_cap(port, fmt)
-                cap = fmt.qmax if cap is None else cap
-                q_lo = np.array([min(fmt.quantise(v), cap) for v in (c - derr[e] - width)])
-                q_hi = np.array([min(fmt.quantise(v), cap) for v in (c + derr[e] + width)])
-                name = self.controller.derived_names[e]
-                exact = (q_lo == q_hi) & (width <= 1e-9 * np.maximum(np.abs(c), 1e-300)) & \
-                    (name not in ("u_lo", "u_hi"))
-                qv = q_lo * fmt.lsb
-                lo = np.where(exact, qv - r.hi, lo)
-                hi = np.where(exact, qv - r.lo, hi)
-                out[port] = (lo, hi)
+                step = self.torque_bound_step(program, fmt) if self.controller.derived_names[e] in ("u_lo", "u_hi") \
+                    else None
+                if (port, fmt, step) not in memo:
+                    memo[(port, fmt, step)] = self._derived_input_error(e, fmt, step)
+                out[port] = memo[(port, fmt, step)]
             elif float_api and i != self.port["state"]:
                 h = 0.5 * fmt.lsb
                 out[port] = (np.full(self.n_boxes, -h), np.full(self.n_boxes, h))
         return out
+
+    def _derived_input_error(self, e: int, fmt, step: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) per box of derived constant e's quantised integer in fmt minus its real
+        value (step: the torque bounds' rounding step, None for the others)."""
+        _, derr = self.derived_ranges
+        port = (self.port["derived"], e)
+        lsb = 0.5 * fmt.lsb if step is None else step * fmt.lsb
+        m = derr[e] + lsb
+        lo, hi = -m, m
+        # a point box (the defaults): when every float32 value within the setter's error
+        # rounds to the same integer, the quantisation error is that integer's, exactly
+        r = self.derived_ranges[0][e]
+        c = 0.5 * (r.lo + r.hi)
+        width = 0.5 * (r.hi - r.lo)
+        cap = self.unit_cap(port, fmt)
+        cap = fmt.qmax if cap is None else cap
+        q_lo = np.minimum(fmt.quantise_array(c - derr[e] - width), cap)
+        q_hi = np.minimum(fmt.quantise_array(c + derr[e] + width), cap)
+        name = self.controller.derived_names[e]
+        exact = (q_lo == q_hi) & (width <= 1e-9 * np.maximum(np.abs(c), 1e-300)) & \
+            (name not in ("u_lo", "u_hi"))
+        qv = q_lo * fmt.lsb
+        lo = np.where(exact, qv - r.hi, lo)
+        hi = np.where(exact, qv - r.lo, hi)
+        return lo, hi
 
     def quick_lower(self, words: dict, state_words: tuple, drops: dict | None = None,
                     nearest: frozenset = frozenset()):
         """Lower with formats from the real ranges and the stored state no finer than the value
         stored into it (no error analysis): what `analyse` starts from, and what the word-length
         search ranks by. Returns (program, state fraction caps)."""
-        mags = self.magnitudes()
-        caps: dict[int, int] = {}
-        for _ in range(3):
-            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest), self.context)
-            src = {e: program.nodes[program.nodes[n].args[0]].fmt.f for e, n in enumerate(self.state_nodes(program))}
-            if all(program.state_formats[e].f <= src[e] for e in src):
-                break
-            caps = {e: min(src[e], program.state_formats[e].f) for e in src}
+        program, caps, _ = self._quick_lower(words, state_words, drops, nearest)
         return program, caps
+
+    def _quick_lower(self, words: dict, state_words: tuple, drops: dict | None, nearest: frozenset):
+        """`quick_lower`, remembered per word-length choice (the searches ask for the same one
+        many times), with whether the program is the lowering with the returned caps."""
+        key = _choice_key(words, state_words, drops, nearest)
+        memo = self._memo("quick_lower")
+        if key not in memo:
+            mags = self.real_magnitudes
+            caps: dict[int, int] = {}
+            exact = False
+            for _ in range(3):
+                program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest),
+                                     self.context)
+                src = {e: program.nodes[program.nodes[n].args[0]].fmt.f for e, n in enumerate(self.state_nodes(program))}
+                if all(program.state_formats[e].f <= src[e] for e in src):
+                    exact = True
+                    break
+                caps = {e: min(src[e], program.state_formats[e].f) for e in src}
+            memo[key] = (program, caps, exact)
+            _trim(memo)
+        program, caps, exact = memo[key]
+        return program, dict(caps), exact
+
+    def quick_cost(self, words: dict, state_words: tuple, drops: dict | None = None,
+                   nearest: frozenset = frozenset()) -> float:
+        """CostModel cycles of `quick_lower`'s program (what the searches rank by), remembered."""
+        key = _choice_key(words, state_words, drops, nearest)
+        memo = self._memo("quick_cost")
+        if key not in memo:
+            memo[key] = self.cost(self.quick_lower(words, state_words, drops, nearest)[0])
+            _trim(memo, 16 * MEMO_SIZE)
+        return memo[key]
+
+    def _memo(self, name: str) -> dict:
+        """A per-design memo table (not part of the design: the disk cache leaves them out)."""
+        memos = self.__dict__.setdefault("_memos", {})
+        return memos.setdefault(name, {})
 
     def intervals_of(self, boxes: np.ndarray | None) -> list[Interval | None]:
         if boxes is None:
@@ -487,19 +558,30 @@ class FixedDesign:
         boxes : analyse these tunable boxes only (a quick look during the word-length search);
             None: all of them (the proof). Formats always come from the hull over all boxes.
         """
-        mags = self.magnitudes()
+        key = (_choice_key(words, state_words, drops, nearest), iterations,
+               None if boxes is None else np.asarray(boxes).tobytes())
+        memo = self._memo("analyse")
+        if key in memo:
+            return memo[key]
         intervals = self.intervals_of(boxes)
-        program, caps = self.quick_lower(words, state_words, drops, nearest)
+        program, caps, exact = self._quick_lower(words, state_words, drops, nearest)
+        mags = None  # the real magnitudes, with which quick_lower's program was lowered
         for _ in range(iterations):
-            program = prog.lower(self.step_ops, self.plan(words, state_words, mags, drops, caps, nearest), self.context)
+            if mags is not None or not exact:  # else quick_lower's program is this lowering
+                plan = self.plan(words, state_words, self.real_magnitudes if mags is None else mags, drops, caps,
+                                 nearest)
+                program = prog.lower(self.step_ops, plan, self.context)
             errors = error_bound.propagate(program, intervals, self.input_errors_of(program, False, boxes))
             checks = error_bound.overflow_checks(program, errors)
             if all(c.ok for c in checks):
                 break
             mags = self.magnitudes(errors, program, boxes)
         errors_f = error_bound.propagate(program, intervals, self.input_errors_of(program, True, boxes))
-        return Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}), nearest,
-                        dict(words), tuple(state_words))
+        analysis = Analysis(program, errors, errors_f, checks, self.cost(program), boxes, dict(drops or {}),
+                            nearest, dict(words), tuple(state_words), error_bound.shift_checks(program))
+        memo[key] = analysis
+        _trim(memo, ANALYSIS_MEMO)
+        return analysis
 
     # ----------------------------------------------------------------- cost and budget
     def cost(self, program: prog.FixedProgram) -> float:
@@ -721,7 +803,7 @@ class FixedDesign:
 
     def meets_budget(self, analysis: Analysis) -> tuple[bool, float]:
         """(torque bound and next-step torque error within the budget on the scope, worst)."""
-        if not all(c.ok for c in analysis.checks):
+        if not all(c.ok for c in analysis.checks) or not all(c.ok for c in analysis.shifts):
             return False, math.inf
         bound = analysis.errors.bound(self.u_node(analysis.program))
         boxes = np.arange(self.n_boxes) if analysis.boxes is None else np.asarray(analysis.boxes)
@@ -764,11 +846,71 @@ class FixedDesign:
         are moved (`align`) so shifts move whole bytes where the budget allows.
         """
         scope = self.scope()
+        self.check_shifts(self.quick_lower(*self.initial_words())[0])  # refuse early, before the search
         words, state_words, _ = self._top_down(None, None, scope)
         words = words | dict(self.fixed.words)
         nearest = self.nearest_roundings(words, state_words, scope)
         drops = self.align(words, state_words, scope, nearest) if self.fixed.align else {}
-        return self.analyse(words, state_words, drops=drops, nearest=nearest)
+        analysis = self.analyse(words, state_words, drops=drops, nearest=nearest)
+        self.check_shifts(analysis.program)
+        return analysis
+
+    def initial_words(self) -> tuple[dict[int, int], tuple[int, ...]]:
+        """Where the word-length search starts: every value 32 bits, the signals SIGNAL_WORD."""
+        signal_words = {k: SIGNAL_WORD for k, op in enumerate(self.step_ops.ops)
+                        if op.kind == "input" and op.port[0] not in (self.port["state"], self.port["derived"])}
+        n_state = self.step_ops.inputs[self.port["state"]].size
+        return {k: 32 for k in self.candidates()} | signal_words, (32,) * n_state
+
+    @cached_property
+    def op_inputs(self) -> list[frozenset]:
+        """Per op of the step: the input elements (port, element) its value depends on."""
+        out: list[frozenset] = []
+        for op in self.step_ops.ops:
+            if op.kind == "input":
+                out.append(frozenset([op.port]))
+            else:
+                out.append(frozenset().union(*(out[a] for a in op.args)) if op.args else frozenset())
+        return out
+
+    def declared_range_of(self, port: tuple[int, int]) -> tuple[str, float, float, str]:
+        """(what, lo, hi, unit) of the declared range an input element of the step comes from."""
+        i, e = port
+        if i == self.port["derived"]:
+            ranges, _ = self.derived_ranges
+            name = self.controller.derived_names[e]
+            return (f"derived constant {name} (from the spec's parameters and tunables)",
+                    float(np.min(ranges[e].lo)), float(np.max(ranges[e].hi)), "")
+        key = STATE_RANGES[e] if i == self.port["state"] else SIGNAL_RANGES[self.step_ops.inputs[i].name]
+        r = self.spec.ranges[key]
+        return f"range {key}", r.min, r.max, r.unit
+
+    def check_shifts(self, program: prog.FixedProgram) -> None:
+        """Raise RangeError if a shift of the C would move its container's width or more, naming
+        the declared range behind it: of the ranges that reach the shifted value, the one whose
+        magnitude is furthest from 1 in octaves (1e30 or 1e-9 next to ranges of a few units
+        make formats 100 or 30 bits apart, which no 32-bit container bridges)."""
+        bad = [c for c in error_bound.shift_checks(program) if not c.ok]
+        if not bad:
+            return
+        worst = max(bad, key=lambda c: abs(c.bits))
+        node = program.nodes[worst.node]
+        found = []
+        for port in self.op_inputs[node.op] if node.op is not None else ():
+            what, lo, hi, unit = self.declared_range_of(port)
+            mag = max(abs(lo), abs(hi))
+            octaves = abs(math.log2(mag)) if mag > 0 else math.inf
+            found.append((octaves, what, lo, hi, unit))
+        found = sorted(set(found), reverse=True)
+        # the furthest out, and any as far out (within an octave): all of them when all are 1e30
+        named = [f"{what} [{lo:.6g}, {hi:.6g}]{' ' + unit if unit else ''}"
+                 for octaves, what, lo, hi, unit in found if octaves >= found[0][0] - 1.0]
+        culprit = ", ".join(named) if named else "a declared range"
+        raise RangeError(
+            f"{self.context}: {culprit} cannot be held in fixed point beside the other ranges: node {worst.node}"
+            f" ({node.kind}) of the step would shift its {worst.what} by {abs(worst.bits)} bits in a"
+            f" {worst.width}-bit container (C leaves a shift by the container's width or more undefined);"
+            " declare the range the signal really spans, or use --numeric float")
 
     def nearest_roundings(self, words: dict, state_words: tuple, scope: np.ndarray) -> frozenset:
         """Ops whose narrowing to 16 bits (a right shift by a byte or more) rounds to nearest.
@@ -785,7 +927,8 @@ class FixedDesign:
             return frozenset()
         drift = self.accumulated_u_error(base)
         chosen = set()
-        for n in base.program.nodes:
+        for i, n in enumerate(base.program.nodes):
+            report("roundings", i, len(base.program.nodes))
             if n.op is None or n.kind == "sat" or n.fmt.w != 16 or n.post > -8 or n.rounding == "nearest":
                 continue
             trial = self.analyse(words, state_words, scope, nearest=frozenset(chosen | {n.op}))
@@ -796,17 +939,16 @@ class FixedDesign:
     def _top_down(self, words: dict | None, state_words: tuple | None, scope: np.ndarray):
         cands = self.candidates()
         n_state = self.step_ops.inputs[self.port["state"]].size
-        signal_words = {k: SIGNAL_WORD for k, op in enumerate(self.step_ops.ops)
-                        if op.kind == "input" and op.port[0] not in (self.port["state"], self.port["derived"])}
         if words is None:
-            words = {k: 32 for k in cands} | signal_words
-            state_words = (32,) * n_state
+            words, state_words = self.initial_words()
         if self.fixed.greedy:
             current = self.analyse(words, state_words, scope)
             if not self.meets_budget(current)[0]:
                 return words, state_words, math.inf
             rejected: set = set()
             while True:
+                narrowed = sum(words[k] == 16 for k in cands) + sum(w == 16 for w in state_words)
+                report("word lengths", narrowed, len(cands) + n_state)
                 options = []
                 users: dict[int, set] = {}
                 for j, op in enumerate(self.step_ops.ops):
@@ -833,9 +975,9 @@ class FixedDesign:
                         options.append((("state", e), words, sw))
                 # rank by the cycles saved (cheap: lowering only), then try in that order
                 ranked = []
-                base_cost = self.cost(self.quick_lower(words, state_words)[0])
+                base_cost = self.quick_cost(words, state_words)
                 for key, w, sw in options:
-                    ranked.append((base_cost - self.cost(self.quick_lower(w, sw)[0]), key, w, sw))
+                    ranked.append((base_cost - self.quick_cost(w, sw), key, w, sw))
                 ranked.sort(key=lambda item: item[0], reverse=True)
                 # among the most saving, the one that spends the least of the budget per cycle
                 _, base_worst = self.meets_budget(current)
@@ -887,15 +1029,16 @@ class FixedDesign:
         # and the product is two MULs shorter (prog.operand_bits)
         p = current.program
         wide_factors = {p.nodes[n.args[0]].op for n in p.nodes if n.kind == "mul" and n.prim == "m32x16"}
-        for _ in range(sweeps):
+        for sweep in range(sweeps):
             changed = False
-            for k in keys:
+            for j, k in enumerate(keys):
+                report(f"byte alignment (sweep {sweep + 1} of at most {sweeps})", j, len(keys))
                 options = []
                 for dbits in range(9 if k in wide_factors else 8):
                     if dbits == drops.get(k, 0):
                         continue
                     trial = drops | {k: dbits}
-                    options.append((self.cost(self.quick_lower(words, state_words, trial, nearest)[0]), dbits, trial))
+                    options.append((self.quick_cost(words, state_words, trial, nearest), dbits, trial))
                 options.sort(key=lambda o: o[0])
                 for cost, dbits, trial in options:
                     if cost >= current.cost:

@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
 
 WORDS = (16, 32)
 
@@ -50,6 +53,13 @@ class Fmt:
         q = min(q, self.qmax)
         return -q if x < 0 else q
 
+    def quantise_array(self, x) -> "np.ndarray":
+        """`quantise` of every element of x (int64), with the same float64 operations: |x| times
+        the exact power 2^f, + 0.5, floor, saturated to qmax before the conversion to int."""
+        x = np.asarray(x, dtype=float)
+        q = np.minimum(np.floor(np.abs(x) * math.ldexp(1.0, self.f) + 0.5), float(self.qmax)).astype(np.int64)
+        return np.where(x < 0, -q, q)
+
     def value(self, q: int) -> float:
         return math.ldexp(float(q), -self.f)
 
@@ -58,8 +68,10 @@ class Fmt:
         return f"Q{self.w - 1 - self.f}.{self.f} (int{self.w})"
 
 
+@lru_cache(maxsize=65536)
 def frac_bits(magnitude: float, w: int) -> int:
-    """Largest f with magnitude * 2^f <= 2^(w-1) - 1 (for magnitude 0: w - 1)."""
+    """Largest f with magnitude * 2^f <= 2^(w-1) - 1 (for magnitude 0: w - 1). Remembered: the
+    design's lowerings ask for the same magnitudes many thousand times."""
     qmax = (1 << (w - 1)) - 1
     if magnitude <= 0.0:
         return w - 1
@@ -110,12 +122,12 @@ class CostModel:
         """Cost of a shift by s bits (s < 0: right) on a w-bit value (whole bytes are moves).
 
         A right shift by 8 k + b, b >= 5, costs 8 - b bit steps when the value has that much
-        headroom (see codegen.fixed.primitives.shift_source).
+        headroom and 8 (k + 1) bytes are inside the word (see codegen.fixed.primitives.shift_source).
         """
         if s == 0:
             return 0.0
         bits = abs(s) % 8
-        if s < 0 and bits >= 5 and headroom >= 8 - bits:
+        if s < 0 and bits >= 5 and headroom >= 8 - bits and 8 * (abs(s) // 8) + 8 < w:
             bits = 8 - bits
             whole = True
         else:

@@ -39,7 +39,7 @@ against the ranges with errors included.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Mapping
 
 from kappa.codegen.c_format import c_identifier, unique_names
@@ -198,7 +198,11 @@ class _Lowering:
 
     # ----------------------------------------------------------------- helpers
     def add(self, node: FNode) -> int:
-        if node.mag == 0.0:
+        """Append a node the caller has just built, with its magnitude (if the caller left it 0)
+        and its name t<index> filled in. The node is not yet seen by anyone, so it is completed
+        in place (dataclasses.replace, a copy per node, was a third of the design search)."""
+        mag = node.mag
+        if mag == 0.0:
             if node.kind == "const":
                 mag = abs(node.value)
             elif node.kind in ("sin", "cos", "tanh"):
@@ -211,7 +215,8 @@ class _Lowering:
                 mag = self.plan.input_magnitude[node.port]
             else:
                 mag = self.plan.magnitude.get(node.op, node.fmt.max_value)
-            node = replace(node, mag=mag)
+        object.__setattr__(node, "mag", mag)
+        object.__setattr__(node, "name", f"t{len(self.nodes)}")
         self.nodes.append(node)
         return len(self.nodes) - 1
 
@@ -264,8 +269,9 @@ class _Lowering:
             outputs[op.port] = node
         for o, e in ops.zeros:
             outputs[(o, e)] = self.const_node(0.0)
-        named = tuple(replace(n, name=name) for n, name in zip(self.nodes, self.node_names(outputs)))
-        return FixedProgram(ops.name, named, outputs, ops, self.state_formats, dict(self.input_formats))
+        for node, name in zip(self.nodes, self.node_names(outputs)):  # in place, as add() does
+            object.__setattr__(node, "name", name)
+        return FixedProgram(ops.name, tuple(self.nodes), outputs, ops, self.state_formats, dict(self.input_formats))
 
     def node_names(self, outputs: Mapping[tuple[int, int], int]) -> list[str]:
         """Each node's name: the name of the op whose value it carries (`Op.name`), the stored

@@ -7,7 +7,8 @@
 Default output is firmware/generated/ (the committed copy for the default spec and options).
 `--check` writes nothing and exits 1 if DIR differs from a fresh generation. Both numerics go
 through `codegen.backends` (render, write, compare); the text output is the written paths and the
-back end's summary (the fixed point's proven bounds).
+back end's summary (the fixed point's proven bounds, ending with the verdict line); a fixed-point
+design over a second shows a progress bar on a terminal.
 """
 
 from __future__ import annotations
@@ -75,12 +76,19 @@ def run(args: argparse.Namespace) -> int:
     """Either back end (codegen.backends): render, then compare (--check) or write and report."""
     from kappa.codegen import backends
     from kappa.codegen.specs import load_spec
+    from kappa.host.outputs import check_destination
+    from kappa.host.progress import step
 
-    spec = load_spec(args.spec)
+    if args.out is not None and not args.check:
+        check_destination(args.out, "--out", "dir")   # before the work: one line, nothing written
+    with step("kappa generate", f"loading the spec {args.spec}"):
+        spec = load_spec(args.spec)
     options = options_from(args)
     out = Path(args.out if args.out is not None else paths.default_generate_dir())
+    backend = backends.get(args.numeric)
     if args.check:
-        differ = backends.differences(backends.render(spec, options, args.numeric), out)
+        with backend.progress():
+            differ = backends.differences(backends.render(spec, options, backend), out)
         if args.json:
             print_json({"out": str(out), "numeric": args.numeric, "up_to_date": not differ, "differ": differ})
         elif differ:
@@ -89,7 +97,10 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"{out} is up to date", file=sys.stderr)
         return 1 if differ else 0
-    done = backends.generate(spec, options, out, args.numeric)
+    with backend.progress(), step("kappa generate", f"generating the {backend.code_label} for {spec.name}"):
+        done = backends.generate(spec, options, out, backend)  # each file written whole (codegen.backends)
+    for note in done.rendering.notes:
+        print(note, file=sys.stderr)
     if args.json:
         print_json({"spec": spec.name, "hash32": f"0x{spec.hash32:08X}", "options": options.label,
                     "numeric": args.numeric, "out": str(out), "files": {k: str(v) for k, v in done.paths.items()},
