@@ -40,7 +40,12 @@ def constrained_torque(u_unc, u_min, u_max):
     return ca.fmin(ca.fmax(u_unc, u_min), u_max)
 
 
-def reduction_factor(u_cons, u_unc, kappa_when_zero=1.0):
-    """kappa of eq. 22: u_cons / u_unc, 1 (or the weight's kappa) where u_unc is zero."""
-    safe = ca.if_else(ca.fabs(u_unc) > KAPPA_ZERO_TORQUE, u_unc, 1.0)
-    return ca.if_else(ca.fabs(u_unc) > KAPPA_ZERO_TORQUE, u_cons / safe, kappa_when_zero)
+def reduction_factor(u_cons, u_unc, kappa_when_zero=1.0, names=None):
+    """kappa of eq. 22: u_cons / u_unc, 1 (or the weight's kappa) where u_unc is zero.
+
+    names: a codegen.sx_ops.Names that marks the intermediate quantities for the generated C
+    (u_unc_magnitude, u_unc_nonzero, u_unc_safe, kappa_ratio); the expression is the same without it."""
+    mark = names if names is not None else (lambda name, value, first=False: value)
+    nonzero = mark("u_unc_nonzero", mark("u_unc_magnitude", ca.fabs(u_unc)) > KAPPA_ZERO_TORQUE)
+    safe = mark("u_unc_safe", ca.if_else(nonzero, u_unc, 1.0))
+    return ca.if_else(ca.fabs(u_unc) > KAPPA_ZERO_TORQUE, mark("kappa_ratio", u_cons / safe), kappa_when_zero)

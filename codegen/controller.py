@@ -249,9 +249,10 @@ class Controller:
         u, u_unc = ca.SX.sym("u"), ca.SX.sym("u_unc")
         derived = ca.SX.sym("derived", len(self.derived_names))
         kappa_w = derived[self.derived_names.index("law_kappa_w")]
-        kappa = control_law.reduction_factor(u, u_unc, kappa_w)
-        return ca.Function("kappa_reduction_factor", [u, u_unc, derived], [kappa],
-                           ["u", "u_unc", "derived"], ["kappa"])
+        names = sx_ops.Names()   # its quantities' names reach the C, as the step's do
+        kappa = control_law.reduction_factor(u, u_unc, kappa_w, names)
+        return sx_ops.named_function("kappa_reduction_factor", [u, u_unc, derived], [kappa],
+                                     ["u", "u_unc", "derived"], ["kappa"], names)
 
     def initial_state(self, y0: float = 0.0) -> np.ndarray:
         """ESO prior at start-up: at the first measurement, at rest, no perturbation."""

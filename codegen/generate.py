@@ -59,6 +59,8 @@ STEP_INPUT_C = {
 STEP_OUTPUT_C = {"u": "u", "state_next": "xn[{e}]", "u_unc": "out->u_unc", "estimate": "out->xh[{e}]"}
 #: C names kappa_step already uses (its parameters and locals): no named quantity may take them
 STEP_RESERVED = ("s", "d", "in", "out", "u", "xn")
+#: the same for kappa_reduction_factor (both back ends': the fixed one declares kappa_w too)
+KAPPA_RESERVED = ("u", "u_unc", "d", "kappa", "kappa_w")
 
 
 def step_comments(spec: PlantSpec) -> dict[str, str]:
@@ -149,6 +151,7 @@ def build_context(spec: PlantSpec, options: ControllerOptions, fns: EmittedFunct
     kappa_code = float_c.emit(
         kappa_ops, _inputs_map(kappa_ops, {"u": "u", "u_unc": "u_unc"}, derived_names),
         {(0, 0): "kappa"}, comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"},
+        reserved=KAPPA_RESERVED,
     )
     # a non-finite input makes u_unc non-finite, which the step's one check catches; inputs
     # the law does not read (none for the built-in options) are checked on their own

@@ -26,6 +26,7 @@ from kappa.codegen import backends, float_c, float_functions, quantities, templa
 from kappa.codegen.backends import HostLibrary, Rendering
 from kappa.codegen.c_format import c_comment, c_float, c_macro
 from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.generate import KAPPA_RESERVED
 from kappa.codegen.errors import KappaError
 from kappa.codegen.fixed import avr_asm, fixed_c
 from kappa.codegen.fixed.design import FixedDesign, FixedOptions
@@ -307,7 +308,8 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     for e, (n, fmt) in enumerate(zip(names, dfmt)):
         kin[(kd, e)] = f"((float)d->{n} * {_lsb(fmt)})"
     kappa = float_c.emit(kappa_ops, kin, {(0, 0): "kappa"},
-                         comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"})
+                         comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"},
+                         reserved=KAPPA_RESERVED)
     # where the step did not clamp, kappa is kappa_w exactly: u = kappa_w u_unc as the law computes
     # it, whatever the separate roundings of u and u_unc (their ratio was 0.67 at a small u_unc)
     kappa_of = {n: f"((float)d->{n} * {_lsb(fmt)})" for n, fmt in zip(names, dfmt)

@@ -1220,14 +1220,14 @@ float kappa_reduction_factor(float u, float u_unc, const kappa_derived_t *d)
     if (u > ((float)d->u_lo * 3.0517578e-05f) && u < ((float)d->u_hi * 3.0517578e-05f)) {
         return kappa_w;
     }
-    const float t1 = fabsf(u_unc);
-    const bool t3 = 1e-09f < t1;
-    const bool t4 = !t3;
+    const float u_unc_magnitude = fabsf(u_unc);
+    const bool u_unc_nonzero = 1e-09f < u_unc_magnitude;
+    const bool t4 = !u_unc_nonzero;
     const float t6 = t4 ? 1.0f : 0.0f;
-    const float t7 = t3 ? u_unc : 0.0f;
-    const float t8 = t7 + t6;
-    const float t10 = u / t8;
-    const float t11 = t3 ? t10 : 0.0f;
+    const float t7 = u_unc_nonzero ? u_unc : 0.0f;
+    const float u_unc_safe = t7 + t6;
+    const float kappa_ratio = u / u_unc_safe;
+    const float t11 = u_unc_nonzero ? kappa_ratio : 0.0f;
     const float t13 = t4 ? ((float)d->law_kappa_w * 1.4901161e-08f) : 0.0f;
     const float t14 = t11 + t13;
     /* eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0 */

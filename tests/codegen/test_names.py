@@ -138,3 +138,39 @@ def test_reserved_and_repeated_names_get_a_suffix():
          sx_ops.Op("output", (1,), port=(0, 0)), sx_ops.Op("output", (2,), port=(0, 1))))
     lines = float_c.emit(ops, {(0, 0): "x"}, {(0, 0): "o[0]", (0, 1): "o[1]"}, reserved=("u",)).lines
     assert lines == ("const float u_2 = -x;", "o[0] = u_2;", "const float u_3 = u_2 * u_2;", "o[1] = u_3;")
+
+
+def test_the_reduction_factor_names_its_quantities_in_both_back_ends():
+    """kappa_reduction_factor (eq. 22): the named Function is the plain expression op for op,
+    its named values are what their names say (checked against numpy at u_unc on both sides of
+    the zero threshold), and both back ends' C declare them instead of numbered temporaries."""
+    import casadi as ca
+
+    from kappa.codegen import control_law
+    from kappa.codegen.fixed.backend import cached_build
+
+    spec = load_spec()
+    controller = Controller(spec)
+    named_fn = controller.reduction_factor_function
+    u, u_unc = ca.SX.sym("u"), ca.SX.sym("u_unc")
+    derived = ca.SX.sym("derived", len(controller.derived_names))
+    kappa_w = derived[controller.derived_names.index("law_kappa_w")]
+    plain_fn = ca.Function("k", [u, u_unc, derived], [control_law.reduction_factor(u, u_unc, kappa_w)])
+    named = sx_ops.from_function(named_fn)
+    assert _plain(named) == _plain(sx_ops.from_function(plain_fn))
+    d = controller.derived_values()
+    for uu, uc in ((0.3, 0.6), (-0.2, -0.25), (0.0, 0.0), (0.1, 1e-12)):
+        got = dict(zip([named_fn.name_out(i) for i in range(named_fn.n_out())],
+                       (float(v) for v in named_fn(uu, uc, d))))
+        nonzero = abs(uc) > control_law.KAPPA_ZERO_TORQUE
+        safe = uc if nonzero else 1.0
+        assert got[sx_ops.NAME_PREFIX + "u_unc_magnitude"] == abs(uc)
+        assert got[sx_ops.NAME_PREFIX + "u_unc_nonzero"] == float(nonzero)
+        assert got[sx_ops.NAME_PREFIX + "u_unc_safe"] == safe
+        assert got[sx_ops.NAME_PREFIX + "kappa_ratio"] == uu / safe
+        assert got["kappa"] == (uu / safe if nonzero else d[controller.derived_names.index("law_kappa_w")])
+    for source in (gen.render(spec)["kappa_controller.c"], cached_build(spec).files["kappa_controller_fixed.c"]):
+        start = source.index("float kappa_reduction_factor(float u, float u_unc")
+        body = source[start:source.index("\n}\n", start)]
+        declared = re.findall(r"const (?:float|bool) (\w+) = ", body)
+        assert {"u_unc_magnitude", "u_unc_nonzero", "u_unc_safe", "kappa_ratio"} <= set(declared)
