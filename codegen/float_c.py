@@ -2,9 +2,12 @@
 
 `emit(ops, inputs, outputs)` returns one C declaration per computed value,
 
-    const float t12 = t10 * t11;
+    const float velocity_error = kappa_sub(x2_estimate, in->rd);
+    const float t21 = d->law_k_v * velocity_error;
 
-in evaluation order, then the output assignments. Inputs and constants are not given locals:
+in evaluation order, then the output assignments. A value the controller named (`Op.name`:
+innovation, eta_over_b, u_unc, ...) is declared under its name; the others are numbered by their
+position in the prepared op list. Inputs and constants are not given locals:
 an input is read where used through the C expression the caller maps it to (`in->y`,
 `d->law_k_e`), and a constant is written as the shortest f-suffixed literal that rounds to the same
 float32 (`42.918455f`). `sx_ops.OpList.simplify` runs first, so identical constants and identical
@@ -35,21 +38,19 @@ assert the equivalence tolerance of generated C against the CasADi Function in f
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
 
 from kappa.codegen import float_functions
-from kappa.codegen.errors import SpecError
+from kappa.codegen.c_format import c_float, c_float_toward_zero, c_identifier, unique_names  # noqa: F401
 from kappa.codegen.sx_ops import KIND_BY_NAME, OpList
 
 #: float32 unit roundoff: one correctly rounded op is within UNIT * |result| of the exact value.
 UNIT = 2.0**-24
 #: allowance for a libm function (sinf, expf, ...), in units of UNIT times max(|result|, scale).
 LIBM_ULPS = 4.0
-FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 #: kind -> (C format with {0}, {1} for the arguments, libm function or None)
 _FORMATS: dict[str, tuple[str, str | None]] = {
@@ -96,31 +97,6 @@ _EXACT_SUMS = {"add": "kappa_add({0}, {1})", "sub": "kappa_sub({0}, {1})"}
 _BOOL_ARGS = {"not": (0,), "and": (0, 1), "or": (0, 1), "if_else_zero": (0,)}
 
 
-def c_float(value: float, what: str = "constant") -> str:
-    """The shortest C float literal that rounds to float32(value): 42.918455f, 1e-09f, (-0.98f)."""
-    value = float(value)
-    if not math.isfinite(value) or abs(value) > FLOAT32_MAX:
-        raise SpecError(f"{what} {value!r} has no float32 value")
-    text = str(np.float32(value))
-    if "e" not in text and "." not in text and "inf" not in text:
-        text += ".0"
-    if text.startswith("-"):
-        return f"({text}f)"
-    return f"{text}f"
-
-
-def c_float_toward_zero(value: float, what: str = "constant") -> str:
-    """Like `c_float`, but the float32 nearest `value` that is not farther from zero than it.
-
-    For bounds that must hold in real numbers: 0.98 rounds to 0.98000002f, toward zero to
-    0.97999996f, which never exceeds the bound it stands for.
-    """
-    f = np.float32(value)
-    if abs(float(f)) > abs(float(value)):
-        f = np.nextafter(f, np.float32(0.0))
-    return c_float(float(f), what)
-
-
 @dataclass(frozen=True)
 class Emitted:
     """C statements (no indentation) and the libm functions they call."""
@@ -141,6 +117,7 @@ def emit(
     unit_inputs: frozenset[tuple[int, int]] | set = frozenset(),
     clamp_guard: str | None = None,
     exact_sums: bool = False,
+    reserved: tuple[str, ...] = (),
 ) -> Emitted:
     """C statements computing `ops`.
 
@@ -158,6 +135,8 @@ def emit(
     exact_sums : additions and subtractions call kappa_add / kappa_sub (exact_sums.c.j2), which
         are a + b and a - b, correctly rounded like the library's, but on the AVR take a fast path
         where the result is exact: the time-critical step uses them, the setter need not.
+    reserved : C names already in scope where the lines go (the function's parameters and
+        locals): a named value never takes one of them (it gets a suffix, as repeated names do).
     """
     ops = prepare(ops)
     comments = dict(comments or {})
@@ -174,6 +153,10 @@ def emit(
             commented.add(o)
         lines.append(line)
 
+    local = [op.kind not in ("input", "const", "output") for op in ops.ops]
+    names = unique_names([c_identifier(op.name, "quantity name") if op.name and keep else None
+                          for op, keep in zip(ops.ops, local)],
+                         [f"{prefix}{k}" for k in range(len(ops.ops))], reserved)
     guarded = set(ops.clamped_operands(clamp_guard)) if clamp_guard else set()
     flags: list[str] = []
     used_sums = False
@@ -215,7 +198,7 @@ def emit(
             elif not want_bool and is_bool[a]:
                 text = f"({text} ? 1.0f : 0.0f)"
             args.append(text)
-        name = f"{prefix}{k}"
+        name = names[k]
         ctype = "bool" if op.logical else "float"
         text = fmt.format(*args)
         if op.kind == "mul":

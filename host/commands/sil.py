@@ -2,15 +2,17 @@
 
 Same arguments and the same JSON shape as `kappa sim` (`--json`): every kappa-law run of the
 experiment (implementation "auto") is a `host.sil.SilController`, i.e. the C from `kappa generate`
-for that run's options, built for the host and called through ctypes; the plant, sensors and
-baselines are unchanged.
+for that run's options and `--numeric` (the back end of codegen.backends), built for the host and
+called through ctypes; the plant, sensors and baselines are unchanged. Without --json the back
+end's summary of each design it ran follows the runs (the fixed point's proven bound, ending with
+its verdict line).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from kappa.host.commands.common import add_numeric_argument, with_progress
+from kappa.host.commands.common import add_numeric_argument
 from kappa.host.commands.sim import add_scenario_arguments
 
 
@@ -23,41 +25,33 @@ def register(sub) -> None:
 
 
 def sil_backend(spec, tunables, options, label):
-    """The KappaBackend of sim.experiment_run: a SilController with the Python controller's signature."""
+    """The KappaBackend of sim.experiment_run: a float SilController with the Python controller's signature."""
     from kappa.host.sil import SilController
 
     return SilController(spec, tunables, options, label)
 
 
 def run(args: argparse.Namespace) -> int:
-    from kappa.host.commands import sim
-
-    if args.numeric == "fixed":
-        return _run_fixed(args)
-    return sim.run(args, kappa_backend=with_progress(sil_backend, "kappa sil", "building the C"),
-                   what="software in the loop", auto_implementation="float_c")
-
-
-def _run_fixed(args: argparse.Namespace) -> int:
-    """The scenario with the fixed-point C; then, without --json, the proven bound of each
-    design it ran, ending with the verdict line (codegen.fixed.backend.format_report)."""
-    from kappa.codegen.fixed.backend import format_report
-    from kappa.codegen.fixed.progress import terminal_bar
+    from kappa.codegen import backends
     from kappa.host.commands import sim
     from kappa.host.progress import step
-    from kappa.host.sil_fixed import fixed_backend
+    from kappa.host.sil import SilController, implementation_name
 
-    designs: dict = {}
+    backend = backends.get(args.numeric)
+    used: dict = {}
 
-    def backend(spec, tunables, options, label):
-        with terminal_bar(), step("kappa sil", f"building the fixed-point C for {label}"):
-            controller = fixed_backend(spec, tunables, options, label)   # the design or its cache entry
-        designs.setdefault((spec.hash, controller.options), controller.library.build)
+    def kappa_backend(spec, tunables, options, label):
+        # the back end's own progress (the fixed point's design bar) inside the command's step
+        with backend.progress(), step("kappa sil", f"building the {backend.code_label} for {label}"):
+            controller = SilController(spec, tunables, options, label, numeric=backend)
+        used.setdefault((spec.hash, controller.options), (spec, controller.options))
         return controller
 
-    code = sim.run(args, kappa_backend=backend, what="software in the loop, fixed point",
-                   auto_implementation="fixed_c")
+    label = backend.run_label
+    code = sim.run(args, kappa_backend=kappa_backend, what="software in the loop" + (f", {label}" if label else ""),
+                   auto_implementation=implementation_name(backend))
     if not args.json:
-        for build in designs.values():
-            print(format_report(build.report))
+        for spec, options in used.values():
+            for line in backend.summary(spec, options):
+                print(line)
     return code

@@ -225,7 +225,7 @@ def test_platformio_elf_keeps_its_control_period(builds, env, sample_time_s):
     period has (the periodic reference, the gyro read every period, telemetry at 100 Hz), armed
     on the emulated board's pins for 2 s: 0 overruns, nothing dropped."""
     from kappa.codegen.specs import load_spec
-    from kappa.host.bench_avr import period_benchmark
+    from kappa.host.bench_report import period_benchmark
 
     numeric = ENVS[env]
     manifest = json.loads((firmware.GENERATED_DIR / "kappa_manifest.json").read_text())

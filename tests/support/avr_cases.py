@@ -1,7 +1,7 @@
 """The fixed-point bench's inputs as int_model feeds, for running steps off the target (no tests here).
 
-`bench_cases(build)` gives the cases host.bench_avr_fixed runs on the emulated ATmega328P: the
-recorded samples of the float bench (host.bench_avr.recorded_inputs) in sequence from
+`bench_cases(build)` gives the cases host.bench_avr.fixed_benchmark runs on the emulated ATmega328P
+(host.bench_cases makes them): the recorded samples of the float bench (recorded_inputs) in sequence from
 kappa_state_init's state, the check cases (box corners first) and the random draws of each
 parameter set, every case with its integer state, q inputs and derived constants (quantised in
 Python at the defaults or at the set's tunables; the bench's come from the AVR's float
@@ -63,14 +63,15 @@ def initial_state(build, y0: float) -> list[int]:
 
 def bench_cases(build, checks: int | None = None, random_per_set: int | None = None) -> BenchCases:
     """The bench's cases (see the module docstring); checks / random_per_set: fewer of those."""
-    from kappa.host import bench_avr_fixed as bench
+    from kappa.host import bench_cases as bench
+    from kappa.host.bench_avr import _bench_files
 
     design = build.design
     spec = design.spec
     program = design.chosen.program
     checks = bench.CHECKS if checks is None else checks
     random_per_set = bench.RANDOM_CASES if random_per_set is None else random_per_set
-    _, recorded = bench._bench_files(build, bench.CHECKS)
+    _, recorded = _bench_files(build, bench.CHECKS)
     default = derived_at(build)
     sequence = bench.model_sequence(build, np.array(initial_state(build, recorded["inputs_f"][0][0])),
                                     recorded["q_rows"], np.array(default))
