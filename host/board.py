@@ -469,7 +469,9 @@ class Board:
     def hello(self) -> Hello:
         """The board's HELLO. A boot HELLO counts as the answer: a UNO resets when its port opens
         (DTR), so the first request may reach the bootloader, which drops it and starts the
-        firmware; the firmware's boot HELLO then says the same things as an answer would."""
+        firmware; the firmware's boot HELLO then says the same things as an answer would. Boot
+        HELLOs already read are not answers (they stay in `boots()`): a HELLO is a round trip."""
+        self._frames = deque(f for f in self._frames if not (f.name == "hello" and f["request_seq"] == BOOT_HELLO))
         frame, _ = self.request("hello_request", "hello",
                                 lambda f, seqs: f["request_seq"] in seqs or f["request_seq"] == BOOT_HELLO)
         return Hello.from_frame(frame)
