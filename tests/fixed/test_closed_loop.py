@@ -25,6 +25,7 @@ def test_fig12_fixed_tracks_like_float(runs):
     assert a.diverged_at_s is None and b.diverged_at_s is None
     rms_diff = float(np.sqrt(np.mean((a.x1 - b.x1) ** 2)))
     rms_err = float(np.sqrt(np.mean(a.error ** 2)))
+    print(f"fig12: fixed-point trajectory off the float one by {100 * rms_diff / rms_err:.1f} % of its RMS error")
     assert rms_diff <= 0.05 * rms_err, (rms_diff, rms_err)
 
 
