@@ -40,10 +40,13 @@ SKIP_DIRS = {".git", ".venv", "build", ".pio", "node_modules", "report", "__pyca
 #: documents that are not named README*.md but quote figures the same way
 OTHER_DOCS = ("docs/method.md",)
 #: the note saved with the bench output: what its numbers are worth
-MACHINE_NOTE = ("Cycle counts are exact simavr counts and do not depend on the machine. Wall-clock numbers "
-                "(host.float_step_ns, generate.*_s, nmpc.*) were measured on a 2-core machine shared with other "
-                "engineers' jobs, so they are inflated and noisy: quote them only as ratios measured side by side "
-                "in this run, never as absolute times.")
+MACHINE_NOTE = ("Cycle counts are exact simavr counts. The step's (on the recorded inputs, and over the closed "
+                "loop) are the same on every run and machine; the control period's (avr.*_period_*) are not: the "
+                "emulated board runs against the host in real time (heartbeat, parameter and telemetry traffic), "
+                "and their maxima moved by some tens of cycles from run to run (9357 and 9413 float, 7846 and 7802 fixed in two runs on 22 Dec 2026). "
+                "Wall-clock numbers (host.float_step_ns, generate.*_s, nmpc.*) were measured on a 2-core machine "
+                "shared with other engineers' jobs, so they are inflated and noisy: quote them only as ratios "
+                "measured side by side in one run, never as absolute times.")
 
 MARKER = re.compile(r"<!-- bench: (?P<key>[\w.-]+)(?: (?P<fmt>[^ ]+))? -->(?P<text>.*?)<!-- /bench -->")
 

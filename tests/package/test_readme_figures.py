@@ -5,10 +5,9 @@
    the script's rendering of that value.
 2. Every other figure in a README sentence names the command that reproduces it. A figure, for
    this heuristic: a number followed by cycles, bytes / B / KB, %, Hz / kHz / MHz, ns / µs / ms / s
-   or x 2^-24; and, in sentences that compare cycle counts without repeating the unit, an integer
-   of three digits or more followed by a comma, a semicolon, a colon, a parenthesis or a word such
-   as "against", "for", "on" ("3366 for the float32 step"), or a decimal followed by "vs" or
-   "against". A sentence names a command when one of its code spans starts with `kappa `,
+   or x 2^-24; and, for counts compared without repeating the unit, an integer of three digits or
+   more followed by a comma, a semicolon, a colon, a parenthesis or a word such as "against",
+   "for", "on" ("3366 for the float32 step"), or a decimal followed by "vs" or "against". A sentence names a command when one of its code spans starts with `kappa `,
    `make `, `python `, `pytest ` or is a test id or test file (`tests/.../test_x.py::name`, which
    must exist). Code blocks, code spans and markers are not searched. DEFINITIONS lists the few
    numbers that are settings or constants, not measurements; nothing else is exempt.
@@ -63,28 +62,25 @@ FENCE = re.compile(r"^\s*```")
 
 
 def blocks(text: str) -> list[str]:
-    """Paragraphs, list items and table rows, each joined into one line; code blocks left out."""
-    out, current, in_fence, previous_blank = [], [], False, True
+    """Paragraphs, list items, table rows and headings, each joined into one line; fenced and
+    indented code blocks left out."""
+    out, current, in_fence = [], [], False
     for line in text.splitlines():
         if FENCE.match(line):
             in_fence = not in_fence
             continue
-        indented_code = line.startswith("    ") and (previous_blank or not current) and not line.lstrip().startswith("-")
-        if in_fence or (indented_code and not current):
-            previous_blank = False
+        if in_fence or (line.startswith("    ") and not current):   # code, not a paragraph's next line
             continue
         stripped = line.strip()
-        if not stripped or stripped.startswith("|") or re.match(r"^(?:[-*] |\d+\. |#)", stripped):
+        if not stripped or re.match(r"[-*] |\d+\. |#|\|", stripped):
             if current:
                 out.append(" ".join(current))
             current = []
-            if stripped.startswith("|") or stripped.startswith("#"):
+            if re.match(r"#|\|", stripped):
                 out.append(stripped)
-                previous_blank = False
                 continue
         if stripped:
             current.append(stripped)
-        previous_blank = not stripped
     if current:
         out.append(" ".join(current))
     return out
