@@ -41,7 +41,7 @@ SKIP_DIRS = {".git", ".venv", "build", ".pio", "node_modules", "report", "__pyca
 OTHER_DOCS = ("docs/method.md",)
 #: the note saved with the bench output: what its numbers are worth
 MACHINE_NOTE = ("Cycle counts are exact simavr counts. The step's (on the recorded inputs, and over the closed "
-                "loop) are the same on every run and machine; the control period's (avr.*_period_*) are not: the "
+                "loop) are the same on every run (and machine, with the same avr-gcc); the control period's (avr.*_period_*) are not: the "
                 "emulated board runs against the host in real time (heartbeat, parameter and telemetry traffic), "
                 "and their maxima moved by some tens of cycles from run to run (9357 and 9413 float, 7846 and 7802 fixed in two runs on 22 Dec 2026). "
                 "Wall-clock numbers (host.float_step_ns, generate.*_s, nmpc.*) were measured on a 2-core machine "
