@@ -15,7 +15,7 @@ other numbers with `g`). A marker must sit on one line and not inside a code spa
     python scripts/readme_figures.py --check           # docs/bench.json against the READMEs; exit 1 on drift
 
 `--check` changes nothing: it lists every marker whose text is not the JSON's rendering and every
-key the JSON does not have. docs/bench.json is the bench output the READMEs were last filled from,
+key the JSON does not have. Filling writes nothing while any marker's key is missing. docs/bench.json is the bench output the READMEs were last filled from,
 with an "about" object (date, commit, machine, note) the bench itself does not write.
 tests/package/test_readme_figures.py runs the check and also looks for figures left outside
 markers. Figures the bench does not measure carry the command that reproduces them instead.
@@ -31,6 +31,7 @@ import platform
 import re
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -171,8 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"readme_figures: {args.source} is not a bench output (not a JSON object)", file=sys.stderr)
         return 2
 
-    status = 0
     if args.check:
+        status = 0
         for doc in documents():
             for problem in check(doc.read_text(), data):
                 print(f"{doc.relative_to(REPO)}: {problem}")
@@ -181,18 +182,24 @@ def main(argv: list[str] | None = None) -> int:
 
     if "about" not in data:
         data = {"about": about(args.note, args.source.stat().st_mtime if args.source else None), **data}
+    filled, problems = {}, []
+    for doc in documents():
+        filled[doc], found = fill(doc.read_text(), data)
+        problems += [f"{doc.relative_to(REPO)}: {p}" for p in found]
+    if problems:   # nothing written: docs/bench.json stays the output the READMEs came from
+        if args.source is None:
+            kept = Path(tempfile.mkstemp(prefix="kappa-bench-", suffix=".json")[1])
+            kept.write_text(json.dumps(data, indent=1) + "\n")
+            problems.append(f"readme_figures: the bench output is in {kept}")
+        print("\n".join(problems + ["readme_figures: nothing written"]), file=sys.stderr)
+        return 1
     if args.source is None or args.source.resolve() != BENCH_JSON:
         BENCH_JSON.write_text(json.dumps(data, indent=1) + "\n")
-    for doc in documents():
-        old = doc.read_text()
-        new, problems = fill(old, data)
-        for problem in problems:
-            print(f"{doc.relative_to(REPO)}: {problem}", file=sys.stderr)
-            status = 1
-        if new != old:
-            doc.write_text(new)
+    for doc, text in filled.items():
+        if text != doc.read_text():
+            doc.write_text(text)
             print(f"filled {doc.relative_to(REPO)}")
-    return status
+    return 0
 
 
 if __name__ == "__main__":

@@ -175,6 +175,16 @@ def test_the_check_sees_drift_and_unknown_keys(bench):
     assert readme_figures.check(filled, bench) == ["line 1: unknown key avr.no_such"]
 
 
+def test_filling_from_an_output_without_the_keys_writes_nothing(tmp_path, capsys):
+    before = {doc: doc.read_text() for doc in readme_figures.documents()}
+    bench_json = readme_figures.BENCH_JSON.read_text()
+    partial = tmp_path / "bench.json"
+    partial.write_text(json.dumps({"avr": {"skipped": "missing simavr"}, "host": {}}))
+    assert readme_figures.main(["--from", str(partial)]) == 1
+    assert "unknown key avr." in capsys.readouterr().err
+    assert {doc: doc.read_text() for doc in before} == before and readme_figures.BENCH_JSON.read_text() == bench_json
+
+
 def test_render_and_lookup():
     data = {"a": {"n": 3366, "r": 0.17534, "pair": [579, 598]}}
     assert readme_figures.render(readme_figures.lookup(data, "a.n")) == "3366"
