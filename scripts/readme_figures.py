@@ -3,7 +3,7 @@
 A figure the bench measures is written in a README between two HTML comments, which Markdown
 renders as nothing:
 
-    takes at most <!-- bench: avr.float_period_cycles_max -->9302<!-- /bench --> of its ...
+    takes at most <!-- bench: avr.float_period_cycles_max -->9357<!-- /bench --> of its ...
     <!-- bench: avr.fixed_to_float .2f -->0.18<!-- /bench -->
 
 The key is the dotted path into the bench's JSON (`avr.fixed_step_path_cycles.1` is the second
@@ -15,10 +15,13 @@ other numbers with `g`). A marker must sit on one line and not inside a code spa
     python scripts/readme_figures.py --check           # docs/bench.json against the READMEs; exit 1 on drift
 
 `--check` changes nothing: it lists every marker whose text is not the JSON's rendering and every
-key the JSON does not have. Filling writes nothing while any marker's key is missing. docs/bench.json is the bench output the READMEs were last filled from,
-with an "about" object (date, commit, machine, note) the bench itself does not write.
+key the JSON does not have. Filling writes nothing while any marker's key is missing.
+docs/bench.json is the bench output the READMEs were last filled from, with an "about" object
+(date, commit, machine, toolchain, note) the bench itself does not write.
 tests/package/test_readme_figures.py runs the check and also looks for figures left outside
 markers. Figures the bench does not measure carry the command that reproduces them instead.
+Why a script and not a template engine: the READMEs stay plain Markdown that people edit, and
+only the marked numbers are rewritten in place.
 """
 
 from __future__ import annotations
