@@ -520,6 +520,82 @@ class _Resolver:
                 update["input_weight"] = tunables["control_weight"] + INPUT_REGULARISATION
         return c.model_copy(update=update)
 
+    def distribution(self, d, where: str, scale: float = 1.0, positive: bool = False):
+        """A distribution checked (low <= high; a factor must stay > 0) and multiplied by `scale`."""
+        if isinstance(d, schema.UniformDistribution):
+            if not d.low <= d.high:
+                raise ExperimentError(f"{where}: low {d.low:g} > high {d.high:g}; allowed: low <= high")
+            if positive and not d.low > 0.0:
+                raise ExperimentError(f"{where}.low: {d.low:g} is not allowed; allowed: > 0 (a scale factor)")
+            if not positive and d.low < 0.0 and where.split(".")[-1] != "disturbance_amplitude":
+                raise ExperimentError(f"{where}.low: {d.low:g} is not allowed; allowed: >= 0")
+            return d.model_copy(update={"low": scale * d.low, "high": scale * d.high})
+        if positive and not d.mean > 4.0 * d.std:
+            raise ExperimentError(f"{where}: mean {d.mean:g}, std {d.std:g} is not allowed; allowed: mean > 4 std"
+                                  " (a scale factor must stay > 0)")
+        return d.model_copy(update={"mean": scale * d.mean, "std": scale * d.std})
+
+    def tune(self, t: schema.Tune | None, windows: schema.Windows, controllers: list):
+        """The [tune] table resolved: bounds within the spec's, names checked, values scaled."""
+        if t is None:
+            return None
+        from kappa.codegen.controller import ControllerOptions  # noqa: F401 - innovation_limit's meaning
+
+        bounds = {}
+        for name, (low, high) in t.tunables.items():
+            where = f"tune.tunables.{name}"
+            if name == "innovation_limit":
+                if not 0.0 < low <= high:
+                    raise ExperimentError(f"{where}: [{low:g}, {high:g}] is not allowed; allowed: 0 < low <= high"
+                                          f" [{self.spec.units['position']}]")
+                bounds[name] = [self.scale * low, self.scale * high]
+                continue
+            if name in ("sample_time", "reference_mode", "reference_amplitude", "reference_frequency"):
+                raise ExperimentError(f"{where}: {name} is not tuned (it sets the run, not the law); allowed:"
+                                      " prediction_time, observer_eps, control_weight, torque_limit,"
+                                      " innovation_limit")
+            self.tunables({name: low}, "tune.tunables")
+            self.tunables({name: high}, "tune.tunables")
+            if not low <= high:
+                raise ExperimentError(f"{where}: low {low:g} > high {high:g}; allowed: [low, high]")
+            bounds[name] = [float(low), float(high)]
+        u = t.uncertainty
+        self.physical_names(u.physical, "tune.uncertainty.physical")
+        where = "tune.uncertainty"
+        physical = {name: self.distribution(d, f"{where}.physical.{name}", positive=True)
+                    for name, d in u.physical.items()}
+        scaled = {"disturbance_amplitude": self.scale, "encoder_resolution": self.scale, "gyro_noise": self.scale,
+                  "disturbance_omega": 1.0, "measurement_delay": 1.0, "actuation_delay": 1.0}
+        others = {key: (self.distribution(getattr(u, key), f"{where}.{key}", factor)
+                        if getattr(u, key) is not None else None) for key, factor in scaled.items()}
+        disturbance = self.raw.plant.disturbance
+        if u.disturbance_amplitude is not None and not isinstance(
+                disturbance, (schema.ConstantDisturbance, schema.SineDisturbance, schema.StepDisturbance)):
+            raise ExperimentError(f"{where}.disturbance_amplitude: the plant's disturbance is {disturbance.kind!r};"
+                                  " allowed: with a constant, sine or step disturbance")
+        if u.disturbance_omega is not None and not isinstance(disturbance, schema.SineDisturbance):
+            raise ExperimentError(f"{where}.disturbance_omega: the plant's disturbance is {disturbance.kind!r};"
+                                  " allowed: with a sine disturbance")
+        if u.gyro_noise is not None and not isinstance(self.raw.sensors.gyro, schema.RateGyro):
+            raise ExperimentError(f"{where}.gyro_noise: the experiment has no gyro; allowed: with"
+                                  " sensors.gyro.kind = \"rate\"")
+        names = ["whole"] + (["after_startup"] if windows.startup is not None else []) + list(windows.named)
+        window = t.objective.window or ("after_startup" if windows.startup is not None else "whole")
+        if window not in names:
+            raise ExperimentError(f"tune.objective.window: {window!r} is not allowed; allowed: {', '.join(names)}")
+        kappa = [i for i, c in enumerate(controllers) if isinstance(c, schema.KappaLaw)]
+        index = t.controller if t.controller is not None else (kappa[0] if kappa else None)
+        if index is None or index not in kappa:
+            allowed = ", ".join(str(i) for i in kappa) or "none (the file has no kappa controller)"
+            raise ExperimentError(f"tune.controller: {index if index is not None else 'missing'} is not allowed;"
+                                  f" allowed: the index of a kappa controller ({allowed})")
+        return t.model_copy(update={
+            "tunables": bounds,
+            "uncertainty": u.model_copy(update={"physical": physical, **others}),
+            "objective": t.objective.model_copy(update={"window": window}),
+            "controller": index,
+        })
+
     # ------------------------------------------------------------------ all of it
     def experiment(self, name: str, source: str) -> Experiment:
         from kappa.sim.claims import CLAIM_SETS
@@ -542,6 +618,7 @@ class _Resolver:
             "sensors": self.sensors(raw.sensors, "sensors"),
             "controllers": self.controllers(base_tunables),
         })
+        config = config.model_copy(update={"tune": self.tune(raw.tune, windows, config.controllers)})
         experiment = Experiment(name, config, self.spec, source)
         from kappa.sim.experiment_run import check_reference
 

@@ -316,6 +316,87 @@ Controller = Annotated[
 CONTROLLER_KINDS = ("kappa", "unconstrained", "weighted", "nominal", "nmpc", "backstepping", "pid")
 
 
+# ----------------------------------------------------------------------------- tuning (kappa tune)
+class UniformDistribution(Strict):
+    """Every value in [low, high] equally likely."""
+
+    kind: Literal["uniform"]
+    low: Number
+    high: Number
+
+
+class NormalDistribution(Strict):
+    """Gaussian; draws of a quantity that cannot be negative are clipped at 0 (see sim.tuning.samples)."""
+
+    kind: Literal["normal"]
+    mean: Number
+    std: NonNegative
+
+
+Distribution = Annotated[Union[UniformDistribution, NormalDistribution], Field(discriminator="kind")]
+DISTRIBUTION_KINDS = ("uniform", "normal")
+
+
+class Uncertainty(Strict):
+    """What differs from one Monte Carlo sample to the next (each key optional).
+
+    physical: scale factors on the experiment's true plant by parameter name (1 = the plant as the
+    experiment states it); the rest replace the experiment's value: the disturbance's amplitude
+    (its value for a constant) [position unit/s^2] and a sine's omega [rad/s], the encoder's
+    resolution [position unit], the delays [s] and the gyro's noise [position unit/s]. Position-like
+    values are multiplied by position_scale, as everywhere in the file.
+    """
+
+    physical: dict[str, Distribution] = {}
+    disturbance_amplitude: Distribution | None = None
+    disturbance_omega: Distribution | None = None
+    encoder_resolution: Distribution | None = None
+    measurement_delay: Distribution | None = None
+    actuation_delay: Distribution | None = None
+    gyro_noise: Distribution | None = None
+
+
+class TuneObjective(Strict):
+    """The percentile over the samples of each sample's RMS tracking error in the window."""
+
+    percentile: Annotated[float, Field(gt=0, le=100)] = 95.0
+    window: str | None = None  # default: "after_startup" if windows.startup is given, else "whole"
+
+
+class TuneConstraints(Strict):
+    """Each optional; a number bounds the same percentile (over the samples) of that metric in the window.
+
+    torque_variation: total variation of the commanded torque per second [torque unit/s] (chatter);
+    observer_stable: the discrete ESO's error dynamics at the sample time have every eigenvalue
+    inside the unit circle (with this margin: spectral radius <= 1 - margin).
+    """
+
+    saturated_fraction: Annotated[float, Field(ge=0, le=1)] | None = None
+    rms_torque: NonNegative | None = None
+    torque_variation: NonNegative | None = None
+    observer_stable: bool = True
+    observer_margin: Annotated[float, Field(ge=0, lt=1)] = 0.0
+
+
+class Tune(Strict):
+    """`kappa tune`: which tunables to search (bounds within the spec's), over which uncertainty.
+
+    tunables: name -> [low, high]; the spec's tunables and the kappa law's innovation_limit.
+    controller: the index (in the file's list) of the kappa controller to tune; default the first.
+    """
+
+    tunables: Annotated[dict[str, Annotated[list[Number], Field(min_length=2, max_length=2)]],
+                        Field(min_length=1)]
+    uncertainty: Uncertainty = Uncertainty()
+    objective: TuneObjective = TuneObjective()
+    constraints: TuneConstraints = TuneConstraints()
+    samples: Annotated[int, Field(ge=1, le=100000)] = 64
+    trials: Annotated[int, Field(ge=1, le=100000)] = 40
+    seed: Seed = 0
+    sampler: Literal["tpe", "random"] = "tpe"
+    controller: Annotated[int, Field(ge=0)] | None = None
+
+
 # ----------------------------------------------------------------------------- the experiment
 class Windows(Strict):
     """Where metrics are scored besides the whole run: after a start-up time, and named windows."""
@@ -347,3 +428,4 @@ class ExperimentFile(Strict):
     controllers: Annotated[list[Controller], Field(min_length=1)]
     claims: str | None = None  # a claim set of sim.claims checked on the runs (the paper's files)
     plot: Literal["runs", "estimation"] = "runs"
+    tune: Tune | None = None  # what `kappa tune` searches, and over which uncertainty
