@@ -135,6 +135,18 @@ def controller_for(experiment: Experiment, index: int, innovation_limit=None) ->
     return _controller(experiment.spec, options), c
 
 
+_FUNCTIONS: dict[tuple, ca.Function] = {}
+
+
+def _cached(key: tuple, build) -> ca.Function:
+    """Mapped Functions by what they depend on: building the RK4 period costs more than a short batch."""
+    if key not in _FUNCTIONS:
+        if len(_FUNCTIONS) > 64:
+            _FUNCTIONS.clear()
+        _FUNCTIONS[key] = build()
+    return _FUNCTIONS[key]
+
+
 def _gyro_ticks(t: np.ndarray, rate_hz: float | None) -> np.ndarray:
     """Which control samples take a fresh gyro reading (sim.sensors.Gyro.read's schedule)."""
     if rate_hz is None:
@@ -209,7 +221,8 @@ def simulate_batch(experiment: Experiment, samples: MonteCarloSet, controller: i
     cols = np.arange(m)
 
     # mapped Functions on buffers
-    step = law.step.map("kappa_step_batch", "serial", m, [3, 4, 5, 6], [])  # r, rd, rdd, derived shared
+    step = _cached(("step", spec.hash, law.options, m),
+                   lambda: law.step.map("kappa_step_batch", "serial", m, [3, 4, 5, 6], []))  # r, rd, rdd, derived shared
     derived = np.ascontiguousarray(law.derived_values(values), dtype=float)
     state = np.zeros((m, 3))
     y_in, gyro_in = np.zeros(m), np.zeros(m)
@@ -218,7 +231,9 @@ def simulate_batch(experiment: Experiment, samples: MonteCarloSet, controller: i
     next_out, est_out = np.zeros((m, 3)), np.zeros((m, 3))
     controller_call = _Buffered(step, [state, y_in, gyro_in, *ref_in, derived],
                                 [u_out, kappa_out, next_out, u_unc_out, est_out])
-    period = period_function(experiment, plant_cfg, cfg.seeds, ts).map("period_batch", "serial", m, [2], [])
+    key = ("period", spec.hash, plant_cfg.disturbance.model_dump_json(), cfg.seeds.disturbance, plant_cfg.substeps, ts, m)
+    period = _cached(key, lambda: period_function(experiment, plant_cfg, cfg.seeds, ts).map(
+        "period_batch", "serial", m, [2], []))
     x = np.zeros((m, 2))
     u_in, t0_in, x_next = np.zeros(m), np.zeros(1), np.zeros((m, 2))
     plant_call = _Buffered(period, [x, u_in, t0_in, p, amplitude, omega], [x_next])
