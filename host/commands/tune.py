@@ -72,6 +72,9 @@ def register(sub) -> None:
     parser.add_argument("--result", type=Path, metavar="FILE", help="write the JSON object to FILE as well")
     parser.add_argument("--plot", type=Path, metavar="DIR", help="write pareto.png and distributions.png into DIR")
     parser.add_argument("--apply", action="store_true", help="set the tuned values on the board at --port")
+    parser.add_argument("--save", action="store_true",
+                        help="with --apply: also save them to the board's EEPROM (with --port sim each command boots"
+                             " a fresh emulated board: only what is saved carries over)")
     add_port_arguments(parser)
     parser.set_defaults(func=run)
 
@@ -105,6 +108,8 @@ def _sets(args: argparse.Namespace) -> list[str]:
 
 
 def _check_apply(args: argparse.Namespace, experiment) -> None:
+    if args.save and not args.apply:
+        raise UsageError("--save saves what --apply sets: give --apply too")
     if not args.apply:
         return
     if "innovation_limit" in experiment.config.tune.tunables:
@@ -203,6 +208,8 @@ def _apply(args: argparse.Namespace, experiment, tuned: dict[str, float]) -> dic
             except BoardRefused as exc:  # the board keeps its old value; say what was applied before
                 done = ", ".join(f"{k} = {v:g}" for k, v in applied.items()) or "nothing"
                 raise BoardRefused(f"--apply: {exc}; applied before it: {done}", exc.status, exc.value) from None
+        if args.save:
+            board.save()
     return applied
 
 
