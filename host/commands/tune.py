@@ -46,7 +46,9 @@ def _seed(text: str) -> int:
 def register(sub) -> None:
     parser = sub.add_parser("tune", help="tune the law's tunables robustly over Monte Carlo uncertainty",
                             description=__doc__.splitlines()[0])
-    parser.add_argument("scenario", metavar="EXPERIMENT", help="an experiment file (.toml or .json) with a [tune] table")
+    parser.add_argument("scenario", metavar="EXPERIMENT",
+                        help="an experiment file (.toml or .json) with a [tune] table, or a shipped example's name"
+                             " (lever_arm_robust)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", dest="sets",
                         help="change a key of the experiment (repeatable), e.g. --set tune.samples=200")
     parser.add_argument("--trials", type=_positive_int, help="candidates to evaluate (default: tune.trials)")
@@ -107,6 +109,14 @@ def _sets(args: argparse.Namespace) -> list[str]:
     return sets
 
 
+def _source(name: str):
+    """A file, or the name of a shipped example (sim/tuning/examples/NAME.toml)."""
+    from kappa.sim.tuning import EXAMPLES_DIR
+
+    example = EXAMPLES_DIR / f"{name}.toml"
+    return example if not Path(name).exists() and example.is_file() else name
+
+
 def _check_apply(args: argparse.Namespace, experiment) -> None:
     if args.save and not args.apply:
         raise UsageError("--save saves what --apply sets: give --apply too")
@@ -127,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
                                ("--result", args.result, "file")):
         if path is not None:
             check_destination(path, option, kind)
-    experiment = load_experiment(args.scenario, _sets(args))
+    experiment = load_experiment(_source(args.scenario), _sets(args))
     if experiment.config.tune is None:
         raise UsageError(f"{args.scenario}: the experiment has no [tune] table; allowed: a file with [tune] and"
                          " tune.tunables (README: kappa tune)")
@@ -221,9 +231,10 @@ def _print_summary(obj: dict, applied: dict | None) -> None:
     for name in obj["bounds"]:
         lo, hi = obj["bounds"][name]
         tuned = obj["tuned"][name] if obj["tuned"] else float("nan")
-        rows.append([name, f"{obj['default'][name]:.4g}", f"{tuned:.4g}", f"[{lo:g}, {hi:g}]",
-                     f"{applied[name]:.4g}" if applied and name in applied else ""])
-    print_table(f"{obj['experiment_name']}: tuned values", ["tunable", "default", "tuned", "bounds", "applied"], rows,
+        rows.append([name, f"{obj['default'][name]:.4g}", f"{tuned:.4g}", f"[{lo:g}, {hi:g}]"]
+                    + ([f"{applied[name]:.6g}" if name in applied else ""] if applied else []))
+    print_table(f"{obj['experiment_name']}: tuned values",
+                ["tunable", "default", "tuned", "bounds"] + (["applied"] if applied else []), rows,
                 right=("default", "tuned", "applied"))
 
     def fmt(x):
