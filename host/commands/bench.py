@@ -10,7 +10,8 @@
               "variants": {"<discretisation>-<plain|model>-observer": {...}}, ...},
      "host": {"float_step_ns", ...},
      "generate": {"float_s", "fixed_cold_s", "fixed_warm_s", ...: generate_benchmark},
-     "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason}}
+     "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason},
+     "tune": {"batch_sample_steps_per_s", "scalar_steps_per_s", "batch_to_scalar", ...: sim.tuning.bench}}
 
 so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
 cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside;
@@ -62,6 +63,9 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
         for numeric in ("float", "fixed"):
             avr.update(bench_avr.period_benchmark(spec, numeric))
     result["host"] = bench_avr.host_benchmark(spec)
+    from kappa.sim.tuning.bench import tune_benchmark  # kappa tune's batch against the scalar simulation
+
+    result["tune"] = tune_benchmark()
     result["generate"] = generate_benchmark(spec_name)
     if nmpc:
         try:

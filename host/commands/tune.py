@@ -67,7 +67,7 @@ def register(sub) -> None:
     where.add_argument("--workers", type=_positive_int, default=1, help="local worker processes (default 1)")
     where.add_argument("--dask", metavar="tcp://HOST:PORT", help="send the batches to this Dask scheduler")
     parser.add_argument("--batch-size", type=_positive_int, default=None,
-                        help="samples per task (default 32; the result does not depend on it)")
+                        help="samples per task (default 64; the result does not depend on it)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--out", type=Path, metavar="FILE",
                         help="write the experiment with the tuned values (JSON; kappa sim/sil/pil run it)")

@@ -8,7 +8,9 @@ scalar run of that sample without a second implementation of the law, the ESO or
 keep in step. Only the plant's physical values become an input (one column per sample) instead of
 constants folded in at build time, which can change the last bit of a product folded in a
 different order; the tests compare batch and scalar to 1e-12 (relative) for that reason and find
-them equal to a few ulp.
+them equal bit for bit. The mapped Functions run on CasADi's virtual machine, or (the default
+where a C compiler is found) compiled by `sim.tuning.compiled`, about five times faster, with the
+same bits.
 
 Semantics (those of `sim.simulate` and `sim.sensors`): samples at k Ts; the encoder rounds to the
 nearest count (half to even, as Python's round); the gyro is sampled at its rate and held, with
@@ -161,14 +163,34 @@ def _gyro_ticks(t: np.ndarray, rate_hz: float | None) -> np.ndarray:
     return ticks
 
 
+def padded_size(m: int) -> int:
+    """Batches run at a power of two >= m (at least 8) when compiled: few sizes, few compiles."""
+    size = 8
+    while size < m:
+        size *= 2
+    return size
+
+
 def simulate_batch(experiment: Experiment, samples: MonteCarloSet, controller: int,
-                   tunables: dict[str, float] | None = None, innovation_limit: float | None = None) -> BatchTrace:
+                   tunables: dict[str, float] | None = None, innovation_limit: float | None = None,
+                   compile: bool | None = None) -> BatchTrace:
     """Run the kappa controller `controller` of `experiment` on every sample of `samples` at once.
 
     tunables replace the controller's own (what a candidate of the search changes);
     innovation_limit replaces its option. Row i equals `sample_experiment(..., i, ...)` run by
-    `run_experiment` (see the module docstring for how closely).
+    `run_experiment` (see the module docstring for how closely). compile: the mapped Functions as
+    machine code (sim.tuning.compiled; None: when a C compiler is there), the batch padded to
+    `padded_size` with copies of its first sample (dropped from the result).
     """
+    from kappa.sim.tuning import compiled as native
+
+    use_native = native.compiler() is not None if compile is None else bool(compile)
+    if use_native and samples.size != padded_size(samples.size):
+        pad = list(range(samples.size)) + [0] * (padded_size(samples.size) - samples.size)
+        full = simulate_batch(experiment, samples.rows(pad), controller, tunables, innovation_limit, True)
+        k = samples.size
+        return BatchTrace(full.t, full.r, full.x1[:, :k], full.x2[:, :k], full.y[:, :k], full.u[:, :k],
+                          full.diverged[:k])
     cfg = experiment.config
     spec = experiment.spec
     law, c = controller_for(experiment, controller, innovation_limit)
@@ -221,8 +243,9 @@ def simulate_batch(experiment: Experiment, samples: MonteCarloSet, controller: i
     cols = np.arange(m)
 
     # mapped Functions on buffers
-    step = _cached(("step", spec.hash, law.options, m),
-                   lambda: law.step.map("kappa_step_batch", "serial", m, [3, 4, 5, 6], []))  # r, rd, rdd, derived shared
+    build = native.compiled if use_native else (lambda f: f)
+    step = _cached(("step", spec.hash, law.options, m, use_native),
+                   lambda: build(law.step.map("kappa_step_batch", "serial", m, [3, 4, 5, 6], [])))  # r, rd, rdd, derived shared
     derived = np.ascontiguousarray(law.derived_values(values), dtype=float)
     state = np.zeros((m, 3))
     y_in, gyro_in = np.zeros(m), np.zeros(m)
@@ -231,9 +254,10 @@ def simulate_batch(experiment: Experiment, samples: MonteCarloSet, controller: i
     next_out, est_out = np.zeros((m, 3)), np.zeros((m, 3))
     controller_call = _Buffered(step, [state, y_in, gyro_in, *ref_in, derived],
                                 [u_out, kappa_out, next_out, u_unc_out, est_out])
-    key = ("period", spec.hash, plant_cfg.disturbance.model_dump_json(), cfg.seeds.disturbance, plant_cfg.substeps, ts, m)
-    period = _cached(key, lambda: period_function(experiment, plant_cfg, cfg.seeds, ts).map(
-        "period_batch", "serial", m, [2], []))
+    key = ("period", spec.hash, plant_cfg.disturbance.model_dump_json(), cfg.seeds.disturbance, plant_cfg.substeps, ts, m,
+           use_native)
+    period = _cached(key, lambda: build(period_function(experiment, plant_cfg, cfg.seeds, ts).map(
+        "period_batch", "serial", m, [2], [])))
     x = np.zeros((m, 2))
     u_in, t0_in, x_next = np.zeros(m), np.zeros(1), np.zeros((m, 2))
     plant_call = _Buffered(period, [x, u_in, t0_in, p, amplitude, omega], [x_next])

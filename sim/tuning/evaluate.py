@@ -28,7 +28,7 @@ from kappa.sim.tuning.objective import METRICS, sample_metrics
 from kappa.sim.tuning.samples import MonteCarloSet
 
 #: Samples per task: small enough to spread over workers, large enough that the mapped step pays.
-DEFAULT_BATCH_SIZE = 32
+DEFAULT_BATCH_SIZE = 64
 
 _EXPERIMENTS: dict[str, Experiment] = {}
 

@@ -96,6 +96,14 @@ CASES = [
     (["serve", "--tcp", "70000"], USAGE, "argument --tcp: 70000 is out of range"),
     (["serve", "--eeprom", f"{UNWRITABLE}/e.bin", "--duration", "1"], USAGE, "--eeprom"),
     (["serve", "--plant", "--plant-disturbance", "inf", "1"], USAGE, "argument --plant-disturbance: inf"),
+    # tune: the experiment, its [tune] table, outputs, numbers, where it runs
+    (["tune", "nowhere.toml"], USAGE, "no experiment 'nowhere.toml'"),
+    (["tune", "fig4"], USAGE, "the experiment has no [tune] table"),
+    (["tune", "lever_arm_robust", "--plot", "afile"], USAGE, "--plot afile: exists and is not a folder"),
+    (["tune", "lever_arm_robust", "--out", "afile/x.json"], USAGE, "--out afile/x.json: afile is a file"),
+    (["tune", "lever_arm_robust", "--trials", "0"], USAGE, "argument --trials: 0 is not allowed"),
+    (["tune", "lever_arm_robust", "--workers", "2", "--dask", "tcp://127.0.0.1:1"], USAGE, "not allowed with"),
+    (["tune", "lever_arm_robust", "--tunable", "sample_time=0.001:0.002"], USAGE, "tune.tunables.sample_time"),
     # bench, demo
     (["bench", "--spec", "nowhere.py"], USAGE, "no spec 'nowhere.py'"),
     (["demo", "--out", "afile/x"], USAGE, "--out afile/x: afile is a file, not a folder"),

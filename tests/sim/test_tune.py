@@ -109,20 +109,26 @@ OPTIONS = [
 ]
 
 
+@pytest.mark.parametrize("compile", [False, True], ids=["casadi-vm", "compiled"])
 @pytest.mark.parametrize("options", OPTIONS)
-def test_batch_equals_scalar_per_sample(tmp_path, options):
+def test_batch_equals_scalar_per_sample(tmp_path, options, compile):
     """Every sample of a batch against `run_experiment` of that sample (the scalar kappa sim path),
     with every uncertain quantity drawn (both delays, encoder, gyro noise, disturbance, plant).
 
     Tolerance 1e-12 relative to the signal's size: the batch's plant takes its physical values as an
     input instead of folded constants, which may change the last bit of a product; measured: 0
-    (bit for bit) for every option here. Numerics: the batch is the float64 Python reference only;
+    (bit for bit) for every option here, on CasADi's virtual machine and compiled (sim.tuning.compiled;
+    skipped without a C compiler). Numerics: the batch is the float64 Python reference only;
     the C back ends are checked against that reference elsewhere (tests/codegen, tests/fixed).
     """
+    from kappa.sim.tuning import compiled
+
+    if compile and compiled.compiler() is None:
+        pytest.skip(f"no compiled batch: {compiled.why_not}")
     experiment = lever(tmp_path, options=options)
     samples = draw(experiment.config.tune.uncertainty, 4, seed=11)
     assert len(set(np.round(samples.values["measurement_delay"] / 0.002))) > 1  # the delays differ by sample
-    batch = simulate_batch(experiment, samples, 0)
+    batch = simulate_batch(experiment, samples, 0, compile=compile)
     for i in range(samples.size):
         trace = run_experiment(sample_experiment(experiment, samples, i, 0)).runs[0].trace
         for name in ("x1", "x2", "y", "u"):
@@ -270,3 +276,26 @@ def test_observer_spectral_radius(tmp_path, form):
     t = experiment.spec.tunable_values({**c.tunables, "observer_eps": 0.005, "sample_time": 0.02})
     radius = float(np.max(np.abs(np.linalg.eigvals(observer_matrix(law, law.derived_values(t))))))
     assert (radius > 1.0) == (form == "euler"), radius
+
+
+@pytest.mark.slow
+def test_lever_arm_example_improves_on_a_fresh_set_within_constraints():
+    """The issue's case: the lever arm with r1 and r2 each +-20 %, the paper's disturbance with unknown
+    amplitude and frequency, the 0.3 deg encoder, a noisy gyro (sim/tuning/examples/lever_arm_robust.toml),
+    12 trials x 16 samples (seed 1; fresh set seed 2, 16 samples).
+
+    Measured: P95 RMS error (after start-up) 4.21e-3 rad with the defaults (h 0.2 s, eps 0.02 s),
+    1.72e-3 rad tuned (h 0.062 s, eps 0.042 s), i.e. 0.41 of the default's; saturated fraction 0,
+    torque variation P95 10.9 N m/s (limit 20), ESO spectral radius 0.953. Asserted: tuned <= 0.7 of
+    the default (margin for a different draw order of the sampler on another optuna version) and
+    every constraint met on the fresh set.
+    """
+    from kappa.sim.tuning import EXAMPLES_DIR
+
+    experiment = load_experiment(EXAMPLES_DIR / "lever_arm_robust.toml")
+    result = Tuner(experiment).run(trials=12, samples=16)
+    default, tuned = result.fresh["default"], result.fresh["tuned"]
+    assert tuned.objective <= 0.7 * default.objective, (tuned.objective, default.objective)
+    assert tuned.percentiles["saturated_fraction"] <= 0.05
+    assert tuned.percentiles["torque_variation"] <= 20.0
+    assert tuned.observer_radius < 1.0
