@@ -59,11 +59,14 @@ def compiled(function: ca.Function) -> ca.Function:
     library = folder / f"{name}-{digest}.so"
     if not library.is_file():
         folder.mkdir(parents=True, exist_ok=True)
-        src = folder / f"{name}-{digest}.c"
+        src = folder / f".{name}-{digest}.{os.getpid()}.c"  # per process: workers may compile at once
         src.write_text(source)
         part = folder / f".{library.name}.{os.getpid()}.part"
-        done = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-o", str(part), str(src), "-lm"],
-                              capture_output=True, text=True, timeout=300)
+        try:
+            done = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-o", str(part), str(src), "-lm"],
+                                  capture_output=True, text=True, timeout=300)
+        finally:
+            src.unlink(missing_ok=True)
         if done.returncode != 0:
             part.unlink(missing_ok=True)
             why_not = f"{cc} failed: {done.stderr.strip().splitlines()[-1] if done.stderr.strip() else done.returncode}"

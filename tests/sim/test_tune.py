@@ -137,6 +137,59 @@ def test_batch_equals_scalar_per_sample(tmp_path, options, compile):
             assert np.max(np.abs(rows - scalar)) <= 1e-12 * scale, (name, i)
 
 
+DISTURBANCES = [
+    ("lever_arm", '{ kind = "csv", file = "d.csv" }', ""),
+    ("lever_arm", '{ kind = "noise", std = 0.5, bandwidth_hz = 5.0 }', ""),
+    ("msd", '{ kind = "step", amplitude = 2.0, time = 0.3 }', "disturbance_amplitude = { kind = 'uniform', low = -4.0, high = 4.0 }"),
+    ("msd", '{ kind = "constant", value = 1.0 }', "disturbance_amplitude = { kind = 'normal', mean = 1.0, std = 0.5 }"),
+]
+
+
+@pytest.mark.parametrize("compile", [False, True], ids=["casadi-vm", "compiled"])
+@pytest.mark.parametrize("plant, disturbance, extra", DISTURBANCES, ids=["csv", "noise", "msd-step", "msd-constant"])
+def test_batch_equals_scalar_for_each_disturbance_and_a_plant_in_metres(tmp_path, plant, disturbance, extra, compile):
+    """The other disturbance kinds (a CSV table: an MX interpolant; band-limited noise; step and
+    constant with a drawn amplitude) and the mass-spring-damper (m, N, no gyro): batch = scalar to
+    1e-12 relative (measured: bit for bit)."""
+    from kappa.sim.tuning import compiled
+
+    if compile and compiled.compiler() is None:
+        pytest.skip(f"no compiled batch: {compiled.why_not}")
+    t = np.linspace(0.0, 1.0, 11)
+    (tmp_path / "d.csv").write_text("t,d\n" + "\n".join(f"{float(a)!r},{float(np.sin(3 * a))!r}" for a in t))
+    spec = "lever_arm" if plant == "lever_arm" else str(SPECS / "mass_spring_damper.py")
+    scale = {"lever_arm": ("r1", 0.5, "gyro = { kind = 'rate', noise = 0.02 }"), "msd": ("k", 0.03, "gyro = { kind = 'none' }")}
+    name, target, gyro = scale[plant]
+    (tmp_path / "e.toml").write_text(f"""
+spec = "{spec}"
+duration = 0.5
+[reference]
+kind = "point_to_point"
+target = {target}
+move_time = 0.3
+[plant]
+disturbance = {disturbance}
+[sensors]
+{gyro}
+[[controllers]]
+kind = "kappa"
+[tune]
+tunables = {{ prediction_time = [0.1, 0.3] }}
+[tune.uncertainty]
+physical = {{ {name} = {{ kind = "uniform", low = 0.8, high = 1.2 }} }}
+{extra}
+""")
+    experiment = load_experiment(tmp_path / "e.toml")
+    samples = draw(experiment.config.tune.uncertainty, 3, seed=2)
+    batch = simulate_batch(experiment, samples, 0, compile=compile)
+    for i in range(samples.size):
+        trace = run_experiment(sample_experiment(experiment, samples, i, 0)).runs[0].trace
+        for key in ("x1", "u"):
+            scalar = getattr(trace, key)
+            scale_i = max(1.0, float(np.max(np.abs(scalar))))
+            assert np.max(np.abs(getattr(batch, key)[:, i] - scalar)) <= 1e-12 * scale_i, (key, i)
+
+
 # ----------------------------------------------------------------------------- the objective
 def test_objective_against_numpy_from_scalar_runs(tmp_path):
     """P95 of the per-sample RMS error in the window, computed by numpy from M scalar runs, and the
