@@ -94,17 +94,33 @@ class Evaluator:
 
 
 class LocalEvaluator(Evaluator):
-    """K worker processes on this machine."""
+    """K worker processes on this machine. A worker that dies breaks the pool: a new pool runs the
+    candidate's tasks again (at most `restarts` times per candidate), so it costs only time."""
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, restarts: int = 2) -> None:
         if workers < 1:
             raise ValueError(f"--workers {workers}: allowed: 1 or more")
-        self.workers = workers
+        self.workers, self.restarts = workers, restarts
         self.description = f"{workers} local worker processes"
-        self._pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"))
+        self.pools_started = 0
+        self._pool = self._new_pool()
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        self.pools_started += 1
+        return ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
 
     def map(self, tasks: list[Task]) -> list[dict[str, np.ndarray]]:
-        return list(self._pool.map(run_task, tasks))
+        from concurrent.futures.process import BrokenProcessPool
+
+        for attempt in range(self.restarts + 1):
+            try:
+                return list(self._pool.map(run_task, tasks))
+            except BrokenProcessPool:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                if attempt == self.restarts:
+                    raise
+                self._pool = self._new_pool()
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

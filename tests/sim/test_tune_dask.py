@@ -156,3 +156,35 @@ def test_same_result_on_1_and_2_local_workers_and_dask(tmp_path, cluster):
     assert workers[1].poll() is not None and left == 1  # the worker is gone; its tasks ran elsewhere
     assert killing.killed_with_pending is not None and killing.killed_with_pending > 0
     assert after_kill == one
+
+
+class KillingPool(LocalEvaluator):
+    """Kills one of its worker processes once the first task of the second candidate is done."""
+
+    def __init__(self) -> None:
+        super().__init__(2)
+        self.calls = 0
+
+    def map(self, tasks):
+        self.calls += 1
+        if self.calls != 2:
+            return super().map(tasks)
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        from kappa.sim.tuning.evaluate import run_task
+
+        futures = [self._pool.submit(run_task, t) for t in tasks]
+        wait(futures, timeout=120, return_when=FIRST_COMPLETED)
+        victim = next(iter(self._pool._processes.values()))  # the pool's own worker process
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.join(timeout=20)
+        return super().map(tasks)  # the broken pool is replaced and the candidate run again
+
+
+def test_a_local_worker_killed_mid_run_costs_only_time(tmp_path):
+    experiment = _experiment(tmp_path)
+    one = _fingerprint(Tuner(experiment, evaluator=Evaluator(), batch_size=BATCH).run(**RUN))
+    with KillingPool() as pool:
+        after_kill = _fingerprint(Tuner(experiment, evaluator=pool, batch_size=BATCH).run(**RUN))
+        assert pool.pools_started == 2
+    assert after_kill == one
