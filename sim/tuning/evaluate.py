@@ -129,13 +129,15 @@ class LocalEvaluator(Evaluator):
 class DaskEvaluator(Evaluator):
     """A Dask distributed scheduler at `address` (tcp://HOST:PORT) and its workers."""
 
-    def __init__(self, address: str, timeout_s: float = 30.0) -> None:
+    def __init__(self, address: str, timeout_s: float = 10.0) -> None:
         from distributed import Client
 
         try:
             self._client = Client(address, timeout=timeout_s)
         except OSError as exc:
             raise ConnectionError(f"--dask {address}: no Dask scheduler answered ({exc})") from None
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"--dask {address}: {exc}; allowed: tcp://HOST:PORT") from None
         self.description = f"Dask scheduler {address}"
 
     def map(self, tasks: list[Task]) -> list[dict[str, np.ndarray]]:
