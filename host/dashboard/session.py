@@ -159,6 +159,8 @@ class BoardSession:
         self._last_relay = 0.0
         self._next_counters = 0.0
         self.heartbeats_relayed = 0
+        self.last_relay_t_ms: float | None = None    # board time of the last frame before the last relayed life sign
+        self.armed_edges: deque[dict] = deque(maxlen=50)   # the armed bit's changes, by board time
         self.params_version = 0
         self._params: dict[str, dict] = {r["name"]: r for r in parameter_rows(board)}
         self.watch.params = {name: r["value"] for name, r in self._params.items()}
@@ -255,14 +257,21 @@ class BoardSession:
         with self._lock:
             self._pages += 1
             self._last_alive = time.monotonic()
+        self._page_event("a page connected")
 
     def page_closed(self) -> None:
         """A page's connection closed; the last one to go disarms the board at once."""
         with self._lock:
             self._pages = max(0, self._pages - 1)
             last = self._pages == 0
-        if last and self.armed:
+        armed = self.armed
+        self._page_event("the last page closed" + (": DISARM sent" if armed else "") if last else "a page closed")
+        if last and armed:
             self.submit(lambda board: board.disarm(), guard=False)
+
+    def _page_event(self, text: str) -> None:
+        """On the pages' event list only (a recording's events are the board's)."""
+        self.events.event(self.clock(), "page", "", None, text, None, self.state, self.latest.get("t_ms"))
 
     def page_alive(self) -> None:
         """A page's life sign (its answer to an update): relayed to the board as a heartbeat."""
@@ -293,6 +302,7 @@ class BoardSession:
             self.board.heartbeat()
         self._last_relay = now
         self.heartbeats_relayed += 1
+        self.last_relay_t_ms = self.latest.get("t_ms")
 
     # ------------------------------------------------------------------ frames
     def _on_frame(self, f: Frame) -> None:
@@ -309,6 +319,9 @@ class BoardSession:
             return
         self.gaps.feed(f.seq)
         self.watch.telemetry(f, values)
+        if self.state is None or (self.state ^ f["state"]) & ARMED:
+            self.armed_edges.append({"t_ms": values.get("t_ms"), "armed": bool(f["state"] & ARMED),
+                                     "t_host_s": round(self.clock(), 3), "state": f["state"]})
         self.state = f["state"]
         self.latest = values
         t_ms = float(values.get("t_ms", 0.0))
@@ -467,6 +480,7 @@ class BoardSession:
             "duty_saturated": self.duty_saturated, "duty": self.duty_last,
             "counters": counters, "load": load, "retries": self.board.retry_count,
             "pages": self._pages, "heartbeats_relayed": self.heartbeats_relayed,
+            "last_relay_t_ms": self.last_relay_t_ms, "armed_edges": list(self.armed_edges),
             "link_error": self.link_error,
             "recording": self.recordings.status() if self.recordings is not None else None,
         }
