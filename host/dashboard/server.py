@@ -19,8 +19,10 @@ the board refuses is answered 200 with the board's reason, so the page can show 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
+import signal
 import socket
 import threading
 from importlib import resources
@@ -293,6 +295,33 @@ def bind(host: str, port: int) -> socket.socket:
     return sock
 
 
+def _server_class():
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        """uvicorn's server, but Ctrl-C and SIGTERM only stop it: uvicorn raises the signal again
+        after its shutdown, which would end the process before the dashboard disarms the board,
+        finishes a recording and closes the link (Dashboard.run_forever's `finally`)."""
+
+        @contextlib.contextmanager
+        def capture_signals(self):
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            previous = {sig: signal.signal(sig, self.handle_exit) for sig in (signal.SIGINT, signal.SIGTERM)}
+            try:
+                yield
+            finally:
+                for sig, handler in previous.items():
+                    signal.signal(sig, handler)
+
+    return Server
+
+
+def _Server(config):  # noqa: N802: a class made on first use (uvicorn is imported lazily)
+    return _server_class()(config)
+
+
 class DashboardServer:
     """uvicorn serving `create_app(session, guard)` on an already bound socket; `run()` in this
     thread (Ctrl-C and SIGTERM stop it when that is the main thread) or `start()` in a thread."""
@@ -304,7 +333,7 @@ class DashboardServer:
         config = uvicorn.Config(create_app(session, guard), log_level="warning", access_log=False, lifespan="off",
                                 ws="websockets-sansio", ws_ping_interval=5.0, ws_ping_timeout=10.0,
                                 ws_per_message_deflate=False, timeout_graceful_shutdown=2)
-        self.server = uvicorn.Server(config)
+        self.server = _Server(config)
         self._thread: threading.Thread | None = None
 
     def run(self) -> None:

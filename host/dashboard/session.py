@@ -159,8 +159,14 @@ class BoardSession:
         self._last_relay = 0.0
         self._next_counters = 0.0
         self.heartbeats_relayed = 0
-        self.last_relay_t_ms: float | None = None    # board time of the last frame before the last relayed life sign
-        self.armed_edges: deque[dict] = deque(maxlen=50)   # the armed bit's changes, by board time
+        # board time when the last life sign was relayed: the newest frame's t_ms plus the host time
+        # since it arrived (the frame's own age would otherwise count as part of a heartbeat's delay)
+        self.last_relay_t_ms: float | None = None
+        self._latest_arrival = 0.0              # host time (monotonic) the newest telemetry frame arrived
+        self._counters_sent: float | None = None
+        self.link_rtt_ms: float | None = None   # the last COUNTERS_REQUEST -> COUNTERS round trip, host time
+        # the armed bit's changes: board time, and the board time of the last life sign relayed before
+        self.armed_edges: deque[dict] = deque(maxlen=50)
         self.params_version = 0
         self._params: dict[str, dict] = {r["name"]: r for r in parameter_rows(board)}
         self.watch.params = {name: r["value"] for name, r in self._params.items()}
@@ -297,12 +303,14 @@ class BoardSession:
             return
         if now >= self._next_counters:
             self.board.send("counters_request")     # answered in _on_frame, never waited for
+            self._counters_sent = now
             self._next_counters = now + COUNTERS_EVERY_S
         else:
             self.board.heartbeat()
         self._last_relay = now
         self.heartbeats_relayed += 1
-        self.last_relay_t_ms = self.latest.get("t_ms")
+        t_ms = self.latest.get("t_ms")
+        self.last_relay_t_ms = None if t_ms is None else t_ms + 1000.0 * (now - self._latest_arrival)
 
     # ------------------------------------------------------------------ frames
     def _on_frame(self, f: Frame) -> None:
@@ -314,6 +322,9 @@ class BoardSession:
                 self.gaps.last = None             # a reset board numbers its frames from 0 again
             self.gaps.feed(f.seq)
             if f.name == "counters":
+                if self._counters_sent is not None:
+                    self.link_rtt_ms = 1000.0 * (time.monotonic() - self._counters_sent)
+                    self._counters_sent = None
                 self.watch.counters_frame(f)
                 self.counters = dict(f.fields)
             return
@@ -321,9 +332,11 @@ class BoardSession:
         self.watch.telemetry(f, values)
         if self.state is None or (self.state ^ f["state"]) & ARMED:
             self.armed_edges.append({"t_ms": values.get("t_ms"), "armed": bool(f["state"] & ARMED),
-                                     "t_host_s": round(self.clock(), 3), "state": f["state"]})
+                                     "t_host_s": round(self.clock(), 3), "state": f["state"],
+                                     "last_relay_t_ms": self.last_relay_t_ms, "link_rtt_ms": self.link_rtt_ms})
         self.state = f["state"]
         self.latest = values
+        self._latest_arrival = time.monotonic()
         t_ms = float(values.get("t_ms", 0.0))
         self._recent_ms.append(t_ms)
         while self._recent_ms and (self._recent_ms[0] < t_ms - RATE_WINDOW_MS or self._recent_ms[0] > t_ms):
@@ -481,6 +494,7 @@ class BoardSession:
             "counters": counters, "load": load, "retries": self.board.retry_count,
             "pages": self._pages, "heartbeats_relayed": self.heartbeats_relayed,
             "last_relay_t_ms": self.last_relay_t_ms, "armed_edges": list(self.armed_edges),
+            "link_rtt_ms": self.link_rtt_ms,
             "link_error": self.link_error,
             "recording": self.recordings.status() if self.recordings is not None else None,
         }

@@ -101,6 +101,8 @@ def dash(tmp_path_factory):
 @pytest.fixture
 def page(dash):
     """A fresh headless Chromium on the dashboard, the board disarmed and at its defaults after."""
+    if dash.state()["status"]["faults"]:          # a test before failed with a fault latched: DISARM clears it
+        dash.request("POST", "/api/disarm")
     with browser.chromium() as driver:
         driver.get(dash.url)
         browser.wait_for(driver, "window.kappa && window.kappa.stats.connected && window.kappa.plots.angle", 60)
@@ -174,7 +176,8 @@ def test_a_slider_changes_the_board_parameter_and_the_plotted_response(dash, pag
     for name, value in (("reference_mode", 1), ("reference_amplitude", 1.0), ("reference_frequency", 1.0)):
         assert set_on_page(page, name, value)["ok"]
     arm(page, dash)
-    time.sleep(2.5)
+    t_arm = [e for e in dash.state()["status"]["armed_edges"] if e["armed"]][-1]["t_ms"] / 1000.0
+    dash.wait_state(lambda s: s["t_ms"] / 1000.0 > t_arm + 3.0, what="three board seconds armed")
     before = page.execute_script("return {t: window.kappa.data.t.slice(), u: window.kappa.data.u.slice(),"
                                  " e: window.kappa.data.e.slice()}")
     assert np.max(np.abs(before["u"])) > 0.5          # the default limit 0.98 lets the law use more than 0.3
@@ -193,7 +196,9 @@ def test_a_slider_changes_the_board_parameter_and_the_plotted_response(dash, pag
     assert np.max(np.abs(u[late])) > 0.29                             # and uses it: the law saturates there
     assert np.allclose(np.array(after["hi"], dtype=float)[late], 0.3, atol=1e-6)   # the plotted limit line
     # and the plotted tracking error grows: the arm can no longer follow the 1 Hz sine
-    e_before = np.array(before["e"], dtype=float)[np.array(before["t"]) > before["t"][-1] - 1.0]
+    t_before = np.array(before["t"])
+    e_before = np.array(before["e"], dtype=float)[(t_before > before["t"][-1] - 1.0) & (t_before > t_arm + 2.0)]
+    assert len(e_before) > 50            # a settled second of tracking, armed, before the change
     e_after = np.array(after["e"], dtype=float)[t > t[-1] - 1.0]
     assert np.sqrt(np.mean(e_after**2)) > 2 * np.sqrt(np.mean(e_before**2)), (e_before, e_after)
     page.find_element("id", "disarm").click()
@@ -255,7 +260,9 @@ setTimeout(() => document.getElementById("f").submit(), 1500);
 
 @needs_browser
 def test_state_changing_requests_need_the_token_and_the_origin(dash):
-    assert not dash.state()["status"]["armed"]
+    before = dash.state()
+    assert not before["status"]["armed"]
+    arms_before = sum(e["kind"] == "arm" for e in before["events"])     # earlier tests of the module armed
     # no token, a wrong token, another Origin, no Origin, another Host: refused, and nothing armed
     for kwargs in ({"token": None}, {"token": "x" * 32}, {"origin": "http://evil.example"},
                    {"origin": "http://127.0.0.1:1"}, {"origin": None}):
@@ -281,7 +288,8 @@ def test_state_changing_requests_need_the_token_and_the_origin(dash):
     assert "ws open" not in results, results
     assert "fetch 200" not in results, results
     state = dash.state()
-    assert not state["status"]["armed"] and not any(e["kind"] == "arm" for e in state["events"]), state["status"]
+    assert not state["status"]["armed"], state["status"]
+    assert sum(e["kind"] == "arm" for e in state["events"]) == arms_before, state["events"]
     assert dash.board_value("torque_limit") == pytest.approx(0.98)
     # with both, the request goes through (the same call a page makes)
     status, body = dash.request("POST", "/api/param", {"name": "torque_limit", "value": 0.98})
@@ -313,10 +321,21 @@ def test_closing_the_page_disarms_the_board_within_its_heartbeat_timeout(dash):
         state = dash.wait_state(lambda s: not s["armed"], what="disarmed by its heartbeat timeout")
         assert "fault_heartbeat" in state["status"]["state_names"]
         assert state["status"]["pages"] == 1                  # the connection is still open: only the heartbeat stopped
-        last_heartbeat_ms = state["status"]["last_relay_t_ms"]
         off = [e for e in state["status"]["armed_edges"] if not e["armed"]][-1]
+        last_heartbeat_ms = off["last_relay_t_ms"]         # the last life sign relayed before the board disarmed
         waited = off["t_ms"] - last_heartbeat_ms
-        assert 1000 * timeout_s - 2 * 1000 * TELEMETRY_S <= waited <= bound_ms, (last_heartbeat_ms, off)
+        # The board disarms once more than heartbeat_timeout / Ts periods passed since it last heard
+        # a frame (firmware/src/control.c): timeout + one period after the heartbeat arrived. Seen
+        # from here, add the first disarmed frame's lateness (under one telemetry period) and the
+        # heartbeat's way to the board (at most the link's measured round trip, COUNTERS_REQUEST ->
+        # COUNTERS, the last one before the board disarmed); the lower bound allows one telemetry
+        # period for the board time estimate.
+        rtt_ms = off["link_rtt_ms"]
+        assert rtt_ms is not None and rtt_ms > 0, off
+        print(f"hang: disarmed {waited:.1f} ms of board time after the last heartbeat (timeout"
+              f" {1000 * timeout_s:g} ms, link round trip at most {rtt_ms:.1f} ms)")
+        assert 1000 * (timeout_s - TELEMETRY_S) <= waited <= 1000 * (timeout_s + TS_S + TELEMETRY_S) + rtt_ms, \
+            (last_heartbeat_ms, off, rtt_ms)
         browser.wait_for(driver, "window.kappa.stats.updates > 0 && window.kappa.status.faults.length > 0", 60)
         assert "fault_heartbeat" in driver.find_element("id", "banner-fault").text
         driver.find_element("id", "disarm").click()          # clears the latched fault
