@@ -96,6 +96,15 @@ CASES = [
     (["serve", "--tcp", "70000"], USAGE, "argument --tcp: 70000 is out of range"),
     (["serve", "--eeprom", f"{UNWRITABLE}/e.bin", "--duration", "1"], USAGE, "--eeprom"),
     (["serve", "--plant", "--plant-disturbance", "inf", "1"], USAGE, "argument --plant-disturbance: inf"),
+    # dashboard: checked before any board is opened
+    (["dashboard", "--port", "sim", "--http", "70000"], USAGE, "argument --http: 70000 is out of range"),
+    (["dashboard", "--port", "sim", "--duration", "-1"], USAGE, "argument --duration: -1 is out of range"),
+    (["dashboard", "--port", "sim", "--foxglove", "99999"], USAGE, "argument --foxglove: 99999 is out of range"),
+    (["dashboard", "--port", "sim", "--record-dir", "afile/x"], USAGE, "--record-dir afile/x: afile is a file"),
+    (["dashboard", "--port", "sim", "--record-dir", UNWRITABLE], USAGE, "cannot write into /proc"),
+    (["dashboard", "--port", "sim", "--host", "0.0.0.0"], USAGE, "--host '0.0.0.0': give the one address"),
+    (["dashboard"], USAGE, "no port: give --port"),
+    (["dashboard", "--port", "/dev/ttyKAPPA0"], RUNTIME, "no serial port /dev/ttyKAPPA0"),
     # bench, demo
     (["bench", "--spec", "nowhere.py"], USAGE, "no spec 'nowhere.py'"),
     (["demo", "--out", "afile/x"], USAGE, "--out afile/x: afile is a file, not a folder"),
