@@ -167,6 +167,17 @@ def test_page_loads_without_console_errors_and_plots_at_20_hz_while_armed(dash, 
     state = dash.state()["status"]
     assert state["telemetry_rate_hz"] == pytest.approx(100.0, rel=0.05)
     assert state["load"]["step_cycles"] > 0 and 0 < state["load"]["step_load"] < 1
+    # arm and disarm: the page shows the board's armed bit (from its telemetry frames), both ways
+    browser.wait_for(page, "document.getElementById('armed-state').textContent === 'ARMED'", 10)
+    assert page.find_element("id", "arm").get_attribute("disabled") is not None
+    page.find_element("id", "disarm").click()
+    state = dash.wait_state(lambda s: not s["armed"], what="disarmed")
+    browser.wait_for(page, "document.getElementById('armed-state').textContent === 'disarmed'", 10)
+    assert page.find_element("id", "arm").get_attribute("disabled") is None
+    off = state["status"]["armed_edges"][-1]
+    assert not off["armed"] and not state["status"]["faults"]          # a disarm asked for, not a fault
+    kinds = [e["kind"] for e in state["events"] if e["kind"] in ("arm", "disarm")]
+    assert kinds[-2:] == ["arm", "disarm"], state["events"]
     assert browser.console_errors(page) == []
 
 
@@ -379,3 +390,21 @@ def test_a_recording_made_from_the_page_reads_back_with_telemetry_plot(dash, pag
     assert dash.board_value("prediction_time") == pytest.approx(0.15)
     assert set_on_page(page, "prediction_time", 0.2)["ok"]
     assert np.all(np.abs(cap.columns["u"]) <= 0.98)
+    # the same as CSV: what `kappa telemetry capture --out x.csv` writes, read by the same reader
+    from selenium.webdriver.support.ui import Select
+
+    Select(page.find_element("id", "rec-format")).select_by_value("csv")
+    page.find_element("id", "rec-name").clear()
+    page.find_element("id", "rec-name").send_keys("as-csv")
+    page.execute_script("window.kappa.lastRecording = null")
+    page.find_element("id", "rec-start").click()
+    t0 = dash.wait_state(lambda s: s["recording"] is not None, what="recording")["status"]["t_ms"]
+    dash.wait_state(lambda s: s["t_ms"] - t0 >= 1000, what="one board second")
+    page.find_element("id", "rec-stop").click()
+    saved = browser.wait_for(page, "window.kappa.lastRecording", 30)
+    csv_path = dash.record_dir / "as-csv.csv"
+    assert saved["file"] == str(csv_path)
+    cap = read_capture(csv_path)
+    assert cap.complete and not cap.problems and len(cap) == saved["frames"] >= 90
+    t_ms = cap.columns["t_ms"]
+    assert len(cap) == pytest.approx((t_ms[-1] - t_ms[0]) / (1000 * TELEMETRY_S) + 1, abs=1)
