@@ -6,9 +6,11 @@ cd "$(dirname "$0")/.."
 
 # arduino-core-avr: optiboot, the UNO's bootloader, for flashing the emulated board end to end
 APT_PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev avrdude arduino-core-avr clang libfuzzer-14-dev)
+# chromium and its chromedriver: kappa dashboard's tests drive the page in headless Chromium
+BROWSER_PACKAGES=(chromium chromium-driver)
 
 missing=()
-for pkg in "${APT_PACKAGES[@]}"; do
+for pkg in "${APT_PACKAGES[@]}" "${BROWSER_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
 done
 if ((${#missing[@]})); then
@@ -20,7 +22,8 @@ if ((${#missing[@]})); then
   else
     echo "setup: missing Debian packages: ${missing[*]}" >&2
     echo "setup: run as root: apt-get install -y ${missing[*]}" >&2
-    echo "setup: (continuing; tests that need them will say they are skipped and why)" >&2
+    echo "setup: (continuing; tests that need them will say they are skipped and why:" >&2
+    echo "setup:  without chromium and chromium-driver, tests/host/test_dashboard.py skips)" >&2
   fi
 fi
 

@@ -43,6 +43,7 @@ NOT_RUN = {
                                               " next armed capture run away",
     "kappa serve": "runs until Ctrl-C; the board this test talks to is one (the fixture starts it)",
     "kappa serve --plant": "runs until Ctrl-C; the board this test talks to is this one",
+    "kappa dashboard --port sim --plant": "runs until Ctrl-C (tests/host/test_dashboard.py runs it in a browser)",
 }
 #: the name of a command in a sentence, not a command line (neither parsed nor run)
 NAMES = {"kappa": "the program's name", "kappa flash": "flash needs --port: the README shows it with one"}
