@@ -1,8 +1,8 @@
 """`kappa bench`: cycles on the emulated ATmega328P, host ns per step, and the NMPC ratios.
 
-    kappa bench [--spec NAME|PATH] [--quick] [--no-variants] [--no-nmpc] [--json]
+    kappa bench [--spec NAME|PATH] [--quick] [--no-variants] [--no-nmpc] [--no-dashboard] [--json]
 
-`--json` prints one object with four sections (nested, not dotted keys):
+`--json` prints one object with five sections (nested, not dotted keys):
 
     {"spec": ..., "hash32": ...,
      "avr":  {"float_step_cycles", "casadi_step_cycles", "step_flash_bytes", "float_to_casadi",
@@ -10,7 +10,8 @@
               "variants": {"<discretisation>-<plain|model>-observer": {...}}, ...},
      "host": {"float_step_ns", ...},
      "generate": {"float_s", "fixed_cold_s", "fixed_warm_s", ...: generate_benchmark},
-     "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason}}
+     "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason},
+     "dashboard": {"set_to_visible_ms": {"median", "max", ...}}  or {"skipped": reason}}
 
 so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
 cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside;
@@ -19,6 +20,9 @@ cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and m
 "float" is the generated C, "casadi" casadi's CodeGenerator output of the same step with the
 derived constants computed inside it (what casadi gives for the controller as one Function),
 "casadi_split" casadi's output of the same split as ours (derived constants as an input).
+`dashboard.set_to_visible_ms`: a slider change on `kappa dashboard`'s page to the board's applied
+value shown there, over 50 changes, in headless Chromium on the emulated board
+(host/dashboard/bench.py).
 """
 
 from __future__ import annotations
@@ -35,11 +39,13 @@ def register(sub) -> None:
     parser.add_argument("--quick", action="store_true", help="shorter NMPC benchmark")
     parser.add_argument("--no-variants", action="store_true", help="only the default options on the AVR")
     parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC benchmark")
+    parser.add_argument("--no-dashboard", action="store_true", help="skip the dashboard's benchmark (a browser)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.set_defaults(func=run)
 
 
-def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bool = True) -> dict:
+def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bool = True,
+            dashboard: bool = True) -> dict:
     from kappa.codegen.specs import load_spec
     from kappa.host import bench_avr, emulator
 
@@ -74,6 +80,12 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
             result["nmpc"] = nmpc_result.get("nmpc", nmpc_result) if isinstance(nmpc_result, dict) else nmpc_result
     else:
         result["nmpc"] = {"skipped": "--no-nmpc"}
+    if dashboard:
+        from kappa.host.dashboard.bench import set_to_visible_benchmark
+
+        result["dashboard"] = set_to_visible_benchmark()
+    else:
+        result["dashboard"] = {"skipped": "--no-dashboard"}
     return result
 
 
@@ -146,7 +158,8 @@ def run(args: argparse.Namespace) -> int:
     from kappa.host.progress import step
 
     with step("kappa bench", "measuring (the AVR on simavr, the host, the NMPC: minutes)"):
-        result = collect(args.spec, quick=args.quick, variants=not args.no_variants, nmpc=not args.no_nmpc)
+        result = collect(args.spec, quick=args.quick, variants=not args.no_variants, nmpc=not args.no_nmpc,
+                         dashboard=not args.no_dashboard)
     if args.json:
         print_json(result)
         return 0
@@ -226,3 +239,11 @@ def print_summary(result: dict) -> None:
             print(f"  {solver:9s} per step {nmpc[f'{solver}_per_step_ratio']:7.0f}x slower,"
                   f" whole scenario {nmpc[f'{solver}_scenario_ratio']:7.0f}x slower")
         print(f"  (paper: {nmpc['paper_scenario_ratio']:.0f}x for the whole simulation)")
+    dash = result.get("dashboard", {})
+    if "skipped" in dash:
+        print(f"dashboard: skipped: {dash['skipped']}")
+    elif dash:
+        d = dash["set_to_visible_ms"]
+        print(f"dashboard: slider change to the applied value on the page, {d['changes']} changes of"
+              f" {d['parameter']}: median {d['median']:.0f} ms, max {d['max']:.0f} ms (target median <"
+              f" {d['target_median_ms']:g} ms: {'met' if d['target_met'] else 'NOT met'})")

@@ -108,12 +108,13 @@ def test_second_plant_benches_with_no_special_case():
 def test_kappa_bench_json(capsys):
     from kappa.host.cli import main
 
-    assert main(["bench", "--json", "--no-variants", "--no-nmpc"]) == 0
+    assert main(["bench", "--json", "--no-variants", "--no-nmpc", "--no-dashboard"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("float_step_cycles", "casadi_step_cycles", "step_flash_bytes", "float_to_casadi", "targets"):
         assert key in out["avr"]
     assert out["host"]["float_step_ns"] > 0
     assert out["nmpc"] == {"skipped": "--no-nmpc"}
+    assert out["dashboard"] == {"skipped": "--no-dashboard"}     # tests/host/test_dashboard.py runs it
     assert out["avr"]["targets"]["float_to_casadi_met"]
     # the firmware's own count over 10 s of closed loop at Ts = 2 ms: one figure per step
     avr = out["avr"]

@@ -408,3 +408,14 @@ def test_a_recording_made_from_the_page_reads_back_with_telemetry_plot(dash, pag
     assert cap.complete and not cap.problems and len(cap) == saved["frames"] >= 90
     t_ms = cap.columns["t_ms"]
     assert len(cap) == pytest.approx((t_ms[-1] - t_ms[0]) / (1000 * TELEMETRY_S) + 1, abs=1)
+
+
+@needs_browser
+def test_the_benchmark_sees_every_applied_value_on_the_page():
+    """`kappa bench`'s dashboard section, short: each change's applied value is on the page
+    (the benchmark checks it and raises otherwise); the times are reported, not asserted."""
+    from kappa.host.dashboard.bench import set_to_visible_benchmark
+
+    result = set_to_visible_benchmark(changes=6)["set_to_visible_ms"]
+    assert result["changes"] == 6 and 0 < result["min"] <= result["median"] <= result["max"]
+    print(f"set_to_visible_ms over 6 changes: median {result['median']} ms, max {result['max']} ms")
