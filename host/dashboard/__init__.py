@@ -9,7 +9,8 @@ Parts, each with one job:
 - server.py: the routes and the WebSocket (Starlette on uvicorn); app.py puts them together;
 - static/: the page (plain HTML, CSS and JavaScript) and uPlot, vendored;
 - foxglove_bridge.py: `--foxglove`, the same rows over the Foxglove WebSocket protocol;
-- browser.py, bench.py, snapshot.py: headless Chromium for the benchmark and the demo's screenshot.
+- browser.py: headless Chromium (Debian's, through chromedriver) for the tests and the benchmark;
+- bench.py: `kappa bench`'s dashboard.set_to_visible_ms.
 
 Why these parts. The page needs a handful of JSON requests, one WebSocket and static files, and
 the safety rules need a hand on every request (the token, the Origin, the WebSocket's life

@@ -1,7 +1,7 @@
 """One dashboard: the board's session, its recordings, its guard and its web server together.
 
-`kappa dashboard` runs the server in the main thread (`run_forever`); the benchmark, the demo's
-screenshot and the tests run it in a thread (`start` ... `stop`, or `with Dashboard(...)`).
+`kappa dashboard` runs the server in the main thread (`run_forever`); a program that embeds it runs
+it in a thread (`start` ... `stop`, or `with Dashboard(...)`).
 """
 
 from __future__ import annotations

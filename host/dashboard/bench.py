@@ -61,7 +61,7 @@ def _measure(url: str, changes: int) -> dict:
         driver.get(url)
         browser.wait_for(driver, "window.kappa && window.kappa.stats.connected && window.kappa.params.prediction_time",
                          START_TIMEOUT_S)
-        records = []
+        records, answers = [], []        # to the value shown; to the POST's answer (the rest is the page's drawing)
         for i in range(changes):
             value = VALUES[i % 2]
             n = driver.execute_script("return window.kappa.setLatencies.length")
@@ -74,6 +74,8 @@ def _measure(url: str, changes: int) -> dict:
             if not record["ok"] or abs(record["applied"] - value) > 1e-6 or shown != f"applied: {value:g} s":
                 raise RuntimeError(f"change {i}: the page shows {shown!r} after {record}")
             records.append(record["ms"])
+            answers.append(record["answerMs"])
     return {"median": round(statistics.median(records), 1), "max": round(max(records), 1),
             "min": round(min(records), 1), "changes": len(records), "parameter": "prediction_time",
+            "answer_median": round(statistics.median(answers), 1), "answer_max": round(max(answers), 1),
             "target_median_ms": TARGET_MEDIAN_MS, "target_met": statistics.median(records) < TARGET_MEDIAN_MS}

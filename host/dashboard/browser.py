@@ -1,4 +1,4 @@
-"""Headless Chromium for the dashboard's benchmark, the demo's screenshot and the tests.
+"""Headless Chromium for the dashboard's tests and its benchmark.
 
 Debian's `chromium` driven through its `chromedriver` with Selenium; nothing is downloaded
 (Selenium is given both paths, so its driver manager never runs). The flags keep a headless

@@ -184,6 +184,7 @@
     const div = $("param-" + name);
     div.classList.add("pending");
     const result = await post("/api/param", { name: name, value: value });
+    const answered = performance.now();
     div.classList.remove("pending");
     const p = kappa.params[name];
     if (result.ok) {
@@ -197,7 +198,7 @@
     showParam(name);
     requestAnimationFrame(() => {
       kappa.setLatencies.push({ name: name, value: value, ok: !!result.ok, ms: performance.now() - t0,
-                                applied: result.ok ? result.applied : result.kept });
+                                answerMs: answered - t0, applied: result.ok ? result.applied : result.kept });
     });
   }
 
