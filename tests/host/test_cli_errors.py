@@ -104,6 +104,15 @@ CASES = [
     (["tune", "lever_arm_robust", "--trials", "0"], USAGE, "argument --trials: 0 is not allowed"),
     (["tune", "lever_arm_robust", "--workers", "2", "--dask", "tcp://127.0.0.1:1"], USAGE, "not allowed with"),
     (["tune", "lever_arm_robust", "--tunable", "sample_time=0.001:0.002"], USAGE, "tune.tunables.sample_time"),
+    # dashboard: checked before any board is opened
+    (["dashboard", "--port", "sim", "--http", "70000"], USAGE, "argument --http: 70000 is out of range"),
+    (["dashboard", "--port", "sim", "--duration", "-1"], USAGE, "argument --duration: -1 is out of range"),
+    (["dashboard", "--port", "sim", "--foxglove", "99999"], USAGE, "argument --foxglove: 99999 is out of range"),
+    (["dashboard", "--port", "sim", "--record-dir", "afile/x"], USAGE, "--record-dir afile/x: afile is a file"),
+    (["dashboard", "--port", "sim", "--record-dir", UNWRITABLE], USAGE, "cannot write into /proc"),
+    (["dashboard", "--port", "sim", "--host", "0.0.0.0"], USAGE, "--host '0.0.0.0': give the one address"),
+    (["dashboard"], USAGE, "no port: give --port"),
+    (["dashboard", "--port", "/dev/ttyKAPPA0"], RUNTIME, "no serial port /dev/ttyKAPPA0"),
     # bench, demo
     (["bench", "--spec", "nowhere.py"], USAGE, "no spec 'nowhere.py'"),
     (["demo", "--out", "afile/x"], USAGE, "--out afile/x: afile is a file, not a folder"),
