@@ -1,0 +1,350 @@
+"""Fit a spec's physical parameters to a closed-loop record: simulation error, CasADi + ipopt.
+
+The record is cut into segments (`Record.segments`, 0.5 s by default). Each segment is simulated
+from its own initial state (position and velocity are decision variables, as in multiple shooting
+without the continuity constraints: segments are separate experiments) with the recorded torque,
+RK4 at the board's control period; the residual is simulated minus measured angle at every frame.
+Closed-loop data from a gravity-loaded plant cannot be simulated open loop over the whole record
+(a small error in the gravity torque runs away in seconds); over half a second it can, and the
+free initial states keep one segment's error out of the next.
+
+The parameters are fitted as relative deviations from their nominal values, p = p_nom (1 + delta),
+with a weak prior delta ~ N(0, prior_std^2) (100 % by default). Where the data determines a
+direction of delta the prior is negligible (its weight is below 1e-4 of the data's); where it
+does not (the lever arm's masses and lengths beyond the inertia and the gravity torque) the prior
+keeps the values at the point of the identified set nearest the nominal one. The covariance is
+the data's alone: Fisher information J^T J / s^2 from the residual Jacobian, the segments'
+initial states eliminated (Schur complement), s^2 the residual variance, inflated by
+(1 + rho) / (1 - rho) for the residuals' lag-one autocorrelation rho (encoder quantisation and
+model error are not white); `identifiability` reads the identified directions from it.
+
+Validation: the last `validation_share` of the segments is held out; the identified model is
+simulated over each of them from an initial state fitted to that segment (parameters fixed), and
+the fit is 100 (1 - |y - y_sim| / |y - mean(y)|) percent (the NRMSE convention of MATLAB's
+`compare`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from kappa.codegen.spec import PlantSpec
+from kappa.sim.identification.identifiability import (RANK_TOL, Combination, identified_combinations,
+                                                      information_split)
+from kappa.sim.identification.record import IdentificationError, Record, Segment
+
+Z95 = 1.959963984540054
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """One fitted physical parameter. ci95: half-width of the 95 % interval, or None when the data
+    does not determine this parameter alone (it is then part of an identified combination)."""
+
+    name: str
+    unit: str
+    nominal: float
+    value: float
+    ci95: float | None
+
+    @property
+    def identified(self) -> bool:
+        return self.ci95 is not None
+
+
+@dataclass
+class Validation:
+    fit_percent: float
+    segments: int
+    duration_s: float
+    t: np.ndarray = field(repr=False)
+    measured: np.ndarray = field(repr=False)
+    simulated: np.ndarray = field(repr=False)
+
+
+@dataclass
+class FitResult:
+    """What `fit_parameters` found; `spec` is the spec with the fitted values as nominal."""
+
+    spec: PlantSpec
+    estimates: list[ParameterEstimate]
+    combinations: list[Combination]
+    rank: int
+    residual_std: float
+    inflation: float
+    status: str
+    iterations: int
+    frames: int
+    segments: int
+    validation: Validation
+    covariance: np.ndarray = field(repr=False)   # [parameter units], the data's (pseudo-inverse)
+    notes: list[str] = field(default_factory=list)
+
+    def values(self) -> dict[str, float]:
+        return {e.name: e.value for e in self.estimates}
+
+    def estimate(self, name: str) -> ParameterEstimate:
+        return next(e for e in self.estimates if e.name == name)
+
+    def unidentified(self) -> list[str]:
+        return [e.name for e in self.estimates if not e.identified]
+
+    def to_json(self) -> dict:
+        return {
+            "spec": self.spec.name,
+            "parameters": {e.name: {"value": e.value, "ci95": e.ci95, "nominal": e.nominal, "unit": e.unit,
+                                    "identified": e.identified} for e in self.estimates},
+            "identified_combinations": [c.to_json() for c in self.combinations],
+            "rank": self.rank,
+            "unidentified": self.unidentified(),
+            "residual_std": self.residual_std,
+            "residual_inflation": self.inflation,
+            "solver": {"status": self.status, "iterations": self.iterations},
+            "frames": self.frames,
+            "segments": self.segments,
+            "validation": {"fit_percent": self.validation.fit_percent, "segments": self.validation.segments,
+                           "duration_s": self.validation.duration_s},
+            "notes": list(self.notes),
+        }
+
+
+class SegmentModel:
+    """The spec's ODE with chosen parameters as relative deviations, integrated over frames.
+
+    step(x[2], u0, u1, delta) -> x one frame later: `substeps` RK4 steps, the torque of substep j
+    u0 + j / substeps (u1 - u0) (the board's torques between two frames, interpolated)."""
+
+    def __init__(self, spec: PlantSpec, names: list[str], dt: float, substeps: int) -> None:
+        self.spec = spec
+        self.names = list(names)
+        nominal = {p.name: p.value for p in spec.physical}
+        self.scale = np.array([abs(nominal[n]) if nominal[n] != 0.0 else 1.0 for n in names])
+        self.offset = np.array([nominal[n] if nominal[n] != 0.0 else 0.0 for n in names])
+        delta = ca.SX.sym("delta", len(names))
+        index = {n: i for i, n in enumerate(names)}
+        p_full = ca.vertcat(*[self.offset[index[p.name]] + self.scale[index[p.name]] * delta[index[p.name]]
+                              if p.name in index else ca.SX(p.value) for p in spec.physical])
+        x = ca.SX.sym("x", 2)
+        u = ca.SX.sym("u")
+        accel = ca.substitute([spec.acceleration], [spec.position, spec.velocity, spec.torque, spec.physical_symbols],
+                              [x[0], x[1], u, p_full])[0]
+        rhs = ca.Function("rhs", [x, u, delta], [ca.vertcat(x[1], accel)])
+        u0, u1 = ca.SX.sym("u0"), ca.SX.sym("u1")
+        h = dt / substeps
+        xs = x
+        for j in range(substeps):
+            uj = u0 + (j / substeps) * (u1 - u0)
+            k1 = rhs(xs, uj, delta)
+            k2 = rhs(xs + h / 2 * k1, uj, delta)
+            k3 = rhs(xs + h / 2 * k2, uj, delta)
+            k4 = rhs(xs + h * k3, uj, delta)
+            xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.step = ca.Function("frame", [x, u0, u1, delta], [xs])
+        self.delta_sym = delta
+        self.p_full = ca.Function("p_full", [delta], [p_full])
+        self._accum: dict[int, ca.Function] = {}
+
+    def values(self, delta: np.ndarray) -> dict[str, float]:
+        return {n: float(self.offset[i] + self.scale[i] * delta[i]) for i, n in enumerate(self.names)}
+
+    def to_delta(self, values: dict[str, float]) -> np.ndarray:
+        return np.array([(values[n] - self.offset[i]) / self.scale[i] for i, n in enumerate(self.names)])
+
+    def trajectory(self, n: int) -> ca.Function:
+        """(x0[2], u0[1 x n], u1[1 x n], delta[n_p x n]) -> x at the n following frames [2 x n]."""
+        if n not in self._accum:
+            self._accum[n] = self.step.mapaccum(f"frames{n}", n)
+        return self._accum[n]
+
+    def positions(self, x0: ca.MX, segment: Segment, delta: ca.MX) -> ca.MX:
+        """Simulated angles at the segment's frames (the first is x0's), as a column."""
+        n = len(segment.y) - 1
+        u = segment.u
+        xs = self.trajectory(n)(x0, ca.DM(u[:-1]).T, ca.DM(u[1:]).T, ca.repmat(delta, 1, n))
+        return ca.vertcat(x0[0], xs[0, :].T)
+
+
+def initial_state(segment: Segment, dt: float) -> list[float]:
+    """Position and a finite-difference velocity at the segment's start (the solver's guess)."""
+    k = min(5, len(segment.y) - 1)
+    return [float(segment.y[0]), float((segment.y[k] - segment.y[0]) / (k * dt))]
+
+
+def _noise_scale(record: Record) -> float:
+    """Residual scale for the cost: the encoder step's uniform noise, or the angle's second
+    differences (white-noise estimate) where the resolution is unknown."""
+    if record.resolution:
+        return record.resolution / math.sqrt(12.0)
+    d2 = np.diff(record.y, 2)
+    return max(float(np.std(d2)) / math.sqrt(6.0), 1e-6)
+
+
+def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = None, segment_s: float = 0.5,
+                   validation_share: float = 0.25, prior_std: float = 1.0, max_iter: int = 200) -> FitResult:
+    """Fit `names` (default: every physical parameter) of `spec` to `record`; see the module doc.
+
+    Raises IdentificationError for bad data (Record.check), a fit that does not converge, or an
+    information matrix that determines nothing."""
+    known = [p.name for p in spec.physical]
+    names = list(known if names is None else names)
+    unknown = [n for n in names if n not in known]
+    if unknown or not names or len(set(names)) != len(names):
+        raise IdentificationError(f"parameters to fit {names}: each must be one of {', '.join(known)}, once")
+    segments = record.check(segment_s)
+    n_val = max(1, int(round(validation_share * len(segments))))
+    train, held_out = segments[:-n_val], segments[-n_val:]
+    model = SegmentModel(spec, names, record.dt, max(1, record.substeps))
+    sigma0 = _noise_scale(record)
+    n_p = len(names)
+
+    delta = ca.MX.sym("delta", n_p)
+    x0s = [ca.MX.sym(f"x0_{i}", 2) for i in range(len(train))]
+    parts = [(model.positions(x0, seg, delta) - ca.DM(seg.y)) / sigma0 for x0, seg in zip(x0s, train)]
+    sizes = [int(p.numel()) for p in parts]
+    residual = ca.Function("residual", [ca.vertcat(delta, *x0s)], [ca.vertcat(*parts)]).expand()  # SX: fast
+    lower = np.where(model.offset != 0.0, -0.95, -np.inf)     # a parameter keeps its sign
+    problem = _LeastSquares(residual, n_p, lower, np.full(n_p, 20.0), prior_std, max_iter)
+    x0_guess = np.concatenate([initial_state(seg, record.dt) for seg in train])
+
+    # stage 1: the segments' initial states at the nominal parameters, and the directions of
+    # delta the data can see there; stage 2: the fit along those directions only (the others
+    # stay at the nominal values, and the problem stays well posed)
+    _, x0_nominal, _, _ = problem.solve(np.zeros((n_p, 0)), np.zeros(0), x0_guess)
+    r0, j0 = problem.evaluate(np.concatenate([np.zeros(n_p), x0_nominal]))
+    info0 = information_split(j0[:, :n_p], j0[:, n_p:])
+    basis = _visible_directions(info0)
+    if basis.shape[1] == 0:
+        raise IdentificationError("the covariance is singular: the record determines none of the parameters"
+                                  f" {', '.join(names)} (no excitation they act on)")
+    delta_hat, x0_hat, status, iterations = problem.solve(basis, np.zeros(basis.shape[1]), x0_nominal)
+    if status not in CONVERGED:
+        raise IdentificationError(f"the fit did not converge: ipopt says {status} after {iterations} iterations"
+                                  " (check the record, or fit fewer parameters)")
+    r_val, j_val = problem.evaluate(np.concatenate([delta_hat, x0_hat]))
+    n_res, n_w = j_val.shape
+    dof = max(1, n_res - basis.shape[1] - 2 * len(train))
+    s2 = float(r_val @ r_val) / dof
+    rho = _lag_one(sizes, r_val)
+    inflation = (1 + rho) / (1 - rho) if rho > 0 else 1.0
+    info_delta = information_split(j_val[:, :n_p], j_val[:, n_p:]) / (s2 * inflation)
+    if not np.all(np.isfinite(info_delta)):
+        raise IdentificationError("the covariance is not finite: the fit's Jacobian holds NaN or infinity")
+    values = model.values(delta_hat)
+    identified_spec = spec.with_physical(values)
+    combos, rank, cov_delta, alone = identified_combinations(spec, model, delta_hat, info_delta, record)
+    if rank == 0:
+        raise IdentificationError("the covariance is singular: the record determines none of the parameters"
+                                  f" {', '.join(names)} (no excitation they act on)")
+    cov = cov_delta * np.outer(model.scale, model.scale)
+    nominal = {p.name: p.value for p in spec.physical}
+    units = {p.name: p.unit for p in spec.physical}
+    estimates = [ParameterEstimate(n, units[n], nominal[n], values[n],
+                                   Z95 * math.sqrt(max(cov[i, i], 0.0)) if alone[i] else None)
+                 for i, n in enumerate(names)]
+    notes = []
+    missing = [e.name for e in estimates if not e.identified]
+    if missing:
+        notes.append(f"not identifiable one by one from this record: {', '.join(missing)}; their values are the"
+                     f" point nearest the nominal ones (prior {100 * prior_std:g} % relative) that reproduces the"
+                     " identified combinations")
+    validation = _validate(model, delta_hat, held_out, record.dt, sigma0)
+    return FitResult(identified_spec, estimates, combos, rank, math.sqrt(s2) * sigma0, inflation, status,
+                     iterations, n_res, len(train), validation, cov, notes)
+
+
+def _lag_one(sizes: list[int], r_val: np.ndarray) -> float:
+    """Lag-one autocorrelation of the residuals within segments (capped at 0.95)."""
+    num = den = 0.0
+    i = 0
+    for n in sizes:
+        seg = r_val[i:i + n] - np.mean(r_val[i:i + n])
+        num += float(seg[1:] @ seg[:-1])
+        den += float(seg @ seg)
+        i += n
+    return min(num / den, 0.95) if den > 0 else 0.0
+
+
+def _visible_directions(info: np.ndarray) -> np.ndarray:
+    """Orthonormal eigenvectors of the information with eigenvalues above RANK_TOL of the largest."""
+    eigval, eigvec = np.linalg.eigh(0.5 * (info + info.T))
+    order = np.argsort(eigval)[::-1]
+    eigval, eigvec = eigval[order], eigvec[:, order]
+    if not len(eigval) or eigval[0] <= 0 or not np.all(np.isfinite(eigval)):
+        return np.zeros((len(info), 0))
+    rank = int(np.sum(eigval > RANK_TOL * eigval[0]))
+    if rank == len(info):
+        return np.eye(len(info))
+    return eigvec[:, :rank]
+
+
+class _LeastSquares:
+    """min 1/2 |r(delta, x0s)|^2 + 1/2 |z|^2 / prior_std^2 over (z, x0s), delta = basis z, with
+    ipopt on the Gauss-Newton Hessian (J^T J plus the prior): the residuals are small at the
+    optimum, and it is positive semi-definite where the exact Hessian need not be."""
+
+    def __init__(self, residual: ca.Function, n_p: int, lower: np.ndarray, upper: np.ndarray, prior_std: float,
+                 max_iter: int) -> None:
+        self.residual, self.n_p = residual, n_p
+        self.lower, self.upper, self.prior_std, self.max_iter = lower, upper, prior_std, max_iter
+        w = ca.SX.sym("w", residual.size1_in(0))
+        self._jac = ca.Function("residual_jacobian", [w], [residual(w), ca.jacobian(residual(w), w)])
+
+    def evaluate(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r, j = self._jac(w)
+        return np.asarray(r).ravel(), np.asarray(j)
+
+    def solve(self, basis: np.ndarray, z0: np.ndarray, x0: np.ndarray):
+        """(delta, x0s, ipopt status, iterations)."""
+        k, n_x = basis.shape[1], len(x0)
+        v = ca.SX.sym("v", k + n_x)
+        delta = ca.DM(basis) @ v[:k] if k else ca.DM.zeros(self.n_p)
+        r = self.residual(ca.vertcat(delta, v[k:]))
+        j = ca.jacobian(r, v)
+        cost = 0.5 * ca.sumsqr(r) + 0.5 * ca.sumsqr(v[:k]) / self.prior_std**2
+        prior = ca.diag(ca.DM(np.concatenate([np.full(k, 1.0 / self.prior_std**2), np.zeros(n_x)])))
+        lam_f, lam_g, par = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", k), ca.SX.sym("p", 0)
+        hess = ca.Function("hess_gn", [v, par, lam_f, lam_g], [ca.triu(lam_f * (j.T @ j + prior))])
+        nlp = {"x": v, "f": cost}
+        bounds = {}
+        if k:
+            nlp["g"] = delta
+            bounds = {"lbg": self.lower, "ubg": self.upper}
+        solver = ca.nlpsol("identify", "ipopt", nlp,
+                           {"print_time": False, "hess_lag": hess,
+                            "ipopt": {"print_level": int(os.environ.get("KAPPA_IPOPT_PRINT", 0)), "sb": "yes",
+                                      "max_iter": self.max_iter, "tol": 1e-9, "acceptable_tol": 1e-6}})
+        try:
+            sol = solver(x0=np.concatenate([z0, x0]), **bounds)
+        except RuntimeError as exc:   # a NaN in the model at the guess, for instance
+            raise IdentificationError(f"the fit failed: {' '.join(str(exc).split())[:200]}") from None
+        stats = solver.stats()
+        out = np.asarray(sol["x"]).ravel()
+        delta_val = basis @ out[:k] if k else np.zeros(self.n_p)
+        return delta_val, out[k:], str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
+
+
+def _validate(model: SegmentModel, delta_hat: np.ndarray, segments: list[Segment], dt: float,
+              sigma0: float) -> Validation:
+    """Held-out segments simulated with the identified parameters from fitted initial states."""
+    delta = ca.DM(delta_hat)
+    x0s = [ca.MX.sym(f"v0_{i}", 2) for i in range(len(segments))]
+    sims = [model.positions(x0, seg, delta) for x0, seg in zip(x0s, segments)]
+    measured = np.concatenate([seg.y for seg in segments])
+    simulated_expr = ca.vertcat(*sims)
+    cost = 0.5 * ca.sumsqr((simulated_expr - ca.DM(measured)) / sigma0)
+    w = ca.vertcat(*x0s)
+    solver = ca.nlpsol("validate", "ipopt", {"x": w, "f": cost},
+                       {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 100}})
+    w0 = np.concatenate([initial_state(seg, dt) for seg in segments])
+    sol = solver(x0=w0)
+    simulated = np.asarray(ca.Function("sim", [w], [simulated_expr])(sol["x"])).ravel()
+    t = np.concatenate([seg.t0 + dt * np.arange(len(seg.y)) for seg in segments])
+    spread = float(np.linalg.norm(measured - np.mean(measured)))
+    fit = 100.0 * (1.0 - float(np.linalg.norm(measured - simulated)) / spread) if spread > 0 else float("nan")
+    return Validation(fit, len(segments), float(sum(dt * (len(s.y) - 1) for s in segments)), t, measured, simulated)
