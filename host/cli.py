@@ -16,7 +16,7 @@ import sys
 from kappa.codegen.errors import KappaError
 
 #: Subcommands in the order `kappa --help` lists them; a module that does not exist yet is skipped.
-COMMANDS = ("sim", "generate", "sil", "build", "flash", "pil", "telemetry", "param", "serve", "bench", "demo")
+COMMANDS = ("sim", "generate", "sil", "build", "flash", "pil", "telemetry", "param", "identify", "serve", "bench", "demo")
 
 EXIT_OK, EXIT_RUNTIME, EXIT_USAGE, EXIT_BOARD_FAULT = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130      # Ctrl-C (128 + SIGINT), as a shell reports it

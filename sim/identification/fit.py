@@ -8,13 +8,18 @@ Closed-loop data from a gravity-loaded plant cannot be simulated open loop over 
 (a small error in the gravity torque runs away in seconds); over half a second it can, and the
 free initial states keep one segment's error out of the next.
 
+The board applies a torque some time after it sampled the angle (the step's computation, and on
+the emulated board the plant's lockstep period); that delay, at most MAX_LAG of a control period,
+is fitted with the initial states as a nuisance variable (estimate_delay, on by default): left
+out, the lever arm's inertia came out 0.7 % high on the emulated board, six times its interval.
+
 The parameters are fitted as relative deviations from their nominal values, p = p_nom (1 + delta),
 with a weak prior delta ~ N(0, prior_std^2) (100 % by default). Where the data determines a
 direction of delta the prior is negligible (its weight is below 1e-4 of the data's); where it
 does not (the lever arm's masses and lengths beyond the inertia and the gravity torque) the prior
 keeps the values at the point of the identified set nearest the nominal one. The covariance is
-the data's alone: Fisher information J^T J / s^2 from the residual Jacobian, the segments'
-initial states eliminated (Schur complement), s^2 the residual variance, inflated by
+the data's alone: Fisher information J^T J / s^2 from the residual Jacobian, the nuisance
+variables (delay, the segments' initial states) eliminated (Schur complement), s^2 the residual variance, inflated by
 (1 + rho) / (1 - rho) for the residuals' lag-one autocorrelation rho (encoder quantisation and
 model error are not white); `identifiability` reads the identified directions from it.
 
@@ -35,11 +40,13 @@ import numpy as np
 
 from kappa.codegen.spec import PlantSpec
 from kappa.sim.identification.identifiability import (RANK_TOL, Combination, identified_combinations,
-                                                      information_split)
+                                                      information_split, projected_jacobian)
 from kappa.sim.identification.record import IdentificationError, Record, Segment
 
 Z95 = 1.959963984540054
 CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: the largest input delay the fit considers, as a share of the board's control period
+MAX_LAG = 0.95
 
 
 @dataclass(frozen=True)
@@ -85,6 +92,7 @@ class FitResult:
     validation: Validation
     covariance: np.ndarray = field(repr=False)   # [parameter units], the data's (pseudo-inverse)
     notes: list[str] = field(default_factory=list)
+    input_delay_s: float = 0.0
 
     def values(self) -> dict[str, float]:
         return {e.name: e.value for e in self.estimates}
@@ -106,6 +114,7 @@ class FitResult:
             "residual_std": self.residual_std,
             "residual_inflation": self.inflation,
             "solver": {"status": self.status, "iterations": self.iterations},
+            "input_delay_s": self.input_delay_s,
             "frames": self.frames,
             "segments": self.segments,
             "validation": {"fit_percent": self.validation.fit_percent, "segments": self.validation.segments,
@@ -117,12 +126,15 @@ class FitResult:
 class SegmentModel:
     """The spec's ODE with chosen parameters as relative deviations, integrated over frames.
 
-    step(x[2], u0, u1, delta) -> x one frame later: `substeps` RK4 steps, the torque of substep j
-    u0 + j / substeps (u1 - u0) (the board's torques between two frames, interpolated)."""
+    step(x[2], u0, u1, v0, v1, delta) -> x one frame later: `substeps` RK4 steps; in substep j the
+    board's torque is u0 + j / substeps (u1 - u0) (the torques between two frames, interpolated),
+    and with a back-EMF gain K the arm gets that plus K (vhat_j - v), vhat_j interpolated alike
+    from v0, v1 (see kappa.sim.identification.record)."""
 
-    def __init__(self, spec: PlantSpec, names: list[str], dt: float, substeps: int) -> None:
+    def __init__(self, spec: PlantSpec, names: list[str], dt: float, substeps: int, backemf_gain: float = 0.0) -> None:
         self.spec = spec
         self.names = list(names)
+        self.backemf_gain = float(backemf_gain)
         nominal = {p.name: p.value for p in spec.physical}
         self.scale = np.array([abs(nominal[n]) if nominal[n] != 0.0 else 1.0 for n in names])
         self.offset = np.array([nominal[n] if nominal[n] != 0.0 else 0.0 for n in names])
@@ -132,20 +144,30 @@ class SegmentModel:
                               if p.name in index else ca.SX(p.value) for p in spec.physical])
         x = ca.SX.sym("x", 2)
         u = ca.SX.sym("u")
+        torque = u - self.backemf_gain * x[1]
         accel = ca.substitute([spec.acceleration], [spec.position, spec.velocity, spec.torque, spec.physical_symbols],
-                              [x[0], x[1], u, p_full])[0]
+                              [x[0], x[1], torque, p_full])[0]
         rhs = ca.Function("rhs", [x, u, delta], [ca.vertcat(x[1], accel)])
-        u0, u1 = ca.SX.sym("u0"), ca.SX.sym("u1")
-        h = dt / substeps
-        xs = x
-        for j in range(substeps):
-            uj = u0 + (j / substeps) * (u1 - u0)
+        u0, u1, v0, v1 = (ca.SX.sym(n) for n in ("u0", "u1", "v0", "v1"))
+        period = dt / substeps
+        self.period = period
+        lag = ca.SX.sym("lag")        # the input delay as a share of the board's period, in [0, 1)
+
+        def held(j: int) -> ca.SX:   # what the board applies in its period j of the frame
+            return u0 + (j / substeps) * (u1 - u0) + self.backemf_gain * (v0 + (j / substeps) * (v1 - v0))
+
+        def rk4(xs: ca.SX, uj: ca.SX, h: float) -> ca.SX:
             k1 = rhs(xs, uj, delta)
             k2 = rhs(xs + h / 2 * k1, uj, delta)
             k3 = rhs(xs + h / 2 * k2, uj, delta)
             k4 = rhs(xs + h * k3, uj, delta)
-            xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.step = ca.Function("frame", [x, u0, u1, delta], [xs])
+            return xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+        xs = x
+        for j in range(substeps):
+            xs = rk4(xs, held(j - 1), lag * period)          # the previous torque until the new one is written
+            xs = rk4(xs, held(j), (1 - lag) * period)
+        self.step = ca.Function("frame", [x, u0, u1, v0, v1, delta, lag], [xs])
         self.delta_sym = delta
         self.p_full = ca.Function("p_full", [delta], [p_full])
         self._accum: dict[int, ca.Function] = {}
@@ -157,16 +179,19 @@ class SegmentModel:
         return np.array([(values[n] - self.offset[i]) / self.scale[i] for i, n in enumerate(self.names)])
 
     def trajectory(self, n: int) -> ca.Function:
-        """(x0[2], u0[1 x n], u1[1 x n], delta[n_p x n]) -> x at the n following frames [2 x n]."""
+        """(x0[2], u0, u1, v0, v1 [1 x n each], delta[n_p x n], lag[1 x n]) -> x at the n following
+        frames [2 x n]."""
         if n not in self._accum:
             self._accum[n] = self.step.mapaccum(f"frames{n}", n)
         return self._accum[n]
 
-    def positions(self, x0: ca.MX, segment: Segment, delta: ca.MX) -> ca.MX:
+    def positions(self, x0: ca.MX, segment: Segment, delta: ca.MX, lag) -> ca.MX:
         """Simulated angles at the segment's frames (the first is x0's), as a column."""
         n = len(segment.y) - 1
         u = segment.u
-        xs = self.trajectory(n)(x0, ca.DM(u[:-1]).T, ca.DM(u[1:]).T, ca.repmat(delta, 1, n))
+        v = segment.vhat if segment.vhat is not None and self.backemf_gain else np.zeros_like(u)
+        xs = self.trajectory(n)(x0, ca.DM(u[:-1]).T, ca.DM(u[1:]).T, ca.DM(v[:-1]).T, ca.DM(v[1:]).T,
+                                ca.repmat(delta, 1, n), ca.repmat(lag, 1, n))
         return ca.vertcat(x0[0], xs[0, :].T)
 
 
@@ -186,7 +211,8 @@ def _noise_scale(record: Record) -> float:
 
 
 def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = None, segment_s: float = 0.5,
-                   validation_share: float = 0.25, prior_std: float = 1.0, max_iter: int = 200) -> FitResult:
+                   validation_share: float = 0.25, prior_std: float = 1.0, max_iter: int = 200,
+                   estimate_delay: bool = True) -> FitResult:
     """Fit `names` (default: every physical parameter) of `spec` to `record`; see the module doc.
 
     Raises IdentificationError for bad data (Record.check), a fit that does not converge, or an
@@ -199,18 +225,24 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
     segments = record.check(segment_s)
     n_val = max(1, int(round(validation_share * len(segments))))
     train, held_out = segments[:-n_val], segments[-n_val:]
-    model = SegmentModel(spec, names, record.dt, max(1, record.substeps))
+    gain = record.backemf_gain if record.velocity_estimate is not None else 0.0
+    model = SegmentModel(spec, names, record.dt, max(1, record.substeps), gain)
     sigma0 = _noise_scale(record)
     n_p = len(names)
 
     delta = ca.MX.sym("delta", n_p)
     x0s = [ca.MX.sym(f"x0_{i}", 2) for i in range(len(train))]
-    parts = [(model.positions(x0, seg, delta) - ca.DM(seg.y)) / sigma0 for x0, seg in zip(x0s, train)]
+    lag = ca.MX.sym("lag")
+    parts = [(model.positions(x0, seg, delta, lag) - ca.DM(seg.y)) / sigma0 for x0, seg in zip(x0s, train)]
     sizes = [int(p.numel()) for p in parts]
-    residual = ca.Function("residual", [ca.vertcat(delta, *x0s)], [ca.vertcat(*parts)]).expand()  # SX: fast
+    # the nuisance variables: the input delay (a share of the board's period) and the initial states
+    residual = ca.Function("residual", [ca.vertcat(delta, lag, *x0s)], [ca.vertcat(*parts)]).expand()  # SX: fast
     lower = np.where(model.offset != 0.0, -0.95, -np.inf)     # a parameter keeps its sign
-    problem = _LeastSquares(residual, n_p, lower, np.full(n_p, 20.0), prior_std, max_iter)
-    x0_guess = np.concatenate([initial_state(seg, record.dt) for seg in train])
+    lag_max = MAX_LAG if estimate_delay else 0.0
+    nuisance_bounds = (np.concatenate([[0.0], np.full(2 * len(train), -np.inf)]),
+                       np.concatenate([[lag_max], np.full(2 * len(train), np.inf)]))
+    problem = _LeastSquares(residual, n_p, lower, np.full(n_p, 20.0), prior_std, max_iter, nuisance_bounds)
+    x0_guess = np.concatenate([[0.5 * lag_max]] + [initial_state(seg, record.dt) for seg in train])
 
     # stage 1: the segments' initial states at the nominal parameters, and the directions of
     # delta the data can see there; stage 2: the fit along those directions only (the others
@@ -223,21 +255,26 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
         raise IdentificationError("the covariance is singular: the record determines none of the parameters"
                                   f" {', '.join(names)} (no excitation they act on)")
     delta_hat, x0_hat, status, iterations = problem.solve(basis, np.zeros(basis.shape[1]), x0_nominal)
+    delay_s = float(x0_hat[0]) * model.period
     if status not in CONVERGED:
         raise IdentificationError(f"the fit did not converge: ipopt says {status} after {iterations} iterations"
                                   " (check the record, or fit fewer parameters)")
     r_val, j_val = problem.evaluate(np.concatenate([delta_hat, x0_hat]))
     n_res, n_w = j_val.shape
-    dof = max(1, n_res - basis.shape[1] - 2 * len(train))
+    dof = max(1, n_res - basis.shape[1] - 2 * len(train) - (1 if estimate_delay else 0))
     s2 = float(r_val @ r_val) / dof
     rho = _lag_one(sizes, r_val)
     inflation = (1 + rho) / (1 - rho) if rho > 0 else 1.0
-    info_delta = information_split(j_val[:, :n_p], j_val[:, n_p:]) / (s2 * inflation)
+    perp = projected_jacobian(j_val[:, :n_p], j_val[:, n_p:])
+    info_delta = perp.T @ perp / (s2 * inflation)
+    bounds = np.cumsum([0] + sizes)
+    scores = np.array([perp[a:b].T @ r_val[a:b] for a, b in zip(bounds[:-1], bounds[1:])])
     if not np.all(np.isfinite(info_delta)):
         raise IdentificationError("the covariance is not finite: the fit's Jacobian holds NaN or infinity")
     values = model.values(delta_hat)
     identified_spec = spec.with_physical(values)
-    combos, rank, cov_delta, alone = identified_combinations(spec, model, delta_hat, info_delta, record)
+    combos, rank, cov_delta, alone, variance = identified_combinations(spec, model, delta_hat, info_delta, record,
+                                                                       scores, s2 * inflation)
     if rank == 0:
         raise IdentificationError("the covariance is singular: the record determines none of the parameters"
                                   f" {', '.join(names)} (no excitation they act on)")
@@ -245,7 +282,7 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
     nominal = {p.name: p.value for p in spec.physical}
     units = {p.name: p.unit for p in spec.physical}
     estimates = [ParameterEstimate(n, units[n], nominal[n], values[n],
-                                   Z95 * math.sqrt(max(cov[i, i], 0.0)) if alone[i] else None)
+                                   Z95 * model.scale[i] * math.sqrt(variance(np.eye(n_p)[i])) if alone[i] else None)
                  for i, n in enumerate(names)]
     notes = []
     missing = [e.name for e in estimates if not e.identified]
@@ -253,9 +290,9 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
         notes.append(f"not identifiable one by one from this record: {', '.join(missing)}; their values are the"
                      f" point nearest the nominal ones (prior {100 * prior_std:g} % relative) that reproduces the"
                      " identified combinations")
-    validation = _validate(model, delta_hat, held_out, record.dt, sigma0)
+    validation = _validate(model, delta_hat, float(x0_hat[0]), held_out, record.dt, sigma0)
     return FitResult(identified_spec, estimates, combos, rank, math.sqrt(s2) * sigma0, inflation, status,
-                     iterations, n_res, len(train), validation, cov, notes)
+                     iterations, n_res, len(train), validation, cov, notes, delay_s)
 
 
 def _lag_one(sizes: list[int], r_val: np.ndarray) -> float:
@@ -289,8 +326,8 @@ class _LeastSquares:
     optimum, and it is positive semi-definite where the exact Hessian need not be."""
 
     def __init__(self, residual: ca.Function, n_p: int, lower: np.ndarray, upper: np.ndarray, prior_std: float,
-                 max_iter: int) -> None:
-        self.residual, self.n_p = residual, n_p
+                 max_iter: int, nuisance_bounds: tuple[np.ndarray, np.ndarray]) -> None:
+        self.residual, self.n_p, self.nuisance_bounds = residual, n_p, nuisance_bounds
         self.lower, self.upper, self.prior_std, self.max_iter = lower, upper, prior_std, max_iter
         w = ca.SX.sym("w", residual.size1_in(0))
         self._jac = ca.Function("residual_jacobian", [w], [residual(w), ca.jacobian(residual(w), w)])
@@ -311,10 +348,11 @@ class _LeastSquares:
         lam_f, lam_g, par = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", k), ca.SX.sym("p", 0)
         hess = ca.Function("hess_gn", [v, par, lam_f, lam_g], [ca.triu(lam_f * (j.T @ j + prior))])
         nlp = {"x": v, "f": cost}
-        bounds = {}
+        bounds = {"lbx": np.concatenate([np.full(k, -np.inf), self.nuisance_bounds[0]]),
+                  "ubx": np.concatenate([np.full(k, np.inf), self.nuisance_bounds[1]])}
         if k:
             nlp["g"] = delta
-            bounds = {"lbg": self.lower, "ubg": self.upper}
+            bounds.update(lbg=self.lower, ubg=self.upper)
         solver = ca.nlpsol("identify", "ipopt", nlp,
                            {"print_time": False, "hess_lag": hess,
                             "ipopt": {"print_level": int(os.environ.get("KAPPA_IPOPT_PRINT", 0)), "sb": "yes",
@@ -329,12 +367,12 @@ class _LeastSquares:
         return delta_val, out[k:], str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
 
 
-def _validate(model: SegmentModel, delta_hat: np.ndarray, segments: list[Segment], dt: float,
+def _validate(model: SegmentModel, delta_hat: np.ndarray, lag: float, segments: list[Segment], dt: float,
               sigma0: float) -> Validation:
     """Held-out segments simulated with the identified parameters from fitted initial states."""
     delta = ca.DM(delta_hat)
     x0s = [ca.MX.sym(f"v0_{i}", 2) for i in range(len(segments))]
-    sims = [model.positions(x0, seg, delta) for x0, seg in zip(x0s, segments)]
+    sims = [model.positions(x0, seg, delta, lag) for x0, seg in zip(x0s, segments)]
     measured = np.concatenate([seg.y for seg in segments])
     simulated_expr = ca.vertcat(*sims)
     cost = 0.5 * ca.sumsqr((simulated_expr - ca.DM(measured)) / sigma0)

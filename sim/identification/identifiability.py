@@ -55,12 +55,16 @@ class Combination:
         return quantity(spec, self.kind, self.point, values)
 
 
-def information_split(j_params: np.ndarray, j_nuisance: np.ndarray) -> np.ndarray:
-    """J_p^T (I - P) J_p: the parameters' information with the nuisance variables (the segments'
-    initial states) eliminated, P the projection onto J_nuisance's columns (the Schur complement
-    of J^T J)."""
+def projected_jacobian(j_params: np.ndarray, j_nuisance: np.ndarray) -> np.ndarray:
+    """(I - P) J_p, P the projection onto J_nuisance's columns: the parameters' sensitivities with
+    the nuisance variables (delay, the segments' initial states) eliminated."""
     coef, *_ = np.linalg.lstsq(j_nuisance, j_params, rcond=None)
-    perp = j_params - j_nuisance @ coef
+    return j_params - j_nuisance @ coef
+
+
+def information_split(j_params: np.ndarray, j_nuisance: np.ndarray) -> np.ndarray:
+    """J_p^T (I - P) J_p: the Schur complement of J^T J for the parameters (projected_jacobian)."""
+    perp = projected_jacobian(j_params, j_nuisance)
     return perp.T @ perp
 
 
@@ -98,8 +102,16 @@ def candidates(spec: PlantSpec, record) -> list[tuple[str, str, tuple[float, flo
     return out
 
 
-def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info: np.ndarray, record):
-    """(combinations, rank, covariance of delta, identified-alone flags) from the information."""
+def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info: np.ndarray, record,
+                            scores: np.ndarray | None = None, info_scale: float = 1.0):
+    """(combinations, rank, covariance of delta, identified-alone flags, variance(gradient)) from
+    the information.
+
+    scores: the segments' score vectors J_s^T r_s (one row per segment, projected Jacobian), for
+    the segment-clustered sandwich covariance A^+ (sum g_s g_s^T) A^+ S / (S - 1), A = info *
+    info_scale; every variance reported is the larger of it and the information's. The residuals
+    within a segment are not independent where the model is not exact (torques between frames,
+    delay), and the sandwich sees that where J^T J / s^2 cannot."""
     eigval, eigvec = np.linalg.eigh(0.5 * (info + info.T))
     order = np.argsort(eigval)[::-1]
     eigval, eigvec = eigval[order], eigvec[:, order]
@@ -107,9 +119,17 @@ def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info:
     rank = int(np.sum(eigval > RANK_TOL * top)) if top > 0 else 0
     v_id, v_null = eigvec[:, :rank], eigvec[:, rank:]
     cov = (v_id / eigval[:rank]) @ v_id.T if rank else np.zeros_like(info)
+    clustered = np.zeros_like(cov)
+    if scores is not None and len(scores) > 1 and rank:
+        a_pinv = cov / info_scale
+        clustered = a_pinv @ (scores.T @ scores) @ a_pinv * len(scores) / (len(scores) - 1)
+
+    def variance(g: np.ndarray) -> float:
+        return max(float(g @ cov @ g), float(g @ clustered @ g), 0.0)
+
     alone = [float(np.linalg.norm(v_null[i, :])) < ALONE_TOL for i in range(len(delta_hat))]
     if rank == 0:
-        return [], 0, cov, alone
+        return [], 0, cov, alone, variance
 
     values = model.values(delta_hat)
     nominal_values = {p.name: p.value for p in spec.physical}
@@ -139,7 +159,7 @@ def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info:
         chosen.append(rest / np.linalg.norm(rest))
         value = quantity(spec, kind, point, values)
         unit = f"{acc_unit}/({torque_unit})" if kind == "b" else acc_unit
-        combos.append(Combination(name, value, Z95 * math.sqrt(max(float(grad @ cov @ grad), 0.0)), unit,
+        combos.append(Combination(name, value, Z95 * math.sqrt(variance(grad)), unit,
                                   quantity(spec, kind, point, nominal_values), point, kind))
     k = 0
     while len(combos) < rank:        # eigen-directions for what the model quantities did not cover
@@ -154,4 +174,4 @@ def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info:
         terms = " + ".join(f"{vec[i]:.3g} d{n}" for i, n in enumerate(model.names) if abs(vec[i]) > 1e-3)
         combos.append(Combination(f"direction {k}: {terms} (d = relative deviation)", float(vec @ delta_hat),
                                   Z95 / math.sqrt(eigval[k - 1]), "", 0.0, None, "direction"))
-    return combos, rank, cov, alone
+    return combos, rank, cov, alone, variance

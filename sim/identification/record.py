@@ -6,6 +6,13 @@ record does not hold; the fit reconstructs them by linear interpolation at the b
 (`substeps` = control periods per frame), which is exact for a torque that changes linearly over
 one frame and much closer than holding the frame's value for the whole frame.
 
+Where the board compensates the motor's back-EMF with its velocity estimate (motor_backemf = 1,
+host.pins' motor model), the torque at the arm is not u but u + K (xh2 - v), K = (gear Kt)^2 / R
+[torque unit s/rad]: the estimate lags the true velocity, and the lag acts like an extra inertia
+of about K times the lag (measured 1 % of the lever arm's with the board's default motor). The
+record then carries the estimate xh2 (`velocity_estimate`) and K (`backemf_gain`), and the fit
+applies the same relation.
+
 Lost frames leave gaps: the record is cut into segments of whole frames on the uniform grid,
 never across a gap. `check` refuses what cannot give an honest answer, with the reason.
 """
@@ -29,7 +36,10 @@ MIN_POSITION_STEPS = 20
 
 
 class IdentificationError(KappaError, ValueError):
-    """Data or a fit that cannot give an honest parameter estimate; the message says why."""
+    """Data or a fit that cannot give an honest parameter estimate; the message says why.
+    Exit status 1 on the command line: the data is at fault, not the command."""
+
+    exit_status = 1
 
 
 @dataclass(frozen=True)
@@ -40,6 +50,7 @@ class Segment:
     y: np.ndarray
     u: np.ndarray
     t0: float
+    vhat: np.ndarray | None = None
 
 
 @dataclass
@@ -59,6 +70,9 @@ class Record:
     torque_limit: float | None = None
     resolution: float | None = None
     kappa: np.ndarray | None = None
+    velocity_estimate: np.ndarray | None = None
+    backemf_gain: float = 0.0
+    input_delay_s: float = 0.0
     source: str = ""
     notes: list[str] = field(default_factory=list)
 
@@ -71,20 +85,23 @@ class Record:
             raise IdentificationError(f"the record's columns differ in length: t {len(t)}, y {len(y)}, u {len(u)}")
         keep = np.isfinite(t) & np.isfinite(y) & np.isfinite(u)
         t, y, u = t[keep], y[keep], u[keep]
-        kappa = kwargs.pop("kappa", None)
-        if kappa is not None:
-            kappa = np.asarray(kappa, dtype=float).ravel()[keep]
+        extra = {}
+        for key in ("kappa", "velocity_estimate"):
+            if kwargs.get(key) is not None:
+                extra[key] = np.nan_to_num(np.asarray(kwargs.pop(key), dtype=float).ravel()[keep])
+            kwargs.pop(key, None)
         if len(t) < 3:
             raise IdentificationError(f"the record is too short: {len(t)} frames")
         order = np.argsort(t, kind="stable")
         t, y, u = t[order], y[order], u[order]
+        extra = {k: v[order] for k, v in extra.items()}
         steps = np.diff(t)
         positive = steps[steps > 0]
         if not len(positive):
             raise IdentificationError("the record's times do not advance")
         values, counts = np.unique(np.round(positive, 9), return_counts=True)
         dt = float(values[np.argmax(counts)])
-        return cls(t, y, u, dt, int(substeps), kappa=None if kappa is None else kappa[order], **kwargs)
+        return cls(t, y, u, dt, int(substeps), **extra, **kwargs)
 
     @property
     def duration_s(self) -> float:
@@ -109,7 +126,8 @@ class Record:
                 j = min(i + n, last)
                 if last - j < n // 2:     # the short remainder joins this segment
                     j = last
-                out.append(Segment(i, self.y[i:j + 1].copy(), self.u[i:j + 1].copy(), float(self.t[i])))
+                vhat = None if self.velocity_estimate is None else self.velocity_estimate[i:j + 1].copy()
+                out.append(Segment(i, self.y[i:j + 1].copy(), self.u[i:j + 1].copy(), float(self.t[i]), vhat))
                 i = j
         return out
 
