@@ -6,7 +6,7 @@ the excitation does not depend on the link's timing. The design chooses A and f:
 
 - amplitude: the reference's peak 3/4 A stays within POSITION_SHARE of the position range's
   half-width about 0 (the arm moves well inside its range, and cos/sin terms of the drift see
-  different angles);
+  different angles), smaller (AMPLITUDE_STEPS) where the drift alone would need the torque;
 - frequency: the highest f for which, along the reference, the nominal model's torque
   (r'' - f_nom(r, r')) / b_nom stays within TORQUE_SHARE of the identification torque limit, the
   velocity within VELOCITY_SHARE of its range, and f below a third of the closed loop's natural
@@ -34,6 +34,8 @@ VELOCITY_SHARE = 0.25
 TORQUE_SHARE = 0.7
 LIMIT_SHARE = 0.6
 PREDICTION_FACTOR = 1.5
+#: amplitudes tried, as shares of the position budget, until the nominal torque fits
+AMPLITUDE_STEPS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18, 0.12)
 PERIODIC_RATIO = 2.5       # REFERENCE_PERIODIC_RATIO of firmware/src/reference.h
 
 
@@ -90,7 +92,7 @@ def design_excitation(spec: PlantSpec, frame_period_s: float | None = None) -> E
     f_nom = ca.Function("f_nom", [x, v], [spec.nominal_drift(x, v)])
     b_nom = spec.b_nominal
 
-    def peak_torque(f_hz: float) -> tuple[float, float]:
+    def peak_torque(amplitude: float, f_hz: float) -> tuple[float, float]:
         ref = PeriodicMultiSine(((0.5 * amplitude, f_hz), (0.25 * amplitude, PERIODIC_RATIO * f_hz)))
         t = np.linspace(0.0, 2.0 / f_hz, 2001)      # the pattern repeats every 2 / f
         r, rd, rdd = ref.evaluate(t)
@@ -98,13 +100,18 @@ def design_excitation(spec: PlantSpec, frame_period_s: float | None = None) -> E
         return float(np.max(np.abs((rdd - drift) / b_nom))), float(np.max(np.abs(rd)))
 
     best = None
-    for f_hz in np.geomspace(f_cap, f_cap / 100.0, 120):
-        torque, speed = peak_torque(float(f_hz))
-        if torque <= TORQUE_SHARE * limit and speed <= v_max:
-            best = (float(f_hz), torque)
+    for shrink in AMPLITUDE_STEPS:        # a plant whose drift needs the torque gets a smaller amplitude
+        for f_hz in np.geomspace(f_cap, f_cap / 20.0, 60):
+            torque, speed = peak_torque(shrink * amplitude, float(f_hz))
+            if torque <= TORQUE_SHARE * limit and speed <= v_max:
+                best = (shrink * amplitude, float(f_hz), torque)
+                break
+        if best is not None:
             break
     if best is None:
         raise IdentificationError(
-            f"{spec.label}: no safe excitation: even at {f_cap / 100:.3g} Hz the nominal model needs more than"
-            f" {100 * TORQUE_SHARE:g} % of the identification torque limit {limit:g} (the drift alone may exceed it)")
-    return Excitation(amplitude, round(best[0], 4), h, limit, best[1])
+            f"{spec.label}: no safe excitation: even {AMPLITUDE_STEPS[-1] * amplitude:.3g} at {f_cap / 20:.3g} Hz"
+            f" needs more than {100 * TORQUE_SHARE:g} % of the identification torque limit {limit:g} by the nominal"
+            " model (the drift alone may exceed it)")
+    amplitude, f_hz, torque = best
+    return Excitation(round(amplitude, 4), round(f_hz, 4), h, limit, torque)

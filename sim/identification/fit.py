@@ -131,7 +131,8 @@ class SegmentModel:
     and with a back-EMF gain K the arm gets that plus K (vhat_j - v), vhat_j interpolated alike
     from v0, v1 (see kappa.sim.identification.record)."""
 
-    def __init__(self, spec: PlantSpec, names: list[str], dt: float, substeps: int, backemf_gain: float = 0.0) -> None:
+    def __init__(self, spec: PlantSpec, names: list[str], dt: float, substeps: int, backemf_gain: float = 0.0,
+                 with_delay: bool = True, max_step_s: float = 0.002) -> None:
         self.spec = spec
         self.names = list(names)
         self.backemf_gain = float(backemf_gain)
@@ -156,17 +157,25 @@ class SegmentModel:
         def held(j: int) -> ca.SX:   # what the board applies in its period j of the frame
             return u0 + (j / substeps) * (u1 - u0) + self.backemf_gain * (v0 + (j / substeps) * (v1 - v0))
 
-        def rk4(xs: ca.SX, uj: ca.SX, h: float) -> ca.SX:
-            k1 = rhs(xs, uj, delta)
-            k2 = rhs(xs + h / 2 * k1, uj, delta)
-            k3 = rhs(xs + h / 2 * k2, uj, delta)
-            k4 = rhs(xs + h * k3, uj, delta)
-            return xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        steps = max(1, math.ceil(period / max_step_s - 1e-9))
+
+        def rk4(xs: ca.SX, uj: ca.SX, span) -> ca.SX:
+            h = span / steps
+            for _ in range(steps):
+                k1 = rhs(xs, uj, delta)
+                k2 = rhs(xs + h / 2 * k1, uj, delta)
+                k3 = rhs(xs + h / 2 * k2, uj, delta)
+                k4 = rhs(xs + h * k3, uj, delta)
+                xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            return xs
 
         xs = x
         for j in range(substeps):
-            xs = rk4(xs, held(j - 1), lag * period)          # the previous torque until the new one is written
-            xs = rk4(xs, held(j), (1 - lag) * period)
+            if with_delay:
+                xs = rk4(xs, held(j - 1), lag * period)      # the previous torque until the new one is written
+                xs = rk4(xs, held(j), (1 - lag) * period)
+            else:
+                xs = rk4(xs, held(j), period)
         self.step = ca.Function("frame", [x, u0, u1, v0, v1, delta, lag], [xs])
         self.delta_sym = delta
         self.p_full = ca.Function("p_full", [delta], [p_full])
@@ -212,7 +221,7 @@ def _noise_scale(record: Record) -> float:
 
 def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = None, segment_s: float = 0.5,
                    validation_share: float = 0.25, prior_std: float = 1.0, max_iter: int = 200,
-                   estimate_delay: bool = True) -> FitResult:
+                   estimate_delay: bool = True, max_step_s: float = 0.002) -> FitResult:
     """Fit `names` (default: every physical parameter) of `spec` to `record`; see the module doc.
 
     Raises IdentificationError for bad data (Record.check), a fit that does not converge, or an
@@ -226,7 +235,7 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
     n_val = max(1, int(round(validation_share * len(segments))))
     train, held_out = segments[:-n_val], segments[-n_val:]
     gain = record.backemf_gain if record.velocity_estimate is not None else 0.0
-    model = SegmentModel(spec, names, record.dt, max(1, record.substeps), gain)
+    model = SegmentModel(spec, names, record.dt, max(1, record.substeps), gain, estimate_delay, max_step_s)
     sigma0 = _noise_scale(record)
     n_p = len(names)
 
@@ -247,14 +256,14 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
     # stage 1: the segments' initial states at the nominal parameters, and the directions of
     # delta the data can see there; stage 2: the fit along those directions only (the others
     # stay at the nominal values, and the problem stays well posed)
-    _, x0_nominal, _, _ = problem.solve(np.zeros((n_p, 0)), np.zeros(0), x0_guess)
+    _, x0_nominal, _, _ = problem.solve(np.eye(n_p), np.concatenate([np.zeros(n_p), x0_guess]))
     r0, j0 = problem.evaluate(np.concatenate([np.zeros(n_p), x0_nominal]))
     info0 = information_split(j0[:, :n_p], j0[:, n_p:])
-    basis = _visible_directions(info0)
+    basis, hidden = _visible_directions(info0)
     if basis.shape[1] == 0:
         raise IdentificationError("the covariance is singular: the record determines none of the parameters"
                                   f" {', '.join(names)} (no excitation they act on)")
-    delta_hat, x0_hat, status, iterations = problem.solve(basis, np.zeros(basis.shape[1]), x0_nominal)
+    delta_hat, x0_hat, status, iterations = problem.solve(hidden.T, np.concatenate([np.zeros(n_p), x0_nominal]))
     delay_s = float(x0_hat[0]) * model.period
     if status not in CONVERGED:
         raise IdentificationError(f"the fit did not converge: ipopt says {status} after {iterations} iterations"
@@ -307,82 +316,94 @@ def _lag_one(sizes: list[int], r_val: np.ndarray) -> float:
     return min(num / den, 0.95) if den > 0 else 0.0
 
 
-def _visible_directions(info: np.ndarray) -> np.ndarray:
-    """Orthonormal eigenvectors of the information with eigenvalues above RANK_TOL of the largest."""
+def _visible_directions(info: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(visible, hidden): orthonormal eigenvectors of the information with eigenvalues above
+    RANK_TOL of the largest, and the others, as columns."""
+    n = len(info)
     eigval, eigvec = np.linalg.eigh(0.5 * (info + info.T))
     order = np.argsort(eigval)[::-1]
     eigval, eigvec = eigval[order], eigvec[:, order]
-    if not len(eigval) or eigval[0] <= 0 or not np.all(np.isfinite(eigval)):
-        return np.zeros((len(info), 0))
+    if not n or eigval[0] <= 0 or not np.all(np.isfinite(eigval)):
+        return np.zeros((n, 0)), np.eye(n)
     rank = int(np.sum(eigval > RANK_TOL * eigval[0]))
-    if rank == len(info):
-        return np.eye(len(info))
-    return eigvec[:, :rank]
+    return eigvec[:, :rank], eigvec[:, rank:]
 
 
 class _LeastSquares:
-    """min 1/2 |r(delta, x0s)|^2 + 1/2 |z|^2 / prior_std^2 over (z, x0s), delta = basis z, with
-    ipopt on the Gauss-Newton Hessian (J^T J plus the prior): the residuals are small at the
-    optimum, and it is positive semi-definite where the exact Hessian need not be."""
+    """min 1/2 |r(delta, nuisance)|^2 + 1/2 |delta|^2 / prior_std^2 subject to C delta = 0 for the
+    rows of C given (the directions held at the nominal values), with ipopt on the Gauss-Newton
+    Hessian (J^T J plus the prior): the residuals are small at the optimum, and it is positive
+    semi-definite where the exact Hessian need not be. One solver serves every stage (C is a
+    parameter of the NLP); residual and Jacobian are compiled SX functions called from MX."""
 
     def __init__(self, residual: ca.Function, n_p: int, lower: np.ndarray, upper: np.ndarray, prior_std: float,
                  max_iter: int, nuisance_bounds: tuple[np.ndarray, np.ndarray]) -> None:
-        self.residual, self.n_p, self.nuisance_bounds = residual, n_p, nuisance_bounds
-        self.lower, self.upper, self.prior_std, self.max_iter = lower, upper, prior_std, max_iter
-        w = ca.SX.sym("w", residual.size1_in(0))
-        self._jac = ca.Function("residual_jacobian", [w], [residual(w), ca.jacobian(residual(w), w)])
+        self.residual, self.n_p = residual, n_p
+        self.lower, self.upper = lower, upper
+        self.nuisance_bounds = nuisance_bounds
+        n_w = residual.size1_in(0)
+        ws = ca.SX.sym("w", n_w)
+        rw = residual(ws)
+        jw = ca.jacobian(rw, ws)
+        self._jac = ca.Function("residual_jacobian", [ws], [rw, jw])
+        w = ca.MX.sym("w", n_w)
+        c = ca.MX.sym("c", n_p, n_p)
+        r = residual(w)
+        j = self._jac(w)[1]
+        prior = np.concatenate([np.full(n_p, 1.0 / prior_std**2), np.zeros(n_w - n_p)])
+        cost = 0.5 * ca.sumsqr(r) + 0.5 * ca.sumsqr(w[:n_p]) / prior_std**2
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_p)
+        hess = ca.Function("hess_gn", [w, ca.vec(c), lam_f, lam_g], [ca.triu(lam_f * (j.T @ j + ca.diag(ca.DM(prior))))])
+        self.solver = ca.nlpsol("identify", "ipopt", {"x": w, "p": ca.vec(c), "f": cost, "g": c @ w[:n_p]},
+                                {"print_time": False, "hess_lag": hess,
+                                 "ipopt": {"print_level": int(os.environ.get("KAPPA_IPOPT_PRINT", 0)), "sb": "yes",
+                                           "max_iter": max_iter, "tol": 1e-9, "acceptable_tol": 1e-6}})
 
     def evaluate(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r, j = self._jac(w)
         return np.asarray(r).ravel(), np.asarray(j)
 
-    def solve(self, basis: np.ndarray, z0: np.ndarray, x0: np.ndarray):
-        """(delta, x0s, ipopt status, iterations)."""
-        k, n_x = basis.shape[1], len(x0)
-        v = ca.SX.sym("v", k + n_x)
-        delta = ca.DM(basis) @ v[:k] if k else ca.DM.zeros(self.n_p)
-        r = self.residual(ca.vertcat(delta, v[k:]))
-        j = ca.jacobian(r, v)
-        cost = 0.5 * ca.sumsqr(r) + 0.5 * ca.sumsqr(v[:k]) / self.prior_std**2
-        prior = ca.diag(ca.DM(np.concatenate([np.full(k, 1.0 / self.prior_std**2), np.zeros(n_x)])))
-        lam_f, lam_g, par = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", k), ca.SX.sym("p", 0)
-        hess = ca.Function("hess_gn", [v, par, lam_f, lam_g], [ca.triu(lam_f * (j.T @ j + prior))])
-        nlp = {"x": v, "f": cost}
-        bounds = {"lbx": np.concatenate([np.full(k, -np.inf), self.nuisance_bounds[0]]),
-                  "ubx": np.concatenate([np.full(k, np.inf), self.nuisance_bounds[1]])}
-        if k:
-            nlp["g"] = delta
-            bounds.update(lbg=self.lower, ubg=self.upper)
-        solver = ca.nlpsol("identify", "ipopt", nlp,
-                           {"print_time": False, "hess_lag": hess,
-                            "ipopt": {"print_level": int(os.environ.get("KAPPA_IPOPT_PRINT", 0)), "sb": "yes",
-                                      "max_iter": self.max_iter, "tol": 1e-9, "acceptable_tol": 1e-6}})
+    def solve(self, held: np.ndarray, w0: np.ndarray):
+        """(delta, nuisance, ipopt status, iterations) with delta held at 0 along the rows of `held`
+        (none: every direction free; the identity: all held)."""
+        c = np.zeros((self.n_p, self.n_p))
+        c[:len(held)] = held
+        free = np.arange(self.n_p) >= len(held)
+        lbg = np.where(free, -np.inf, 0.0)
+        ubg = np.where(free, np.inf, 0.0)
+        lbx = np.concatenate([self.lower, self.nuisance_bounds[0]])
+        ubx = np.concatenate([self.upper, self.nuisance_bounds[1]])
         try:
-            sol = solver(x0=np.concatenate([z0, x0]), **bounds)
+            sol = self.solver(x0=w0, p=c.ravel(order="F"), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         except RuntimeError as exc:   # a NaN in the model at the guess, for instance
             raise IdentificationError(f"the fit failed: {' '.join(str(exc).split())[:200]}") from None
-        stats = solver.stats()
+        stats = self.solver.stats()
         out = np.asarray(sol["x"]).ravel()
-        delta_val = basis @ out[:k] if k else np.zeros(self.n_p)
-        return delta_val, out[k:], str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
+        return out[:self.n_p], out[self.n_p:], str(stats.get("return_status", "unknown")), \
+            int(stats.get("iter_count", -1))
 
 
 def _validate(model: SegmentModel, delta_hat: np.ndarray, lag: float, segments: list[Segment], dt: float,
               sigma0: float) -> Validation:
-    """Held-out segments simulated with the identified parameters from fitted initial states."""
-    delta = ca.DM(delta_hat)
-    x0s = [ca.MX.sym(f"v0_{i}", 2) for i in range(len(segments))]
-    sims = [model.positions(x0, seg, delta, lag) for x0, seg in zip(x0s, segments)]
-    measured = np.concatenate([seg.y for seg in segments])
-    simulated_expr = ca.vertcat(*sims)
-    cost = 0.5 * ca.sumsqr((simulated_expr - ca.DM(measured)) / sigma0)
-    w = ca.vertcat(*x0s)
-    solver = ca.nlpsol("validate", "ipopt", {"x": w, "f": cost},
-                       {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 100}})
-    w0 = np.concatenate([initial_state(seg, dt) for seg in segments])
-    sol = solver(x0=w0)
-    simulated = np.asarray(ca.Function("sim", [w], [simulated_expr])(sol["x"])).ravel()
-    t = np.concatenate([seg.t0 + dt * np.arange(len(seg.y)) for seg in segments])
+    """Held-out segments simulated with the identified parameters from initial states fitted to each
+    (two unknowns a segment, parameters fixed: a few Gauss-Newton steps on the compiled Jacobian)."""
+    measured_parts, simulated_parts, times = [], [], []
+    x0 = ca.SX.sym("x0", 2)
+    for seg in segments:
+        sim = ca.Function("segment", [x0], [model.positions(x0, seg, ca.DM(delta_hat), lag)]).expand()
+        xs = ca.SX.sym("x", 2)
+        fj = ca.Function("segment_jacobian", [xs], [sim(xs), ca.jacobian(sim(xs), xs)])
+        state = np.array(initial_state(seg, dt))
+        for _ in range(20):
+            y_sim, jac = (np.asarray(v) for v in fj(state))
+            step, *_ = np.linalg.lstsq(jac, seg.y - y_sim.ravel(), rcond=None)
+            state = state + step
+            if np.linalg.norm(step) < 1e-12 * (1 + np.linalg.norm(state)):
+                break
+        measured_parts.append(seg.y)
+        simulated_parts.append(np.asarray(sim(state)).ravel())
+        times.append(seg.t0 + dt * np.arange(len(seg.y)))
+    measured, simulated, t = (np.concatenate(p) for p in (measured_parts, simulated_parts, times))
     spread = float(np.linalg.norm(measured - np.mean(measured)))
     fit = 100.0 * (1.0 - float(np.linalg.norm(measured - simulated)) / spread) if spread > 0 else float("nan")
     return Validation(fit, len(segments), float(sum(dt * (len(s.y) - 1) for s in segments)), t, measured, simulated)
