@@ -102,11 +102,15 @@ def run(args: argparse.Namespace) -> int:
             from kappa.host.identify.session import run_excitation
 
             with open_board(args, realtime=True) as board:
-                frame = spec.tunable("sample_time").default * max(1.0, board.param_get("telemetry_decimation"))
-                excitation = design_excitation(spec, frame)
+                from kappa.host.commands.common import DEFAULT_BAUD
+                from kappa.host.identify.session import telemetry_decimation
+
+                baud = args.baud or DEFAULT_BAUD
+                ts = board.param_get("sample_time")
+                excitation = design_excitation(spec, ts * telemetry_decimation(board, baud, ts))
                 print(f"kappa identify: {excitation.describe()}; recording {args.duration:g} s into {record_path}",
                       file=sys.stderr, flush=True)
-                run_excitation(board, excitation, args.duration, record_path)
+                run_excitation(board, excitation, args.duration, record_path, baud)
         record = record_from_capture(record_path, spec)
         for line in record.notes:
             warn(args, line)

@@ -2,7 +2,7 @@
 
 The session sets the excitation's reference and the conservative law (sim.identification's
 Excitation: reference_mode 2 with its amplitude and frequency, a longer prediction time, a lower
-torque limit), arms, records the telemetry with host.telemetry_capture's `capture` (the same file
+torque limit, never higher than the one in force) and the telemetry rate the link can carry, arms, records the telemetry with host.telemetry_capture's `capture` (the same file
 `kappa telemetry capture` writes, with its events and summary) until the board's own clock has run
 for the duration, disarms, and puts the settings back as they were. Nothing else is changed: the
 heartbeat timeout, the range and NaN faults and the watchdog stay as the board has them, and the
@@ -12,11 +12,13 @@ session says so rather than fitting what was recorded.
 
 from __future__ import annotations
 
+import math
+import struct
 import time
 from pathlib import Path
 
 from kappa.codegen import protocol as proto
-from kappa.host.board import Board
+from kappa.host.board import _WIRE_TYPES, Board
 from kappa.host.telemetry_capture import FaultLog, capture, capture_metadata, reboot_line
 from kappa.sim.identification.excitation import Excitation
 from kappa.sim.identification.record import IdentificationError
@@ -24,13 +26,32 @@ from kappa.sim.identification.record import IdentificationError
 ARMED = proto.STATE.value("armed")
 #: the wall-clock allowance beyond the board time asked for (a slow link, an emulator under load)
 WALL_FACTOR, WALL_EXTRA_S = 4.0, 20.0
+#: share of the link's bytes the telemetry may take during the excitation (the rest: heartbeats,
+#: requests and their answers)
+LINK_SHARE = 0.8
+#: bytes of a TELEMETRY frame besides its record: state, msg id, seq, CRC, COBS overhead, delimiter
+FRAME_OVERHEAD = 7
 
 
-def run_excitation(board: Board, excitation: Excitation, duration_s: float, path: Path) -> dict:
+def telemetry_decimation(board: Board, baudrate: int, sample_time: float) -> int:
+    """The fewest control periods per frame the link carries at LINK_SHARE of its bytes (8N1: ten
+    bits a byte): every frame the board sends is a torque the fit need not interpolate. Measured
+    on the emulated lever arm: every 5 periods, the fitted inertia came out 0.4-0.6 % off (the
+    torques of the four periods between two frames are unknown, and the fitted input delay with
+    them); every 3, within its interval."""
+    record = sum(struct.calcsize("<" + _WIRE_TYPES[f["type"]]) for f in board.manifest["telemetry"])
+    frame_s = (record + FRAME_OVERHEAD) * 10.0 / baudrate
+    return max(1, math.ceil(frame_s / LINK_SHARE / sample_time - 1e-9))
+
+
+def run_excitation(board: Board, excitation: Excitation, duration_s: float, path: Path,
+                   baudrate: int = 115200) -> dict:
     """Record `duration_s` seconds of board time of the excitation into `path` (.csv/.mcap);
     returns the capture's summary. IdentificationError if the board faulted, rebooted or stopped
     sending before the end."""
     settings = excitation.board_settings()
+    sample_time = board.param_get("sample_time")
+    settings["telemetry_decimation"] = telemetry_decimation(board, baudrate, sample_time)
     before = {name: board.param_get(name) for name in settings}
     settings["torque_limit"] = min(settings["torque_limit"], before["torque_limit"])   # never raised
     seen = {"t_ms": None, "t0": None, "armed": False}

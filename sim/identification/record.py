@@ -72,7 +72,6 @@ class Record:
     kappa: np.ndarray | None = None
     velocity_estimate: np.ndarray | None = None
     backemf_gain: float = 0.0
-    input_delay_s: float = 0.0
     source: str = ""
     notes: list[str] = field(default_factory=list)
 
