@@ -90,6 +90,17 @@ CASES = [
     pytest.param(["param", "set", "torque_limit", "-0.5", "--port", "sim"], USAGE,
                  "torque_limit = -0.5 refused: out_of_range (the board keeps 0.98); allowed [0, 0.98] N m", marks=avr),
     pytest.param(["param", "get", "nope", "--port", "sim"], USAGE, "no parameter 'nope'; known:", marks=avr),
+    # identify: the command line and the capture are checked before any board or fit
+    (["identify", "cap.csv", "--out", "x.txt"], USAGE, "--out x.txt: the parameter file must end in .toml or .json"),
+    (["identify", "cap.csv", "--out", "afile/x.toml"], USAGE, "--out afile/x.toml: afile is a file"),
+    (["identify", "cap.csv", "--params", "r1,nope"], USAGE, "'nope' is not a physical parameter of spec 'lever_arm'"),
+    (["identify", "--port", "sim", "--duration", "nan"], USAGE, "argument --duration: nan is not a finite number"),
+    (["identify", "missing.csv"], USAGE, "CAPTURE missing.csv: no such file"),
+    (["identify", "cap.csv", "--port", "sim"], USAGE, "CAPTURE fits a recorded file"),
+    (["identify", "--record", "x.txt"], USAGE, "--record x.txt: the record must end in .csv or .mcap"),
+    (["identify", "--out", "x.toml"], USAGE, "no port: give --port"),
+    (["identify", "cap.csv"], RUNTIME, "no frame was recorded while the board was armed"),
+    (["identify", "junk.mcap"], RUNTIME, "not an MCAP file"),
     # serve
     (["serve", "--duration", "-1"], USAGE, "argument --duration: -1 is out of range"),
     (["serve", "--duration", "nan"], USAGE, "argument --duration: nan is not a finite number"),

@@ -110,6 +110,24 @@ def test_offline_text_output_names_the_combinations(lever, workdir, capsys):
     assert json.loads((workdir / "arm.json").read_text())["format"] == params_file.FORMAT
 
 
+def test_generate_takes_the_values_through_a_spec_file(lever, workdir, capsys):
+    """What the README shows for `kappa generate`/`build`: a spec file applying the parameter file;
+    the generated manifest carries the hash of the spec with those values."""
+    spec, _ = lever
+    values = {"r1": 0.165, "r2": 0.161}
+    params_file.write(workdir / "lever_arm_identified.toml", params_file.ParameterFile(values, spec.name))
+    (workdir / "identified_arm.py").write_text(
+        "from pathlib import Path\n"
+        "from kappa.codegen import params_file\n"
+        "from kappa.codegen.specs import lever_arm\n\n"
+        "def build():\n"
+        "    return params_file.read(Path(__file__).with_name('lever_arm_identified.toml')).apply(lever_arm.build())\n")
+    code, _, err = run_cli(["generate", "--spec", "identified_arm.py", "--out", "gen"], capsys)
+    assert code == 0, err
+    manifest = json.loads((workdir / "gen" / "kappa_manifest.json").read_text())
+    assert manifest["spec"]["hash"] == spec.with_physical(values).hash != spec.hash
+
+
 def _short(spec, truth):
     return closed_loop_trace(spec, truth, 1.4, resolution_rad=RESOLUTION), {}
 
