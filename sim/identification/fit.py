@@ -21,7 +21,9 @@ keeps the values at the point of the identified set nearest the nominal one. The
 the data's alone: Fisher information J^T J / s^2 from the residual Jacobian, the nuisance
 variables (delay, the segments' initial states) eliminated (Schur complement), s^2 the residual variance, inflated by
 (1 + rho) / (1 - rho) for the residuals' lag-one autocorrelation rho (encoder quantisation and
-model error are not white); `identifiability` reads the identified directions from it.
+model error are not white); `identifiability` reads the identified directions from it. Every
+variance reported is the largest of that, a segment-clustered sandwich and a delete-one-segment
+jackknife (`_jackknife`): the record's errors are not independent where the model is not exact.
 
 Validation: the last `validation_share` of the segments is held out; the identified model is
 simulated over each of them from an initial state fitted to that segment (parameters fixed), and
@@ -282,8 +284,9 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
         raise IdentificationError("the covariance is not finite: the fit's Jacobian holds NaN or infinity")
     values = model.values(delta_hat)
     identified_spec = spec.with_physical(values)
+    jackknife = _jackknife(problem, hidden.T, np.concatenate([delta_hat, x0_hat]), sizes, n_p)
     combos, rank, cov_delta, alone, variance = identified_combinations(spec, model, delta_hat, info_delta, record,
-                                                                       scores, s2 * inflation)
+                                                                       scores, s2 * inflation, jackknife)
     if rank == 0:
         raise IdentificationError("the covariance is singular: the record determines none of the parameters"
                                   f" {', '.join(names)} (no excitation they act on)")
@@ -302,6 +305,32 @@ def fit_parameters(spec: PlantSpec, record: Record, names: list[str] | None = No
     validation = _validate(model, delta_hat, float(x0_hat[0]), held_out, record.dt, sigma0)
     return FitResult(identified_spec, estimates, combos, rank, math.sqrt(s2) * sigma0, inflation, status,
                      iterations, n_res, len(train), validation, cov, notes, delay_s)
+
+
+def _jackknife(problem: "_LeastSquares", held: np.ndarray, w_hat: np.ndarray, sizes: list[int], n_p: int):
+    """Delete-one-segment jackknife covariance of delta, (S - 1) / S sum (d_s - mean)(d_s - mean)^T:
+    each training segment left out in turn (its residuals weighted 0, its initial state held),
+    the rest refitted from the estimate. It sees what the information cannot: errors correlated
+    within a segment, and an estimate that rests on a few segments (friction at the reversals).
+    None when fewer than 3 segments or a refit does not converge."""
+    if len(sizes) < 3:
+        return None
+    bounds = np.cumsum([0] + sizes)
+    n_w = len(w_hat)
+    estimates = []
+    for s, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        weight = np.ones(bounds[-1])
+        weight[a:b] = 0.0
+        fixed = np.zeros(n_w, dtype=bool)
+        first = n_p + 1 + 2 * s              # delta, lag, then two initial-state values a segment
+        fixed[first:first + 2] = True
+        delta, _, status, _ = problem.solve(held, w_hat, weight, fixed)
+        if status not in CONVERGED:
+            return None
+        estimates.append(delta)
+    d = np.array(estimates)
+    dev = d - d.mean(axis=0)
+    return dev.T @ dev * (len(d) - 1) / len(d)
 
 
 def _lag_one(sizes: list[int], r_val: np.ndarray) -> float:
@@ -346,15 +375,18 @@ class _LeastSquares:
         rw = residual(ws)
         jw = ca.jacobian(rw, ws)
         self._jac = ca.Function("residual_jacobian", [ws], [rw, jw])
+        self.n_res = residual.size1_out(0)
         w = ca.MX.sym("w", n_w)
         c = ca.MX.sym("c", n_p, n_p)
-        r = residual(w)
-        j = self._jac(w)[1]
+        weight = ca.MX.sym("weight", self.n_res)      # 1 per residual; 0 leaves a segment out (jackknife)
+        par = ca.vertcat(ca.vec(c), weight)
+        r = weight * residual(w)
+        j = ca.diag(weight) @ self._jac(w)[1]
         prior = np.concatenate([np.full(n_p, 1.0 / prior_std**2), np.zeros(n_w - n_p)])
         cost = 0.5 * ca.sumsqr(r) + 0.5 * ca.sumsqr(w[:n_p]) / prior_std**2
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_p)
-        hess = ca.Function("hess_gn", [w, ca.vec(c), lam_f, lam_g], [ca.triu(lam_f * (j.T @ j + ca.diag(ca.DM(prior))))])
-        self.solver = ca.nlpsol("identify", "ipopt", {"x": w, "p": ca.vec(c), "f": cost, "g": c @ w[:n_p]},
+        hess = ca.Function("hess_gn", [w, par, lam_f, lam_g], [ca.triu(lam_f * (j.T @ j + ca.diag(ca.DM(prior))))])
+        self.solver = ca.nlpsol("identify", "ipopt", {"x": w, "p": par, "f": cost, "g": c @ w[:n_p]},
                                 {"print_time": False, "hess_lag": hess,
                                  "ipopt": {"print_level": int(os.environ.get("KAPPA_IPOPT_PRINT", 0)), "sb": "yes",
                                            "max_iter": max_iter, "tol": 1e-9, "acceptable_tol": 1e-6}})
@@ -363,9 +395,11 @@ class _LeastSquares:
         r, j = self._jac(w)
         return np.asarray(r).ravel(), np.asarray(j)
 
-    def solve(self, held: np.ndarray, w0: np.ndarray):
+    def solve(self, held: np.ndarray, w0: np.ndarray, weight: np.ndarray | None = None,
+              fixed: np.ndarray | None = None):
         """(delta, nuisance, ipopt status, iterations) with delta held at 0 along the rows of `held`
-        (none: every direction free; the identity: all held)."""
+        (none: every direction free; the identity: all held); `weight` per residual (default 1),
+        `fixed`: variables (a mask over w) kept at their w0 values."""
         c = np.zeros((self.n_p, self.n_p))
         c[:len(held)] = held
         free = np.arange(self.n_p) >= len(held)
@@ -373,8 +407,12 @@ class _LeastSquares:
         ubg = np.where(free, np.inf, 0.0)
         lbx = np.concatenate([self.lower, self.nuisance_bounds[0]])
         ubx = np.concatenate([self.upper, self.nuisance_bounds[1]])
+        if fixed is not None:
+            lbx, ubx = np.where(fixed, w0, lbx), np.where(fixed, w0, ubx)
+        weight = np.ones(self.n_res) if weight is None else weight
         try:
-            sol = self.solver(x0=w0, p=c.ravel(order="F"), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+            sol = self.solver(x0=w0, p=np.concatenate([c.ravel(order="F"), weight]), lbx=lbx, ubx=ubx, lbg=lbg,
+                              ubg=ubg)
         except RuntimeError as exc:   # a NaN in the model at the guess, for instance
             raise IdentificationError(f"the fit failed: {' '.join(str(exc).split())[:200]}") from None
         stats = self.solver.stats()

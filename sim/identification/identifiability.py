@@ -103,7 +103,8 @@ def candidates(spec: PlantSpec, record) -> list[tuple[str, str, tuple[float, flo
 
 
 def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info: np.ndarray, record,
-                            scores: np.ndarray | None = None, info_scale: float = 1.0):
+                            scores: np.ndarray | None = None, info_scale: float = 1.0,
+                            jackknife: np.ndarray | None = None):
     """(combinations, rank, covariance of delta, identified-alone flags, variance(gradient)) from
     the information.
 
@@ -111,7 +112,8 @@ def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info:
     the segment-clustered sandwich covariance A^+ (sum g_s g_s^T) A^+ S / (S - 1), A = info *
     info_scale; every variance reported is the larger of it and the information's. The residuals
     within a segment are not independent where the model is not exact (torques between frames,
-    delay), and the sandwich sees that where J^T J / s^2 cannot."""
+    delay), and the sandwich sees that where J^T J / s^2 cannot; `jackknife`, a delete-one-segment
+    covariance of delta, is a third candidate."""
     eigval, eigvec = np.linalg.eigh(0.5 * (info + info.T))
     order = np.argsort(eigval)[::-1]
     eigval, eigvec = eigval[order], eigvec[:, order]
@@ -124,8 +126,10 @@ def identified_combinations(spec: PlantSpec, model, delta_hat: np.ndarray, info:
         a_pinv = cov / info_scale
         clustered = a_pinv @ (scores.T @ scores) @ a_pinv * len(scores) / (len(scores) - 1)
 
+    jack = jackknife if jackknife is not None else np.zeros_like(cov)
+
     def variance(g: np.ndarray) -> float:
-        return max(float(g @ cov @ g), float(g @ clustered @ g), 0.0)
+        return max(float(g @ cov @ g), float(g @ clustered @ g), float(g @ jack @ g), 0.0)
 
     alone = [float(np.linalg.norm(v_null[i, :])) < ALONE_TOL for i in range(len(delta_hat))]
     if rank == 0:

@@ -134,9 +134,9 @@ def test_the_fitted_delay_of_a_record_without_one_is_small(lever):
 def test_viscous_and_coulomb_friction_within_10_percent():
     """The issue's second plant: the pendulum with viscous and tanh-smoothed Coulomb friction, the
     true viscous friction 40 % higher, the Coulomb torque 30 % lower and the bob 10 % heavier.
-    Measured: c +7.5 %, F_c +1.8 %. The intervals of the two frictions are not claimed to hold
-    the truth: at the velocity reversals, where the Coulomb term shows, the encoder's quantisation
-    errors are not independent (see the README); the mass and length intervals are checked."""
+    Measured: c +7.5 %, F_c +1.8 %, each inside its interval. The information alone gave c
+    +-5.9 %, too narrow for its error: the Coulomb term shows at the velocity reversals, where the
+    encoder's quantisation errors are not independent; the delete-one-segment jackknife sees it."""
     spec = load_spec("damped_pendulum")
     truth = PlantModel(spec, {"m": 1.1, "c": 1.4, "F_c": 0.7})
     record = closed_loop_record(spec, truth, DURATION_S, resolution_rad=RESOLUTION)
@@ -146,8 +146,7 @@ def test_viscous_and_coulomb_friction_within_10_percent():
         true = truth.physical_values[e.name]
         print(f"{e.name}: {e.value:.5g} +- {e.ci95:.2g} (true {true:.5g}, {100 * (e.value / true - 1):+.2f} %)")
         assert abs(e.value / true - 1) <= 0.10
-        if e.name in ("m", "l"):
-            assert abs(e.value - true) <= e.ci95
+        assert abs(e.value - true) <= e.ci95
 
 
 def test_the_excitation_fits_the_spec():
