@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.spec import PhysicalParameter
 from kappa.codegen.specs import load_spec
 from kappa.sim.identification import IdentificationError, Record, design_excitation, fit_parameters
@@ -169,8 +170,9 @@ def test_the_excitation_fits_the_spec():
 
 def test_the_identified_parameters_track_better_on_the_mismatched_plant(lever, lever_all, tmp_path):
     """The issue's third item in simulation: the parameter file applied as the spec's nominal values
-    (what experiments' parameters = FILE does), the default law on the true plant, the paper's
-    periodic path: the RMS tracking error is lower than with the nominal spec (both printed)."""
+    (what experiments' parameters = FILE does), the law on the true plant, the paper's periodic
+    path: the RMS tracking error is lower than with the nominal spec (both printed), for the
+    default law (only b enters it) and the model-assisted one (f_nom too)."""
     from kappa.codegen import params_file
 
     spec, truth, _ = lever
@@ -178,12 +180,16 @@ def test_the_identified_parameters_track_better_on_the_mismatched_plant(lever, l
     identified = params_file.read(path).apply(spec)
     assert identified.hash != spec.hash
     reference = PeriodicMultiSine()
-    rms = {}
-    for label, model_spec in (("nominal", spec), ("identified", identified)):
-        tr = simulate(KappaController(model_spec), truth, reference, 10.0, SensorSuite(Encoder(RESOLUTION)))
-        rms[label] = float(np.sqrt(np.mean((tr.x1 - tr.r) ** 2)))
-    print(f"RMS tracking error: nominal spec {rms['nominal']:.5f} rad, identified {rms['identified']:.5f} rad")
-    assert rms["identified"] < rms["nominal"]
+    for options in (None, ControllerOptions(model_assisted=True)):
+        rms = {}
+        for label, model_spec in (("nominal", spec), ("identified", identified)):
+            tr = simulate(KappaController(model_spec, options=options), truth, reference, 10.0,
+                          SensorSuite(Encoder(RESOLUTION)))
+            rms[label] = float(np.sqrt(np.mean((tr.x1 - tr.r) ** 2)))
+        print(f"RMS tracking error ({'model-assisted' if options else 'plain'} law): nominal spec"
+              f" {rms['nominal']:.5f} rad, identified {rms['identified']:.5f} rad")
+        # measured: plain 0.01117 -> 0.01100 (b alone enters the law), model-assisted 0.01654 -> 0.01398
+        assert rms["identified"] < (0.99 if options is None else 0.9) * rms["nominal"]
 
 
 # ----------------------------------------------------------------------------- bad data
