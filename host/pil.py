@@ -28,7 +28,13 @@ from kappa.codegen.spec import PlantSpec
 from kappa.host.board import Board, BoardMismatch
 from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample, kappa_extras
 
-__all__ = ["PilBackend", "PilController", "PilError", "pil_session", "spec_manifest"]
+__all__ = ["PilBackend", "PilController", "PilError", "SIM_BAUD", "pil_session", "spec_manifest"]
+
+#: the emulated board's PIL link: UBRR0 = 0 with U2X0, the ATmega328P's fastest UART at 16 MHz
+#: (5 us a byte; at 115200 a PIL_STEP and its PIL_RESULT take 5.6 ms of the chip's time)
+SIM_BAUD = 2_000_000
+#: transport keywords only the harness process (host.emulator.EmulatedBoard) takes
+HARNESS_ONLY = ("eeprom", "realtime", "extra_args")
 
 
 class PilError(KappaError):
@@ -116,18 +122,35 @@ class PilBackend:
     or "fixed"); with a real port
     (or any other URL) all runs share that one board, which must hold firmware for the options
     the scenario asks for. Close it (or use it as a context manager) to stop the boards.
+
+    The emulated board is by default the fast one: the firmware built for a 2 Mbaud link
+    (SIM_BAUD) on a simavr core inside this process, run in lockstep with the PIL_STEP round
+    trips (host.transport_inproc, link "inproc"). link "pty" puts it in the harness process
+    behind a pty instead (host.emulator.EmulatedBoard), as `kappa emulated` runs it; EEPROM
+    files, real time and harness options (transport keywords eeprom, realtime, extra_args)
+    need that one. Both run the same firmware on the same simavr core, cycle for cycle.
     """
 
-    def __init__(self, url: str = "sim", *, spec_name: str | None = None, baud: int = 115200,
-                 numeric: str = "float", spec: PlantSpec | None = None, **transport_kwargs) -> None:
+    def __init__(self, url: str = "sim", *, spec_name: str | None = None, baud: int | None = None,
+                 numeric: str = "float", spec: PlantSpec | None = None, link: str | None = None,
+                 **transport_kwargs) -> None:
         """spec_name: the spec file (name or path) the emulated board's firmware is generated from;
         spec: the spec object itself when it differs from that file's (an experiment's parameter
-        file gives new nominal values): firmware is then generated for `spec`."""
+        file gives new nominal values): firmware is then generated for `spec`. baud: the link's
+        (None: SIM_BAUD on the emulated board, 115200 on a real port); link: "inproc" or "pty"
+        for url "sim" (None: "inproc" unless a transport keyword needs the harness)."""
+        from kappa.host.transport import DEFAULT_BAUD
+
         self.url = url
         self.spec_name = spec_name
         self.spec = spec
-        self.baud = baud
+        self.baud = baud if baud is not None else (SIM_BAUD if url == "sim" else DEFAULT_BAUD)
         self.numeric = numeric
+        if link is None:
+            link = "pty" if any(transport_kwargs.get(k) for k in HARNESS_ONLY) else "inproc"
+        if link not in ("inproc", "pty"):
+            raise ValueError(f"link must be 'inproc' or 'pty', not {link!r}")
+        self.link = link
         self.transport_kwargs = transport_kwargs
         self.boards: dict[str, Board] = {}
         self.controllers: list[PilController] = []
@@ -138,7 +161,8 @@ class PilBackend:
             kwargs = dict(self.transport_kwargs)
             if self.url == "sim" and "elf" not in kwargs:
                 kwargs["elf"] = self.firmware_for(options).elf
-            self.boards[key] = Board.open(self.url, baudrate=self.baud, **kwargs)
+            url = "sim-inproc" if self.url == "sim" and self.link == "inproc" else self.url
+            self.boards[key] = Board.open(url, baudrate=self.baud, **kwargs)
         return self.boards[key]
 
     def firmware_for(self, options: ControllerOptions):

@@ -6,6 +6,8 @@
 - any pyserial URL (`socket://host:port`, `loop://`, `rfc2217://...`),
 - `sim`: start the simavr harness (host.emulator.EmulatedBoard) on the firmware ELF
   (default `build/firmware/kappa.elf`, built first if missing) and open its pty,
+- `sim-inproc`: the same firmware on a simavr core inside this process, running in lockstep with
+  the host's reads (host.transport_inproc: the fast PIL),
 - `can:<interface>:<channel>` (`can:virtual:NAME`, `can:socketcan:vcan0`, `can:sim`): the same
   protocol over CAN through python-can (host.can_transport, firmware/PROTOCOL_CAN.md).
 
@@ -66,6 +68,8 @@ def open_transport(url: str, baudrate: int = DEFAULT_BAUD, timeout: float = 0.05
     """Open `url` (see the module doc). elf, eeprom, realtime, extra_args apply to "sim" only."""
     if url == "sim":
         return _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args)
+    if url == "sim-inproc":
+        return _open_inprocess(timeout, elf, eeprom, realtime, extra_args)
     if url.startswith("can:"):                       # CAN: python-can is imported only here
         from kappa.host.can_transport import open_can
 
@@ -80,6 +84,20 @@ def open_transport(url: str, baudrate: int = DEFAULT_BAUD, timeout: float = 0.05
     except (serial.SerialException, ValueError) as exc:
         raise TransportError(f"cannot open {url}: {exc}") from None
     return Transport(url, ser)
+
+
+def _open_inprocess(timeout, elf, eeprom, realtime, extra_args) -> Transport:
+    from kappa.host import firmware
+    from kappa.host.emulator import EmulatorError
+    from kappa.host.transport_inproc import open_inprocess
+
+    if eeprom or realtime or extra_args:
+        raise TransportError("sim-inproc runs the firmware alone, in lockstep with the host: no EEPROM file,"
+                             " real time or harness options (use sim)")
+    try:
+        return open_inprocess(Path(elf) if elf is not None else firmware.default_elf(), timeout=timeout)
+    except (EmulatorError, OSError) as exc:
+        raise TransportError(f"cannot start the in-process emulated board: {exc}") from None
 
 
 def _open_sim(baudrate, timeout, elf, eeprom, realtime, extra_args) -> Transport:

@@ -7,7 +7,7 @@ CFLAGS ?= -O2 -std=gnu99 -Wall -Wextra -Wno-unused-parameter -Wno-missing-field-
 SIMAVR_INC ?= /usr/include/simavr
 
 .PHONY: all clean
-all: $(BUILD)/kappa-simavr
+all: $(BUILD)/kappa-simavr $(BUILD)/libkappa-simavr.so
 
 # plant_link.c: full-peripheral runs (the plant on the host, through the pins); mpu6050.c: the
 # gyro on the TWI bus; twi_fix.c: simavr 1.6's TWI master made to behave like the chip's
@@ -15,6 +15,13 @@ SOURCES = $(HERE)harness.c $(HERE)plant_link.c $(HERE)mpu6050.c $(HERE)twi_fix.c
 $(BUILD)/kappa-simavr: $(SOURCES) $(wildcard $(HERE)*.h) $(HERE)Makefile
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS) -I$(SIMAVR_INC) $(SOURCES) -lsimavr -lutil -lm -o $@
+
+# inproc.c: the same core inside the host process (kappa.host.transport_inproc, ctypes): the fast PIL
+LIB_SOURCES = $(HERE)inproc.c $(HERE)twi_fix.c
+$(BUILD)/libkappa-simavr.so: $(LIB_SOURCES) $(HERE)twi_fix.h $(HERE)Makefile
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS) -fPIC -shared -I$(SIMAVR_INC) $(LIB_SOURCES) -lsimavr -lm -o $@.tmp
+	mv -f $@.tmp $@
 
 clean:
 	rm -rf $(BUILD)

@@ -16,7 +16,9 @@
 
 #include "sim_avr.h"
 
-/* after avr_init (the TWI module's handlers must be registered) */
-void twi_fix_init(avr_t *avr);
+/* after avr_init (the TWI module's handlers must be registered); returns the fix's state, to
+ * free() once the core is gone (NULL: no TWI module). One per core, so several cores may run
+ * in one process (inproc.c). */
+void *twi_fix_init(avr_t *avr);
 
 #endif
