@@ -11,7 +11,8 @@ same over this thread's CPU time, which a machine shared with other work disturb
 answers through the real protocol: `bit_exact_with_sil` compares every torque and estimate.
 
 `before` is the PIL the pty harness gives (host.emulator.EmulatedBoard, a second process, the
-firmware at 115200 baud), over a shorter window of the same experiment, measured in the same run.
+firmware at 115200 baud), over a shorter window of the same experiment, measured in the same run
+(wall clock only: the harness's CPU time is another process's).
 
 `per_step` is what one PIL_STEP round trip costs the emulated chip, exactly (cycles, instructions
 executed, cycles asleep: simavr's counters, not timings), and what it costs this machine (the
@@ -26,7 +27,7 @@ import time
 
 import numpy as np
 
-__all__ = ["pil_benchmark", "TARGET_REALTIME_FACTOR"]
+__all__ = ["pil_benchmark", "pil_section", "summary_lines", "TARGET_REALTIME_FACTOR"]
 
 TARGET_REALTIME_FACTOR = 20.0   # issue #29: PIL at 20 times real time on fig12
 BEFORE_DURATION_S = 2.0         # the pty harness's window (about 6 ms a step on a busy machine)
@@ -143,9 +144,46 @@ def pil_benchmark(spec_name: str | None = None, scenario: str = "fig12",
             _kappa_runs(warm, backend)
             pty_runs = _kappa_runs(short, backend)
         sil_short = _kappa_runs(short, sil_backend)
-        pil["before"] = {**_factors(before_duration_s, pty_runs), "link": "pty", "baud": 115200,
+        before = _factors(before_duration_s, pty_runs)
+        for key in ("realtime_factor_cpu", "cpu_s"):   # the harness works in another process
+            del before[key]
+        pil["before"] = {**before, "link": "pty", "baud": 115200,
                          "bit_exact_with_sil": _bit_exact(pty_runs, sil_short)}
         pil["speedup_over_before"] = round(pil["realtime_factor"] / pil["before"]["realtime_factor"], 2)
     sil["scenario"] = scenario
     return {"sil": sil, "pil": pil}
 
+
+
+def pil_section(spec_name: str | None = None) -> dict:
+    """`kappa bench`'s "sil" and "pil" sections; {"pil": {"skipped": why}} where fig12 does not
+    run for the spec (another plant: fig12 is the lever arm's experiment)."""
+    from kappa.codegen.errors import KappaError
+
+    try:
+        return pil_benchmark(spec_name)
+    except KappaError as exc:
+        reason = str(exc).splitlines()[0]
+        return {"sil": {"skipped": reason}, "pil": {"skipped": reason}}
+
+
+def summary_lines(result: dict) -> list[str]:
+    """The bench summary's lines for these sections."""
+    pil, sil = result["pil"], result["sil"]
+    if "skipped" in pil:
+        return [f"pil: skipped: {pil['skipped']}"]
+    step = pil["per_step"]
+    lines = [f"PIL against SIL ({pil['scenario']}, {', '.join(pil['runs'])}, {pil['duration_s']:g} s, {pil['steps']} steps):",
+             f"  SIL               {sil['realtime_factor']:7.2f} x real time ({sil['realtime_factor_cpu']:.1f} x per CPU second)",
+             f"  PIL ({pil['link']}, {pil['baud']} baud) {pil['realtime_factor']:7.2f} x real time"
+             f" ({pil['realtime_factor_cpu']:.2f} x per CPU second; target >= {pil['target']['realtime_factor_min']:g}:"
+             f" {'met' if pil['target']['met'] else 'NOT met'}), bit-exact with SIL: {pil['bit_exact_with_sil']}",
+             f"    a round trip: {step['cycles']:.0f} cycles of the chip ({step['instructions']:.0f} instructions,"
+             f" {step['sleep_cycles']:.0f} asleep), {step['core_cpu_us']:.0f} us in simavr + {step['host_cpu_us']:.0f} us"
+             f" on the host; simavr alone allows {pil['realtime_factor_core_bound']:.1f} x, the chip itself"
+             f" {pil['chip_realtime_factor_bound']:.2f} x"]
+    if "before" in pil:
+        b = pil["before"]
+        lines.append(f"  PIL (pty harness, {b['baud']} baud, {b['duration_s']:g} s) {b['realtime_factor']:.2f} x real time:"
+                     f" the fast PIL is {pil['speedup_over_before']:.1f} x faster")
+    return lines

@@ -28,8 +28,9 @@ from pathlib import Path
 
 __all__ = ["InProcessLink", "library_path", "open_inprocess", "RUN_CHUNK_CYCLES"]
 
-#: cycles one ksim_run may take before the host checks the read's wall-clock deadline (1 ms emulated)
-RUN_CHUNK_CYCLES = 16_000
+#: cycles one ksim_run may take before the host checks the read's wall-clock deadline (10 ms of the
+#: chip's time, a few ms of wall time; a PIL round trip at 2 Mbaud takes about 16500)
+RUN_CHUNK_CYCLES = 160_000
 FRAME_DELIMITER = 0x00
 KSIM_STOP_BYTE, KSIM_BUDGET, KSIM_DONE, KSIM_CRASHED = range(4)
 LIBRARY_NAME = "libkappa-simavr.so"

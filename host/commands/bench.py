@@ -10,7 +10,8 @@
               "variants": {"<discretisation>-<plain|model>-observer": {...}}, ...},
      "host": {"float_step_ns", ...},
      "generate": {"float_s", "fixed_cold_s", "fixed_warm_s", ...: generate_benchmark},
-     "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason}}
+     "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason},
+     "sil": {"realtime_factor", ...}, "pil": {"realtime_factor", "per_step", "before", ...}: host.bench_pil}
 
 so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
 cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside;
@@ -61,6 +62,9 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
                                                   / avr["float_step_cycles_closed_loop"], 4)
         for numeric in ("float", "fixed"):
             avr.update(bench_avr.period_benchmark(spec, numeric))
+        from kappa.host.bench_pil import pil_section
+
+        result.update(pil_section(spec_name))   # "sil" and "pil": fig12's realtime factors, side by side
     result["host"] = bench_avr.host_benchmark(spec)
     result["generate"] = generate_benchmark(spec_name)
     if nmpc:
@@ -210,6 +214,11 @@ def print_summary(result: dict) -> None:
         for label, row in avr.get("variants", {}).items():
             print(f"  {label:24s} float {row['float_step_cycles']:6d}  casadi {row['casadi_step_cycles']:6d}"
                   f"  ratio {row['float_to_casadi']:.2f}  flash {row['step_flash_bytes']}")
+    if "pil" in result:
+        from kappa.host.bench_pil import summary_lines
+
+        for line in summary_lines(result):
+            print(line)
     print(f"host: float step {result['host']['float_step_ns']} ns")
     g = result["generate"]
     print(f"generate ({g['spec']}, {g['options']}): float {g['float_s']:.2f} s, fixed point {g['fixed_cold_s']:.2f} s"

@@ -26,7 +26,9 @@ def register(sub) -> None:
     add_scenario_arguments(parser)
     parser.add_argument("--port", default="sim",
                         help="'sim' (emulated board, default), a serial device or a pyserial URL")
-    parser.add_argument("--baud", type=baud_rate, default=115200, help="serial baud rate (default 115200)")
+    parser.add_argument("--baud", type=baud_rate, default=None,
+                        help="serial baud rate (default 115200 on a port; the emulated board's firmware runs"
+                             " its link at 2 Mbaud)")
     add_numeric_argument(parser, "the float32 controller, or the fixed-point one (firmware built with"
                                  " kappa build --numeric fixed)")
     parser.set_defaults(func=run)
