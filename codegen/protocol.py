@@ -114,25 +114,25 @@ class Message:
     def c_struct(self) -> str:
         return f"kappa_msg_{self.name}_t"
 
-    @property
+    @cached_property   # a frozen message: computed once (every frame the host codes reads it)
     def fixed_fields(self) -> tuple[Field, ...]:
         return tuple(f for f in self.fields if not f.variable)
 
-    @property
+    @cached_property
     def variable_field(self) -> Field | None:
         var = [f for f in self.fields if f.variable]
         return var[0] if var else None
 
-    @property
+    @cached_property
     def min_size(self) -> int:
         """Payload bytes without the variable trailing array (= the size, if there is none)."""
         return sum(f.size for f in self.fixed_fields)
 
-    @property
+    @cached_property
     def max_size(self) -> int:
         return sum(f.size for f in self.fields)
 
-    @property
+    @cached_property
     def struct_format(self) -> str:
         """`struct` format of the fixed part, little-endian, no padding."""
         return "<" + "".join(f.struct_format for f in self.fixed_fields)

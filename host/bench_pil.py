@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-__all__ = ["pil_benchmark", "pil_section", "summary_lines", "TARGET_REALTIME_FACTOR"]
+__all__ = ["kappa_runs", "pil_benchmark", "pil_section", "summary_lines", "TARGET_REALTIME_FACTOR"]
 
 TARGET_REALTIME_FACTOR = 20.0   # issue #29: PIL at 20 times real time on fig12
 BEFORE_DURATION_S = 2.0         # the pty harness's window (about 6 ms a step on a busy machine)
@@ -61,7 +61,7 @@ class _Timed:
         return self.cpu1 - self.cpu0
 
 
-def _kappa_runs(experiment, backend) -> list[tuple[str, object, "_Timed"]]:
+def kappa_runs(experiment, backend) -> list[tuple[str, object, "_Timed"]]:
     """Run only the experiment's kappa-law runs with `backend`; (label, trace, timer) each."""
     from kappa.sim import experiment_schema as schema
     from kappa.sim.experiment_run import plans, run_plan
@@ -110,15 +110,15 @@ def pil_benchmark(spec_name: str | None = None, scenario: str = "fig12",
     duration = float(experiment.config.duration)
     sil_backend = lambda s, t, o, label: SilController(s, t, o, label)   # noqa: E731
     warm = experiment.replace(duration=0.1)
-    _kappa_runs(warm, sil_backend)                                       # build and load the library
-    sil_runs = _kappa_runs(experiment, sil_backend)
+    kappa_runs(warm, sil_backend)                                       # build and load the library
+    sil_runs = kappa_runs(experiment, sil_backend)
     sil = _factors(duration, sil_runs)
 
     with pil_session("sim", spec_name=spec_name) as backend:
-        _kappa_runs(warm, backend)                                       # build, boot, set parameters
+        kappa_runs(warm, backend)                                       # build, boot, set parameters
         links = [board.serial for board in backend.boards.values()]
         before = [(link.cycles, link.instructions, link.sleep_cycles, link.core_cpu_s) for link in links]
-        pil_runs = _kappa_runs(experiment, backend)
+        pil_runs = kappa_runs(experiment, backend)
         after = [(link.cycles, link.instructions, link.sleep_cycles, link.core_cpu_s) for link in links]
     pil = _factors(duration, pil_runs)
     steps = pil["steps"]
@@ -141,9 +141,9 @@ def pil_benchmark(spec_name: str | None = None, scenario: str = "fig12",
     if before_duration_s:
         short = experiment.replace(duration=before_duration_s)
         with pil_session("sim", spec_name=spec_name, link="pty", baud=115200) as backend:
-            _kappa_runs(warm, backend)
-            pty_runs = _kappa_runs(short, backend)
-        sil_short = _kappa_runs(short, sil_backend)
+            kappa_runs(warm, backend)
+            pty_runs = kappa_runs(short, backend)
+        sil_short = kappa_runs(short, sil_backend)
         before = _factors(before_duration_s, pty_runs)
         for key in ("realtime_factor_cpu", "cpu_s"):   # the harness works in another process
             del before[key]

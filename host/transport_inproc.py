@@ -117,7 +117,7 @@ class InProcessLink:
                 if deadline is not None and time.monotonic() >= deadline:
                     break
         n = lib.ksim_read(core, self._buf, min(size, len(self._buf)))
-        return self._buf.raw[:n]
+        return ctypes.string_at(self._buf, n)   # (.raw would copy all 64 KiB first)
 
     def reset_input_buffer(self) -> None:
         while self.in_waiting:

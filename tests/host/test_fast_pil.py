@@ -12,13 +12,14 @@ import pytest
 
 from kappa.codegen import protocol as spec
 from kappa.host import firmware
+from kappa.host.bench_pil import kappa_runs
 from kappa.host.board import Board
 from kappa.host.pil import SIM_BAUD, PilBackend, pil_session
 from kappa.host.protocol import Codec
 from kappa.host.sil import SilController
 from kappa.host.transport import TransportError, open_transport
 from kappa.host.transport_inproc import InProcessLink
-from kappa.sim.scenarios import run_scenario
+from kappa.sim.experiment import load_experiment
 
 pytestmark = pytest.mark.avr
 
@@ -86,15 +87,16 @@ def test_fig12_fast_pil_is_bit_exact_with_sil():
     """All 10001 steps of fig12's kappa run on the in-process board at 2 Mbaud: the same torques,
     unconstrained torques and ESO estimates as SIL, bit for bit, and each step's own cycles in the
     range the pty board gives (tests/host/test_pil.py)."""
+    experiment = load_experiment("fig12")
     with pil_session("sim") as backend:
         assert (backend.link, backend.baud) == ("inproc", SIM_BAUD)
-        pil = run_scenario("fig12", kappa_backend=backend)
+        ((label, a, _),) = kappa_runs(experiment, backend)    # the baselines run the same either way
         (controller,) = backend.controllers
         (board,) = backend.boards.values()
         assert isinstance(board.serial, InProcessLink)
         cycles_run = board.serial.cycles
-    sil = run_scenario("fig12", kappa_backend=lambda s, t, o, label: SilController(s, t, o, label))
-    a, b = pil.run("with ESO").trace, sil.run("with ESO").trace
+    ((_, b, _),) = kappa_runs(experiment, lambda s, t, o, label: SilController(s, t, o, label))
+    assert label == "with ESO"
     assert len(a.u) == len(b.u) == 10001
     np.testing.assert_array_equal(a.u, b.u)
     for name in ("u_unc", "xh1", "xh2", "xh3"):
