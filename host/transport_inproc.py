@@ -107,7 +107,11 @@ class InProcessLink:
         timeout has passed."""
         self._check_open()
         lib, core = self._lib, self._core
-        if lib.ksim_pending(core) < size and self.timeout != 0 and self.state == "running":
+        if self.state != "running" and not lib.ksim_pending(core):
+            from serial import SerialException
+
+            raise SerialException(f"the emulated core has stopped ({self.state}) at cycle {self.cycles}")
+        if lib.ksim_pending(core) < size and self.timeout != 0:
             deadline = None if self.timeout is None else time.monotonic() + self.timeout
             while lib.ksim_pending(core) < size:
                 result = lib.ksim_run(core, RUN_CHUNK_CYCLES, FRAME_DELIMITER)

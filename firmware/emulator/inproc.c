@@ -12,7 +12,7 @@
  *
  * The UART keeps simavr's byte timing (10 bit times per byte at the baud the firmware set in
  * UBRR0/U2X0): the emulated time a frame takes is the chip's. Several boards may live in one
- * process (no global state but `running`, which is only set inside ksim_run).
+ * process (no global state but the thread's `running`, set only inside ksim_run).
  *
  *   ksim_t *k = ksim_open("kappa.elf");             NULL: see ksim_error()
  *   ksim_write(k, bytes, n);                         host -> firmware (queued, fed while the FIFO has room)
@@ -52,7 +52,8 @@ typedef struct ksim {
 } ksim_t;
 
 static char error[256];
-static ksim_t *running;            /* the board inside ksim_run, for the sleep hook */
+static __thread ksim_t *running;   /* the board inside ksim_run, for the sleep hook (ctypes lets
+                                      * go of the GIL: boards may run in several threads at once) */
 
 const char *ksim_error(void) { return error; }
 

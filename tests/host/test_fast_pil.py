@@ -186,3 +186,23 @@ def test_sim_inproc_refuses_what_only_the_harness_does(fast_fw, tmp_path):
     assert PilBackend("sim").link == "inproc" and PilBackend("/dev/ttyACM0").baud == 115200
     with pytest.raises(ValueError, match="link must be"):
         PilBackend("sim", link="tcp")
+
+
+def test_a_core_that_stops_is_a_lost_link_in_one_line(tmp_path):
+    """Firmware that sleeps with interrupts off ends simavr's core (cpu_Done): the board's next read
+    fails at once with the link lost and why, instead of waiting out the request's timeout."""
+    import subprocess
+
+    from kappa.host.transport_inproc import open_inprocess
+
+    src = tmp_path / "halt.c"
+    src.write_text("#include <avr/interrupt.h>\n#include <avr/sleep.h>\n"
+                   "int main(void) { cli(); sleep_enable(); sleep_cpu(); for (;;) ; }\n")
+    elf = tmp_path / "halt.elf"
+    subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-Os", "-o", str(elf), str(src)], check=True)
+    with Board(open_inprocess(elf, timeout=1.0), timeout=3.0) as board:
+        t0 = board.serial.cycles
+        with pytest.raises(TransportError, match=r"link to the board \(sim-inproc\) was lost: the emulated core "
+                                                 r"has stopped \(done\) at cycle \d+"):
+            board.hello()
+        assert board.serial.state == "done" and 0 < board.serial.cycles - t0 < 1000
