@@ -11,8 +11,10 @@ same over this thread's CPU time, which a machine shared with other work disturb
 answers through the real protocol: `bit_exact_with_sil` compares every torque and estimate.
 
 `before` is the PIL the pty harness gives (host.emulator.EmulatedBoard, a second process, the
-firmware at 115200 baud), over a shorter window of the same experiment, measured in the same run
-(wall clock only: the harness's CPU time is another process's).
+firmware at 115200 baud), over a shorter window of the same experiment, measured in the same run;
+per step, the host's CPU time and the harness process's (`harness_cpu_us`: free-running, it keeps
+emulating the sleeping chip's timer ticks between round trips, a core's worth of work nobody
+waits for, on a machine where the host needs that core).
 
 `per_step` is what one PIL_STEP round trip costs the emulated chip, exactly (cycles, instructions
 executed, cycles asleep: simavr's counters, not timings), and what it costs this machine (the
@@ -91,6 +93,17 @@ def _factors(duration_s: float, runs) -> dict:
             "wall_s": round(wall, 3), "cpu_s": round(cpu, 3)}
 
 
+def _process_cpu_s(pid: int) -> float:
+    """User + system CPU time of a running process (Linux /proc), 0 where that cannot be read."""
+    import os
+
+    try:
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
 def _bit_exact(a, b) -> bool:
     """Every torque, unconstrained torque and ESO estimate of run a equals run b's."""
     return all(np.array_equal(ta.u, tb.u) and all(np.array_equal(ta.extras[k], tb.extras[k])
@@ -142,13 +155,18 @@ def pil_benchmark(spec_name: str | None = None, scenario: str = "fig12",
         short = experiment.replace(duration=before_duration_s)
         with pil_session("sim", spec_name=spec_name, link="pty", baud=115200) as backend:
             kappa_runs(warm, backend)
+            pids = [board.transport.board.pid for board in backend.boards.values()]
+            harness0 = sum(_process_cpu_s(pid) for pid in pids)
             pty_runs = kappa_runs(short, backend)
+            harness_cpu = sum(_process_cpu_s(pid) for pid in pids) - harness0
         sil_short = kappa_runs(short, sil_backend)
         before = _factors(before_duration_s, pty_runs)
-        for key in ("realtime_factor_cpu", "cpu_s"):   # the harness works in another process
-            del before[key]
-        pil["before"] = {**before, "link": "pty", "baud": 115200,
-                         "bit_exact_with_sil": _bit_exact(pty_runs, sil_short)}
+        short_steps = before["steps"]
+        before.update({"link": "pty", "baud": 115200, "bit_exact_with_sil": _bit_exact(pty_runs, sil_short),
+                       "host_cpu_us": round(before.pop("cpu_s") / short_steps * 1e6, 1),
+                       "harness_cpu_us": round(harness_cpu / short_steps * 1e6, 1)})
+        del before["realtime_factor_cpu"]   # the harness works in another process: its CPU is harness_cpu_us
+        pil["before"] = before
         pil["speedup_over_before"] = round(pil["realtime_factor"] / pil["before"]["realtime_factor"], 2)
     sil["scenario"] = scenario
     return {"sil": sil, "pil": pil}
@@ -184,6 +202,7 @@ def summary_lines(result: dict) -> list[str]:
              f" {pil['chip_realtime_factor_bound']:.2f} x"]
     if "before" in pil:
         b = pil["before"]
-        lines.append(f"  PIL (pty harness, {b['baud']} baud, {b['duration_s']:g} s) {b['realtime_factor']:.2f} x real time:"
+        lines.append(f"  PIL (pty harness, {b['baud']} baud, {b['duration_s']:g} s) {b['realtime_factor']:.2f} x real time"
+                     f" ({b['host_cpu_us']:.0f} us host + {b['harness_cpu_us']:.0f} us harness CPU a step):"
                      f" the fast PIL is {pil['speedup_over_before']:.1f} x faster")
     return lines
