@@ -31,7 +31,7 @@ from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample, ka
 __all__ = ["PilBackend", "PilController", "PilError", "SIM_BAUD", "pil_session", "spec_manifest"]
 
 #: the emulated board's PIL link: UBRR0 = 0 with U2X0, the ATmega328P's fastest UART at 16 MHz
-#: (5 us a byte; at 115200 a PIL_STEP and its PIL_RESULT take 5.6 ms of the chip's time)
+#: (5 us a byte, 80 cycles; at 115200 the 61 bytes of a PIL_STEP and its PIL_RESULT take 5.2 ms)
 SIM_BAUD = 2_000_000
 #: transport keywords only the harness process (host.emulator.EmulatedBoard) takes
 HARNESS_ONLY = ("eeprom", "realtime", "extra_args")
