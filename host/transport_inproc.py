@@ -39,11 +39,16 @@ _lib: ctypes.CDLL | None = None
 
 
 def library_path(build: bool = True) -> Path:
-    """``libkappa-simavr.so`` in the harness's build folder (made with it: firmware/emulator/Makefile)."""
+    """``libkappa-simavr.so`` in the harness's build folder (firmware/emulator/Makefile, target
+    ``inproc``), made first if missing or stale."""
     from kappa.host import emulator
 
     if build:
-        emulator.harness_path(build=True)   # the same make run builds the library
+        missing = emulator.missing_tools(avr_gcc=False)
+        if missing:
+            raise emulator.EmulatorError(f"cannot build {LIBRARY_NAME}, missing: {', '.join(missing)};"
+                                         f" install with: {emulator.APT_HINT}")
+        emulator.run_make(emulator.EMULATOR_DIR, "inproc", build_dir=emulator.DEFAULT_BUILD_DIR)
     return emulator.DEFAULT_BUILD_DIR / LIBRARY_NAME
 
 

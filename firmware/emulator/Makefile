@@ -6,8 +6,9 @@ CC    = gcc
 CFLAGS ?= -O2 -std=gnu99 -Wall -Wextra -Wno-unused-parameter -Wno-missing-field-initializers
 SIMAVR_INC ?= /usr/include/simavr
 
-.PHONY: all clean
-all: $(BUILD)/kappa-simavr $(BUILD)/libkappa-simavr.so
+.PHONY: all inproc clean
+all: $(BUILD)/kappa-simavr
+inproc: $(BUILD)/libkappa-simavr.so
 
 # plant_link.c: full-peripheral runs (the plant on the host, through the pins); mpu6050.c: the
 # gyro on the TWI bus; twi_fix.c: simavr 1.6's TWI master made to behave like the chip's
@@ -16,7 +17,8 @@ $(BUILD)/kappa-simavr: $(SOURCES) $(wildcard $(HERE)*.h) $(HERE)Makefile
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS) -I$(SIMAVR_INC) $(SOURCES) -lsimavr -lutil -lm -o $@
 
-# inproc.c: the same core inside the host process (kappa.host.transport_inproc, ctypes): the fast PIL
+# inproc.c: the same core inside the host process (kappa.host.transport_inproc, ctypes): the fast PIL.
+#   make -C firmware/emulator inproc   -> $(BUILD)/libkappa-simavr.so (links libsimavr.so)
 LIB_SOURCES = $(HERE)inproc.c $(HERE)twi_fix.c
 $(BUILD)/libkappa-simavr.so: $(LIB_SOURCES) $(HERE)twi_fix.h $(HERE)Makefile
 	@mkdir -p $(BUILD)
