@@ -38,6 +38,11 @@ LIBRARY_NAME = "libkappa-simavr.so"
 _lib: ctypes.CDLL | None = None
 
 
+class _Mark(ctypes.Structure):
+    """ksim_mark_t: one GPIOR0/1/2 write (inproc.c)."""
+    _fields_ = [("cycle", ctypes.c_uint64), ("value", ctypes.c_uint32), ("reg", ctypes.c_uint32)]
+
+
 def library_path(build: bool = True) -> Path:
     """``libkappa-simavr.so`` in the harness's build folder (firmware/emulator/Makefile, target
     ``inproc``), made first if missing or stale."""
@@ -63,7 +68,9 @@ def _library() -> ctypes.CDLL:
                 ("ksim_write", None, [p, ctypes.c_char_p, i]), ("ksim_read", i, [p, ctypes.c_char_p, i]),
                 ("ksim_pending", i, [p]), ("ksim_run", i, [p, u64, i]),
                 ("ksim_cycles", u64, [p]), ("ksim_instructions", u64, [p]),
-                ("ksim_sleep_cycles", u64, [p]), ("ksim_dropped", u64, [p]), ("ksim_run_ns", u64, [p])):
+                ("ksim_sleep_cycles", u64, [p]), ("ksim_dropped", u64, [p]), ("ksim_run_ns", u64, [p]),
+                ("ksim_marks", i, [p, ctypes.POINTER(_Mark), u64, i]), ("ksim_mark_count", u64, [p]),
+                ("ksim_marks_lost", u64, [p])):
             fn = getattr(lib, name)
             fn.restype, fn.argtypes = res, args
         _lib = lib
@@ -174,6 +181,43 @@ class InProcessLink:
         """Firmware bytes lost because the host did not read them (a 64 KiB queue)."""
         return self._lib.ksim_dropped(self._core)
 
+    # -- the harness board's surface (host.emulator.EmulatedBoard) that tests and benches read
+    def records(self) -> list[tuple[int, int, int]]:
+        """Every GPIOR0/1/2 write so far: (cycle, value, reg), as the harness's marker log."""
+        self._check_open()
+        total = self._lib.ksim_mark_count(self._core)
+        chunk = (_Mark * 65536)()
+        out: list[tuple[int, int, int]] = []
+        while len(out) < total:
+            n = self._lib.ksim_marks(self._core, chunk, len(out), len(chunk))
+            if n <= 0:
+                break
+            out.extend((m.cycle, m.value, m.reg) for m in chunk[:n])
+        return out
+
+    def markers(self) -> list[tuple[int, int]]:
+        """GPIOR0 writes (cycle, value) so far (host.emulator.EmulatedBoard.markers)."""
+        return [(c, v) for c, v, reg in self.records() if reg == 0]
+
+    def data(self) -> list[tuple[int, int, int]]:
+        """GPIOR1/2 writes (cycle, value, reg) so far (host.emulator.EmulatedBoard.data)."""
+        return [r for r in self.records() if r[2] != 0]
+
+    @property
+    def markers_lost(self) -> int:
+        """Marker records not kept (beyond 4 Mi of them)."""
+        return self._lib.ksim_marks_lost(self._core)
+
+    pid = None   # no process of its own
+
+    @property
+    def alive(self) -> bool:
+        return self._core is not None and self.state == "running"
+
+    def stop(self) -> None:
+        """What Transport.close calls on its board: the core ends with the link."""
+        self.close()
+
     def __del__(self) -> None:
         try:
             self.close()
@@ -185,4 +229,5 @@ def open_inprocess(elf: Path | str, timeout: float = 0.05):
     """A `host.transport.Transport` ("sim-inproc") on an in-process core running `elf`."""
     from kappa.host.transport import Transport
 
-    return Transport("sim-inproc", InProcessLink(elf, timeout=timeout))
+    link = InProcessLink(elf, timeout=timeout)
+    return Transport("sim-inproc", link, board=link)   # board: markers() and data(), as the harness's

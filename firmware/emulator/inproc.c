@@ -18,6 +18,7 @@
  *   ksim_write(k, bytes, n);                         host -> firmware (queued, fed while the FIFO has room)
  *   ksim_run(k, max_cycles, 0x00);                   KSIM_STOP_BYTE, KSIM_BUDGET, KSIM_DONE, KSIM_CRASHED
  *   n = ksim_read(k, buf, size);                     firmware -> host
+ *   ksim_marks(k, out, from, max);                   GPIOR0/1/2 writes (the harness's --markers log)
  *   ksim_close(k);
  */
 #include <stdint.h>
@@ -34,10 +35,17 @@
 
 #define FREQ_HZ  16000000u
 #define BUF_SIZE 65536
+#define GPIOR0_ADDR 0x3E           /* data-space addresses of the marker registers (as harness.c) */
+#define GPIOR1_ADDR 0x4A
+#define GPIOR2_ADDR 0x4B
+#define MARKS_MAX   (1u << 22)     /* marker records kept (64 MiB); later ones are counted, not kept */
 
 enum { KSIM_STOP_BYTE = 0, KSIM_BUDGET = 1, KSIM_DONE = 2, KSIM_CRASHED = 3 };
 
 typedef struct { uint8_t b[BUF_SIZE]; size_t head, len; } ring_t;
+
+/* A GPIOR0/1/2 write, as the harness logs it: avr->cycle at the writing instruction. */
+typedef struct { uint64_t cycle; uint32_t value, reg; } ksim_mark_t;
 
 typedef struct ksim {
 	avr_t *avr;
@@ -49,6 +57,9 @@ typedef struct ksim {
 	uint64_t sleep_cycles;         /* cycles spent asleep (SLEEP until an interrupt) */
 	uint64_t dropped;              /* avr->host bytes lost to a full ring */
 	uint64_t run_ns;               /* thread CPU time spent inside ksim_run */
+	ksim_mark_t *marks;            /* marker log */
+	size_t n_marks, cap_marks;
+	uint64_t marks_lost;
 } ksim_t;
 
 static char error[256];
@@ -96,6 +107,23 @@ static void uart_xoff_hook(struct avr_irq_t *irq, uint32_t v, void *param)
 	if (v) ((ksim_t *)param)->xon = 0;
 }
 
+static void mark(ksim_t *k, avr_t *avr, avr_io_addr_t addr, uint8_t v, uint32_t reg)
+{
+	avr->data[addr] = v;                        /* the register must still read back */
+	if (k->n_marks == k->cap_marks) {
+		size_t cap = k->cap_marks ? 2 * k->cap_marks : 4096;
+		ksim_mark_t *m = cap <= MARKS_MAX ? realloc(k->marks, cap * sizeof *m) : NULL;
+		if (!m) { k->marks_lost++; return; }
+		k->marks = m;
+		k->cap_marks = cap;
+	}
+	k->marks[k->n_marks++] = (ksim_mark_t){ avr->cycle, v, reg };
+}
+
+static void gpior0_write(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) { mark(param, avr, addr, v, 0); }
+static void gpior1_write(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) { mark(param, avr, addr, v, 1); }
+static void gpior2_write(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param) { mark(param, avr, addr, v, 2); }
+
 /* Host bytes into the uart while its 64-byte input FIFO has room (simavr drops the rest). */
 static void pump_rx(ksim_t *k)
 {
@@ -133,6 +161,9 @@ ksim_t *ksim_open(const char *elf)
 	avr_irq_register_notify(avr_io_getirq(k->avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), uart_tx_hook, k);
 	avr_irq_register_notify(avr_io_getirq(k->avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), uart_xon_hook, k);
 	avr_irq_register_notify(avr_io_getirq(k->avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF), uart_xoff_hook, k);
+	avr_register_io_write(k->avr, GPIOR0_ADDR, gpior0_write, k);
+	avr_register_io_write(k->avr, GPIOR1_ADDR, gpior1_write, k);
+	avr_register_io_write(k->avr, GPIOR2_ADDR, gpior2_write, k);
 	k->twi_fix = twi_fix_init(k->avr);
 	return k;
 }
@@ -143,6 +174,7 @@ void ksim_close(ksim_t *k)
 	avr_terminate(k->avr);
 	free(k->avr);
 	free(k->twi_fix);
+	free(k->marks);
 	free(k);
 }
 
@@ -200,3 +232,13 @@ uint64_t ksim_instructions(ksim_t *k) { return k->instructions; }
 uint64_t ksim_sleep_cycles(ksim_t *k) { return k->sleep_cycles; }
 uint64_t ksim_dropped(ksim_t *k) { return k->dropped; }
 uint64_t ksim_run_ns(ksim_t *k) { return k->run_ns; }
+
+/* Marker records from index `from` on, up to max; returns how many were copied. */
+int ksim_marks(ksim_t *k, ksim_mark_t *out, uint64_t from, int max)
+{
+	int n = 0;
+	for (; n < max && from + n < k->n_marks; n++) out[n] = k->marks[from + n];
+	return n;
+}
+uint64_t ksim_mark_count(ksim_t *k) { return k->n_marks; }
+uint64_t ksim_marks_lost(ksim_t *k) { return k->marks_lost; }

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from kappa.codegen import protocol as spec
-from kappa.host import firmware
+from kappa.host import bench_avr, firmware
 from kappa.host.bench_pil import kappa_runs
 from kappa.host.board import Board
 from kappa.host.pil import SIM_BAUD, PilBackend, pil_session
@@ -116,8 +116,12 @@ def test_in_process_and_pty_boards_agree_cycle_for_cycle(fast_fw):
         pty = _steps(pty_board, inputs)
     with Board.open("sim-inproc", manifest=_manifest(fast_fw), elf=fast_fw.elf) as board:
         fast = _steps(board, inputs)
+        markers = board.transport.board.markers()
     assert [r["status"] for r in fast] == [spec.STATUS.value("ok")] * 300
     assert fast == pty
+    # simavr's log of the firmware's step markers (GPIOR0: 2 before kappa_step, 3 after) gives each
+    # step the count PIL_RESULT reports, to the cycle (as the harness's log does: test_fixed_firmware.py)
+    assert bench_avr.marker_intervals(markers, 2, 3) == [r["cycles"] for r in fast]
     assert len({r["cycles"] for r in fast}) > 5 and len({r["u_unc"] for r in fast}) == 300
     saturated = sum(abs(r["u"]) < abs(r["u_unc"]) for r in fast)
     assert 10 < saturated < 290                 # both paths of the clamp
