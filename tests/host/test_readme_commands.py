@@ -24,7 +24,7 @@ from support import REPO
 pytestmark = [pytest.mark.avr, pytest.mark.slow]
 
 READMES = [REPO / "README.md", REPO / "firmware" / "README.md"]
-PLACEHOLDER = re.compile(r"\b(NAME|PATH|DIR|P|PORT|SCENARIO|FILE|VALUE|COMMAND|ACTION|SECONDS|MODE)\b")
+PLACEHOLDER = re.compile(r"\b(NAME|PATH|DIR|P|PORT|SCENARIO|FILE|VALUE|COMMAND|ACTION|SECONDS|MODE|my_plant\.py)\b")
 DEVICE = re.compile(r"--port (/dev/\S+|COM\d+)")
 
 #: commands that are parsed but not run here, and why
@@ -34,7 +34,7 @@ NOT_RUN = {
     "kappa build": "rebuilds the firmware the other tests share (tests/firmware/test_build.py runs it)",
     "kappa build --numeric fixed": "minutes of work (tests/firmware/test_fixed_firmware.py runs it)",
     "kappa sim all --report report/": "every scenario: minutes (tests/sim run each)",
-    "kappa sil fig12 --json": "builds and runs the C for every run of fig12 (tests/host/test_sil.py)",
+    "kappa sim run.json": "the echo of an earlier run (tests/host/test_experiment_cli.py feeds one back)",
     "kappa sil --numeric fixed fig12": "minutes (tests/host/test_sil.py)",
     "kappa pil --numeric fixed fig12": "minutes (tests/host/test_pil.py)",
     "kappa demo --numeric fixed": "minutes (tests/host/test_demo.py)",
@@ -43,10 +43,12 @@ NOT_RUN = {
                                               " next armed capture run away",
     "kappa serve": "runs until Ctrl-C; the board this test talks to is one (the fixture starts it)",
     "kappa serve --plant": "runs until Ctrl-C; the board this test talks to is this one",
+    "kappa serve --bootloader": "runs until Ctrl-C (tests/firmware/test_flash.py flashes through it)",
     "kappa dashboard --port sim --plant": "runs until Ctrl-C (tests/host/test_dashboard.py runs it in a browser)",
 }
 #: the name of a command in a sentence, not a command line (neither parsed nor run)
-NAMES = {"kappa": "the program's name", "kappa flash": "flash needs --port: the README shows it with one"}
+NAMES = {"kappa": "the program's name", "kappa flash": "flash needs --port: the README shows it with one",
+         **{f"kappa {c}": "a command's name in a sentence" for c in ("sim", "sil", "pil", "tune")}}
 #: commands run with something added, and why
 ADDED = {"kappa flash": ["--dry-run"]}   # no UNO on this machine: print the avrdude command instead
 #: documented exit statuses other than 0
@@ -78,12 +80,16 @@ def is_synopsis(command: str) -> bool:
 
 
 def commands() -> list[str]:
+    """Every command once, in README order; `a && b` is two commands and a trailing `&` (run in
+    the background) is dropped."""
     seen, out = set(), []
     for readme in READMES:
-        for c in extract(readme.read_text()):
-            if c not in seen:
-                seen.add(c)
-                out.append(c)
+        for line in extract(readme.read_text()):
+            for c in line.split(" && "):
+                c = c.removesuffix(" &").strip()
+                if c.startswith("kappa") and c not in seen:
+                    seen.add(c)
+                    out.append(c)
     return out
 
 
