@@ -19,7 +19,7 @@ import numpy as np
 from kappa.codegen import paths
 from kappa.codegen import generate as gen
 from kappa.host.c_step import GeneratedStep
-from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.errors import ParameterError
 from kappa.codegen.host_library import shared_library
 from kappa.codegen.spec import PlantSpec
@@ -107,6 +107,7 @@ class SilController(GeneratedStep):
         self._lib = self.library.lib
         self.params = _floats(self.library.param_count)
         self.derived = _floats(self.library.derived_count)
+        self._declared: dict[int, float] = {}
         self._lib.kappa_params_init(self.params, self.derived)
         for i, t in enumerate(self.spec.tunables):
             self.set_parameter(t.name, self.tunables[t.name], _index=i)
@@ -122,9 +123,29 @@ class SilController(GeneratedStep):
         if status != 0:
             raise ParameterError(f"{name}: {value!r} refused by the generated C ({STATUS_TEXT.get(status, status)})")
         self.tunables[name] = float(np.float32(value))
+        self._declared = {}
 
     def derived_values(self) -> np.ndarray:
         return np.array(self.derived[:], dtype=np.float64)
+
+    def declared_torque_bounds(self) -> tuple[float, float]:
+        """[u_lo, u_hi] of eq. 21 as kappa_param_set derived them (float32) [N m]."""
+        lo, hi = self._bound_slots()
+        return self._declared.get(lo, self.derived[lo]), self._declared.get(hi, self.derived[hi])
+
+    def set_torque_bounds(self, lo: float, hi: float) -> None:
+        """The bounds of eq. 21 for the next steps, as the firmware passes the motor's achievable
+        range to kappa_step (sim.motor_drive); a later set_parameter restores the declared ones."""
+        i_lo, i_hi = self._bound_slots()
+        self._declared.setdefault(i_lo, self.derived[i_lo])
+        self._declared.setdefault(i_hi, self.derived[i_hi])
+        self.derived[i_lo], self.derived[i_hi] = lo, hi
+
+    def _bound_slots(self) -> tuple[int, int]:
+        if getattr(self, "_slots", None) is None:
+            names = Controller(self.spec, self.options).derived_names
+            self._slots = names.index("u_lo"), names.index("u_hi")
+        return self._slots
 
     # ----------------------------------------------------------------- batch helpers (tests, bench)
     def batch(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:

@@ -42,6 +42,19 @@ class KappaController:
         for i, arr in enumerate([self._u, self._kappa, self._next, self._u_unc, self._estimate]):
             self._buffer.set_res(i, memoryview(arr))
 
+        self._bound_slots = (self.controller.derived_names.index("u_lo"),
+                             self.controller.derived_names.index("u_hi"))
+        self._declared = (float(derived[self._bound_slots[0]]), float(derived[self._bound_slots[1]]))
+
+    def declared_torque_bounds(self) -> tuple[float, float]:
+        """[u_lo, u_hi] of eq. 21 from the spec and the tunables [N m]."""
+        return self._declared
+
+    def set_torque_bounds(self, lo: float, hi: float) -> None:
+        """The bounds of eq. 21 for the next steps (sim.motor_drive: inside the declared ones)."""
+        self._derived[self._bound_slots[0]] = lo
+        self._derived[self._bound_slots[1]] = hi
+
     @property
     def state(self) -> np.ndarray:
         """The stored ESO prior for the next sample."""

@@ -6,6 +6,12 @@ reproduced: the spec declares r1 and r2 uncertain by 20 % (`declared_error`). On
 period is integrated by fixed-step RK4 with the torque held (ZOH) and the disturbance evaluated
 at the RK4 stage times, compiled once per (disturbance, sample time, substeps) into a CasADi
 Function.
+
+With a `motor` (sim.motor.DCMotor) the plant's input is the H-bridge duty instead of the torque:
+the motor's torque G Kt (d Vs - Kt G x2) / R enters the right-hand side at every RK4 stage, so
+the back-EMF follows the rate within the period. The motor's values are an input of the compiled
+Function (`PlantStepper.set_motor`), so a motor whose parameters change (the emulated board's,
+host.pins) needs no rebuild.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import numpy as np
 from kappa.codegen.errors import SpecError
 from kappa.codegen.spec import PlantSpec
 from kappa.sim.disturbances import Disturbance, NoDisturbance
+from kappa.sim.motor import DCMotor
 
 #: Longest RK4 substep [s] used when `substeps` is not given.
 MAX_SUBSTEP_S = 0.5e-3
@@ -62,31 +69,53 @@ class PlantStepper:
     well under 1 us, which is what makes 10 000-step runs cheap.
     """
 
-    def __init__(self, function: ca.Function) -> None:
+    def __init__(self, function: ca.Function, motor: DCMotor | None = None) -> None:
         self.function = function
         self._x = np.zeros(2)
         self._u = np.zeros(1)
         self._t0 = np.zeros(1)
         self._out = np.zeros(2)
+        self._args = [self._x, self._u, self._t0]
+        self.motor = motor
+        if function.n_in() == 4:
+            self._motor = np.zeros(MOTOR_VALUES)
+            self._args.append(self._motor)
+            self.set_motor(motor or DCMotor())
         try:
             self._buffer, self._trigger = function.buffer()
         except AttributeError:  # CasADi without Function.buffer: slow but correct
             self._buffer = None
             return
-        for i, arr in enumerate((self._x, self._u, self._t0)):
+        for i, arr in enumerate(self._args):
             self._buffer.set_arg(i, memoryview(arr))
         self._buffer.set_res(0, memoryview(self._out))
 
+    def set_motor(self, motor: DCMotor) -> None:
+        """The motor's values from the next call on (a plant with a motor only)."""
+        if len(self._args) < 4:
+            raise ValueError("this plant has no motor: its input is the torque")
+        self.motor = motor
+        self._motor[:] = motor_vector(motor)
+
     def __call__(self, x1: float, x2: float, u: float, t0: float) -> list[float]:
-        """[x1, x2] one sample after t0 [s], from (x1 [rad], x2 [rad/s]) with u held."""
+        """[x1, x2] one sample after t0 [s], from (x1 [rad], x2 [rad/s]) with u held (the torque
+        [N m], or with a motor the duty)."""
         if self._buffer is None:
-            return np.asarray(self.function([x1, x2], u, t0)).ravel().tolist()
+            return np.asarray(self.function([x1, x2], u, t0, *self._args[3:])).ravel().tolist()
         self._x[0] = x1
         self._x[1] = x2
         self._u[0] = u
         self._t0[0] = t0
         self._trigger()
         return self._out.tolist()
+
+
+#: motor values the period Function takes: Kt, R, Vs, G, duty limit
+MOTOR_VALUES = 5
+
+
+def motor_vector(motor: DCMotor) -> list[float]:
+    return [motor.torque_constant, motor.resistance, motor.supply_voltage, motor.gear_ratio, motor.duty_limit]
 
 
 class PlantModel:
@@ -96,11 +125,15 @@ class PlantModel:
         (see `declared_error`); None or {} is the nominal plant.
     physical_set : values [the parameters' units] that replace nominal ones outright; a name may
         not be both scaled and set.
+    motor : the DC motor and H-bridge in front of the plant (sim.motor.DCMotor); the input is
+        then the duty in [-1, 1] (clipped to the motor's limit) and u in the equation above is the
+        motor's torque. None: the torque is applied as commanded (an ideal actuator).
     """
 
     def __init__(self, spec: PlantSpec, physical_scale: dict[str, float] | None = None,
-                 physical_set: dict[str, float] | None = None) -> None:
+                 physical_set: dict[str, float] | None = None, motor: DCMotor | None = None) -> None:
         self.spec = spec
+        self.motor = motor
         self.physical_scale = dict(physical_scale or {})
         self.physical_set = dict(physical_set or {})
         names = [p.name for p in spec.physical]
@@ -126,11 +159,12 @@ class PlantModel:
         self._periods: dict[tuple, ca.Function] = {}
 
     def describe(self) -> str:
+        motor = f" with {self.motor.describe()}" if self.motor is not None else ""
         if not self.physical_scale and not self.physical_set:
-            return f"{self.spec.name} (nominal)"
+            return f"{self.spec.name} (nominal){motor}"
         changes = [f"{k} x{v:g}" for k, v in sorted(self.physical_scale.items())]
         changes += [f"{k} = {v:g}" for k, v in sorted(self.physical_set.items())]
-        return f"{self.spec.name} ({', '.join(changes)})"
+        return f"{self.spec.name} ({', '.join(changes)}){motor}"
 
     # ----------------------------------------------------------------- integration
     def one_period(
@@ -139,12 +173,13 @@ class PlantModel:
         sample_time: float = 0.002,
         substeps: int | None = None,
     ) -> ca.Function:
-        """(x[2], u, t0) -> x_next: RK4 over [t0, t0 + sample_time], u held, d(t) at stage times."""
+        """(x[2], u, t0) -> x_next: RK4 over [t0, t0 + sample_time], u held, d(t) at stage times;
+        with a motor (x[2], duty, t0, motor[MOTOR_VALUES]) -> x_next."""
         disturbance = disturbance or NoDisturbance()
         substeps = default_substeps(sample_time) if substeps is None else int(substeps)
         if substeps < 1 or not sample_time > 0.0:
             raise ValueError(f"need sample_time > 0 and substeps >= 1, got {sample_time}, {substeps}")
-        key = (disturbance.key, float(sample_time), substeps)
+        key = (disturbance.key, float(sample_time), substeps, self.motor is not None)
         if key not in self._periods:
             self._periods[key] = self._build_period(disturbance, float(sample_time), substeps)
         return self._periods[key]
@@ -155,9 +190,17 @@ class PlantModel:
         u = sym.sym("u")
         t0 = sym.sym("t0")
         dt = sample_time / substeps
+        m = sym.sym("motor", MOTOR_VALUES) if self.motor is not None else None
+
+        def torque(x):
+            if m is None:
+                return u
+            kt, res, vs, gear, limit = (m[i] for i in range(MOTOR_VALUES))
+            duty = ca.fmin(ca.fmax(u, -limit), limit)
+            return gear * kt / res * (duty * vs - kt * gear * x[1])   # sim.motor.DCMotor.torque
 
         def rhs(x: ca.SX, t: ca.SX) -> ca.SX:
-            return self._rhs(x, u, disturbance.expression(t), self._p)
+            return self._rhs(x, torque(x), disturbance.expression(t), self._p)
 
         x = x0
         for i in range(substeps):
@@ -167,6 +210,9 @@ class PlantModel:
             k3 = rhs(x + dt / 2 * k2, t + dt / 2)
             k4 = rhs(x + dt * k3, t + dt)
             x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if m is not None:
+            return ca.Function(f"{self.spec.name}_motor_period", [x0, u, t0, m], [x],
+                               ["x", "duty", "t0", "motor"], ["x_next"])
         return ca.Function(
             f"{self.spec.name}_period", [x0, u, t0], [x], ["x", "u", "t0"], ["x_next"]
         )
@@ -175,7 +221,7 @@ class PlantModel:
         self, disturbance: Disturbance | None = None, sample_time: float = 0.002, substeps: int | None = None
     ) -> PlantStepper:
         """`one_period` wrapped for fast calls with plain floats (what `simulate` uses)."""
-        return PlantStepper(self.one_period(disturbance, sample_time, substeps))
+        return PlantStepper(self.one_period(disturbance, sample_time, substeps), self.motor)
 
     # ----------------------------------------------------------------- perturbation
     def f_true(self, x: Sequence) -> np.ndarray:

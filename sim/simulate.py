@@ -3,7 +3,9 @@
 At each sample instant t_k = k Ts (Ts = controller.sample_time) the sensors read the true state,
 the controller returns a torque, and the plant integrates one period with that torque held
 (ZOH), applied as is: bounds are the controller's job, so unconstrained runs show the torques
-the law asks for. Delays are whole samples. Reference and disturbance are evaluated for the
+the law asks for. With a motor in the plant (PlantModel(motor=...)) the controller must be
+wrapped in sim.motor_drive.MotorDrive, the board's motor stage: the plant then gets its duty, and
+u_applied is the motor's torque at that duty and the true rate at t_k. Delays are whole samples. Reference and disturbance are evaluated for the
 whole grid up front, and the plant step goes through CasADi's buffer interface, so the loop's
 cost is dominated by the controller itself.
 """
@@ -106,6 +108,10 @@ def simulate(
     sensors.reset(ts)
     delay = whole_samples(actuation_delay_s, ts)
     queue: deque[float] = deque([0.0] * delay)
+    motor = plant.motor
+    if motor is not None and not hasattr(controller, "motor"):
+        raise ValueError(f"plant {plant.describe()} takes a duty: wrap {controller.label!r} in"
+                         " sim.motor_drive.MotorDrive (the board's motor stage)")
 
     x1s, x2s, ys, gyros = (np.full(n, np.nan) for _ in range(4))
     us, applied, kappas = (np.full(n, np.nan) for _ in range(3))
@@ -137,10 +143,12 @@ def simulate(
                 if column is None:
                     column = extras[key] = np.full(n, np.nan)
                 column[k] = value
+            if motor is not None:
+                u = out.extras["duty"]
             if delay:
                 queue.append(u)
                 u = queue.popleft()
-            applied[k] = u
+            applied[k] = u if motor is None else motor.torque(u, x2)
             if k + 1 < n:
                 x1, x2 = step_plant(x1, x2, u, tk)
                 if not (math.isfinite(x1) and math.isfinite(x2)):
