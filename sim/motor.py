@@ -110,6 +110,10 @@ class DCMotor:
         out = self.torque_per_volt * (d * self.supply_voltage - emf)
         return float(out) if np.ndim(out) == 0 else out
 
+    def delivered(self, counts: int, velocity: float) -> float:
+        """motor.c's motor_delivered: the torque [N m] at `counts` PWM counts and rate `velocity`."""
+        return self.torque(counts / PWM_PERIOD_COUNTS, velocity)
+
     def torque_expression(self, duty, velocity):
         """`torque` for CasADi symbols (the duty already inside its limit)."""
         return self.torque_per_volt * (duty * self.supply_voltage - self.torque_constant * self.gear_ratio * velocity)
@@ -132,25 +136,34 @@ class DCMotor:
         rounded to whole PWM counts and clipped as firmware/src/motor.c does (0 if not finite)."""
         return duty_counts(self, torque, velocity) / PWM_PERIOD_COUNTS
 
-    def duty_saturated(self, torque: float, velocity: float) -> bool:
-        """The inversion asked for more than the duty limit (motor.c clipped it)."""
-        want = (torque / self.torque_per_volt + self._compensation() * velocity) / self.supply_voltage
-        return abs(want) > self.duty_limit * (1.0 + 1e-6)
-
 
 def duty_counts(motor: DCMotor, torque: float, velocity: float) -> int:
-    """PWM counts of motor.c's motor_duty: float32 products, clipped to +-full scale, rounded."""
+    """PWM counts of motor.c's motor_duty: float32 products (HAL_PWM_PERIOD counts per duty 1),
+    clipped to +-max_counts (the duty limit), rounded half away from zero (lroundf); 0 if not finite."""
+    return duty_counts_clipped(motor, torque, velocity)[0]
+
+
+def duty_counts_clipped(motor: DCMotor, torque: float, velocity: float) -> tuple[int, bool]:
+    """(`duty_counts`, clipped): clipped when the request lay more than half a count beyond the
+    duty limit (motor.c's *clipped)."""
     f32 = np.float32
-    full = f32(PWM_FULL_SCALE * motor.duty_limit / BOARD_DUTY_LIMIT)
-    per_torque = f32(full * f32(motor.resistance) / (f32(motor.gear_ratio) * f32(motor.torque_constant)
-                                                      * f32(motor.supply_voltage)))
-    per_velocity = (f32(full * f32(motor.torque_constant) * f32(motor.gear_ratio) / f32(motor.supply_voltage))
+    per_duty = f32(PWM_PERIOD_COUNTS)
+    max_counts = f32(max_counts_of(motor))
+    per_torque = f32(per_duty * f32(motor.resistance)) / f32(f32(f32(motor.gear_ratio) * f32(motor.torque_constant))
+                                                              * f32(motor.supply_voltage))
+    per_velocity = (f32(f32(per_duty * f32(motor.torque_constant)) * f32(motor.gear_ratio)) / f32(motor.supply_voltage)
                     if motor.backemf else f32(0.0))
-    counts = f32(per_torque * f32(torque)) + f32(per_velocity * f32(velocity))
+    counts = f32(f32(per_torque * f32(torque)) + f32(per_velocity * f32(velocity)))
     if not math.isfinite(float(counts)):
-        return 0
-    counts = min(max(float(counts), -float(full)), float(full))
-    return int(math.floor(abs(counts) + 0.5)) * (1 if counts >= 0 else -1)   # lroundf
+        return 0, False
+    clipped = abs(float(counts)) > float(max_counts) + 0.5
+    counts = min(max(float(counts), -float(max_counts)), float(max_counts))
+    return int(math.floor(abs(counts) + 0.5)) * (1 if counts >= 0 else -1), clipped
+
+
+def max_counts_of(motor: DCMotor) -> int:
+    """PWM counts at the duty limit (HAL_PWM_PERIOD - 1 on the board)."""
+    return int(math.floor(motor.duty_limit * PWM_PERIOD_COUNTS + 1e-9))
 
 
 def tightened_bounds(declared: tuple[float, float], achievable: tuple[float, float]) -> tuple[float, float]:

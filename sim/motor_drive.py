@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 from kappa.sim.interfaces import ControlOutput, Measurement, ReferenceSample
-from kappa.sim.motor import PWM_PERIOD_COUNTS, DCMotor, duty_counts, tightened_bounds
+from kappa.sim.motor import PWM_PERIOD_COUNTS, DCMotor, duty_counts_clipped, tightened_bounds
 
 
 class MotorDrive:
@@ -40,7 +40,8 @@ class MotorDrive:
         self.sample_time = controller.sample_time
         self.reports_kappa = getattr(controller, "reports_kappa", None)
         self._bounded = hasattr(controller, "set_torque_bounds")
-        self.declared = controller.declared_torque_bounds() if self._bounded else (-math.inf, math.inf)
+        self.declared = (controller.declared_torque_bounds() if hasattr(controller, "declared_torque_bounds")
+                         else (-math.inf, math.inf))
         self.rate = 0.0
 
     def __getattr__(self, name: str):   # tunables, spec, ... of the wrapped controller
@@ -58,16 +59,18 @@ class MotorDrive:
         if self._bounded:
             self.controller.set_torque_bounds(lo, hi)
         out = self.controller.step(measurement, reference)
-        counts = duty_counts(self.motor, out.torque, self.rate)
-        limited = self._bounded and ((out.torque <= lo and lo > self.declared[0])
-                                     or (out.torque >= hi and hi < self.declared[1]))
-        clipped = abs(counts) >= round(self.motor.duty_limit * PWM_PERIOD_COUNTS) and \
-            self.motor.duty_saturated(out.torque, self.rate)
+        if not self._bounded and not lo <= out.torque <= hi:
+            out.torque = min(max(out.torque, lo), hi)   # the fixed-point build's clamp after the step
+            u_unc = out.extras.get("u_unc")
+            if u_unc is not None and abs(u_unc) > 1e-9:
+                out.kappa = out.torque / u_unc         # eq. 22 of the torque sent, as telemetry does
+        counts, clipped = duty_counts_clipped(self.motor, out.torque, self.rate)
+        limited = (out.torque <= lo and lo > self.declared[0]) or (out.torque >= hi and hi < self.declared[1])
         duty = counts / PWM_PERIOD_COUNTS
         out.extras.update({
             "duty": duty,
             "duty_saturated": float(limited or clipped),
-            "torque_delivered": self.motor.torque(duty, self.rate),
+            "torque_delivered": self.motor.delivered(counts, self.rate),
             "torque_bound_lo": lo,
             "torque_bound_hi": hi,
         })

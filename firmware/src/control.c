@@ -29,6 +29,10 @@ static uint16_t us_acc, period_us, heartbeat_ticks, stamp_overhead;
 static uint8_t decimation, decim_count, gyro_on, gyro_ok;
 static float period_s, applied_ts, rad_per_count;
 static motor_model_t motor;
+static float rate_hat;               /* the ESO's rate estimate of the previous period [rad/s] */
+static volatile uint8_t duty_saturated;   /* this period the motor limited the torque */
+static volatile uint16_t saturated_periods;
+static float torque_delivered;       /* the motor's torque at this period's duty and rate_hat [N m] */
 #if defined(KAPPA_USE_FIXED) && KAPPA_USE_FIXED
 static kappa_q_t step_q;             /* the ESO state with one sample's Q inputs and outputs */
 static kappa_state_t *const state = &step_q.s;
@@ -80,15 +84,15 @@ static void record_cycles(hal_stamp_t a, hal_stamp_t b)
  * inputs are rounded to their Q formats before the first stamp and the outputs scaled back to
  * float after the second. A non-finite input goes through kappa_step untimed (u = 0, no ESO
  * update) and reports 0 cycles. */
-static float timed_step(const kappa_input_t *in, kappa_output_t *out)
+static float timed_step(const kappa_input_t *in, kappa_output_t *out, const kappa_derived_t *derived)
 {
     if (!kappa_input_to_q(in, &step_q.in)) {
         cycles_last = 0;
-        return kappa_step(state, &params.derived, in, out);
+        return kappa_step(state, derived, in, out);
     }
     hal_uart_tx_hold(1);
     hal_stamp_t a = stamp_begin();
-    kappa_step_q(&step_q, &params.derived);
+    kappa_step_q(&step_q, derived);
     hal_stamp_t b = stamp_end();
     hal_uart_tx_hold(0);
     record_cycles(a, b);
@@ -96,17 +100,72 @@ static float timed_step(const kappa_input_t *in, kappa_output_t *out)
 }
 #else
 /* The timed step; interrupts stay on, transmission waits. Returns the clamped torque. */
-static float timed_step(const kappa_input_t *in, kappa_output_t *out)
+static float timed_step(const kappa_input_t *in, kappa_output_t *out, const kappa_derived_t *derived)
 {
     hal_uart_tx_hold(1);
     hal_stamp_t a = stamp_begin();
-    float u = kappa_step(state, &params.derived, in, out);
+    float u = kappa_step(state, derived, in, out);
     hal_stamp_t b = stamp_end();
     hal_uart_tx_hold(0);
     record_cycles(a, b);
     return u;
 }
 #endif
+
+/* The declared torque bounds [N m] of eq. 21 in float: max(U_min, -limit), min(U_max, limit). */
+static void declared_bounds(float *lo, float *hi)
+{
+    float limit = params.spec.values[KAPPA_PARAM_TORQUE_LIMIT];
+    *lo = -limit > KAPPA_U_MIN ? -limit : KAPPA_U_MIN;
+    *hi = limit < KAPPA_U_MAX ? limit : KAPPA_U_MAX;
+}
+
+/* The bounds of eq. 21 for this period: the tighter of the declared ones and the torque the motor
+ * can deliver at rate_hat, always inside the declared ones; where they do not overlap, both at the
+ * declared bound nearest the motor's range (sim/motor.py tightened_bounds). */
+static void period_bounds(float *lo, float *hi)
+{
+    float dlo, dhi, mlo, mhi;
+    declared_bounds(&dlo, &dhi);
+    motor_torque_range(&motor, rate_hat, &mlo, &mhi);
+    if (mlo > dhi) {
+        *lo = *hi = dhi;
+    } else if (mhi < dlo) {
+        *lo = *hi = dlo;
+    } else {
+        *lo = mlo > dlo ? mlo : dlo;
+        *hi = mhi < dhi ? mhi : dhi;
+    }
+}
+
+/* One armed step with the motor's bounds (eq. 21 with time-varying bounds): the float build runs
+ * the law with them (the ESO predicts with the torque asked for); the fixed-point build's bounds
+ * are Q constants of its derived set, so it clamps the law's torque after the step (its ESO then
+ * predicts with the declared clamp's torque). *limited: a motor bound was the active one. */
+static float bounded_step(const kappa_input_t *in, kappa_output_t *out, uint8_t *limited)
+{
+    float lo, hi, dlo, dhi;
+    period_bounds(&lo, &hi);
+    declared_bounds(&dlo, &dhi);
+#if defined(KAPPA_USE_FIXED) && KAPPA_USE_FIXED
+    float u = timed_step(in, out, &params.derived);
+    if (u > hi)
+        u = hi;
+    else if (u < lo)
+        u = lo;
+    out->u = u;
+#else
+    static kappa_derived_t period_derived;
+    period_derived = params.derived;
+    if (lo > period_derived.u_lo)
+        period_derived.u_lo = lo;
+    if (hi < period_derived.u_hi)
+        period_derived.u_hi = hi;
+    float u = timed_step(in, out, &period_derived);
+#endif
+    *limited = (uint8_t)((u >= hi && hi < dhi) || (u <= lo && lo > dlo));
+    return u;
+}
 
 static uint8_t all_finite(const kappa_input_t *in, const kappa_output_t *out, float u)
 {
@@ -160,7 +219,7 @@ void control_apply_params(void)
                     PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_SUPPLY_VOLTAGE),
                     PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_GEAR_RATIO),
                     PARAM_BOARD(KAPPA_BOARD_PARAM_MOTOR_BACKEMF) != 0.0f,
-                    (int16_t)(HAL_PWM_PERIOD - 1));
+                    (int16_t)HAL_PWM_PERIOD, (int16_t)(HAL_PWM_PERIOD - 1));
     reference_configure(&ref, (uint8_t)params.spec.values[KAPPA_PARAM_REFERENCE_MODE],
                         params.spec.values[KAPPA_PARAM_REFERENCE_AMPLITUDE],
                         params.spec.values[KAPPA_PARAM_REFERENCE_FREQUENCY], period_s);
@@ -247,16 +306,28 @@ void control_on_tick(void)
         in.r = rs.r;
         in.rd = rs.rd;
         in.rdd = rs.rdd;
-        u = timed_step(&in, &out);
+        uint8_t limited, clipped;
+        u = bounded_step(&in, &out, &limited);
         if (!all_finite(&in, &out, u)) {
             faults |= KAPPA_STATE_FAULT_NAN;
             disarm_now();
             hal_mark(HAL_MARK_FAULT_NAN);
             u = 0.0f;
+            torque_delivered = 0.0f;
+            duty_saturated = 0;
         } else {
-            hal_pwm_set(motor_duty(&motor, u, out.xh[1]));
+            int16_t counts = motor_duty(&motor, u, rate_hat, &clipped);
+            hal_pwm_set(counts);
+            torque_delivered = motor_delivered(&motor, counts, rate_hat);
+            duty_saturated = (uint8_t)(limited | clipped);
+            if (duty_saturated)
+                saturated_periods++;
+            rate_hat = out.xh[1];
             reduced = 1;
         }
+    } else {
+        torque_delivered = 0.0f;
+        duty_saturated = 0;
     }
 
     if (decimation && ++decim_count >= decimation) {
@@ -299,6 +370,7 @@ uint8_t control_arm(void)
     }
     if (!armed) {
         kappa_state_init(state, y0);
+        rate_hat = 0.0f;
         reference_start(&ref);
         last_heard = tick16;
         armed = 1;
@@ -386,7 +458,7 @@ void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *r
     hal_control_irq_mask(1);         /* the step is timed alone: no tick in between */
     if (req->flags & KAPPA_PIL_RESET)
         kappa_state_init(state, req->y);
-    float u = timed_step(&in, &out);
+    float u = timed_step(&in, &out, &params.derived);
     hal_control_irq_mask(0);
     if (!all_finite(&in, &out, u)) {
         faults |= KAPPA_STATE_FAULT_NAN;
@@ -409,6 +481,16 @@ void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *r
 void control_poison_next(void) { poison = 1; }
 
 void control_stall_next(void) { stall = 1; }
+
+uint16_t control_saturated_periods(void)
+{
+    uint8_t s = hal_irq_save();
+    uint16_t v = saturated_periods;
+    hal_irq_restore(s);
+    return v;
+}
+
+uint8_t control_duty_saturated(void) { return duty_saturated; }
 
 uint16_t control_overruns(void)
 {

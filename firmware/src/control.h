@@ -35,6 +35,8 @@ void control_pil_step(const kappa_msg_pil_step_t *req, kappa_msg_pil_result_t *r
 void control_poison_next(void);      /* DEBUG: next measurement is NaN */
 void control_stall_next(void);       /* DEBUG: next period's work KAPPA_DEBUG_STALL_MS longer */
 uint16_t control_overruns(void);
+uint16_t control_saturated_periods(void);   /* armed periods in which the motor limited the torque */
+uint8_t control_duty_saturated(void);       /* the last period's */
 uint16_t control_cycles_max(void);
 uint16_t control_period_cycles_max(void);   /* the longest tick (exact below 16384 cycles) */
 uint32_t control_uptime_ms(void);
