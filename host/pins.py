@@ -3,12 +3,19 @@
 The simavr harness, started with `--plant-socket` (firmware/emulator/plant_link.c), stops the
 AVR every `period_cycles` and reports the signed mean duty the firmware put on the H-bridge
 pins (duty from OCR1A/ICR1 while OC1A is connected, direction from the PB0/PB2 pins) over that period; `PinPlant` (a thread here) turns
-it into a torque with the DC-motor model (the board's motor parameters), integrates the plant
-(`sim.plant.PlantModel`, the same model the simulations use) over the period and answers with
+it into a torque with the DC-motor model (`sim.motor.DCMotor`, the one the simulations use,
+with the board's motor parameters), integrates the plant (`sim.plant.PlantModel` with that motor,
+the back-EMF inside the integration) over the period and answers with
 the encoder count of the new angle, which the harness plays out as quadrature edges on
 PD2/PD3, and the arm's rate, which the harness's MPU-6050 model (`gyro=True`,
 firmware/emulator/mpu6050.h) serves on the TWI bus. Firmware and plant run in lockstep, so a run
 is deterministic.
+
+The harness also sends the firmware's board parameter table as it is in RAM at the end of every
+plant period (`--plant-board-params`): the emulated motor takes the board's `motor_*` values
+once two periods in a row show them (a float caught half-written is not taken; `param_log`
+records when), so board and plant agree on the motor within two plant periods (1 ms at the
+default 8000 cycles), inside a control period (2 ms by default).
 
 The arm is held at rest until the firmware first drives the motor (it is armed), and the plant
 time starts there, which is when the on-board reference starts too.
@@ -35,11 +42,15 @@ from kappa.codegen import protocol as proto
 from kappa.codegen.spec import PlantSpec
 from kappa.host.emulator import F_CPU_HZ
 from kappa.sim.disturbances import Disturbance, NoDisturbance
+from kappa.sim.motor import BOARD_PARAM_NAMES, DCMotor
 from kappa.sim.plant import PlantModel
 
 __all__ = ["PinPlant", "motor_params"]
 
 RECORD = struct.Struct("<QdIi")   # cycle, drive, period, count (plant_link.h)
+BOARD_VALUES = struct.Struct(f"<{len(proto.BOARD_PARAMS)}f")   # then the board parameter table
+BOARD_NAMES = [p.name for p in proto.BOARD_PARAMS]
+MOTOR_NAMES = set(BOARD_PARAM_NAMES.values())
 REPLY = struct.Struct("<id")     # target count, arm rate [rad/s]
 
 
@@ -63,20 +74,29 @@ class PinPlant:
         nothing answers at 0x68, as with an unplugged sensor).
     record : keep every period's row for `trace()` (2000 rows per second of board time; the
         CLI's `--plant`, which may run for hours, does not).
+    follow_board : the motor takes the board's motor_* parameters as they change (see the module
+        docstring); False keeps `board_params` whatever the board holds (a mismatched motor).
     """
 
     def __init__(self, spec: PlantSpec, plant: PlantModel | None = None,
                  disturbance: Disturbance | None = None, board_params: dict[str, float] | None = None,
-                 period_cycles: int = 8000, gyro: bool = False, record: bool = True) -> None:
+                 period_cycles: int = 8000, gyro: bool = False, record: bool = True,
+                 follow_board: bool = True) -> None:
         self.spec = spec
         self.gyro = gyro
         self.record = record
-        self.params = board_params or motor_params()
+        self.follow_board = follow_board
+        self.params = motor_params(**(board_params or {}))
+        self.motor = DCMotor.from_board_params(self.params)
         self.period_cycles = int(period_cycles)
         self.dt = self.period_cycles / F_CPU_HZ
-        self.plant = plant or PlantModel(spec)
+        base = plant or PlantModel(spec)
+        self.plant = PlantModel(base.spec, base.physical_scale, base.physical_set, motor=self.motor)
         self.disturbance = disturbance or NoDisturbance()
         self.stepper = self.plant.stepper(self.disturbance, self.dt)
+        #: (cycle, {motor_* name: value}) at each change the plant took from the board
+        self.param_log: list[tuple[int, dict[str, float]]] = []
+        self._pending: dict[str, float] | None = None
         self.rad_per_count = 2 * math.pi / (4 * self.params["encoder_ppr"])
         if self.params["encoder_invert"]:
             self.rad_per_count = -self.rad_per_count
@@ -97,15 +117,33 @@ class PinPlant:
     @property
     def harness_args(self) -> tuple[str, ...]:
         """extra_args for host.emulator.EmulatedBoard / open_transport("sim", ...)."""
-        return ("--plant-socket", self.path, "--plant-period", str(self.period_cycles)) + \
-            (("--mpu6050",) if self.gyro else ())
+        return ("--plant-socket", self.path, "--plant-period", str(self.period_cycles),
+                "--plant-board-params", str(len(BOARD_NAMES))) + (("--mpu6050",) if self.gyro else ())
 
     def torque(self, duty: float, velocity: float) -> float:
         """Arm torque [N m] of the DC motor at mean signed duty `duty` and arm rate `velocity`."""
-        p = self.params
-        kt, g = p["motor_torque_constant"], p["motor_gear_ratio"]
-        current = (duty * p["motor_supply_voltage"] - kt * g * velocity) / p["motor_resistance"]
-        return g * kt * current
+        return self.motor.torque(duty, velocity)
+
+    def _follow(self, cycle: int, raw: bytes) -> None:
+        """Take the board's motor_* values if they changed (a table of zeros: symbol not found)."""
+        values = dict(zip(BOARD_NAMES, BOARD_VALUES.unpack(raw)))
+        board = {n: float(values[n]) for n in MOTOR_NAMES}
+        if not any(board.values()) or all(board[n] == self.params[n] for n in MOTOR_NAMES):
+            self._pending = None
+            return
+        # the AVR writes a float a byte at a time and the harness may stop it in between: take a
+        # new table once two periods in a row show it
+        if board != self._pending:
+            self._pending = board
+            return
+        try:
+            motor = DCMotor.from_board_params(board)
+        except ValueError:
+            return
+        self.params.update(board)
+        self.motor = motor
+        self.stepper.set_motor(motor)
+        self.param_log.append((cycle, board))
 
     def start(self) -> "PinPlant":
         self._thread = threading.Thread(target=self._serve, name="kappa-pin-plant", daemon=True)
@@ -119,10 +157,12 @@ class PinPlant:
             conn.settimeout(30.0)
             with conn:
                 while not self._stop.is_set():
-                    data = _recv_exactly(conn, RECORD.size)
+                    data = _recv_exactly(conn, RECORD.size + BOARD_VALUES.size)
                     if data is None:
                         return
-                    cycle, drive, period, count = RECORD.unpack(data)
+                    cycle, drive, period, count = RECORD.unpack_from(data)
+                    if self.follow_board:
+                        self._follow(cycle, data[RECORD.size:])
                     duty = drive / period
                     if self.record:
                         self.duty_log.append((cycle, duty))
@@ -130,8 +170,8 @@ class PinPlant:
                         self.released_at = cycle - period
                     if self.released_at is not None:
                         x1, x2 = self.x
-                        tau = self.torque(duty, x2)
-                        self.x = self.stepper(x1, x2, tau, self.t)
+                        tau = self.torque(duty, x2)     # at the period's start, for the trace
+                        self.x = self.stepper(x1, x2, duty, self.t)
                         self.t += period / F_CPU_HZ
                         if self.record:
                             self.rows.append((self.t, self.x[0], self.x[1], tau, duty, count, cycle))

@@ -488,7 +488,7 @@ int main(int argc, char **argv)
 	if (tcp_port >= 0) tcp_listen(tcp_port);
 	twi_fix_init(H.avr);
 	if (mpu) mpu6050_init(H.avr);
-	plant_link_init(H.avr);                     /* full-peripheral runs; no-op without --plant-socket */
+	plant_link_init(H.avr, elf);                   /* full-peripheral runs; no-op without --plant-socket */
 
 	H.rt_wall0 = now_s();
 	H.rt_cycle0 = H.avr->cycle;

@@ -1,6 +1,7 @@
 /* plant_link: see plant_link.h. */
 #include "plant_link.h"
 
+#include <elf.h>
 #include <errno.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -36,6 +37,8 @@ static struct {
 	uint32_t spacing;
 	int phase;
 	int edges_pending;
+	uint32_t board_params;         /* --plant-board-params: how many floats of params.board */
+	uint16_t board_addr;           /* their data address (0: not found) */
 } P = { .period = 8000, .fd = -1 };
 
 static void fail(const char *msg)
@@ -47,6 +50,11 @@ static void fail(const char *msg)
 int plant_link_option(const char *arg, const char *value)
 {
 	if (!strcmp(arg, "--plant-socket") && value) { P.path = value; return 2; }
+	if (!strcmp(arg, "--plant-board-params") && value) {
+		P.board_params = (uint32_t)strtoul(value, NULL, 0);
+		if (P.board_params > 64) fail("--plant-board-params: at most 64");
+		return 2;
+	}
 	if (!strcmp(arg, "--plant-period") && value) {
 		P.period = (uint32_t)strtoul(value, NULL, 0);
 		if (P.period < 100) fail("--plant-period must be >= 100 cycles");
@@ -58,6 +66,45 @@ int plant_link_option(const char *arg, const char *value)
 int plant_link_enabled(void) { return P.fd >= 0; }
 
 static avr_t *AVR;
+
+/* The data address of the firmware's board parameter table: the last `count` floats of its
+ * `params` object (firmware/src/params.h: params_t ends with float board[]), from the ELF's
+ * symbol table. 0 if the ELF has no such symbol. */
+static uint16_t board_params_address(const char *elf, uint32_t count)
+{
+	FILE *f = fopen(elf, "rb");
+	Elf32_Ehdr eh;
+	uint16_t found = 0;
+	if (!f) return 0;
+	if (fread(&eh, sizeof eh, 1, f) != 1 || memcmp(eh.e_ident, ELFMAG, SELFMAG) || eh.e_ident[EI_CLASS] != ELFCLASS32 ||
+	    eh.e_shentsize != sizeof(Elf32_Shdr)) { fclose(f); return 0; }
+	Elf32_Shdr *sh = calloc(eh.e_shnum, sizeof *sh);
+	if (!sh || fseek(f, (long)eh.e_shoff, SEEK_SET) || fread(sh, sizeof *sh, eh.e_shnum, f) != eh.e_shnum) goto done;
+	for (unsigned i = 0; i < eh.e_shnum && !found; i++) {
+		if (sh[i].sh_type != SHT_SYMTAB || sh[i].sh_link >= eh.e_shnum) continue;
+		Elf32_Shdr *strs = &sh[sh[i].sh_link];
+		char *names = malloc(strs->sh_size + 1);
+		Elf32_Sym *syms = malloc(sh[i].sh_size);
+		if (names && syms && !fseek(f, (long)strs->sh_offset, SEEK_SET) && fread(names, 1, strs->sh_size, f) == strs->sh_size &&
+		    !fseek(f, (long)sh[i].sh_offset, SEEK_SET) && fread(syms, 1, sh[i].sh_size, f) == sh[i].sh_size) {
+			names[strs->sh_size] = 0;
+			for (size_t k = 0; k < sh[i].sh_size / sizeof *syms; k++) {
+				Elf32_Sym *y = &syms[k];
+				if (y->st_name < strs->sh_size && !strcmp(names + y->st_name, "params") &&
+				    y->st_size >= 4 * count && (y->st_value & 0xFF0000u) == 0x800000u) {
+					found = (uint16_t)((y->st_value & 0xFFFFu) + y->st_size - 4 * count);
+					break;
+				}
+			}
+		}
+		free(names);
+		free(syms);
+	}
+done:
+	free(sh);
+	fclose(f);
+	return found;
+}
 
 /* Signed duty the H-bridge sees now: direction from the PB0/PB2 pins, magnitude from OCR1A /
  * (ICR1 + 1) while OC1A is connected (COM1A1). simavr 1.6 does not drive the OC1A pin right in
@@ -137,7 +184,7 @@ static avr_cycle_count_t period_tick(avr_t *avr, avr_cycle_count_t when, void *p
 	drive_encoder_pins(avr);
 	accumulate(when);
 	P.duty = drive_now();          /* TCCR1A may have changed without an event */
-	uint8_t rec[24];
+	uint8_t rec[24 + 4 * 64];
 	uint64_t cycle = when;
 	double drive = P.drive;
 	uint32_t period = P.period;
@@ -148,8 +195,14 @@ static avr_cycle_count_t period_tick(avr_t *avr, avr_cycle_count_t when, void *p
 	memcpy(rec + 8, &drive, 8);
 	memcpy(rec + 16, &period, 4);
 	memcpy(rec + 20, &count, 4);
+	size_t n = 24;
+	if (P.board_params) {            /* the board's parameters as they are now (0 if not found) */
+		memset(rec + 24, 0, 4 * P.board_params);
+		if (P.board_addr) memcpy(rec + 24, AVR->data + P.board_addr, 4 * P.board_params);
+		n += 4 * P.board_params;
+	}
 	P.drive = 0;
-	if (io_all(1, rec, sizeof rec) || io_all(0, answer, sizeof answer)) {
+	if (io_all(1, rec, n) || io_all(0, answer, sizeof answer)) {
 		close(P.fd);                    /* the host left: the firmware runs on, encoder still */
 		P.fd = -1;
 		return 0;
@@ -183,11 +236,15 @@ static void plant_reset(avr_io_t *io)
 
 static avr_io_t plant_io = { .kind = "kappa-plant-link", .reset = plant_reset };
 
-void plant_link_init(avr_t *avr)
+void plant_link_init(avr_t *avr, const char *elf)
 {
 	struct sockaddr_un a = { .sun_family = AF_UNIX };
 	if (!P.path) return;
 	AVR = avr;
+	if (P.board_params && elf) {
+		P.board_addr = board_params_address(elf, P.board_params);
+		if (!P.board_addr) fprintf(stderr, "kappa-simavr: plant link: no `params` symbol in %s: board parameters sent as 0\n", elf);
+	}
 	if (strlen(P.path) >= sizeof a.sun_path) fail("socket path too long");
 	strcpy(a.sun_path, P.path);
 	P.fd = socket(AF_UNIX, SOCK_STREAM, 0);
