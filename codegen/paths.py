@@ -8,6 +8,12 @@ folder that holds codegen/ and firmware/.
 Build outputs (firmware ELFs, SIL libraries, the fixed-point design cache) go to
 ``<repository>/build`` in a checkout, and to the user's cache directory otherwise, because an
 installed package's folder may not be writable. ``KAPPA_BUILD_DIR`` overrides both.
+
+The manifest store (host.manifest_store: every firmware kappa builds leaves its manifest there, so
+a board command finds it from the spec hash the board says in HELLO) is
+``$XDG_CACHE_HOME/kappa/manifests`` (``~/.cache/kappa/manifests``) for checkouts and installed
+copies alike, so a board built from one checkout is understood from another;
+``KAPPA_MANIFEST_STORE`` overrides it.
 """
 
 from __future__ import annotations
@@ -42,6 +48,14 @@ def build_root() -> Path:
     if is_checkout():
         return PACKAGE_ROOT / "build"
     return _user_cache_dir() / "build"
+
+
+def manifest_store_dir() -> Path:
+    """The manifest store: $KAPPA_MANIFEST_STORE, else ~/.cache/kappa/manifests (not created here)."""
+    override = os.environ.get("KAPPA_MANIFEST_STORE")
+    if override:
+        return Path(override).expanduser().resolve()
+    return _user_cache_dir() / "manifests"
 
 
 def build_dir(*parts: str) -> Path:

@@ -139,6 +139,9 @@ def build(build_dir: Path | str | None = None, *, spec: str | None = None, optio
         raise FirmwareError(str(exc).splitlines()[0] + "\n" + str(exc)) from None
     elf = build_dir / "kappa.elf"
     flash, sram = sizes(elf)
+    from kappa.host import manifest_store
+
+    manifest_store.register(gen / "kappa_manifest.json")   # board commands find it by HELLO's hash
     return BuildResult(elf, build_dir / "kappa.hex", gen, flash, sram, baud, numeric)
 
 

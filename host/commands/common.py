@@ -146,9 +146,25 @@ def add_port_arguments(parser: argparse.ArgumentParser) -> None:
                              " $KAPPA_CONFIG or ~/.config/kappa/config.toml)")
     parser.add_argument("--baud", type=baud_rate, default=None,
                         help=f"serial baud rate (default: baud = ... in the config file, else {DEFAULT_BAUD})")
-    parser.add_argument("--manifest", help="kappa_manifest.json of the firmware (default: firmware/generated,"
-                                           " or with --port sim --spec that build's)")
+    parser.add_argument("--manifest", help="kappa_manifest.json of the firmware, for a board built elsewhere"
+                                           " (default: the one kappa registered when it built the board's"
+                                           " firmware, found by the spec hash in HELLO; see host/manifest_store.py)")
     add_emulated_board_arguments(parser, "with --port sim: ")
+
+
+def manifest_for_hello(hello) -> dict:
+    """The manifest of the firmware that sent `hello`: the store's (host.manifest_store), else the
+    committed default if it matches; else a UsageError that says how to get it."""
+    from kappa.host import manifest_store
+    from kappa.host.board import load_manifest
+
+    found = manifest_store.find(hello)
+    if found is not None:
+        return found
+    default = load_manifest(None)
+    if default["spec"]["hash32"] == hello.spec_hash:
+        return default
+    raise UsageError(manifest_store.missing_hint(hello))
 
 
 def read_manifest(path) -> dict:
@@ -237,7 +253,9 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     elif port.startswith("can:sim"):
         check_eeprom(args.eeprom)
         kwargs = {"eeprom": args.eeprom}
-    manifest = read_manifest(manifest_path)
+    # a board with no manifest named: ask it who it is, then take its manifest from the store
+    by_hello = manifest_path is None and port != "sim" and not port.startswith("can:sim")
+    manifest = None if by_hello else read_manifest(manifest_path)
     if args.plant:
         plant = pin_plant_for(spec_name, manifest, args)
         kwargs["extra_args"] = plant.harness_args
@@ -250,6 +268,9 @@ def open_board(args: argparse.Namespace, realtime: bool = False):
     if plant is not None:
         board.transport.attached.append(plant.start())
     try:
+        if by_hello:
+            manifest = manifest_for_hello(board.hello())
+            board.use_manifest(manifest)
         hello = board.check(manifest)
     except BaseException:
         board.close()
