@@ -28,6 +28,8 @@ from kappa.sim.experiment_errors import ExperimentError
 from kappa.sim.interfaces import SampledController
 from kappa.sim.kappa_controller import KappaController
 from kappa.sim.metrics import metric_key, run_metrics, window_metrics
+from kappa.sim.motor import DCMotor
+from kappa.sim.motor_drive import MotorDrive
 from kappa.sim.plant import PlantModel
 from kappa.sim.references import (
     Harmonic, PeriodicMultiSine, PointToPoint, Ramp, Reference, SampledReference, Step, TimeVarying,
@@ -130,8 +132,12 @@ def build_sensors(cfg: schema.Sensors, seeds: schema.Seeds) -> SensorSuite:
     return SensorSuite(encoder, gyro, cfg.measurement_delay)
 
 
+def build_motor(cfg: schema.Plant) -> DCMotor | None:
+    return None if cfg.motor is None else DCMotor(**cfg.motor.model_dump())
+
+
 def build_plant(experiment: Experiment, cfg: schema.Plant) -> PlantModel:
-    return PlantModel(experiment.spec, cfg.scale, cfg.set)
+    return PlantModel(experiment.spec, cfg.scale, cfg.set, motor=build_motor(cfg))
 
 
 def kappa_options(cfg: schema.KappaOptions) -> ControllerOptions:
@@ -322,7 +328,10 @@ def run_plan(plan: RunPlan, experiment: Experiment, kappa_backend: KappaBackend 
     controller = build_controller(plan, experiment, reference, kappa_backend or python_backend,
                                   implementations or {}, where)
     plant = plan.plant
-    trace = simulate(controller, build_plant(experiment, plant), reference, cfg.duration,
+    model = build_plant(experiment, plant)
+    if model.motor is not None:
+        controller = MotorDrive(controller, model.motor)   # the board's motor stage
+    trace = simulate(controller, model, reference, cfg.duration,
                      build_sensors(plan.sensors, cfg.seeds), disturbance=build_disturbance(plant.disturbance, cfg.seeds),
                      x0=(plant.initial_state[0], plant.initial_state[1]), actuation_delay_s=plant.actuation_delay,
                      progress=progress, label=plan.label, substeps=plant.substeps)

@@ -157,6 +157,26 @@ DISTURBANCE_KINDS = ("none", "constant", "sine", "step", "noise", "csv")
 
 
 # ----------------------------------------------------------------------------- plant and sensors
+def _motor_default(name: str):
+    from kappa.sim.motor import DCMotor
+
+    return getattr(DCMotor(), name)
+
+
+class Motor(Strict):
+    """The DC motor and H-bridge in front of the plant (sim.motor.DCMotor): the plant then takes
+    the board's duty, and every controller runs behind the board's motor stage (sim.motor_drive:
+    the law's bounds are the tighter of the declared ones and what the motor can deliver). Values
+    default to the board's motor_* parameters; duty_limit to the UNO's PWM full scale 799/800."""
+
+    torque_constant: Positive = _motor_default("torque_constant")  # Kt [N m/A]
+    resistance: Positive = _motor_default("resistance")  # [ohm]
+    supply_voltage: Positive = _motor_default("supply_voltage")  # [V]
+    gear_ratio: Positive = _motor_default("gear_ratio")  # arm torque / motor torque
+    backemf: bool = _motor_default("backemf")  # the board compensates the back-EMF
+    duty_limit: Annotated[float, Field(gt=0, le=1)] = _motor_default("duty_limit")
+
+
 class Plant(Strict):
     """The true plant: the spec's model with parameters changed by name."""
 
@@ -168,6 +188,7 @@ class Plant(Strict):
     actuation_delay: Seconds = 0.0
     substeps: Annotated[int, Field(ge=1, le=1000)] | None = None  # RK4 steps per sample
     disturbance: Disturbance = NoDisturbance(kind="none")
+    motor: Motor | None = None  # None: the torque reaches the plant as commanded (ideal actuator)
 
 
 class PerfectEncoder(Strict):
@@ -217,6 +238,7 @@ class PlantOverride(Strict):
     actuation_delay: Seconds | None = None
     substeps: Annotated[int, Field(ge=1, le=1000)] | None = None
     disturbance: Disturbance | None = None
+    motor: Motor | None = None
 
 
 class SensorsOverride(Strict):

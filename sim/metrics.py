@@ -68,8 +68,11 @@ def run_metrics(trace: Trace, torque_limit: float, units: dict[str, str] | None 
     step_size = float(np.max(np.abs(trace.r - trace.x1[0]))) if len(trace.r) else 0.0
     band = 0.02 * step_size if step_size > 0.0 else math.nan
     key = lambda base: metric_key(base, units)  # noqa: E731
+    motor = {}
+    if "duty_saturated" in trace.extras:   # behind the board's motor stage (sim.motor_drive)
+        motor["duty_saturated_fraction"] = float(np.nanmean(trace.extras["duty_saturated"]))
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's numbers are inf, not warnings
-        return {
+        return motor | {
             key("rms_error"): float(np.sqrt(np.mean(e**2))),
             key("max_error"): float(np.max(np.abs(e))),
             key("iae"): float(scipy.integrate.trapezoid(np.abs(e), trace.t)),
