@@ -65,7 +65,10 @@ class MotorDrive:
             if u_unc is not None and abs(u_unc) > 1e-9:
                 out.kappa = out.torque / u_unc         # eq. 22 of the torque sent, as telemetry does
         counts, clipped = duty_counts_clipped(self.motor, out.torque, self.rate)
-        limited = (out.torque <= lo and lo > self.declared[0]) or (out.torque >= hi and hi < self.declared[1])
+        # at a bound to float32 rounding (the C controllers hold the bounds in float32)
+        near = 1e-6 * max(1.0, abs(lo), abs(hi))
+        limited = (out.torque <= lo + near and lo > self.declared[0] + near) or \
+            (out.torque >= hi - near and hi < self.declared[1] - near)
         duty = counts / PWM_PERIOD_COUNTS
         out.extras.update({
             "duty": duty,

@@ -227,6 +227,7 @@ void control_apply_params(void)
     if (want_gyro && !gyro_on)
         gyro_ok = (uint8_t)(gyro_init() == 0);
     gyro_on = want_gyro;
+    hal_mark(HAL_MARK_PARAMS_APPLIED);
     hal_control_irq_mask(0);
 }
 

@@ -21,6 +21,7 @@ enum {
     HAL_MARK_TICK_BEGIN = 11, /* a control period's work starts ... */
     HAL_MARK_TICK_END = 12,   /* ... and ends */
     HAL_MARK_FAULT_RANGE = 13, /* armed, the angle left the spec's position range: disarmed */
+    HAL_MARK_PARAMS_APPLIED = 14, /* control_apply_params: the board parameters (motor, ...) in force */
 };
 
 #ifdef __AVR__

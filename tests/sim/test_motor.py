@@ -122,3 +122,21 @@ def test_a_plant_with_a_motor_needs_the_motor_stage():
     spec = load_spec()
     with pytest.raises(ValueError, match="MotorDrive"):
         simulate(KappaController(spec), PlantModel(spec, motor=WEAK), Step(1.0), 0.1, SensorSuite())
+
+
+def test_an_experiment_chooses_the_motor(tmp_path):
+    """plant.motor in an experiment file: the run's plant has that motor and its controller the
+    board's motor stage; a bad value is refused with its key path."""
+    from kappa.sim.experiment import load_experiment
+    from kappa.sim.experiment_run import run_experiment
+
+    path = tmp_path / "weak.toml"
+    path.write_text('duration = 1.0\nreference = { kind = "step", amplitude = 1.0 }\n'
+                    'controllers = [ { kind = "kappa" } ]\n[plant.motor]\nsupply_voltage = 3.0\n')
+    run = run_experiment(load_experiment(path)).runs[0]
+    assert "Vs 3 V" in run.trace.meta["plant"]
+    assert np.nanmax(run.trace.u) == pytest.approx(WEAK.stall_torque, abs=1e-3)
+    assert 0.0 < run.metrics["duty_saturated_fraction"] < 0.5
+    path.write_text(path.read_text().replace("supply_voltage = 3.0", "supply_voltage = -3.0"))
+    with pytest.raises(Exception, match="supply_voltage"):
+        load_experiment(path)
