@@ -178,3 +178,16 @@ def tightened_bounds(declared: tuple[float, float], achievable: tuple[float, flo
         edge = hi_d if lo_a > hi_d else lo_d
         return edge, edge
     return lo, hi
+
+
+def limit_warning(torque_limit: float, motor: DCMotor, what: str = "torque_limit", unit: str = "N m") -> str | None:
+    """The line to print when a declared torque bound exceeds what `motor` can produce (its stall
+    torque, the most it gives at any rate); None when it does not. Above it the board clamps to
+    the motor's torque and reports duty_saturated: the declared limit is then never reached."""
+    stall = motor.stall_torque
+    if not abs(torque_limit) > stall * (1.0 + 1e-6):
+        return None
+    return (f"{what} {abs(torque_limit):g} {unit} is above the {stall:.4g} {unit} the motor can produce"
+            f" (gear {motor.gear_ratio:g} x Kt {motor.torque_constant:g} N m/A x supply {motor.supply_voltage:g} V"
+            f" x duty limit {motor.duty_limit:.5g} / R {motor.resistance:g} ohm, at standstill, less at speed):"
+            " the board clamps to what the motor delivers there and sets duty_saturated")

@@ -5,10 +5,18 @@ the missing tools named, where they are absent), `slow` for scenario-length runs
 runs everything; `make test-fast` runs neither.
 """
 
+import os
+import tempfile
+
 import pytest
 
 from kappa.codegen.controller import Controller
 from kappa.codegen.specs import load_spec
+
+
+# every firmware build registers its manifest (host.manifest_store): the suite's go to a store of
+# its own, not the user's ~/.cache/kappa/manifests (subprocesses inherit it)
+os.environ.setdefault("KAPPA_MANIFEST_STORE", tempfile.mkdtemp(prefix="kappa-test-manifests-"))
 
 
 def pytest_collection_modifyitems(config, items):

@@ -57,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
                 raise _Refused(f"{exc}{_bounds_hint(board, args.name)}", status) from None
             if args.save:
                 board.save()
+            if args.name == "torque_limit" or args.name.startswith("motor_"):
+                motor_limit_warning(args, board)
             _show(args, {"name": args.name, "requested": args.value, "applied": applied, "unit": unit,
                          "saved": args.save},
                   f"{args.name} = {applied:g} {unit} (applied{', saved' if args.save else ''})".replace("  ", " "))
@@ -68,6 +70,27 @@ def run(args: argparse.Namespace) -> int:
                     "reset": "reset to defaults" + (" and saved" if args.save else "")}
             _show(args, {"action": args.action, "ok": True}, f"parameters {done[args.action]}")
     return 0
+
+
+def motor_limit_warning(args: argparse.Namespace, board) -> None:
+    """One warning line when the torque bound in force (torque_limit within the spec's input
+    bounds) exceeds what the board's motor parameters can produce."""
+    from kappa.host.commands.common import warn
+    from kappa.sim.motor import DCMotor, limit_warning
+
+    values = {r.name: r.value for r in board.param_list()}
+    manifest = board.manifest or {}
+    bounds = manifest.get("input_bounds")
+    declared = values.get("torque_limit")
+    if bounds:
+        widest = max(abs(bounds["min"]), abs(bounds["max"]))
+        declared = widest if declared is None else min(declared, widest)
+    if declared is None:
+        return
+    unit = (manifest.get("units") or {}).get("torque", "N m")
+    line = limit_warning(declared, DCMotor.from_board_params(values), unit=unit)
+    if line:
+        warn(args, line)
 
 
 class _Refused(ParameterError):
