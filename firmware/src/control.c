@@ -112,44 +112,37 @@ static float timed_step(const kappa_input_t *in, kappa_output_t *out, const kapp
 }
 #endif
 
-/* The declared torque bounds [N m] of eq. 21 in float: max(U_min, -limit), min(U_max, limit). */
+/* The declared torque bounds [N m] of eq. 21 in float: max(U_min, -limit), min(U_max, limit)
+ * (the float build's derived constants hold them as they are; the fixed-point build's hold Q ones) */
 static void declared_bounds(float *lo, float *hi)
 {
+#if defined(KAPPA_USE_FIXED) && KAPPA_USE_FIXED
     float limit = params.spec.values[KAPPA_PARAM_TORQUE_LIMIT];
-    *lo = -limit > KAPPA_U_MIN ? -limit : KAPPA_U_MIN;
-    *hi = limit < KAPPA_U_MAX ? limit : KAPPA_U_MAX;
+    *lo = fmaxf(-limit, KAPPA_U_MIN);
+    *hi = fminf(limit, KAPPA_U_MAX);
+#else
+    *lo = params.derived.u_lo;
+    *hi = params.derived.u_hi;
+#endif
 }
 
-/* The bounds of eq. 21 for this period: the tighter of the declared ones and the torque the motor
- * can deliver at rate_hat, always inside the declared ones; where they do not overlap, both at the
- * declared bound nearest the motor's range (sim/motor.py tightened_bounds). */
-static void period_bounds(float *lo, float *hi)
+/* One armed step with the bounds of eq. 21 for this period: the tighter of the declared ones and
+ * the torque the motor can deliver at rate_hat, always inside the declared ones (where they do not
+ * overlap, both at the declared bound nearest the motor's range: sim/motor.py tightened_bounds).
+ * The float build runs the law with them (the ESO predicts with the torque asked for); the
+ * fixed-point build's bounds are Q constants of its derived set, so it clamps the law's torque
+ * after the step (its ESO then predicts with the declared clamp's torque).
+ * *limited: a motor bound was the active one. */
+static __attribute__((noinline)) float bounded_step(const kappa_input_t *in, kappa_output_t *out, uint8_t *limited)
 {
-    float dlo, dhi, mlo, mhi;
+    float dlo, dhi, lo, hi;
     declared_bounds(&dlo, &dhi);
-    motor_torque_range(&motor, rate_hat, &mlo, &mhi);
-    if (mlo > dhi) {
-        *lo = *hi = dhi;
-    } else if (mhi < dlo) {
-        *lo = *hi = dlo;
-    } else {
-        *lo = mlo > dlo ? mlo : dlo;
-        *hi = mhi < dhi ? mhi : dhi;
-    }
-}
-
-/* One armed step with the motor's bounds (eq. 21 with time-varying bounds): the float build runs
- * the law with them (the ESO predicts with the torque asked for); the fixed-point build's bounds
- * are Q constants of its derived set, so it clamps the law's torque after the step (its ESO then
- * predicts with the declared clamp's torque). *limited: a motor bound was the active one. */
-static float bounded_step(const kappa_input_t *in, kappa_output_t *out, uint8_t *limited)
-{
-    float lo, hi, dlo, dhi;
-    period_bounds(&lo, &hi);
-    declared_bounds(&dlo, &dhi);
+    motor_torque_range(&motor, rate_hat, &lo, &hi);
+    lo = fminf(fmaxf(lo, dlo), dhi);
+    hi = fmaxf(fminf(hi, dhi), lo);
 #if defined(KAPPA_USE_FIXED) && KAPPA_USE_FIXED
     float u = timed_step(in, out, &params.derived);
-    if (u > hi)
+    if (u > hi)                      /* comparisons, not fminf: a NaN stays NaN for the fault check */
         u = hi;
     else if (u < lo)
         u = lo;
@@ -157,10 +150,8 @@ static float bounded_step(const kappa_input_t *in, kappa_output_t *out, uint8_t 
 #else
     static kappa_derived_t period_derived;
     period_derived = params.derived;
-    if (lo > period_derived.u_lo)
-        period_derived.u_lo = lo;
-    if (hi < period_derived.u_hi)
-        period_derived.u_hi = hi;
+    period_derived.u_lo = lo;
+    period_derived.u_hi = hi;
     float u = timed_step(in, out, &period_derived);
 #endif
     *limited = (uint8_t)((u >= hi && hi < dhi) || (u <= lo && lo > dlo));

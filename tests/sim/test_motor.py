@@ -140,3 +140,16 @@ def test_an_experiment_chooses_the_motor(tmp_path):
     path.write_text(path.read_text().replace("supply_voltage = 3.0", "supply_voltage = -3.0"))
     with pytest.raises(Exception, match="supply_voltage"):
         load_experiment(path)
+
+
+def test_a_torque_bound_above_the_motor_warns_with_the_numbers():
+    """0.98 N m against the 3 V motor's 5 x 0.1 x 3 x 0.99875 / 2 = 0.749 N m: one line with both
+    and the motor's values; within the motor's reach, nothing."""
+    from kappa.sim.motor import limit_warning
+
+    line = limit_warning(0.98, WEAK)
+    assert "0.98 N m" in line and "0.7491 N m" in line
+    assert all(s in line for s in ("gear 5", "Kt 0.1", "supply 3 V", "R 2 ohm", "duty_saturated"))
+    assert limit_warning(0.74, WEAK) is None
+    assert limit_warning(0.98, DCMotor()) is None          # the default motor stalls at 2.996 N m
+    assert limit_warning(-0.98, WEAK) is not None
