@@ -165,6 +165,37 @@ class OverrunCount:
                 "sample_time, or `kappa bench` for the step's cycles)")
 
 
+class SaturationCount:
+    """Armed telemetry records whose `duty_saturated` is set: the motor could not deliver what the
+    law would have asked (its achievable torque was the active bound of eq. 21, or the duty was
+    clipped). The fraction is of the armed records (one every telemetry_decimation periods)."""
+
+    FIELD = "duty_saturated"
+
+    def __init__(self) -> None:
+        self.armed = 0
+        self.saturated = 0
+
+    def see(self, values: dict[str, float], state: int) -> None:
+        if self.FIELD in values and state & ARMED:
+            self.armed += 1
+            self.saturated += int(values[self.FIELD] != 0)
+
+    def summary(self) -> float | None:
+        """The saturated fraction of the armed records; None without the field or an armed record."""
+        return round(self.saturated / self.armed, 4) if self.armed else None
+
+    @staticmethod
+    def warning(summary: dict) -> str | None:
+        fraction = summary.get("duty_saturated_fraction")
+        if not isinstance(fraction, (int, float)) or not fraction > 0:
+            return None
+        return (f"the motor limited the torque in {100 * fraction:.1f} % of the armed periods recorded (duty_saturated):"
+                " at those speeds and that supply it cannot deliver what the law asks, and kappa shows the"
+                " reduction (a stronger motor or supply, motor_* parameters that match the hardware, or a"
+                " longer prediction_time)")
+
+
 @dataclass(frozen=True)
 class Scheduled:
     """An action at `at_s` seconds into the capture: ("set", parameter, value) or ("debug", action)."""
@@ -187,6 +218,7 @@ class BoardWatch:
         self.writer, self.clock, self.in_flight = writer, clock, in_flight
         self.faults = FaultLog()
         self.overruns = OverrunCount()
+        self.saturation = SaturationCount()
         self.reboots: list[dict] = []
         self.state: int | None = None
         self.t_ms: float | None = None
@@ -235,6 +267,7 @@ class BoardWatch:
               and self.in_flight() != "disarm"):
             self.reboot("it lost its armed bit without a fault", f.seq)   # only a reset disarms so
         self.overruns.see(values)
+        self.saturation.see(values, state)
 
     def board_event(self, e: BoardEvent) -> None:
         if e.kind == "boot":
@@ -390,6 +423,8 @@ def _file_summary(watch: BoardWatch, duration_s: float, retries: int, warnings: 
     """What the file's summary holds besides the writer's counts (numbers where they are numbers)."""
     extra: dict = {"duration_s": round(duration_s, 3), "faults": watch.faults.summary(),
                    "overruns": watch.overruns.summary(), "reboots": len(watch.reboots), "retries": retries}
+    if watch.saturation.summary() is not None:
+        extra["duty_saturated_fraction"] = watch.saturation.summary()
     if watch.counters is not None and "tx_dropped" in watch.counters:
         extra["board_tx_dropped"] = watch.counters["tx_dropped"]
     if warnings:

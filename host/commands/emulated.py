@@ -23,8 +23,8 @@ def add_emulated_board_arguments(parser: argparse.ArgumentParser, prefix: str = 
                         help=f"{prefix}the emulated board runs firmware built for this spec (built-in"
                              " name or .py path; built first, as kappa build --spec does)")
     parser.add_argument("--plant", action="store_true",
-                        help=f"{prefix}the spec's nominal plant on the board's pins (DC motor with the"
-                             " protocol's default motor parameters, quadrature encoder, MPU-6050), simulated in"
+                        help=f"{prefix}the spec's nominal plant on the board's pins (DC motor following the"
+                             " board's motor_* parameters, quadrature encoder, MPU-6050), simulated in"
                              " lockstep from the first drive; without it nothing is connected and the encoder"
                              " stays at 0")
     parser.add_argument("--plant-scale", action="append", default=[], metavar="NAME=FACTOR",

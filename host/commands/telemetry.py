@@ -113,7 +113,8 @@ def _sigterm_stops():
 
 def run_capture(args: argparse.Namespace) -> int:
     from kappa.host.outputs import check_destination
-    from kappa.host.telemetry_capture import FaultLog, OverrunCount, capture, capture_metadata, reboot_line
+    from kappa.host.telemetry_capture import (FaultLog, OverrunCount, SaturationCount, capture, capture_metadata,
+                                              reboot_line)
 
     if args.out.suffix.lower() not in (".csv", ".mcap"):
         raise UsageError(f"--out {args.out}: the capture file must end in .csv or .mcap")
@@ -151,6 +152,9 @@ def run_capture(args: argparse.Namespace) -> int:
     missed = OverrunCount.warning(summary)
     if missed:
         warn(args, missed)
+    saturated = SaturationCount.warning(summary)
+    if saturated:
+        warn(args, saturated)
     if summary["retries"]:
         warn(args, f"{summary['retries']} request(s) had to be sent again (answers lost on the link)")
     if summary["interrupted"]:
