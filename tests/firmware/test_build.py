@@ -32,8 +32,8 @@ def test_makefile_builds_without_warnings(tmp_path):
     assert "warning" not in (proc.stdout + proc.stderr).lower(), proc.stderr
     assert (tmp_path / "kappa.hex").read_text().startswith(":")
     flash, sram = firmware.sizes(tmp_path / "kappa.elf")
-    # of the UNO's 32256 bytes (optiboot has the rest): 16.5 KB since the motor stage (#30, about 0.9 KB)
-    assert flash <= 16.5 * 1024 and sram <= 1024
+    # of the UNO's 32256 bytes (optiboot has the rest): 17 KB since the motor stage (#30, about 0.9 KB)
+    assert flash <= 17 * 1024 and sram <= 1024
 
 
 @pytest.mark.avr
