@@ -39,7 +39,7 @@ class MotorDrive:
         self.label = controller.label
         self.sample_time = controller.sample_time
         self.reports_kappa = getattr(controller, "reports_kappa", None)
-        self._bounded = hasattr(controller, "set_torque_bounds")
+        self._bounded = getattr(controller, "takes_torque_bounds", hasattr(controller, "set_torque_bounds"))
         self.declared = (controller.declared_torque_bounds() if hasattr(controller, "declared_torque_bounds")
                          else (-math.inf, math.inf))
         self.rate = 0.0

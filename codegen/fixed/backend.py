@@ -22,9 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kappa.codegen import paths
-from kappa.codegen import float_c, float_functions, generate as gen
+from kappa.codegen import backends, float_c, float_functions, quantities, templating
+from kappa.codegen.backends import HostLibrary, Rendering
+from kappa.codegen.c_format import c_comment, c_float, c_macro
 from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.generate import KAPPA_RESERVED
 from kappa.codegen.errors import KappaError
 from kappa.codegen.fixed import avr_asm, fixed_c
 from kappa.codegen.fixed.design import FixedDesign, FixedOptions
@@ -38,7 +40,6 @@ from kappa.codegen.sx_ops import from_function
 FILES = ("kappa_controller_fixed.h", "kappa_controller_fixed.c", "kappa_fixed.json")
 SIGNALS = ("y", "gyro", "r", "rd", "rdd")
 STATE_FIELDS = ("x1", "x2", "x3")
-STATE_UNITS = ("position", "velocity", "eta")
 REPORT_VERSION = 1
 
 
@@ -49,7 +50,7 @@ class FixedBuild:
     files: dict[str, str]
     report: dict
     design: FixedDesign
-    context: dict  # what the templates got (the host shim of host.sil_fixed reuses it)
+    context: dict  # what the templates got (the host shim, host_sources, reuses it)
     cached_from: Path | None = None  # the disk-cache entry it was read from (None: computed here)
 
 
@@ -134,9 +135,16 @@ def _drift_by_node(design: FixedDesign, program) -> list[dict]:
     """The largest terms of the drift bound: node, its rounding, its gain, their product."""
     gains, local = design.drift_gains(program), design.local_rounding(program)
     terms = sorted(((gains[i] * local[i], i) for i in range(len(gains)) if gains[i] * local[i] > 0), reverse=True)
-    return [{"node": i, "kind": program.nodes[i].kind, "format": program.nodes[i].fmt.describe(),
+    return [{"node": i, "name": program.nodes[i].name, "kind": program.nodes[i].kind,
+             "format": program.nodes[i].fmt.describe(),
              "rounding": _r(float(local[i])), "gain": _r(float(gains[i])), "term": _r(float(t))}
             for t, i in terms[:8]]
+
+
+def _state_unit(spec: PlantSpec, e: int) -> str:
+    """The stored state element's unit, and what it is where its name does not say: "N m (eta / b)"."""
+    q = quantities.STATE[e]
+    return q.unit(spec) if q.doc == q.dimension else f"{q.unit(spec)} ({q.doc})"
 
 
 def _q(fmt: Fmt) -> str:
@@ -144,15 +152,15 @@ def _q(fmt: Fmt) -> str:
 
 
 def _lit(x: float) -> str:
-    return float_c.c_float(x)
+    return c_float(x)
 
 
 def _lsb(fmt: Fmt) -> str:
-    return float_c.c_float(math.ldexp(1.0, -fmt.f))
+    return c_float(math.ldexp(1.0, -fmt.f))
 
 
 def _scale(fmt: Fmt) -> str:
-    return float_c.c_float(math.ldexp(1.0, fmt.f))
+    return c_float(math.ldexp(1.0, fmt.f))
 
 
 def derived_formats(design: FixedDesign, program) -> list[Fmt]:
@@ -203,7 +211,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         if (i, 0) not in program.input_formats:
             continue
         if saturate:
-            m = f"KAPPA_Q_{gen.c_macro(name)}"
+            m = f"KAPPA_Q_{c_macro(name)}"
             pre_lines.append(f"const int16_t {name} = (q->in.{name} < {m}_MIN_Q) ? (int16_t){m}_MIN_Q :"
                              f" ((q->in.{name} > {m}_MAX_Q) ? (int16_t){m}_MAX_Q : q->in.{name});")
             inputs[(i, 0)] = name
@@ -236,7 +244,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
 
     # ----------------------------------------------------------------- the setter (float)
     derived_ops = from_function(controller.derived, design.context)
-    tunable_in = {(0, j): f"p->values[KAPPA_PARAM_{gen.c_macro(t.name)}]" for j, t in enumerate(spec.tunables)}
+    tunable_in = {(0, j): f"p->values[KAPPA_PARAM_{c_macro(t.name)}]" for j, t in enumerate(spec.tunables)}
     derive = float_c.emit(derived_ops, tunable_in, {(0, e): f"c[{e}]" for e in range(len(names))})
     quantise = []
     lo_b, hi_b = spec.input_bounds
@@ -281,7 +289,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     convert_in = []
     for n in SIGNALS:
         if n in used:
-            m = f"KAPPA_Q_{gen.c_macro(n)}"
+            m = f"KAPPA_Q_{c_macro(n)}"
             convert_in.append(f"q->{n} = kappa_input_q(in->{n}, {m}_FRAC, {m}_MIN_Q, {m}_MAX_Q);")
         else:
             convert_in.append(f"q->{n} = 0;   /* not read by this controller */")
@@ -294,14 +302,14 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
                    f"out->u_unc = kappa_q_to_float(o->u_unc, {out_fmt['u_unc'].f});"]
     convert_out += [f"out->xh[{e}] = kappa_q_to_float(o->xh{e + 1}, {out_fmt[f'xh{e + 1}'].f});" for e in range(3)]
     hold = [f"out->xh[{e}] = kappa_q_to_float(s->{STATE_FIELDS[e]}, {state_fmt[e].f});" for e in range(3)]
-    fns = gen.emitted_functions(spec, options)
-    kappa_ops = from_function(fns.kappa, design.context)
+    kappa_ops = from_function(controller.reduction_factor_function, design.context)
     kd = kappa_ops.input_index("derived")
     kin = {(kappa_ops.input_index("u"), 0): "u", (kappa_ops.input_index("u_unc"), 0): "u_unc"}
     for e, (n, fmt) in enumerate(zip(names, dfmt)):
         kin[(kd, e)] = f"((float)d->{n} * {_lsb(fmt)})"
     kappa = float_c.emit(kappa_ops, kin, {(0, 0): "kappa"},
-                         comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"})
+                         comments={0: "eq. 22: kappa = u / u_unc, kappa_w where u_unc = 0"},
+                         reserved=KAPPA_RESERVED)
     # where the step did not clamp, kappa is kappa_w exactly: u = kappa_w u_unc as the law computes
     # it, whatever the separate roundings of u and u_unc (their ratio was 0.67 at a small u_unc)
     kappa_of = {n: f"((float)d->{n} * {_lsb(fmt)})" for n, fmt in zip(names, dfmt)
@@ -311,36 +319,41 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     # ----------------------------------------------------------------- report and context
     report = build_report(design, analysis, dfmt, sfmt, out_fmt)
     report["avr_step"] = step_asm_note
+    # units (codegen.quantities): the float header's, so both say the same of each value
+    unit_of = {q.name: c_comment(q.unit(spec)) for q in quantities.INPUTS + quantities.OUTPUTS}
+    unit_of.update({f"xh{e + 1}": c_comment(q.unit(spec)) for e, q in enumerate(quantities.STATE)})
     formats = []
     for n in SIGNALS:
-        formats.append({"macro": f"KAPPA_Q_{gen.c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
-                        "doc": f"input {n}", "unit": ""})
+        formats.append({"macro": f"KAPPA_Q_{c_macro(n)}", "frac": sfmt[n].f, "q": _q(sfmt[n]),
+                        "doc": f"input {n}", "unit": unit_of[n]})
     for k, fmt in out_fmt.items():
-        formats.append({"macro": f"KAPPA_Q_{gen.c_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
-                        "unit": ""})
+        formats.append({"macro": f"KAPPA_Q_{c_macro(k)}", "frac": fmt.f, "q": _q(fmt), "doc": f"output {k}",
+                        "unit": unit_of[k]})
     for e, fmt in enumerate(state_fmt):
         formats.append({"macro": f"KAPPA_Q_{STATE_FIELDS[e].upper()}", "frac": fmt.f, "q": _q(fmt),
-                        "doc": f"ESO state {STATE_FIELDS[e]}", "unit": ""})
+                        "doc": f"ESO state {STATE_FIELDS[e]}", "unit": c_comment(quantities.STATE[e].unit(spec))})
     signals = []
     for n in SIGNALS:
         lo, hi = design.signal_range(n)
         f = sfmt[n]
-        signals.append({"name": n, "macro": f"KAPPA_Q_{gen.c_macro(n)}", "q": _q(f),
+        signals.append({"name": n, "macro": f"KAPPA_Q_{c_macro(n)}", "q": _q(f),
                         "lo_q": max(math.ceil(lo * 2.0 ** f.f), -f.qmax), "hi_q": min(math.floor(hi * 2.0 ** f.f), f.qmax)})
-    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f), "doc": gen.c_comment(gen.derived_doc(n))}
-                   for n, f in zip(names, dfmt)]
+    derived_ctx = [{"name": n, "ctype": f.ctype, "q": _q(f),
+                    "doc": c_comment(quantities.derived(n).with_unit(spec))} for n, f in zip(names, dfmt)]
     state_ctx = []
     for e, f in enumerate(state_fmt):
         lo_q, hi_q = saturation_box(design, program, e)
         state_ctx.append({"field": STATE_FIELDS[e], "ctype": f.ctype, "q": _q(f),
                           "lo": f"{f.value(lo_q):.6g}", "hi": f"{f.value(hi_q):.6g}",
                           "box_lo": f"{design.state_ranges[e][0]:.6g}", "box_hi": f"{design.state_ranges[e][1]:.6g}",
-                          "unit": "N m (eta / b)" if e == 2 else gen.c_comment(spec.ranges[STATE_UNITS[e]].unit)})
-    outputs_q = [{"field": "u", "ctype": out_fmt["u"].ctype, "q": _q(out_fmt["u"]), "doc": "applied torque (eq. 21)"},
+                          "unit": c_comment(_state_unit(spec, e))})
+    outputs_q = [{"field": "u", "ctype": out_fmt["u"].ctype, "q": _q(out_fmt["u"]),
+                  "doc": c_comment(quantities.OUTPUTS[0].with_unit(spec, "applied torque (eq. 21)"))},
                  {"field": "u_unc", "ctype": out_fmt["u_unc"].ctype, "q": _q(out_fmt["u_unc"]),
-                  "doc": "unconstrained torque (eq. 12)"}]
+                  "doc": c_comment(quantities.OUTPUTS[1].with_unit(spec, "unconstrained torque (eq. 12)"))}]
     outputs_q += [{"field": f"xh{e + 1}", "ctype": out_fmt[f"xh{e + 1}"].ctype, "q": _q(out_fmt[f"xh{e + 1}"]),
-                   "doc": f"ESO estimate x{e + 1}"} for e in range(3)]
+                   "doc": c_comment(f"ESO estimate x{e + 1}: {q.with_unit(spec)}")}
+                  for e, q in enumerate(quantities.STATE)]
     tables = []
     for name, values in step.tables:
         rows = [", ".join(str(v) for v in values[i:i + 12]) + "," for i in range(0, len(values), 12)]
@@ -349,19 +362,19 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
     bounds = report["bounds"]
     params = []
     for t in spec.tunables:
-        base = f"KAPPA_{gen.c_macro(t.name)}"
-        params.append({"id_macro": f"KAPPA_PARAM_{gen.c_macro(t.name)}", "min_macro": f"{base}_MIN",
+        base = f"KAPPA_{c_macro(t.name)}"
+        params.append({"id_macro": f"KAPPA_PARAM_{c_macro(t.name)}", "min_macro": f"{base}_MIN",
                        "max_macro": f"{base}_MAX", "default_macro": f"{base}_DEFAULT", "is_int": t.kind == "int"})
     context = {
-        "generator": gen.GENERATOR_NAME, "generator_version": gen.GENERATOR_VERSION,
-        "spec_name": spec.name, "spec_doc": gen.c_comment(spec.doc), "spec_hash": spec.hash,
+        "generator": backends.GENERATOR_NAME, "generator_version": backends.GENERATOR_VERSION,
+        "spec_name": spec.name, "spec_doc": c_comment(spec.doc), "spec_hash": spec.hash,
         "spec_hash32": f"0x{spec.hash32:08X}UL", "options_label": design.options.label,
         "bound_u_all": f"{bounds['u']['all']:.3g}", "bound_u_default": f"{bounds['u']['default']:.3g}",
         "bound_u_float_all": f"{bounds['u_float_api']['all']:.3g}",
         "bound_u_all_c": _lit(bounds["u"]["all"]), "bound_u_float_all_c": _lit(bounds["u_float_api"]["all"]),
         "formats": formats, "signals": signals, "derived": derived_ctx, "derived_count": len(names),
         "state": state_ctx, "outputs_q": outputs_q, "u_ctype": out_fmt["u"].ctype,
-        "needs_math_h": bool(libm), "libm": libm, "tables": tables,
+        "needs_math_h": bool(libm), "libm": libm, "tables": tables, **quantities.float_api_context(spec),
         **float_functions.template_context(derive.helpers | kappa.helpers),
         "primitives": primitive_sources(step.primitives, design.fixed.avr_asm) + list(step.shifts),
         "derive_lines": derive.lines, "quantise_lines": quantise, "params": params,
@@ -373,7 +386,7 @@ def render_fixed(spec: PlantSpec, options: ControllerOptions | None = None,
         "step_asm_lines": list(step_asm.lines) if step_asm else [],   # (for the bench's path count)
         "offset_checks": layout.fields if step_asm else [],
     }
-    env = gen.template_environment()
+    env = templating.environment()
     files = {
         "kappa_controller_fixed.h": env.get_template("fixed_header.j2").render(**context),
         "kappa_controller_fixed.c": env.get_template("fixed_source.j2").render(**context),
@@ -460,7 +473,7 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
     nodes = []
     for i, n in enumerate(program.nodes):
         r = errors.real[i]
-        nodes.append({"node": i, "kind": n.kind + (f" {n.prim}" if n.prim else ""), "op": n.op,
+        nodes.append({"node": i, "name": n.name, "kind": n.kind + (f" {n.prim}" if n.prim else ""), "op": n.op,
                       "format": _q(n.fmt), "range": [_r(float(np.min(r.lo))), _r(float(np.max(r.hi)))],
                       "error": _r(float(np.max(errors.bound(i)))),
                       **({"rounding": n.rounding} if n.post < 0 else {})})
@@ -560,14 +573,9 @@ def build_report(design: FixedDesign, analysis, dfmt, sfmt, out_fmt) -> dict:
 
 def generate_fixed(spec: PlantSpec, options: ControllerOptions | None = None, out_dir: Path | str | None = None,
                    fixed: FixedOptions | None = None) -> dict:
-    """Write the fixed-point files into out_dir (default firmware/generated/); return the report."""
-    build = cached_build(spec, options, fixed)
-    out = Path(out_dir) if out_dir is not None else paths.default_generate_dir()
-    files = dict(build.files)
-    if not (out / "kappa_config.h").exists():
-        files["kappa_config.h"] = gen.render(spec, options)["kappa_config.h"]
-    gen.write_files(files, out)
-    return build.report
+    """Write the fixed-point files into out_dir (default firmware/generated/), and the float back
+    end's kappa_config.h where missing; return the report (`FixedBackend` through codegen.backends)."""
+    return backends.generate(spec, options, out_dir, FixedBackend(fixed)).rendering.report
 
 
 def format_report(report: dict) -> str:
@@ -618,3 +626,70 @@ def verdict(report: dict) -> str:
     if not report["overflow"]["proved"]:
         parts.append("overflow NOT proved")
     return f"verdict: {', '.join(parts)}: {'meets' if meets_budget(report) else 'does not meet'}"
+
+
+class FixedBackend:
+    """The fixed-point back end as a `codegen.backends.Backend` (numeric "fixed").
+
+    fixed : the design's FixedOptions (default FixedOptions()). Its files sit beside the float
+    back end's kappa_config.h (the parameter ids, defaults and ranges both share), which it
+    writes where missing; the firmware build reads both back ends' files.
+    """
+
+    numeric = "fixed"
+    description = ("fixed point with a proven error bound (kappa_controller_fixed.{h,c} and kappa_fixed.json,"
+                   " beside the float files)")
+    run_label = "fixed point"
+    code_label = "fixed-point C"
+
+    def __init__(self, fixed: FixedOptions | None = None) -> None:
+        self.fixed = fixed
+
+    @property
+    def firmware_file_names(self) -> tuple[str, ...]:
+        return (*backends.get("float").firmware_file_names, *FILES)
+
+    def build(self, spec: PlantSpec, options: ControllerOptions | None = None) -> FixedBuild:
+        """The design and its files (cached_build: once per inputs)."""
+        return cached_build(spec, options, self.fixed)
+
+    def render(self, spec: PlantSpec, options: ControllerOptions) -> Rendering:
+        build = self.build(spec, options)
+        config = {"kappa_config.h": backends.get("float").render(spec, options).files["kappa_config.h"]}
+        report = build.report
+        brief = {"bounds": report["bounds"], "meets_budget": meets_budget(report), "verdict": verdict(report),
+                 "design_from_cache": build.cached_from is not None}
+        notes = () if build.cached_from is None else (f"fixed-point design read from the cache ({build.cached_from})",)
+        return Rendering(self.numeric, dict(build.files), report, self.summary(spec, options), shared=config,
+                         brief=brief, notes=notes)
+
+    def summary(self, spec: PlantSpec, options: ControllerOptions) -> tuple[str, ...]:
+        """The proven bound, ending with the verdict line (`format_report`)."""
+        return tuple(format_report(self.build(spec, options).report).splitlines())
+
+    def progress(self):
+        """The design's bar (codegen.fixed.progress.terminal_bar)."""
+        return progress.terminal_bar()
+
+    def firmware_files(self, spec: PlantSpec, options: ControllerOptions) -> dict[str, str]:
+        return {**backends.get("float").firmware_files(spec, options), **self.build(spec, options).files}
+
+    def host_library(self, spec: PlantSpec, options: ControllerOptions) -> HostLibrary:
+        return host_library(self.build(spec, options))
+
+
+def host_sources(build: FixedBuild) -> dict[str, str]:
+    """The files the host (SIL) library of `build` is compiled from: the generated C, the float
+    back end's kappa_config.h and the host shim (fixed_host.j2)."""
+    design = build.design
+    files = {k: v for k, v in build.files.items() if k.endswith((".c", ".h"))}
+    files["kappa_config.h"] = backends.get("float").render(design.spec, design.options).files["kappa_config.h"]
+    files["kappa_fixed_host.c"] = templating.environment().get_template("fixed_host.j2").render(
+        derived=build.context["derived"], state=build.context["state"], signals=build.context["signal_names"],
+        derived_count=build.context["derived_count"])
+    return files
+
+
+def host_library(build: FixedBuild) -> HostLibrary:
+    return HostLibrary(host_sources(build), ("kappa_controller_fixed.c", "kappa_fixed_host.c"), "libkappa_fixed.so",
+                       "sil_fixed", build.design.spec.name)

@@ -84,7 +84,7 @@ def key_of(spec, options, fixed) -> str:
     import casadi
     import numpy
 
-    from kappa.codegen import generate as gen
+    from kappa.codegen import backends as gen
 
     tunables = [(t.name, repr(t.min), repr(t.max), repr(t.default), t.kind) for t in spec.tunables]
     parts = [

@@ -33,6 +33,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from kappa.codegen import backends
     from kappa.codegen.errors import ScenarioError
     from kappa.host.commands import sim
     from kappa.host.pil import PilBackend
@@ -43,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     if len({e.spec.hash for e in experiments}) > 1:
         raise ScenarioError("these experiments are for different specs; allowed: one spec per kappa pil")
     spec = experiments[0]
-    what = "processor in the loop" + (", fixed point" if args.numeric == "fixed" else "")
+    label = backends.get(args.numeric).run_label
+    what = "processor in the loop" + (f", {label}" if label else "")
     with PilBackend(args.port, spec_name=spec.config.spec, spec=spec.spec, baud=args.baud,
                     numeric=args.numeric) as backend:
         status = sim.run(args, kappa_backend=with_progress(backend, "kappa pil", "building and starting the board"),

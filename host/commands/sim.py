@@ -51,19 +51,13 @@ def overrides_from(args: argparse.Namespace) -> dict[str, float]:
 
 
 def host_implementations() -> dict:
-    """The generated C back ends an experiment may ask for by name (implementation = ...),
-    imported only when a run uses one."""
-    def float_c(spec, tunables, options, label):
-        from kappa.host.sil import SilController
+    """The generated C back ends an experiment may ask for by name (implementation = "float_c",
+    "fixed_c": one per back end of codegen.backends, host.sil.implementation_name); each back end
+    is imported only when a run uses it."""
+    from kappa.codegen import backends
+    from kappa.host.sil import implementation_name, sil_backend
 
-        return SilController(spec, tunables, options, label)
-
-    def fixed_c(spec, tunables, options, label):
-        from kappa.host.sil_fixed import fixed_backend
-
-        return fixed_backend(spec, tunables, options, label)
-
-    return {"float_c": float_c, "fixed_c": fixed_c}
+    return {implementation_name(numeric): sil_backend(numeric) for numeric in backends.NUMERICS}
 
 
 def _check_outputs(args: argparse.Namespace) -> None:

@@ -14,7 +14,7 @@ import textwrap
 import casadi as ca
 import pytest
 
-from kappa.codegen import generate as gen
+from kappa.codegen import c_format, generate as gen
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.errors import SpecError
 from kappa.codegen.specs import load_spec
@@ -369,14 +369,14 @@ def test_c_string_literals_hold_the_text_byte_for_byte(tmp_path):
     text's UTF-8 exactly (a hex escape followed by a hex digit, or a live trigraph, would differ)."""
     import subprocess
 
-    lines = [f"    fwrite({gen._c_string(t)}, 1, sizeof {gen._c_string(t)} - 1, stdout); putchar(0);"
+    lines = [f"    fwrite({c_format.c_string(t)}, 1, sizeof {c_format.c_string(t)} - 1, stdout); putchar(0);"
              for t in HOSTILE_STRINGS]
     c = tmp_path / "strings.c"
     c.write_text("#include <stdio.h>\nint main(void)\n{\n" + "\n".join(lines) + "\n    return 0;\n}\n")
     subprocess.run(["gcc", *C_FLAGS, str(c), "-o", str(tmp_path / "strings")], check=True, capture_output=True)
     got = subprocess.run([str(tmp_path / "strings")], check=True, capture_output=True).stdout
     assert got == b"".join(t.encode("utf-8") + b"\0" for t in HOSTILE_STRINGS)
-    assert all(" " <= ch <= "~" for t in HOSTILE_STRINGS for ch in gen._c_string(t))
+    assert all(" " <= ch <= "~" for t in HOSTILE_STRINGS for ch in c_format.c_string(t))
 
 
 def test_c_comments_cannot_be_broken_out_of(tmp_path):
@@ -385,7 +385,7 @@ def test_c_comments_cannot_be_broken_out_of(tmp_path):
     import subprocess
 
     texts = HOSTILE_STRINGS + ["ends with a backslash \\", "ends with ??/", "/*/", "**//**", "\u2028line sep"]
-    body = "".join(f"/* {gen.c_comment(t)} */\nint kept_{i} = {i};\n" for i, t in enumerate(texts))
+    body = "".join(f"/* {c_format.c_comment(t)} */\nint kept_{i} = {i};\n" for i, t in enumerate(texts))
     c = tmp_path / "comments.c"
     c.write_text(body + "int main(void) { return " + " + ".join(f"kept_{i}" for i in range(len(texts))) + "; }\n")
     proc = subprocess.run(["gcc", *C_FLAGS, str(c), "-o", str(tmp_path / "comments")], capture_output=True, text=True)
@@ -393,6 +393,6 @@ def test_c_comments_cannot_be_broken_out_of(tmp_path):
     run = subprocess.run([str(tmp_path / "comments")])
     assert run.returncode == sum(range(len(texts)))
     for t in texts:
-        assert "*/" not in gen.c_comment(t) and "/*" not in gen.c_comment(t)
-        assert all(" " <= ch <= "~" for ch in gen.c_comment(t))
-    assert gen.c_comment("N\u00b7m") == "N<U+00B7>m" and gen.c_comment("a\nb") == "a b"
+        assert "*/" not in c_format.c_comment(t) and "/*" not in c_format.c_comment(t)
+        assert all(" " <= ch <= "~" for ch in c_format.c_comment(t))
+    assert c_format.c_comment("N\u00b7m") == "N<U+00B7>m" and c_format.c_comment("a\nb") == "a b"

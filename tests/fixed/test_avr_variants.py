@@ -89,7 +89,7 @@ def test_the_defaults_never_run_longer_than_the_ranked_worst_case(config):
 def test_the_text_reads_back_into_the_same_instructions(config):
     """What goes into the C file (avr_ir.render) reads back (avr_ir.parse) into the same
     instructions, the unit factor's branch marked again: the bench's path count from a
-    generated file's lines (host.bench_avr_fixed.step_path_cycles) is the step's own."""
+    generated file's lines (host.bench_avr.step_path_cycles) is the step's own."""
     from kappa.codegen.fixed.avr_ir import Ins, parse, render_all
     from kappa.codegen.fixed.avr_peephole import path_cycles
 

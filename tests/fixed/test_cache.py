@@ -60,9 +60,9 @@ def test_the_key_changes_with_every_input(spec, monkeypatch):
     monkeypatch.setattr(cache, "generator_sources_hash", lambda: "0" * 64)
     others["the generator's sources"] = _key(spec)
     monkeypatch.undo()
-    from kappa.codegen import generate as gen
+    from kappa.codegen import backends
 
-    monkeypatch.setattr(gen, "GENERATOR_VERSION", gen.GENERATOR_VERSION + ".1")
+    monkeypatch.setattr(backends, "GENERATOR_VERSION", backends.GENERATOR_VERSION + ".1")
     others["the generator version"] = _key(spec)
     for what, key in others.items():
         assert key != base, what

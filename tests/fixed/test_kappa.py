@@ -17,7 +17,7 @@ import pytest
 
 from kappa.codegen.controller import ControllerOptions
 from kappa.codegen.fixed.backend import derived_formats
-from kappa.host.sil_fixed import FixedSilController
+from kappa.host.sil import SilController, sil_backend
 from kappa.sim.disturbances import Sinusoid
 from kappa.sim.plant import PlantModel, arm_length_error
 from kappa.sim.references import make_reference
@@ -89,7 +89,7 @@ def test_kappa_w_at_the_defaults_is_one(spec):
 def _fig12_like_run(spec, duration_s: float = 3.0):
     """fig. 12's "with ESO" run (time-varying path, arm 20 % long, disturbance, quantised
     encoder and noisy gyro), shortened: the torque never reaches its limit."""
-    controller = FixedSilController(spec)
+    controller = SilController(spec, numeric="fixed")
     plant = PlantModel(spec, arm_length_error(spec, UNCERTAINTY))
     sensors = SensorSuite(Encoder(math.radians(0.3)), Gyro(50.0, GYRO_NOISE_RAD_S, seed=1))
     return simulate(controller, plant, make_reference("time_varying"), duration_s, sensors,
@@ -112,11 +112,10 @@ def test_fixed_firmware_reports_kappa_one_where_the_torque_is_not_clamped():
     the generated one): fig. 12 for 3 s, unsaturated, reports kappa = 1 at every step, the SIL's
     value bit for bit."""
     from kappa.host.pil import PilBackend
-    from kappa.host.sil_fixed import fixed_backend
     from kappa.sim.scenarios import run_scenario
 
     overrides = {"duration": 3.0}
-    sil = run_scenario("fig12", overrides, kappa_backend=fixed_backend).run("with ESO").trace
+    sil = run_scenario("fig12", overrides, kappa_backend=sil_backend("fixed")).run("with ESO").trace
     with PilBackend(numeric="fixed") as backend:
         pil = run_scenario("fig12", overrides, kappa_backend=backend).run("with ESO").trace
     np.testing.assert_array_equal(pil.u, sil.u)
