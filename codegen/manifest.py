@@ -41,6 +41,10 @@ def telemetry_fields(spec: PlantSpec) -> list[dict]:
          f"{torque}; scale b)"),
         ("step_cycles", "uint16", "cycles", "CPU cycles of the last kappa_step (16 MHz)"),
         ("overruns", "uint16", "", "control periods missed since start"),
+        ("torque_delivered", "float32", torque, "torque the motor delivers at the duty sent and the ESO's rate "
+         "(firmware/src/motor.c, sim/motor.py)"),
+        ("duty_saturated", "uint8", "", "1: the motor limited the torque this period (what it can deliver at "
+         "that rate and supply was the active bound of eq. 21, or the duty was clipped)"),
     ]
     # the controller keeps the third ESO state as eta / b (codegen.observer); scale restores eta
     scales = {"xh3": spec.b_nominal}

@@ -409,6 +409,8 @@ MESSAGES: tuple[Message, ...] = (
            "the cycle stamps measure exactly"),
         _F("uptime_ms", "u32", "ms", "control periods since boot times the period"),
         _F("state", "u8", doc="STATE_* bits"),
+        _F("saturated_periods", "u16", "periods",
+           "armed control periods in which the motor limited the torque (TELEMETRY duty_saturated)"),
     )),
 )
 

@@ -117,8 +117,10 @@ typedef struct __attribute__((packed)) {
     float xh3;   /* ESO estimate of the lumped perturbation eta (sent as eta / b in N m; scale b) [rad/s^2] */
     uint16_t step_cycles;   /* CPU cycles of the last kappa_step (16 MHz) [cycles] */
     uint16_t overruns;   /* control periods missed since start [-] */
+    float torque_delivered;   /* torque the motor delivers at the duty sent and the ESO's rate (firmware/src/motor.c, sim/motor.py) [N m] */
+    uint8_t duty_saturated;   /* 1: the motor limited the torque this period (what it can deliver at that rate and supply was the active bound of eq. 21, or the duty was clipped) [-] */
 } kappa_telemetry_record_t;
-#define KAPPA_TELEMETRY_FIELD_COUNT 12
-#define KAPPA_TELEMETRY_HASH 0x88A5u   /* CRC-16 of the layout, units and scales (HELLO) */
+#define KAPPA_TELEMETRY_FIELD_COUNT 14
+#define KAPPA_TELEMETRY_HASH 0x2497u   /* CRC-16 of the layout, units and scales (HELLO) */
 
 #endif /* KAPPA_CONFIG_H */

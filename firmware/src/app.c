@@ -155,6 +155,7 @@ static void send_counters(void)
     m.period_cycles_max = control_period_cycles_max();
     m.uptime_ms = control_uptime_ms();
     m.state = control_state();
+    m.saturated_periods = control_saturated_periods();
     send(KAPPA_MSG_COUNTERS, &m, sizeof m);
 }
 

@@ -336,6 +336,8 @@ void control_on_tick(void)
         snap.xh3 = out.xh[2];
         snap.step_cycles = cycles_last;
         snap.overruns = overruns;
+        snap.torque_delivered = torque_delivered;
+        snap.duty_saturated = duty_saturated;
         telemetry_ready = 1;
     }
 

@@ -1,7 +1,7 @@
 /*
  * kappa_protocol.h: message ids, layouts and codes of the kappa serial protocol.
  *
- * Generated from codegen/protocol.py (protocol version 1, hash 0x9F8292DC).
+ * Generated from codegen/protocol.py (protocol version 1, hash 0x6B2B62F7).
  * DO NOT EDIT: change codegen/protocol.py and run `python -m kappa.codegen.protocol`.
  *
  * Frame: COBS(msg_id:u8 seq:u8 payload crc:u16le) 0x00; crc = CRC-16/XMODEM over
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define KAPPA_PROTOCOL_HASH    0x9F8292DCUL
+#define KAPPA_PROTOCOL_HASH    0x6B2B62F7UL
 #define KAPPA_PROTOCOL_VERSION 1
 #define KAPPA_FIRMWARE_VERSION 0x0100
 #define KAPPA_MAX_PAYLOAD      60   /* bytes */
@@ -156,7 +156,7 @@ enum {
     X(ACK, 0x84, 3, 3, 0x4B) \
     X(PIL_RESULT, 0x85, 28, 28, 0xA2) \
     X(TELEMETRY, 0x86, 1, 60, 0x70) \
-    X(COUNTERS, 0x87, 33, 33, 0xC6) \
+    X(COUNTERS, 0x87, 35, 35, 0xDE) \
     /* end */
 
 #define KAPPA_MSG_HELLO_REQUEST_LEN 0
@@ -200,8 +200,8 @@ enum {
 #define KAPPA_MSG_TELEMETRY_LEN 1
 #define KAPPA_MSG_TELEMETRY_MAX_LEN 60   /* with all record */
 #define KAPPA_MSG_TELEMETRY_CRC_EXTRA 0x70
-#define KAPPA_MSG_COUNTERS_LEN 33
-#define KAPPA_MSG_COUNTERS_CRC_EXTRA 0xC6
+#define KAPPA_MSG_COUNTERS_LEN 35
+#define KAPPA_MSG_COUNTERS_CRC_EXTRA 0xDE
 
 /* Payload layouts (packed; AVR and x86 are both little-endian). */
 
@@ -328,6 +328,7 @@ typedef struct __attribute__((packed)) {
     uint16_t period_cycles_max;   /* [cycles] longest control period's work since boot: the whole tick, nested interrupts included (a period at 1 kHz has 16000); 65535: a tick outlasted its period (an overrun), beyond what the cycle stamps measure exactly */
     uint32_t uptime_ms;   /* [ms] control periods since boot times the period */
     uint8_t state;   /* STATE_* bits */
+    uint16_t saturated_periods;   /* [periods] armed control periods in which the motor limited the torque (TELEMETRY duty_saturated) */
 } kappa_msg_counters_t;
 
 #endif /* KAPPA_PROTOCOL_H */

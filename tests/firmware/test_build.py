@@ -80,7 +80,7 @@ def test_one_megabaud_build_answers():
     from support.firmware import open_board
 
     result = firmware.build(baud=1_000_000)
-    assert result.elf.parent.name == "firmware-1000000" and result.flash_bytes <= 16 * 1024
+    assert result.elf.parent.name == "firmware-1000000" and result.flash_bytes <= 17 * 1024   # the motor stage (#30)
     with open_board(result, baudrate=1_000_000) as board:
         board.param_set("telemetry_decimation", 0)
         assert board.hello().spec_name == "lever_arm"

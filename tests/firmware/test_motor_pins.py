@@ -119,3 +119,37 @@ def test_a_motor_parameter_change_reaches_the_emulated_motor_within_a_control_pe
     # tau at each period's start: the new motor's torque at that duty and the previous period's rate
     x2_before = np.concatenate([[0.0], tr["x2"][:-1]])
     np.testing.assert_allclose(tr["tau"][driving], motor.torque(tr["duty"][driving], x2_before[driving]), rtol=1e-12, atol=1e-12)
+
+
+def test_a_capture_of_the_saturating_step_reports_it(fw, tmp_path):
+    """The same 1 rad step with the 3 V motor, captured: the telemetry's duty_saturated is set in
+    the first records and kappa < 1 there (eq. 22 of the motor's torque: u = torque_delivered
+    within a PWM count's torque, 0.94 mN m, plus the float32 rounding), the summary has the
+    saturated fraction of the armed records and the capture's warning says it, and COUNTERS counts
+    the saturated periods (at least decimation x the saturated records, less than the armed periods)."""
+    from kappa.host.telemetry_capture import SaturationCount, capture
+    from kappa.host.telemetry_log import read_capture
+
+    spec = load_spec()
+    with PinPlant(spec) as plant:
+        with open_board(fw, extra_args=plant.harness_args) as board:
+            plant.start()
+            board.param_set("heartbeat_timeout", 10.0)
+            board.param_set("motor_supply_voltage", WEAK_SUPPLY)
+            board.param_set("telemetry_decimation", 1)
+            summary = capture(board, tmp_path / "sat.csv", 1.0, {}, arm=True)
+            counters = board.counters()
+    cap = read_capture(tmp_path / "sat.csv")
+    c = cap.columns
+    armed = c["u"] != 0.0
+    sat = c["duty_saturated"] != 0
+    assert sat[armed][:10].all() and 0.0 < sat[armed].mean() < 0.5
+    assert np.all(c["kappa"][sat] < 1.0)
+    assert np.all(c["kappa"][armed & ~sat & (np.abs(c["u"]) < 0.98 - 1e-6)] == 1.0)
+    count = 5 * 0.1 * WEAK_SUPPLY / (2.0 * 800)
+    assert np.abs(c["torque_delivered"][sat] - c["u"][sat]).max() <= 0.5 * count + 1e-6
+    fraction = summary["duty_saturated_fraction"]
+    assert fraction == pytest.approx(sat[armed].sum() / armed.sum(), abs=0.01)
+    line = SaturationCount.warning(summary)
+    assert f"{100 * fraction:.1f} %" in line and "duty_saturated" in line
+    assert sat.sum() <= counters["saturated_periods"] < counters["uptime_ms"] / 2
