@@ -121,8 +121,9 @@ class PinPlant:
                 "--plant-board-params", str(len(BOARD_NAMES))) + (("--mpu6050",) if self.gyro else ())
 
     def torque(self, duty: float, velocity: float) -> float:
-        """Arm torque [N m] of the DC motor at mean signed duty `duty` and arm rate `velocity`."""
-        return self.motor.torque(duty, velocity)
+        """Arm torque [N m] of the DC motor (sim.motor, the board's motor_* values in `params`) at
+        the mean signed duty the pins showed (not clipped again) and arm rate `velocity`."""
+        return DCMotor.from_board_params(self.params, duty_limit=1.0).torque(duty, velocity)
 
     def _follow(self, cycle: int, raw: bytes) -> None:
         """Take the board's motor_* values if they changed (a table of zeros: symbol not found)."""
