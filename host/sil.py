@@ -30,7 +30,7 @@ import numpy as np
 
 from kappa.codegen import backends, paths
 from kappa.codegen.backends import Backend, HostLibrary
-from kappa.codegen.controller import ControllerOptions
+from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.codegen.errors import KappaError, ParameterError
 from kappa.codegen.host_library import shared_library
 from kappa.codegen.spec import PlantSpec
@@ -141,6 +141,7 @@ class SilController:
         # kappa_params_t is float values[KAPPA_PARAM_COUNT] in both back ends
         self.params = (ctypes.c_float * (self.library.sizes[PARAMS] // ctypes.sizeof(ctypes.c_float)))()
         self.derived = self.library.new(DERIVED)
+        self._declared: tuple[float, float] | None = None
         self._lib.kappa_params_init(self.params, self.derived)
         for i, t in enumerate(self.spec.tunables):
             self.set_parameter(t.name, self.tunables[t.name], _index=i)
@@ -170,12 +171,53 @@ class SilController:
         if status != 0:
             raise ParameterError(f"{name}: {value!r} refused by the generated C ({STATUS_TEXT.get(status, status)})")
         self.tunables[name] = float(np.float32(value))
+        self._declared = None
 
     # ----------------------------------------------------------------- the float shim's helpers
     def derived_values(self) -> np.ndarray:
         """The derived constants as the C holds them (the float back end's: float32 each)."""
         count = self.library.entry("kappa_sil_derived_count")()
         return np.frombuffer(self.derived.raw, dtype=np.float32, count=count).astype(np.float64)
+
+    # ----------------------------------------------------------------- the motor stage (sim.motor_drive)
+    @property
+    def takes_torque_bounds(self) -> bool:
+        """The float back end's derived constants hold u_lo, u_hi as float32 (the firmware passes
+        the motor's bounds to kappa_step so); the fixed-point one's are Q constants: sim.motor_drive
+        clamps after its step, as the fixed-point firmware does."""
+        return self.numeric == "float"
+
+    def declared_torque_bounds(self) -> tuple[float, float]:
+        """[u_lo, u_hi] of eq. 21 [N m]: as kappa_param_set derived them (float), or
+        max(U_min, -limit), min(U_max, limit) in float32 (fixed point, as the firmware's runtime)."""
+        if self._declared is None:
+            if self.takes_torque_bounds:
+                view, (i_lo, i_hi) = self._derived_floats(), self._bound_slots()
+                self._declared = float(view[i_lo]), float(view[i_hi])
+            else:
+                lo, hi = (float(np.float32(b)) for b in self.spec.input_bounds)
+                limit = float(np.float32(self.tunables["torque_limit"]))
+                self._declared = max(lo, -limit), min(hi, limit)
+        return self._declared
+
+    def set_torque_bounds(self, lo: float, hi: float) -> None:
+        """The bounds of eq. 21 for the next steps (float back end), as the firmware passes the
+        motor's achievable range to kappa_step; a later set_parameter restores the declared ones."""
+        if not self.takes_torque_bounds:
+            raise KappaError("the fixed-point controller's torque bounds are Q constants: clamp after its step")
+        self.declared_torque_bounds()
+        view, (i_lo, i_hi) = self._derived_floats(), self._bound_slots()
+        view[i_lo], view[i_hi] = lo, hi
+
+    def _derived_floats(self):
+        count = self.library.entry("kappa_sil_derived_count")()
+        return (ctypes.c_float * count).from_buffer(self.derived)
+
+    def _bound_slots(self) -> tuple[int, int]:
+        if getattr(self, "_slots", None) is None:
+            names = Controller(self.spec, self.options).derived_names
+            self._slots = names.index("u_lo"), names.index("u_hi")
+        return self._slots
 
     def batch(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """Independent steps: states (N, 3), inputs (N, 5) -> (N, 9), columns OUTPUT_COLUMNS."""

@@ -32,7 +32,8 @@ def test_makefile_builds_without_warnings(tmp_path):
     assert "warning" not in (proc.stdout + proc.stderr).lower(), proc.stderr
     assert (tmp_path / "kappa.hex").read_text().startswith(":")
     flash, sram = firmware.sizes(tmp_path / "kappa.elf")
-    assert flash <= 16 * 1024 and sram <= 1024
+    # of the UNO's 32256 bytes (optiboot has the rest): 17 KB since the motor stage (#30, about 0.9 KB)
+    assert flash <= 17 * 1024 and sram <= 1024
 
 
 @pytest.mark.avr
@@ -79,7 +80,7 @@ def test_one_megabaud_build_answers():
     from support.firmware import open_board
 
     result = firmware.build(baud=1_000_000)
-    assert result.elf.parent.name == "firmware-1000000" and result.flash_bytes <= 16 * 1024
+    assert result.elf.parent.name == "firmware-1000000" and result.flash_bytes <= 17 * 1024   # the motor stage (#30)
     with open_board(result, baudrate=1_000_000) as board:
         board.param_set("telemetry_decimation", 0)
         assert board.hello().spec_name == "lever_arm"
