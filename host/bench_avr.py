@@ -474,3 +474,81 @@ def step_path_cycles(build) -> list[int] | None:
     read back into instructions (avr_ir.parse, which knows the unit factor's branch)."""
     lines = build.context["step_asm_lines"]
     return list(path_cycles(parse(lines), assume_one=True)) if lines else None
+
+
+# --------------------------------------------------------------------------- streamed cases
+#: cases per harness run of a streamed bench (its count is a uint16)
+STREAM_CHUNK = 60_000
+
+
+@dataclass
+class StreamRun:
+    """Cycles of the step on each streamed case, and what the target computed."""
+
+    step_cycles: np.ndarray   # (N,) int64: exact cycles of each call, marker overhead removed
+    results: np.ndarray       # (N, 5) float32 (float bench) or (N, 8) int64 (fixed bench)
+    elf: Path
+
+
+def stream_elf(spec: PlantSpec, options: ControllerOptions | None = None, implementation: str = "kappa",
+               build_dir: Path | str | None = None) -> Path:
+    """The float bench firmware (`implementation` as for `bench`) built with BENCH_STREAM=1:
+    its cases come from the harness's --input file (firmware/bench/bench.h)."""
+    from kappa.host import emulator
+
+    options = (options or ControllerOptions()).validate()
+    inputs = recorded_inputs(spec, options)[:1]
+    sources = {"bench_inputs.h": inputs_header(spec, options, inputs, casadi_sizes(spec, options))}
+    adapter = "kappa" if implementation == "kappa" else "casadi"
+    if implementation == "kappa":
+        sources.update({k: v for k, v in backends.get("float").render(spec, options).files.items()
+                        if k.endswith((".c", ".h"))})
+    else:
+        sources.update(casadi_sources(spec, options, composed=implementation == "casadi"))
+    fixed = [(BENCH_DIR / n).read_text() for n in ("Makefile", "bench.h", "bench_main.c", f"bench_{adapter}.c")]
+    key = backends.content_hash(sources, fixed + [_avr_gcc_id(), "stream"])[:16]
+    root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
+    work = root / f"{spec.name}-{options.label}-{implementation}-stream-{key}"
+    elf = work / f"bench_{adapter}.elf"
+    if elf.exists():
+        return elf
+    work.mkdir(parents=True, exist_ok=True)
+    for name, text in sources.items():
+        (work / name).write_text(text)
+    composed = "1" if implementation == "casadi" else "0"
+    emulator.run_make(BENCH_DIR, str(elf), f"GEN={work}", f"DATA={work}", f"CASADI={work}",
+                      f"CASADI_COMPOSED={composed}", "BENCH_STREAM=1", build_dir=work)
+    return elf
+
+
+def _stream(elf: Path, payload: bytes, count: int, step_marks: tuple[int, int], cal_marks: tuple[int, int],
+            done: int, cycles_per_case: int) -> "emulator.CycleRun":
+    from kappa.host import emulator
+
+    with tempfile.NamedTemporaryFile(prefix="kappa-bench-input-", suffix=".bin") as f:
+        f.write(struct.pack("<H", count) + payload)
+        f.flush()
+        run = emulator.run_cycles(elf, max_cycles=2_000_000 + cycles_per_case * count,
+                                  timeout_s=60.0 + count / 2000, exit_on_marker=done, extra_args=["--input", f.name])
+    if run.state != "done":
+        raise emulator.EmulatorError(f"streamed bench {elf.name} ended in state {run.state}")
+    return run
+
+
+def stream_float(elf: Path, states: np.ndarray, inputs: np.ndarray) -> StreamRun:
+    """Each case (ESO state (3,), inputs y, gyro, r, rd, rdd (5,)) stepped once from its own
+    state on the emulated chip; exact cycles per call and the results (u, u_unc, next state)."""
+    states = np.asarray(states, dtype=np.float32).reshape(-1, 3)
+    inputs = np.asarray(inputs, dtype=np.float32).reshape(-1, 5)
+    cycles, results = [], []
+    for at in range(0, len(states), STREAM_CHUNK):
+        rows = np.concatenate([states[at:at + STREAM_CHUNK], inputs[at:at + STREAM_CHUNK]], axis=1)
+        run = _stream(elf, rows.astype("<f4").tobytes(), len(rows), MARK_STEP, MARK_CAL, MARK_DONE, 40_000)
+        (cal,) = marker_intervals(run.markers, *MARK_CAL)
+        steps = [c - cal for c in marker_intervals(run.markers, *MARK_STEP)]
+        raw = bytes(v for _, v, reg in run.data if reg == 1)
+        cycles += steps
+        results.append(np.frombuffer(raw, dtype="<f4").reshape(-1, 5))
+        if len(steps) != len(rows):
+            raise RuntimeError(f"streamed bench: {len(steps)} steps for {len(rows)} cases")
+    return StreamRun(np.array(cycles, dtype=np.int64), np.concatenate(results), elf)

@@ -267,3 +267,53 @@ def model_sequence(build, y0_state: np.ndarray, inputs_q: np.ndarray, derived: n
         rows.append(r)
         state = r[5:8].reshape(1, 3)
     return np.array(rows)
+
+
+# --------------------------------------------------------------------------- closed loops of the experiments
+#: the experiments whose kappa runs give the worst-case benches their recorded inputs
+WORST_CASE_EXPERIMENTS = ("fig12", "fig13", "fig4")
+
+
+def experiment_cases(name: str, numeric: str = "float", max_runs: int | None = None) -> dict[str, np.ndarray]:
+    """The step's cases in the closed loops of one experiment (sim/experiments/paper/NAME.toml):
+    for every kappa run with the default controller options (the generated C the bench
+    firmwares hold), the ESO state before each step and the step's inputs (y, gyro, r, rd, rdd),
+    recorded from the generated C itself in SIL (host.sil, bit for bit the target's results).
+
+    Returns {"spec": the experiment's spec name, "states": (N, 3) float32, "inputs": (N, 5) float32, "run": (N,) int run index,
+    "labels": run labels}. Runs with other tunables than the defaults keep them: the bench
+    steps every case with the default derived constants (its cycles are of that step; the
+    state and inputs are what a real loop fed it). `numeric` "fixed" is not recorded here:
+    the fixed bench quantises these float cases (bench_cases.to_q) and replays them.
+    """
+    from kappa.host.sil import SilController
+    from kappa.sim import experiment_schema as schema
+    from kappa.sim.experiment import load_experiment
+    from kappa.sim.experiment_run import kappa_options, plans, run_plan
+
+    experiment = load_experiment(name)
+    default = ControllerOptions().validate().label
+    states, inputs, runs, labels = [], [], [], []
+
+    class Recording(SilController):
+        def step(self, measurement, reference):
+            states.append(np.frombuffer(bytes(self.state), dtype=np.float32, count=3).copy())
+            gyro = measurement.gyro if measurement.gyro is not None else 0.0
+            inputs.append(np.array([measurement.position, gyro, reference.r, reference.rd, reference.rdd],
+                                   dtype=np.float32))
+            runs.append(len(labels))
+            return super().step(measurement, reference)
+
+    for plan in plans(experiment):
+        c = plan.controller
+        if not isinstance(c, schema.KappaLaw) or c.implementation not in ("auto", "float_c"):
+            continue
+        if kappa_options(c.options).validate().label != default:
+            continue
+        run_plan(plan, experiment, lambda s, t, o, label: Recording(s, t, o, label, numeric=numeric))
+        labels.append(plan.label)
+        if max_runs is not None and len(labels) >= max_runs:
+            break
+    return {"spec": experiment.spec.name, "states": np.array(states, dtype=np.float32).reshape(-1, 3),
+            "inputs": np.array(inputs, dtype=np.float32).reshape(-1, 5),
+            "run": np.array(runs, dtype=np.int64), "labels": labels}

@@ -7,6 +7,9 @@
  * with the exact cycle (firmware/emulator/harness.c); Timer1 at prescaler 1 counts the same
  * interval inside the firmware as a cross-check. Results leave through GPIOR1 (one byte per
  * write, little-endian floats) and Timer1 counts through GPIOR2 (16-bit, low byte first).
+ * Built with -DBENCH_STREAM=1 the cases come from the harness instead (--input FILE, one byte per
+ * read of GPIOR1): a uint16 count, then per case the ESO state (3 floats) and the inputs (5),
+ * each step from its own state, so any number of recorded or searched cases runs in one ELF.
  */
 #ifndef BENCH_H
 #define BENCH_H
@@ -38,5 +41,6 @@ void bench_init(void);
 void bench_step(const bench_input_t *in);   /* BENCH_BEGIN(STEP); step; BENCH_END(STEP) */
 void bench_kappa(void);                     /* BENCH_BEGIN(KAPPA); eq. 22; BENCH_END(KAPPA), or nothing */
 float bench_result(uint8_t i);              /* 0: u, 1: u_unc, 2-4: ESO state after the step */
+void bench_set_state(const float *xh);      /* the ESO state the next step starts from (BENCH_STREAM) */
 
 #endif /* BENCH_H */

@@ -61,6 +61,11 @@ void bench_kappa(void)
 {
 }
 
+void bench_set_state(const float *xh)
+{
+    memcpy(state, xh, sizeof state);
+}
+
 float bench_result(uint8_t i)
 {
     switch (i) {

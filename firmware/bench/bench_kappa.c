@@ -34,6 +34,13 @@ void bench_kappa(void)
     BENCH_END(BENCH_MARK_KAPPA_END);
 }
 
+void bench_set_state(const float *xh)
+{
+    state.xh[0] = xh[0];
+    state.xh[1] = xh[1];
+    state.xh[2] = xh[2];
+}
+
 float bench_result(uint8_t i)
 {
     switch (i) {

@@ -34,10 +34,30 @@ static void put_timer(void)
     put_byte(&GPIOR2, (uint8_t)(dt >> 8));
 }
 
+#if BENCH_STREAM
+static float get_float(void)
+{
+    uint8_t bytes[4];
+    uint8_t k;
+    float x;
+    for (k = 0; k < 4; k++) {
+        bytes[k] = GPIOR1;   /* the harness's --input file, a byte per read */
+    }
+    memcpy(&x, bytes, 4);
+    return x;
+}
+#endif
+
 int main(void)
 {
     bench_input_t in;
-    uint8_t i, k;
+    uint8_t k;
+#if BENCH_STREAM
+    uint16_t i, samples;
+    float xh[3];
+#else
+    uint8_t i;
+#endif
 
     TCCR1A = 0;
     TCCR1B = _BV(CS10);   /* Timer1 at the CPU clock */
@@ -47,8 +67,23 @@ int main(void)
     BENCH_END(BENCH_MARK_CAL_END);
     put_timer();
 
+#if BENCH_STREAM
+    samples = GPIOR1;
+    samples |= (uint16_t)GPIOR1 << 8;
+    for (i = 0; i < samples; i++) {
+        for (k = 0; k < 3; k++) {
+            xh[k] = get_float();
+        }
+        bench_set_state(xh);
+        in.y = get_float();
+        in.gyro = get_float();
+        in.r = get_float();
+        in.rd = get_float();
+        in.rdd = get_float();
+#else
     for (i = 0; i < BENCH_SAMPLES; i++) {
         memcpy_P(&in, &bench_inputs[i], sizeof in);
+#endif
         bench_step(&in);
         put_timer();
         bench_kappa();

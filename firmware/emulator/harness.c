@@ -16,6 +16,10 @@
  *     --mpu6050           an MPU-6050 gyro at TWI address 0x68 (mpu6050.h; rate from the plant link)
  *     --mpu6050-unplug C  ... that stops answering at cycle C
  *     --stdin-watch       stop (STATE stopped) when stdin reaches EOF (parent died)
+ *     --input FILE        reads of GPIOR1 return FILE's bytes in order (0 after its end): data
+ *                         for a bench firmware (firmware/bench streams its cases so)
+ *     --sleep-trace       with every GPIOR0 marker also a line "SLEEP <cycle> <slept>": the
+ *                         cycles spent asleep so far (idle time; the total is always on stderr)
  *     --bootloader HEX    an UNO's boot section: HEX (optiboot) in the flash, every reset starts
  *                         at its first address (the BOOTRST fuse), and the board starts as from its
  *                         reset pin (MCUSR EXTRF); opening the port resets it the same way, as the
@@ -26,7 +30,7 @@
  *
  * Marker lines: "<cycle> <value>" for GPIOR0, "<cycle> <value> <reg>" for GPIOR1/2.
  * <cycle> is avr->cycle at the start of the writing instruction.
- * At exit: "CYCLES <n>" and "STATE <done|crashed|limit|stopped>" on stderr.
+ * At exit: "CYCLES <n>", "SLEPT <cycles asleep>" and "STATE <done|crashed|limit|stopped>" on stderr.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -95,6 +99,10 @@ static struct {
 	int bootloader;                /* --bootloader: resets start in the boot section */
 	int pty_packet;                /* the pty master in packet mode (TIOCPKT) */
 	long pin_resets;               /* resets from the (emulated) reset pin */
+	uint8_t *input;                /* --input: the bytes GPIOR1 reads give, and how far */
+	size_t input_len, input_at;
+	int sleep_trace;               /* --sleep-trace */
+	avr_cycle_count_t slept;       /* cycles of avr_run calls that began asleep */
 } H = { .host_fd = -1, .listen_fd = -1, .exit_marker = -1, .quad_left = -1 };
 
 /* ---------- small helpers ---------- */
@@ -133,8 +141,31 @@ static void gpior_write(avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param)
 	int reg = (int)(intptr_t)param;
 	avr->data[addr] = v;                        /* the register must still read back */
 	fprintf(H.markers, reg ? "%llu %u %d\n" : "%llu %u\n", (unsigned long long)avr->cycle, v, reg);
+	if (reg == 0 && H.sleep_trace)
+		fprintf(H.markers, "SLEEP %llu %llu\n", (unsigned long long)avr->cycle, (unsigned long long)H.slept);
 	H.markers_dirty = 1;
 	if (reg == 0 && v == H.exit_marker) H.marker_hit = 1;
+}
+
+/* --input: the next byte of the file for each read of GPIOR1 */
+static uint8_t gpior1_read(avr_t *avr, avr_io_addr_t addr, void *param)
+{
+	return H.input_at < H.input_len ? H.input[H.input_at++] : 0;
+}
+
+static void input_load(const char *path)
+{
+	FILE *f = fopen(path, "rb");
+	if (!f) die("cannot open --input file");
+	size_t cap = 1 << 16;
+	H.input = malloc(cap);
+	for (size_t n; H.input && (n = fread(H.input + H.input_len, 1, cap - H.input_len, f)) > 0; ) {
+		H.input_len += n;
+		if (H.input_len == cap) H.input = realloc(H.input, cap *= 2);
+	}
+	if (!H.input) die("out of memory for --input");
+	fclose(f);
+	avr_register_io_read(H.avr, GPIOR1_ADDR, gpior1_read, NULL);
 }
 
 static void markers_init(const char *path)
@@ -400,7 +431,10 @@ static const char *run(void)
 		avr_cycle_count_t end = H.avr->cycle + QUANTUM;   /* sleeping adds many cycles a step */
 		if (H.max_cycles && end > (avr_cycle_count_t)H.max_cycles) end = H.max_cycles;
 		for (int i = 0; i < BATCH && H.avr->cycle < end; i++) {
+			avr_cycle_count_t before = H.avr->cycle;
+			int asleep = H.avr->state == cpu_Sleeping;
 			int state = avr_run(H.avr);
+			if (asleep) H.slept += H.avr->cycle - before;   /* a sleep step: no instruction ran */
 			if (state == cpu_Done) return "done";       /* core already terminated */
 			if (state == cpu_Crashed) return "crashed";
 			if (H.eeprom_dirty) {   /* copy now: the buffer is freed if the core terminates */
@@ -429,7 +463,7 @@ static void usage(void)
 
 int main(int argc, char **argv)
 {
-	const char *elf = NULL, *markers = NULL, *bootloader = NULL;
+	const char *elf = NULL, *markers = NULL, *bootloader = NULL, *input = NULL;
 	int pty = 0, tcp_port = -1, mpu = 0;
 	clock_gettime(CLOCK_MONOTONIC, &H.t0);
 	/* our protocol owns stdout; any stray library printf goes to stderr */
@@ -458,6 +492,8 @@ int main(int argc, char **argv)
 		else if (!strcmp(a, "--mpu6050-unplug") && has) { mpu6050_unplug_at(strtoull(v, NULL, 0)); i++; }
 		else if (!strcmp(a, "--realtime")) H.realtime = 1;
 		else if (!strcmp(a, "--stdin-watch")) H.stdin_watch = 1;
+		else if (!strcmp(a, "--input") && has) { input = v; i++; }
+		else if (!strcmp(a, "--sleep-trace")) H.sleep_trace = 1;
 		else if (!strcmp(a, "-v")) H.verbose = 1;
 		else if (a[0] != '-' && !elf) elf = a;
 		else usage();
@@ -482,6 +518,7 @@ int main(int argc, char **argv)
 	H.avr->sleep = sleep_hook;
 
 	markers_init(markers);
+	if (input) input_load(input);
 	uart_init();
 	if (H.eeprom_path) eeprom_init();
 	if (pty) pty_open();
@@ -500,6 +537,7 @@ int main(int argc, char **argv)
 	fflush(H.out);
 	if (H.realtime) fprintf(stderr, "SLIPS %ld\n", H.rt_slips);
 	if (H.bootloader) fprintf(stderr, "PIN_RESETS %ld\n", H.pin_resets);
-	fprintf(stderr, "CYCLES %llu\nSTATE %s\n", (unsigned long long)H.avr->cycle, state);
+	fprintf(stderr, "CYCLES %llu\nSLEPT %llu\nSTATE %s\n", (unsigned long long)H.avr->cycle,
+	        (unsigned long long)H.slept, state);
 	return 0;
 }
