@@ -436,6 +436,7 @@ def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, f
     timer = [t for t in _uint16s(run.data)]
     return {
         "elf": str(elf),
+        "q_rows": np.asarray(q_rows).tolist(),
         "step_cycles": step,
         "float_api_cycles": float_api,
         "set_cycles": set_cycles,

@@ -32,37 +32,51 @@ TARGET_FRACTION_OF_FLOAT = 0.25  # the fixed step against the float one
 
 # --------------------------------------------------------------------------- step benches
 def benchmark(spec: PlantSpec, options: ControllerOptions | None = None, variants: bool = True,
-              build_dir: Path | str | None = None) -> dict:
-    """The "avr" section of `kappa bench`: cycles and flash of the step, see `host.commands.bench`."""
+              build_dir: Path | str | None = None, search: dict | None = None) -> dict:
+    """The "avr" section of `kappa bench`: cycles and flash of the step, see `host.commands.bench`.
+
+    `float_step_cycles` is the worst case (`worst_case_float`: min, median, max, max_input over
+    the experiments' closed loops and the searched cases); casadi's baseline is its output for
+    the same split as ours (`casadi_step_cycles`, derived constants outside the step), the one
+    Function with the derived constants inside beside it as `casadi_unsplit_*`."""
     options = (options or ControllerOptions()).validate()
     inputs = recorded_inputs(spec, options)
     ours = bench(spec, options, "kappa", build_dir, inputs)
     casadi = bench(spec, options, "casadi", build_dir, inputs)
     split = bench(spec, options, "casadi-split", build_dir, inputs)
-    ratio = ours.max_cycles / casadi.max_cycles
+    worst = worst_case_float(spec, options, search=search, build_dir=build_dir)
+    like_for_like = casadi_split_worst_case(spec, options, build_dir)
+    ratio = ours.max_cycles / split.max_cycles
     out = {
         "options": options.label,
         "samples": len(ours.step_cycles),
-        "float_step_cycles": ours.max_cycles,
+        "float_step_cycles": worst,
+        "float_step_cycles_samples_max": ours.max_cycles,
         "float_step_cycles_mean": round(ours.mean_cycles, 1),
         "float_step_cycles_min": min(ours.step_cycles),
         "float_kappa_cycles": max(ours.kappa_cycles),
-        "casadi_step_cycles": casadi.max_cycles,
-        "casadi_step_cycles_mean": round(casadi.mean_cycles, 1),
-        "casadi_split_step_cycles": split.max_cycles,
+        "casadi_step_cycles": split.max_cycles,
+        "casadi_step_cycles_closed_loop": like_for_like["casadi"],
+        "float_step_cycles_closed_loop_recorded": like_for_like["kappa"],
+        "casadi_unsplit_step_cycles": casadi.max_cycles,
+        "casadi_unsplit_step_cycles_mean": round(casadi.mean_cycles, 1),
         "float_to_casadi": round(ratio, 4),
-        "float_to_casadi_split": round(ours.max_cycles / split.max_cycles, 4),
+        "float_to_casadi_closed_loop_max": round(like_for_like["kappa"]["max"] / like_for_like["casadi"]["max"], 4),
+        "float_to_casadi_closed_loop_median": round(like_for_like["kappa"]["median"]
+                                                    / like_for_like["casadi"]["median"], 4),
+        "float_to_casadi_unsplit": round(ours.max_cycles / casadi.max_cycles, 4),
         "step_flash_bytes": ours.flash["step_bytes"],
         "controller_flash_bytes": ours.flash["controller_bytes"],
-        "casadi_step_flash_bytes": casadi.flash["step_bytes"],
-        "casadi_split_step_flash_bytes": split.flash["step_bytes"],
+        "casadi_step_flash_bytes": split.flash["step_bytes"],
+        "casadi_unsplit_step_flash_bytes": casadi.flash["step_bytes"],
         "timer1_agrees": ours.timer_agrees,
         "timer1_offset_cycles": ours.timer_offset,
         "targets": {
             "float_step_cycles_max": TARGET_STEP_CYCLES["float"],
             "float_to_casadi_max": TARGET_RATIO_TO_CASADI,
-            "float_step_cycles_met": ours.max_cycles <= TARGET_STEP_CYCLES["float"],
+            "float_step_cycles_met": worst["max"] <= TARGET_STEP_CYCLES["float"],
             "float_to_casadi_met": ratio <= TARGET_RATIO_TO_CASADI,
+            "float_to_casadi_unsplit_met": ours.max_cycles / casadi.max_cycles <= TARGET_RATIO_TO_CASADI,
         },
     }
     if variants:
@@ -129,15 +143,20 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
     step = max(r["step_cycles"])
     bounds = build.report["bounds"]
     c_step = fixed_benchmark(spec, options, fixed, c_step=True)   # avr-gcc's code, same inputs
+    cycles = np.array(r["step_cycles"])
+    k = int(np.argmax(cycles))
+    paths = step_path_cycles(build)
     return {
-        "fixed_step_cycles": step,
+        "fixed_step_cycles": {**_stats(cycles), "max_input": {"source": "recorded", **{
+            n: int(v) for n, v in zip(("y", "gyro", "r", "rd", "rdd"), fixed_case_inputs(r, k))}},
+            "all_paths": paths},
         "fixed_avr_step": build.report["avr_step"],
         "fixed_step_cycles_c_step": max(c_step["step_cycles"]),
         "fixed_asm_to_c_step": round(step / max(c_step["step_cycles"]), 4),
         "fixed_c_step_vs_model_mismatches": c_step["mismatches"],
         "fixed_step_cycles_mean": round(float(np.mean(r["step_cycles"])), 1),
         "fixed_step_cycles_min": min(r["step_cycles"]),
-        "fixed_step_path_cycles": step_path_cycles(build),
+        "fixed_step_path_cycles": paths,
         "fixed_float_api_step_cycles": max(r["float_api_cycles"]),
         "fixed_param_set_cycles": r["set_cycles"],
         "fixed_to_float": round(step / float_cycles, 4),
@@ -263,3 +282,79 @@ def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, st
     inputs = recorded_inputs(spec, options)
     runs = [controller.time_step_ns(inputs, steps) for _ in range(5)]
     return {"float_step_ns": round(float(np.median(runs)), 2), "steps_timed": steps, "repeats": len(runs)}
+
+
+# --------------------------------------------------------------------------- worst cases
+def _stats(cycles: np.ndarray) -> dict:
+    return {"min": int(cycles.min()), "median": float(np.median(cycles)), "max": int(cycles.max()),
+            "cases": int(cycles.size)}
+
+
+def worst_case_float(spec: PlantSpec, options: ControllerOptions | None = None,
+                     experiments: tuple[str, ...] | None = None, search: dict | None = None,
+                     build_dir: Path | str | None = None) -> dict:
+    """`avr.float_step_cycles`: the float step's exact cycles over the closed-loop cases of
+    `experiments` (host.bench_cases.experiment_cases, default WORST_CASE_EXPERIMENTS) and over
+    the cases the search found (host.bench_search, options in `search`), each case stepped from
+    its own recorded state by the streamed bench. min, median, max over both, with the case
+    that gives the max (`max_input`: state, inputs and where it came from); `recorded` and
+    `searched` the same per set, `by_experiment` per experiment."""
+    from kappa.host.bench_avr import stream_elf, stream_float
+    from kappa.host.bench_cases import WORST_CASE_EXPERIMENTS, experiment_cases
+    from kappa.host.bench_search import declared_box, search_worst_case
+
+    options = (options or ControllerOptions()).validate()
+    elf = stream_elf(spec, options, "kappa", build_dir)
+    by_experiment, all_cycles, all_cases, sources = {}, [], [], []
+    for name in experiments if experiments is not None else WORST_CASE_EXPERIMENTS:
+        rec = experiment_cases(name)
+        if rec["spec"] != spec.name or not len(rec["states"]):
+            by_experiment[name] = {"cases": 0, "skipped": f"no kappa run of {spec.name} with the options "
+                                   f"{options.label} (the bench firmware's)"}
+            continue
+        run = stream_float(elf, rec["states"], rec["inputs"])
+        by_experiment[name] = {**_stats(run.step_cycles), "runs": rec["labels"]}
+        all_cycles.append(run.step_cycles)
+        all_cases.append(np.concatenate([rec["states"], rec["inputs"]], axis=1))
+        sources += [f"{name}: {rec['labels'][r]}" for r in rec["run"]]
+    lo, hi = declared_box(spec, options)
+    found = search_worst_case(lambda x: stream_float(elf, x[:, :3], x[:, 3:]).step_cycles, lo, hi, **(search or {}))
+    recorded = np.concatenate(all_cycles) if all_cycles else np.zeros(0, dtype=np.int64)
+    cycles = np.concatenate([recorded, found.cycles])
+    cases = np.concatenate(all_cases + [found.cases]) if all_cases else found.cases
+    sources += ["searched"] * len(found.cycles)
+    k = int(np.argmax(cycles))
+    return {
+        **_stats(cycles),
+        "max_input": _case(cases[k], sources[k]),
+        "recorded": {**(_stats(recorded) if recorded.size else {}), "by_experiment": by_experiment},
+        "searched": {**_stats(found.cycles), "rounds": found.rounds,
+                     "box": {"lo": [float(v) for v in lo], "hi": [float(v) for v in hi]},
+                     "max_input": _case(found.cases[found.best], "searched")},
+    }
+
+
+def casadi_split_worst_case(spec: PlantSpec, options: ControllerOptions | None = None,
+                            build_dir: Path | str | None = None, experiment: str = "fig12") -> dict:
+    """Like for like: kappa's float step and casadi's CodeGenerator output of the same split
+    (derived constants outside the step) on the same closed-loop cases of `experiment`, side by
+    side: {"kappa": stats, "casadi": stats}."""
+    from kappa.host.bench_avr import stream_elf, stream_float
+    from kappa.host.bench_cases import experiment_cases
+
+    rec = experiment_cases(experiment)
+    out = {}
+    for key, implementation in (("kappa", "kappa"), ("casadi", "casadi-split")):
+        elf = stream_elf(spec, options, implementation, build_dir)
+        out[key] = {**_stats(stream_float(elf, rec["states"], rec["inputs"]).step_cycles), "experiment": experiment}
+    return out
+
+
+def fixed_case_inputs(run: dict, k: int) -> list[int]:
+    """The Q inputs of recorded sample k of a fixed_benchmark run."""
+    return [int(v) for v in run["q_rows"][k]]
+
+
+def _case(row: np.ndarray, source: str) -> dict:
+    names = ("xh1", "xh2", "xh3", "y", "gyro", "r", "rd", "rdd")
+    return {"source": source, **{n: float(v) for n, v in zip(names, np.asarray(row, dtype=np.float32))}}

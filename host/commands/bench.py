@@ -5,20 +5,24 @@
 `--json` prints one object with four sections (nested, not dotted keys):
 
     {"spec": ..., "hash32": ...,
-     "avr":  {"float_step_cycles", "casadi_step_cycles", "step_flash_bytes", "float_to_casadi",
-              "float_kappa_cycles", "casadi_split_step_cycles", "timer1_agrees", "targets",
+     "avr":  {"float_step_cycles": {"min", "median", "max", "max_input", "recorded", "searched"},
+              "fixed_step_cycles": {"min", "median", "max", "max_input", "all_paths"},
+              "casadi_step_cycles", "casadi_unsplit_step_cycles", "step_flash_bytes", "float_to_casadi",
+              "float_kappa_cycles", "firmware_sizes", "timer1_agrees", "targets",
               "variants": {"<discretisation>-<plain|model>-observer": {...}}, ...},
      "host": {"float_step_ns", ...},
      "generate": {"float_s", "fixed_cold_s", "fixed_warm_s", ...: generate_benchmark},
      "nmpc": {...sim.bench_nmpc.nmpc_benchmark(quick)...}  or {"skipped": reason}}
 
-so `avr.float_step_cycles` is obj["avr"]["float_step_cycles"]. AVR numbers are exact simavr
-cycles at 16 MHz, avr-gcc -Os, the maximum over the recorded samples (mean and min alongside;
+so `avr.float_step_cycles.max` is obj["avr"]["float_step_cycles"]["max"]: the float step's worst
+case over the closed loops of several experiments and a searched adversarial set
+(bench_report.worst_case_float). AVR numbers are exact simavr cycles at 16 MHz, avr-gcc -Os;
+the other step figures are over the 48 recorded samples (`float_step_cycles_samples_max`, mean and min alongside;
 `float_step_cycles_closed_loop` is the firmware's own count over a 10 s closed loop on the board,
 `fixed_step_cycles_closed_loop` the same with the fixed-point firmware):
-"float" is the generated C, "casadi" casadi's CodeGenerator output of the same step with the
-derived constants computed inside it (what casadi gives for the controller as one Function),
-"casadi_split" casadi's output of the same split as ours (derived constants as an input).
+"float" is the generated C, "casadi" casadi's CodeGenerator output of the same split as ours
+(derived constants as an input: the like-for-like baseline), "casadi_unsplit" casadi's output of
+the controller as one Function (the derived constants computed inside every step).
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     else:
         avr = result["avr"] = bench_report.benchmark(spec, variants=variants)
         avr.update(_firmware_size(spec_name))
-        avr.update(bench_report.bench_section(spec, float_cycles=avr["float_step_cycles"]))
+        avr.update(bench_report.bench_section(spec, float_cycles=avr["float_step_cycles_samples_max"]))
         for numeric in backends.NUMERICS:
             avr.update(bench_report.closed_loop_benchmark(spec, numeric=numeric))
         avr["fixed_to_float_closed_loop"] = round(avr["fixed_step_cycles_closed_loop"]
@@ -137,7 +141,23 @@ def _firmware_size(spec_name: str) -> dict:
 
     built = firmware.build(spec=spec_name)
     return {"firmware_flash_bytes": built.flash_bytes, "firmware_sram_bytes": built.sram_bytes,
-            "firmware_flash_total": firmware.FLASH_BYTES, "firmware_sram_total": firmware.SRAM_BYTES}
+            "firmware_flash_total": firmware.FLASH_BYTES, "firmware_sram_total": firmware.SRAM_BYTES,
+            "firmware_sizes": firmware_sizes()}
+
+
+def firmware_sizes() -> dict:
+    """Flash and static SRAM (avr-size) of every firmware variant: each shipped spec, each numeric
+    back end, default options: {spec: {numeric: {"flash_bytes", "sram_bytes"}}}."""
+    from kappa.codegen import backends
+    from kappa.codegen.specs import BUILTIN_SPECS
+    from kappa.host import firmware
+
+    out: dict = {}
+    for name in BUILTIN_SPECS:
+        for numeric in backends.NUMERICS:
+            built = firmware.build(spec=name, numeric=numeric)
+            out.setdefault(name, {})[numeric] = {"flash_bytes": built.flash_bytes, "sram_bytes": built.sram_bytes}
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -160,18 +180,24 @@ def print_summary(result: dict) -> None:
     else:
         t = avr["targets"]
         print(f"AVR (simavr, ATmega328P 16 MHz, avr-gcc -Os), {result['spec']} {avr['options']}:")
-        print(f"  float step        {avr['float_step_cycles']:6d} cycles max, {avr['float_step_cycles_mean']:.0f} mean"
-              f"  (target <= {t['float_step_cycles_max']}: {'met' if t['float_step_cycles_met'] else 'NOT met'})")
+        w = avr["float_step_cycles"]
+        print(f"  float step        {w['max']:6d} cycles worst case ({w['max_input']['source']}), median "
+              f"{w['median']:.0f}, min {w['min']} over {w['cases']} closed-loop and searched cases"
+              f"  (target <= {t['float_step_cycles_max']}: {'met' if t['float_step_cycles_met'] else 'NOT met'};"
+              f" recorded max {w['recorded'].get('max')}, searched max {w['searched']['max']})")
         print(f"  float step, loop  {avr['float_step_cycles_closed_loop']:6d} cycles max, "
               f"{avr['float_step_cycles_closed_loop_mean']:.0f} mean in closed loop on the board (PIL, quantised "
               f"encoder; {100 * avr['float_step_closed_loop_over_target']:.0f} % of steps above the target)")
-        print(f"  casadi step       {avr['casadi_step_cycles']:6d} cycles max  (float / casadi = "
+        c, k = avr["casadi_step_cycles_closed_loop"], avr["float_step_cycles_closed_loop_recorded"]
+        print(f"  casadi step       {avr['casadi_step_cycles']:6d} cycles max, same split as ours (float / casadi = "
               f"{avr['float_to_casadi']:.2f}, target <= {t['float_to_casadi_max']:.2f}: "
-              f"{'met' if t['float_to_casadi_met'] else 'NOT met'})")
-        print(f"  casadi split step {avr['casadi_split_step_cycles']:6d} cycles max")
+              f"{'met' if t['float_to_casadi_met'] else 'NOT met'}); over {c['experiment']}: casadi "
+              f"{c['min']}/{c['median']:.0f}/{c['max']}, float {k['min']}/{k['median']:.0f}/{k['max']} (min/median/max)")
+        print(f"  casadi unsplit    {avr['casadi_unsplit_step_cycles']:6d} cycles max, derived constants inside"
+              f" the step (float / casadi unsplit = {avr['float_to_casadi_unsplit']:.2f})")
         print(f"  kappa (eq. 22)    {avr['float_kappa_cycles']:6d} cycles max, outside the step")
         print(f"  step flash        {avr['step_flash_bytes']:6d} bytes (controller {avr['controller_flash_bytes']})")
-        print(f"  fixed step        {avr['fixed_step_cycles']:6d} cycles max (fixed / float = "
+        print(f"  fixed step        {avr['fixed_step_cycles']['max']:6d} cycles max (fixed / float = "
               f"{avr['fixed_to_float']:.2f}), |u - u_real| <= {avr['fixed_u_bound_default']:.3g} N m at the"
               f" defaults, {avr['fixed_u_bound']:.3g} N m over the whole tunable range")
         print(f"    kappa_step_q on the AVR: {avr['fixed_avr_step']}; the C step compiled by avr-gcc takes"
@@ -190,7 +216,7 @@ def print_summary(result: dict) -> None:
             shortest, longest = avr["fixed_step_path_cycles"]
             print(f"    its paths at the defaults: {shortest} to {longest} cycles of its own instructions (the"
                   f" longest: all three ESO states saturating in one step), measured {avr['fixed_step_cycles_min']}"
-                  f" to {avr['fixed_step_cycles']} with the call on the recorded inputs; target <= "
+                  f" to {avr['fixed_step_cycles']['max']} with the call on the recorded inputs; target <= "
                   f"{avr['fixed_targets']['fixed_step_cycles_max']}: "
                   f"{'met' if avr['fixed_targets']['fixed_step_cycles_met'] else 'NOT met'}")
         sections = ", ".join(f"{r['section'].removeprefix('until ')} {r['cycles']:.0f}"
@@ -205,6 +231,10 @@ def print_summary(result: dict) -> None:
               f"{avr['float_period_overruns']} / {avr['fixed_period_overruns']})")
         print(f"  firmware          {avr['firmware_flash_bytes']:6d} B flash of {avr['firmware_flash_total']},"
               f" {avr['firmware_sram_bytes']} B static SRAM of {avr['firmware_sram_total']}")
+        for name, by_numeric in avr.get("firmware_sizes", {}).items():
+            sizes = ", ".join(f"{numeric} {v['flash_bytes']} B flash / {v['sram_bytes']} B SRAM"
+                              for numeric, v in by_numeric.items())
+            print(f"    {name}: {sizes}")
         for label, row in avr.get("variants", {}).items():
             print(f"  {label:24s} float {row['float_step_cycles']:6d}  casadi {row['casadi_step_cycles']:6d}"
                   f"  ratio {row['float_to_casadi']:.2f}  flash {row['step_flash_bytes']}")

@@ -42,10 +42,10 @@ def test_avr_derived_constants_are_within_the_setter_bound(spec):
 
 
 def test_fixed_step_cycles_are_reported_and_below_the_float_step(section):
-    assert section["fixed_step_cycles"] > 0
-    assert section["fixed_step_cycles_min"] <= section["fixed_step_cycles"]
+    assert section["fixed_step_cycles"]["max"] > 0
+    assert section["fixed_step_cycles_min"] <= section["fixed_step_cycles"]["max"]
     assert section["fixed_to_float"] < 0.5  # well below the float step (regression guard)
-    assert section["fixed_float_api_step_cycles"] > section["fixed_step_cycles"]
+    assert section["fixed_float_api_step_cycles"] > section["fixed_step_cycles"]["max"]
 
 
 def test_innovation_limit_buys_16_bit_observer_products(section, spec):
@@ -58,7 +58,7 @@ def test_innovation_limit_buys_16_bit_observer_products(section, spec):
     limited = cached_build(spec).report["products"]
     paper = cached_build(spec, ControllerOptions(innovation_limit=None)).report["products"]
     assert limited["m16"] >= 6 and paper["m16"] <= 2, (limited, paper)
-    assert section["fixed_step_cycles"] < 0.85 * section["fixed_step_cycles_without_innovation_limit"]
+    assert section["fixed_step_cycles"]["max"] < 0.85 * section["fixed_step_cycles_without_innovation_limit"]
     assert section["fixed_u_bound_default_without_innovation_limit"] <= 0.01 * spec.input_bounds[1]
 
 
@@ -83,7 +83,7 @@ def test_a_looser_budget_buys_cycles(section):
     (no drift or range budget) the step is faster and its bound larger, and still bit-exact
     (measured 483 cycles against 590, |u - u_real| <= 0.16 N m against 0.0081)."""
     assert section["fixed_loose_budget_mismatches"] == 0
-    assert section["fixed_step_cycles_at_loose_budget"] < section["fixed_step_cycles"]
+    assert section["fixed_step_cycles_at_loose_budget"] < section["fixed_step_cycles"]["max"]
     assert section["fixed_u_bound_default_at_loose_budget"] > 10 * section["fixed_u_bound_default"]
 
 
@@ -98,9 +98,9 @@ def test_fixed_step_meets_the_issue_cycle_target(section):
     alone). The emulator agrees with that count: the call's cycles (min - shortest path, at
     least the true ones) bring the longest path above every measured step, and that path
     meets the target too."""
-    assert section["fixed_step_cycles"] <= TARGET_STEP_CYCLES["fixed"]
+    assert section["fixed_step_cycles"]["max"] <= TARGET_STEP_CYCLES["fixed"]
     shortest, longest = section["fixed_step_path_cycles"]
     call = section["fixed_step_cycles_min"] - shortest
     assert 0 <= call <= 12   # CALL (4), RET's return is in the path; argument moves
-    assert section["fixed_step_cycles"] <= longest + call
+    assert section["fixed_step_cycles"]["max"] <= longest + call
     assert longest + call <= TARGET_STEP_CYCLES["fixed"]   # every path at the defaults, inputs or not
