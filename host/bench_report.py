@@ -23,6 +23,11 @@ from kappa.host.bench_cases import recorded_inputs
 #: the firmware's (not the bench's) markers: firmware/src/hal_system.h
 HAL_MARK_STEP_BEGIN = 2
 HAL_MARK_TICK_BEGIN, HAL_MARK_TICK_END = 11, 12
+#: what `kappa bench --quick` measures the worst cases and idle fractions on: fig12 only, a
+#: smaller search, one rate (the full run: bench_cases.WORST_CASE_EXPERIMENTS, the search's
+#: defaults, IDLE_RATES_HZ)
+QUICK = {"experiments": ("fig12",), "search": {"restarts": 100, "rounds": 3, "elite": 8, "children": 16},
+         "rates_hz": (1000,)}
 #: the issue's targets for the step's cycles on the AVR (default configuration), per numeric
 TARGET_STEP_CYCLES = {"float": 3500, "fixed": 600}
 TARGET_RATIO_TO_CASADI = 0.60
@@ -32,7 +37,8 @@ TARGET_FRACTION_OF_FLOAT = 0.25  # the fixed step against the float one
 
 # --------------------------------------------------------------------------- step benches
 def benchmark(spec: PlantSpec, options: ControllerOptions | None = None, variants: bool = True,
-              build_dir: Path | str | None = None, search: dict | None = None) -> dict:
+              build_dir: Path | str | None = None, search: dict | None = None,
+              experiments: tuple[str, ...] | None = None) -> dict:
     """The "avr" section of `kappa bench`: cycles and flash of the step, see `host.commands.bench`.
 
     `float_step_cycles` is the worst case (`worst_case_float`: min, median, max, max_input over
@@ -44,7 +50,7 @@ def benchmark(spec: PlantSpec, options: ControllerOptions | None = None, variant
     ours = bench(spec, options, "kappa", build_dir, inputs)
     casadi = bench(spec, options, "casadi", build_dir, inputs)
     split = bench(spec, options, "casadi-split", build_dir, inputs)
-    worst = worst_case_float(spec, options, search=search, build_dir=build_dir)
+    worst = worst_case_float(spec, options, experiments, search=search, build_dir=build_dir)
     like_for_like = casadi_split_worst_case(spec, options, build_dir)
     ratio = ours.max_cycles / split.max_cycles
     out = {
@@ -128,7 +134,8 @@ def _at_a_loose_budget(spec: PlantSpec, options: ControllerOptions, fixed: Fixed
 
 
 def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
-                  float_cycles: int | None = None) -> dict:
+                  float_cycles: int | None = None, search: dict | None = None,
+                  experiments: tuple[str, ...] | None = None) -> dict:
     """The fixed-point entries of `kappa bench`'s "avr" section (keys prefixed fixed_).
 
     float_cycles : the float step's max cycles on the same recorded inputs (measured here with
@@ -143,13 +150,11 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
     step = max(r["step_cycles"])
     bounds = build.report["bounds"]
     c_step = fixed_benchmark(spec, options, fixed, c_step=True)   # avr-gcc's code, same inputs
-    cycles = np.array(r["step_cycles"])
-    k = int(np.argmax(cycles))
     paths = step_path_cycles(build)
+    worst = worst_case_fixed(spec, options, fixed, experiments, search=search)
     return {
-        "fixed_step_cycles": {**_stats(cycles), "max_input": {"source": "recorded", **{
-            n: int(v) for n, v in zip(("y", "gyro", "r", "rd", "rdd"), fixed_case_inputs(r, k))}},
-            "all_paths": paths},
+        "fixed_step_cycles": worst,
+        "fixed_step_cycles_samples_max": step,
         "fixed_avr_step": build.report["avr_step"],
         "fixed_step_cycles_c_step": max(c_step["step_cycles"]),
         "fixed_asm_to_c_step": round(step / max(c_step["step_cycles"]), 4),
@@ -174,7 +179,7 @@ def bench_section(spec: PlantSpec, options: ControllerOptions | None = None, fix
             "fixed_step_cycles_max": TARGET_STEP_CYCLES["fixed"],
             "fixed_step_cycles_stretch": TARGET_STRETCH_CYCLES,
             "fixed_to_float_max": TARGET_FRACTION_OF_FLOAT,
-            "fixed_step_cycles_met": step <= TARGET_STEP_CYCLES["fixed"],
+            "fixed_step_cycles_met": worst["max"] <= TARGET_STEP_CYCLES["fixed"],
             "fixed_to_float_met": step <= TARGET_FRACTION_OF_FLOAT * float_cycles,
         },
     }
@@ -231,7 +236,7 @@ def armed_periods(markers: list[tuple[int, int]]) -> list[int]:
 
 def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float = 2.0, *,
                      sample_time_s: float | None = None, elf: Path | None = None,
-                     manifest: dict | None = None) -> dict:
+                     manifest: dict | None = None, spec_name: str | None = None) -> dict:
     """The firmware's whole control period (encoder, gyro, reference, step, motor, telemetry,
     nested interrupts) at the fastest sample time the spec allows, with the periodic path, the
     gyro read every period and telemetry at 100 Hz, armed on the emulated board's pins: what is
@@ -242,7 +247,13 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
     (COUNTERS.period_cycles_max), which must agree to the cycle.
 
     sample_time_s: another sample time than the fastest; elf and manifest: firmware built
-    otherwise (PlatformIO's, tests/firmware/test_platformio.py) instead of `firmware.build`'s.
+    otherwise (PlatformIO's, tests/firmware/test_platformio.py) instead of `firmware.build`'s;
+    spec_name: what `firmware.build` builds (a spec file's path) when not spec.name.
+
+    `_idle_fraction` is time asleep (the harness's --sleep-trace: cycles of simavr steps that
+    began with the CPU asleep) over the armed periods that ran the step, first TICK_BEGIN to last
+    TICK_END; `_idle_fraction_min` the least of any one period (TICK_BEGIN to the next);
+    `_idle_fraction_ticks` the tick-based figure, 1 - mean work / period.
     """
     from kappa.host import firmware
     from kappa.host.board import Board, load_manifest
@@ -251,10 +262,10 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
 
     ts = sample_time_s or spec.tunable("sample_time").min
     if elf is None:
-        built = firmware.build(spec=spec.name, numeric=numeric)
+        built = firmware.build(spec=spec_name or spec.name, numeric=numeric)
         elf, manifest = built.elf, load_manifest(built.generated / "kappa_manifest.json")
     with PinPlant(spec, gyro=True) as plant:
-        with Board.open("sim", manifest=manifest, elf=elf, extra_args=plant.harness_args) as board:
+        with Board.open("sim", manifest=manifest, elf=elf, extra_args=[*plant.harness_args, "--sleep-trace"]) as board:
             plant.start()
             board.param_set("heartbeat_timeout", 10.0)
             board.param_set("sample_time", ts)
@@ -266,12 +277,103 @@ def period_benchmark(spec: PlantSpec, numeric: str = "float", duration_s: float 
             board.disarm()
             counters = board.counters()
             markers = board.transport.board.markers()
+            sleep_text = board.transport.board.markers_text()
     work = np.array(armed_periods(markers))
+    idle = idle_fractions(markers, sleep_lines(sleep_text))
+    period = ts * F_CPU_HZ
     return {f"{numeric}_period_cycles_max": int(work.max()), f"{numeric}_period_cycles_mean": round(float(work.mean()), 1),
             f"{numeric}_period_steps": int(work.size),
             f"{numeric}_period_cycles_max_counted": counters["period_cycles_max"],
             f"{numeric}_period_overruns": counters["overruns"], f"{numeric}_period_tx_dropped": counters["tx_dropped"],
-            "period_cycles_available": round(ts * F_CPU_HZ), "period_sample_time_s": ts}
+            f"{numeric}_period_idle_fraction": idle["whole"], f"{numeric}_period_idle_fraction_min": idle["min"],
+            f"{numeric}_period_idle_fraction_ticks": round(1 - float(work.mean()) / period, 4),
+            "period_cycles_available": round(period), "period_sample_time_s": ts}
+
+
+def sleep_lines(text: str) -> dict[int, int]:
+    """{cycle: cycles asleep so far} from the harness's --sleep-trace lines."""
+    out = {}
+    for line in text.splitlines():
+        if line.startswith("SLEEP "):
+            _, cycle, slept = line.split()
+            out[int(cycle)] = int(slept)
+    return out
+
+
+def idle_fractions(markers: list[tuple[int, int]], slept: dict[int, int]) -> dict:
+    """Time asleep over the periods that ran the step (see period_benchmark): the whole window's
+    fraction and the least of one period's (TICK_BEGIN to the next TICK_BEGIN)."""
+    begins, stepped, current = [], set(), None
+    for cycle, value in markers:
+        if value == HAL_MARK_TICK_BEGIN:
+            current = cycle
+            begins.append(cycle)
+        elif value == HAL_MARK_STEP_BEGIN and current is not None:
+            stepped.add(current)
+    windows = [(a, b) for a, b in zip(begins, begins[1:]) if a in stepped and a in slept and b in slept]
+    if not windows:
+        return {"whole": None, "min": None}
+    first, last = windows[0][0], windows[-1][1]
+    whole = (slept[last] - slept[first]) / (last - first)
+    least = min((slept[b] - slept[a]) / (b - a) for a, b in windows)
+    return {"whole": round(whole, 4), "min": round(least, 4)}
+
+
+#: the rates `idle_benchmark` runs the firmware at (Hz)
+IDLE_RATES_HZ = (500, 1000, 2000, 4000)
+
+
+def fast_spec_file(spec: PlantSpec, sample_time_min_s: float) -> Path:
+    """A copy of a built-in spec with the sample time's lower bound lowered (the one change),
+    written under build/bench_specs/ for `kappa bench`'s rates the spec itself forbids."""
+    from kappa.codegen import paths
+
+    name = f"{spec.name}_ts{round(sample_time_min_s * 1e6)}us"
+    root = paths.build_dir("bench_specs")
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / f"{name}.py"
+    text = (f'"""{spec.name} with sample_time down to {sample_time_min_s:g} s (kappa bench, issue #29)."""\n'
+            "import dataclasses\n\nfrom kappa.codegen.specs import load_spec\n\n\n"
+            "def build():\n"
+            f"    spec = load_spec({spec.name!r})\n"
+            f"    tunables = tuple(dataclasses.replace(t, min={sample_time_min_s!r}) if t.name == 'sample_time' else t\n"
+            "                     for t in spec.tunables)\n"
+            f"    return dataclasses.replace(spec, name={name!r}, tunables=tunables)\n")
+    if not path.exists() or path.read_text() != text:
+        path.write_text(text)
+    return path
+
+
+def idle_benchmark(spec: PlantSpec, numerics: tuple[str, ...] = ("float", "fixed"),
+                   rates_hz: tuple[int, ...] = IDLE_RATES_HZ, duration_s: float = 1.0) -> dict:
+    """`avr.idle_fraction`: {numeric: {"<rate>Hz": {...}}}, time asleep in the emulator per build
+    and rate (period_benchmark: periodic path, gyro every period, telemetry at 100 Hz), with the
+    tick-based figure, the least idle period and the overruns. A rate the spec's sample-time
+    bound forbids runs on a copy of the spec with only that bound lowered (fast_spec_file), named
+    in `spec`."""
+    from kappa.codegen.specs import load_spec
+
+    ts_min = spec.tunable("sample_time").min
+    out: dict = {}
+    for numeric in numerics:
+        for rate in rates_hz:
+            ts = 1.0 / rate
+            used, name = spec, None
+            if ts < ts_min - 1e-12:
+                name = str(fast_spec_file(spec, min(ts, 1.0 / max(rates_hz))))
+                used = load_spec(name)
+            r = period_benchmark(used, numeric, duration_s, sample_time_s=ts, spec_name=name)
+            out.setdefault(numeric, {})[f"{rate}Hz"] = {
+                "idle_fraction": r[f"{numeric}_period_idle_fraction"],
+                "idle_fraction_min": r[f"{numeric}_period_idle_fraction_min"],
+                "idle_fraction_ticks": r[f"{numeric}_period_idle_fraction_ticks"],
+                "overruns": r[f"{numeric}_period_overruns"],
+                "period_cycles_max": r[f"{numeric}_period_cycles_max"],
+                "period_cycles_available": r["period_cycles_available"],
+                "spec": used.name if name is None else f"{used.name} (a copy of {spec.name} with sample_time >= "
+                                                       f"{used.tunable('sample_time').min:g} s)",
+            }
+    return out
 
 
 def host_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, steps: int = 200_000) -> dict:
@@ -300,11 +402,37 @@ def worst_case_float(spec: PlantSpec, options: ControllerOptions | None = None,
     that gives the max (`max_input`: state, inputs and where it came from); `recorded` and
     `searched` the same per set, `by_experiment` per experiment."""
     from kappa.host.bench_avr import stream_elf, stream_float
-    from kappa.host.bench_cases import WORST_CASE_EXPERIMENTS, experiment_cases
-    from kappa.host.bench_search import declared_box, search_worst_case
 
     options = (options or ControllerOptions()).validate()
     elf = stream_elf(spec, options, "kappa", build_dir)
+    return _worst_case(lambda x: stream_float(elf, x[:, :3], x[:, 3:]).step_cycles, spec, options, experiments, search)
+
+
+def worst_case_fixed(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
+                     experiments: tuple[str, ...] | None = None, search: dict | None = None) -> dict:
+    """`avr.fixed_step_cycles`: kappa_step_q's exact cycles on the same cases as worst_case_float
+    (the float closed loops' states and inputs in the step's integers, bench_avr.fixed_cases_from_float,
+    so the fixed step is fed what the float loop saw, not its own loop) and over its own search
+    in the same box; `all_paths` is [shortest, longest] of the step's own instructions over every
+    path by the datasheet (bench_avr.step_path_cycles; the call not included)."""
+    from kappa.host.bench_avr import fixed_cases_from_float, fixed_stream_elf, stream_fixed
+
+    options = (options or ControllerOptions()).validate()
+    elf, build = fixed_stream_elf(spec, options, fixed)
+
+    def evaluate(x: np.ndarray) -> np.ndarray:
+        return stream_fixed(elf, *fixed_cases_from_float(build, x)).step_cycles
+
+    out = _worst_case(evaluate, spec, options, experiments, search)
+    out["all_paths"] = step_path_cycles(build)
+    return out
+
+
+def _worst_case(evaluate, spec: PlantSpec, options: ControllerOptions, experiments: tuple[str, ...] | None,
+                search: dict | None) -> dict:
+    from kappa.host.bench_cases import WORST_CASE_EXPERIMENTS, experiment_cases
+    from kappa.host.bench_search import declared_box, search_worst_case
+
     by_experiment, all_cycles, all_cases, sources = {}, [], [], []
     for name in experiments if experiments is not None else WORST_CASE_EXPERIMENTS:
         rec = experiment_cases(name)
@@ -312,13 +440,14 @@ def worst_case_float(spec: PlantSpec, options: ControllerOptions | None = None,
             by_experiment[name] = {"cases": 0, "skipped": f"no kappa run of {spec.name} with the options "
                                    f"{options.label} (the bench firmware's)"}
             continue
-        run = stream_float(elf, rec["states"], rec["inputs"])
-        by_experiment[name] = {**_stats(run.step_cycles), "runs": rec["labels"]}
-        all_cycles.append(run.step_cycles)
-        all_cases.append(np.concatenate([rec["states"], rec["inputs"]], axis=1))
+        cases = np.concatenate([rec["states"], rec["inputs"]], axis=1)
+        cycles = np.asarray(evaluate(cases), dtype=np.int64)
+        by_experiment[name] = {**_stats(cycles), "runs": rec["labels"]}
+        all_cycles.append(cycles)
+        all_cases.append(cases)
         sources += [f"{name}: {rec['labels'][r]}" for r in rec["run"]]
     lo, hi = declared_box(spec, options)
-    found = search_worst_case(lambda x: stream_float(elf, x[:, :3], x[:, 3:]).step_cycles, lo, hi, **(search or {}))
+    found = search_worst_case(evaluate, lo, hi, **(search or {}))
     recorded = np.concatenate(all_cycles) if all_cycles else np.zeros(0, dtype=np.int64)
     cycles = np.concatenate([recorded, found.cycles])
     cases = np.concatenate(all_cases + [found.cases]) if all_cases else found.cases
@@ -348,11 +477,6 @@ def casadi_split_worst_case(spec: PlantSpec, options: ControllerOptions | None =
         elf = stream_elf(spec, options, implementation, build_dir)
         out[key] = {**_stats(stream_float(elf, rec["states"], rec["inputs"]).step_cycles), "experiment": experiment}
     return out
-
-
-def fixed_case_inputs(run: dict, k: int) -> list[int]:
-    """The Q inputs of recorded sample k of a fixed_benchmark run."""
-    return [int(v) for v in run["q_rows"][k]]
 
 
 def _case(row: np.ndarray, source: str) -> dict:

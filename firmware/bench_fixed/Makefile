@@ -21,5 +21,10 @@ $(BUILD)/bench_fixed.elf: $(HERE)bench_fixed.c $(GEN)/kappa_controller_fixed.c $
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS) -I$(GEN) -I$(DATA) $(HERE)bench_fixed.c $(GEN)/kappa_controller_fixed.c $(LDFLAGS) $(LDLIBS) -o $@
 
+# the same step on cases the harness streams (bench_fixed_stream.c; DATA: bench_fixed_stream.h)
+$(BUILD)/bench_fixed_stream.elf: $(HERE)bench_fixed_stream.c $(GEN)/kappa_controller_fixed.c $(GEN)/kappa_controller_fixed.h $(GEN)/kappa_config.h $(DATA)/bench_fixed_stream.h $(HERE)Makefile
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS) -I$(GEN) -I$(DATA) $(HERE)bench_fixed_stream.c $(GEN)/kappa_controller_fixed.c $(LDFLAGS) $(LDLIBS) -o $@
+
 clean:
 	rm -rf $(BUILD)

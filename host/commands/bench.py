@@ -9,6 +9,7 @@
               "fixed_step_cycles": {"min", "median", "max", "max_input", "all_paths"},
               "casadi_step_cycles", "casadi_unsplit_step_cycles", "step_flash_bytes", "float_to_casadi",
               "float_kappa_cycles", "firmware_sizes", "timer1_agrees", "targets",
+              "idle_fraction": {"float"|"fixed": {"500Hz"|"1000Hz"|"2000Hz"|"4000Hz": {...}}},
               "variants": {"<discretisation>-<plain|model>-observer": {...}}, ...},
      "host": {"float_step_ns", ...},
      "generate": {"float_s", "fixed_cold_s", "fixed_warm_s", ...: generate_benchmark},
@@ -36,7 +37,9 @@ from kappa.host.commands.common import add_spec_argument, print_json
 def register(sub) -> None:
     parser = sub.add_parser("bench", help="cycle counts on the emulated MCU, host timing, NMPC ratios")
     add_spec_argument(parser)
-    parser.add_argument("--quick", action="store_true", help="shorter NMPC benchmark")
+    parser.add_argument("--quick", action="store_true",
+                        help="shorter NMPC benchmark; worst cases over fig12 and a small search, idle at 1 kHz only,"
+                             " no per-variant firmware sizes")
     parser.add_argument("--no-variants", action="store_true", help="only the default options on the AVR")
     parser.add_argument("--no-nmpc", action="store_true", help="skip the NMPC benchmark")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -54,15 +57,19 @@ def collect(spec_name: str, quick: bool = False, variants: bool = True, nmpc: bo
     if missing:
         result["avr"] = {"skipped": f"missing {', '.join(missing)}; install with: {emulator.APT_HINT}"}
     else:
-        avr = result["avr"] = bench_report.benchmark(spec, variants=variants)
-        avr.update(_firmware_size(spec_name))
-        avr.update(bench_report.bench_section(spec, float_cycles=avr["float_step_cycles_samples_max"]))
+        q = bench_report.QUICK if quick else {}
+        worst = {"experiments": q.get("experiments"), "search": q.get("search")}
+        avr = result["avr"] = bench_report.benchmark(spec, variants=variants, **worst)
+        avr.update(_firmware_size(spec_name, every_variant=not quick))
+        avr.update(bench_report.bench_section(spec, float_cycles=avr["float_step_cycles_samples_max"], **worst))
         for numeric in backends.NUMERICS:
             avr.update(bench_report.closed_loop_benchmark(spec, numeric=numeric))
         avr["fixed_to_float_closed_loop"] = round(avr["fixed_step_cycles_closed_loop"]
                                                   / avr["float_step_cycles_closed_loop"], 4)
         for numeric in backends.NUMERICS:
             avr.update(bench_report.period_benchmark(spec, numeric))
+        avr["idle_fraction"] = bench_report.idle_benchmark(spec, tuple(backends.NUMERICS),
+                                                           q.get("rates_hz", bench_report.IDLE_RATES_HZ))
     result["host"] = bench_report.host_benchmark(spec)
     result["generate"] = generate_benchmark(spec_name)
     if nmpc:
@@ -135,14 +142,14 @@ def generate_benchmark(spec_name: str) -> dict:
     return out
 
 
-def _firmware_size(spec_name: str) -> dict:
+def _firmware_size(spec_name: str, every_variant: bool = True) -> dict:
     """Flash and static SRAM of the whole firmware (avr-size) for this spec's default options."""
     from kappa.host import firmware
 
     built = firmware.build(spec=spec_name)
     return {"firmware_flash_bytes": built.flash_bytes, "firmware_sram_bytes": built.sram_bytes,
             "firmware_flash_total": firmware.FLASH_BYTES, "firmware_sram_total": firmware.SRAM_BYTES,
-            "firmware_sizes": firmware_sizes()}
+            "firmware_sizes": firmware_sizes() if every_variant else {"skipped": "--quick"}}
 
 
 def firmware_sizes() -> dict:
@@ -232,9 +239,15 @@ def print_summary(result: dict) -> None:
         print(f"  firmware          {avr['firmware_flash_bytes']:6d} B flash of {avr['firmware_flash_total']},"
               f" {avr['firmware_sram_bytes']} B static SRAM of {avr['firmware_sram_total']}")
         for name, by_numeric in avr.get("firmware_sizes", {}).items():
+            if name == "skipped":
+                continue
             sizes = ", ".join(f"{numeric} {v['flash_bytes']} B flash / {v['sram_bytes']} B SRAM"
                               for numeric, v in by_numeric.items())
             print(f"    {name}: {sizes}")
+        for numeric, by_rate in avr.get("idle_fraction", {}).items():
+            cells = ", ".join(f"{rate} {100 * v['idle_fraction']:.1f} % ({v['overruns']} overruns)"
+                              if v["idle_fraction"] is not None else f"{rate} -" for rate, v in by_rate.items())
+            print(f"  idle ({numeric:5s})     asleep: {cells}")
         for label, row in avr.get("variants", {}).items():
             print(f"  {label:24s} float {row['float_step_cycles']:6d}  casadi {row['casadi_step_cycles']:6d}"
                   f"  ratio {row['float_to_casadi']:.2f}  flash {row['step_flash_bytes']}")

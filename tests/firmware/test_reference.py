@@ -138,3 +138,7 @@ def test_no_overrun_at_1_khz_with_the_periodic_path_telemetry_and_the_gyro(numer
     # fifth of the period is left, for the real 400 kHz bus (simavr's TWI takes 1 us a bit
     # time, the chip 2.5 us: some 1500 cycles more for the gyro's read)
     assert got[f"{numeric}_period_cycles_max_counted"] == got[f"{numeric}_period_cycles_max"] < 16000 * 0.8
+    # time asleep (the harness's count) is part of what the ticks leave: the main loop and the
+    # other interrupts take the rest; the longest period left less asleep than the average
+    idle = got[f"{numeric}_period_idle_fraction"]
+    assert 0 <= got[f"{numeric}_period_idle_fraction_min"] <= idle < got[f"{numeric}_period_idle_fraction_ticks"]

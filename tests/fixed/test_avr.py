@@ -18,7 +18,8 @@ pytestmark = pytest.mark.avr
 
 @pytest.fixture(scope="module")
 def section(spec):
-    return bench_section(spec)
+    # worst cases over a small search only (the full one is kappa bench's)
+    return bench_section(spec, experiments=(), search={"restarts": 60, "rounds": 2, "elite": 5, "children": 10})
 
 
 def test_avr_results_equal_the_integer_model(section):

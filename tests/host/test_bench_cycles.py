@@ -108,7 +108,7 @@ def test_second_plant_benches_with_no_special_case():
 def test_kappa_bench_json(capsys):
     from kappa.host.cli import main
 
-    assert main(["bench", "--json", "--no-variants", "--no-nmpc"]) == 0
+    assert main(["bench", "--json", "--quick", "--no-variants", "--no-nmpc"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("float_step_cycles", "casadi_step_cycles", "step_flash_bytes", "float_to_casadi", "targets"):
         assert key in out["avr"]
@@ -120,6 +120,12 @@ def test_kappa_bench_json(capsys):
     assert out["avr"]["float_to_casadi"] < 1
     worst = out["avr"]["float_step_cycles"]
     assert worst["min"] <= worst["median"] <= worst["max"] == max(worst["recorded"]["max"], worst["searched"]["max"])
+    fixed = out["avr"]["fixed_step_cycles"]
+    assert fixed["min"] <= fixed["median"] <= fixed["max"] == max(fixed["recorded"]["max"], fixed["searched"]["max"])
+    # asleep is part of what the ticks leave (the main loop and other interrupts take the rest)
+    for numeric in ("float", "fixed"):
+        idle = out["avr"]["idle_fraction"][numeric]["1000Hz"]
+        assert 0 <= idle["idle_fraction_min"] <= idle["idle_fraction"] < idle["idle_fraction_ticks"] < 1
     # the firmware's own count over 10 s of closed loop at Ts = 2 ms: one figure per step
     avr = out["avr"]
     assert avr["float_step_cycles_closed_loop_steps"] == 5001

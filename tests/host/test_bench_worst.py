@@ -53,3 +53,26 @@ def test_searched_worst_case_is_at_least_the_recorded_closed_loop(spec, elf):
     assert found.cycles.max() >= recorded.max(), (found.cycles.max(), recorded.max())
     # the box is the declared one: the closed loop stays inside it (else "worst" is not comparable)
     assert np.mean(np.all((inside >= lo - 1e-6) & (inside <= hi + 1e-6), axis=1)) > 0.99
+
+
+def test_fixed_streamed_cases_are_the_integer_model_and_the_search_reaches_the_closed_loop(spec):
+    """The fixed step on fig12's cases (in its integers) gives codegen.fixed.int_model's results
+    bit for bit; its own search (never seeing them) reaches their maximum, and no case, searched
+    or recorded, takes longer than the step's longest path by the datasheet plus the call (the
+    shortest path's measured surplus)."""
+    from kappa.host.bench_cases import model_outputs
+
+    elf, build = bench_avr.fixed_stream_elf(spec)
+    rec = experiment_cases("fig12")
+    states, inputs = bench_avr.fixed_cases_from_float(build, np.concatenate([rec["states"], rec["inputs"]], axis=1))
+    run = bench_avr.stream_fixed(elf, states, inputs)
+    derived = np.array(bench_avr.fixed_benchmark(spec, checks=8)["derived"], dtype=np.int64)
+    np.testing.assert_array_equal(run.results, model_outputs(build, states, inputs, derived))
+    lo, hi = declared_box(spec)
+    found = search_worst_case(lambda x: bench_avr.stream_fixed(elf, *bench_avr.fixed_cases_from_float(build, x))
+                              .step_cycles, lo, hi, restarts=150, rounds=3, elite=8, children=16)
+    assert found.cycles.max() >= run.step_cycles.max(), (found.cycles.max(), run.step_cycles.max())
+    shortest, longest = bench_avr.step_path_cycles(build)
+    call = min(run.step_cycles.min(), found.cycles.min()) - shortest
+    assert 0 <= call <= 12
+    assert max(run.step_cycles.max(), found.cycles.max()) <= longest + call
