@@ -328,10 +328,11 @@ def fast_spec_file(spec: PlantSpec, sample_time_min_s: float) -> Path:
     written under build/bench_specs/ for `kappa bench`'s rates the spec itself forbids."""
     from kappa.codegen import paths
 
-    name = f"{spec.name}_ts{round(sample_time_min_s * 1e6)}us"
+    name = f"{spec.name[:10].rstrip('_')}_fast"   # spec names: up to 16 characters
+    stem = f"{spec.name}_ts{round(sample_time_min_s * 1e6)}us"
     root = paths.build_dir("bench_specs")
     root.mkdir(parents=True, exist_ok=True)
-    path = root / f"{name}.py"
+    path = root / f"{stem}.py"
     text = (f'"""{spec.name} with sample_time down to {sample_time_min_s:g} s (kappa bench, issue #29)."""\n'
             "import dataclasses\n\nfrom kappa.codegen.specs import load_spec\n\n\n"
             "def build():\n"
@@ -369,6 +370,7 @@ def idle_benchmark(spec: PlantSpec, numerics: tuple[str, ...] = ("float", "fixed
                 "idle_fraction_ticks": r[f"{numeric}_period_idle_fraction_ticks"],
                 "overruns": r[f"{numeric}_period_overruns"],
                 "period_cycles_max": r[f"{numeric}_period_cycles_max"],
+                "period_cycles_max_counted": r[f"{numeric}_period_cycles_max_counted"],
                 "period_cycles_available": r["period_cycles_available"],
                 "spec": used.name if name is None else f"{used.name} (a copy of {spec.name} with sample_time >= "
                                                        f"{used.tunable('sample_time').min:g} s)",

@@ -126,6 +126,8 @@ def test_kappa_bench_json(capsys):
     for numeric in ("float", "fixed"):
         idle = out["avr"]["idle_fraction"][numeric]["1000Hz"]
         assert 0 <= idle["idle_fraction_min"] <= idle["idle_fraction"] < idle["idle_fraction_ticks"] < 1
+        # the firmware's own longest period (COUNTERS) is the emulator's, to the cycle
+        assert idle["period_cycles_max_counted"] == idle["period_cycles_max"]
     # the firmware's own count over 10 s of closed loop at Ts = 2 ms: one figure per step
     avr = out["avr"]
     assert avr["float_step_cycles_closed_loop_steps"] == 5001
