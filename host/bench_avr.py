@@ -17,6 +17,11 @@ and read back from its GPIOR0 cycle markers, Timer1 counts (GPIOR2) and results 
   of recorded, check and random cases, compared with codegen.fixed.int_model (`mismatches`);
   `step_profile` says where the step's cycles go.
 
+- streamed benches (`stream_elf` + `stream_float`, `fixed_stream_elf` + `stream_fixed`): the same
+  steps on any number of (state, inputs) cases the harness feeds through GPIOR1 reads (--input),
+  each stepped from its own state: the closed loops of the experiments and the worst-case
+  search (host.bench_search) run on these.
+
 The inputs and cases are host.bench_cases; the sections of `kappa bench`, host.bench_report.
 """
 
