@@ -17,6 +17,11 @@ and read back from its GPIOR0 cycle markers, Timer1 counts (GPIOR2) and results 
   of recorded, check and random cases, compared with codegen.fixed.int_model (`mismatches`);
   `step_profile` says where the step's cycles go.
 
+- streamed benches (`stream_elf` + `stream_float`, `fixed_stream_elf` + `stream_fixed`): the same
+  steps on any number of (state, inputs) cases the harness feeds through GPIOR1 reads (--input),
+  each stepped from its own state: the closed loops of the experiments and the worst-case
+  search (host.bench_search) run on these.
+
 The inputs and cases are host.bench_cases; the sections of `kappa bench`, host.bench_report.
 """
 
@@ -42,8 +47,8 @@ from kappa.codegen.fixed.design import FixedOptions
 from kappa.codegen.generate import emitted_functions
 from kappa.codegen.spec import PlantSpec
 from kappa.codegen.sx_ops import without_names
-from kappa.host.bench_cases import (CHECKS, RANDOM_CASES, data_header, check_cases, inputs_header, model_outputs,
-                                    model_sequence, parameter_sets, random_draws, recorded_inputs)
+from kappa.host.bench_cases import (CHECKS, RANDOM_CASES, SIGNALS, data_header, check_cases, inputs_header,
+                                    model_outputs, model_sequence, parameter_sets, random_draws, recorded_inputs, to_q)
 
 BENCH_DIR = paths.FIRMWARE_DIR / "bench"
 FIXED_BENCH_DIR = paths.FIRMWARE_DIR / "bench_fixed"
@@ -436,6 +441,7 @@ def fixed_benchmark(spec: PlantSpec, options: ControllerOptions | None = None, f
     timer = [t for t in _uint16s(run.data)]
     return {
         "elf": str(elf),
+        "q_rows": np.asarray(q_rows).tolist(),
         "step_cycles": step,
         "float_api_cycles": float_api,
         "set_cycles": set_cycles,
@@ -474,3 +480,147 @@ def step_path_cycles(build) -> list[int] | None:
     read back into instructions (avr_ir.parse, which knows the unit factor's branch)."""
     lines = build.context["step_asm_lines"]
     return list(path_cycles(parse(lines), assume_one=True)) if lines else None
+
+
+# --------------------------------------------------------------------------- streamed cases
+#: cases per harness run of a streamed bench (its count is a uint16)
+STREAM_CHUNK = 60_000
+
+
+@dataclass
+class StreamRun:
+    """Cycles of the step on each streamed case, and what the target computed."""
+
+    step_cycles: np.ndarray   # (N,) int64: exact cycles of each call, marker overhead removed
+    results: np.ndarray       # (N, 5) float32 (float bench) or (N, 8) int64 (fixed bench)
+    elf: Path
+
+
+def stream_elf(spec: PlantSpec, options: ControllerOptions | None = None, implementation: str = "kappa",
+               build_dir: Path | str | None = None) -> Path:
+    """The float bench firmware (`implementation` as for `bench`) built with BENCH_STREAM=1:
+    its cases come from the harness's --input file (firmware/bench/bench.h)."""
+    from kappa.host import emulator
+
+    options = (options or ControllerOptions()).validate()
+    inputs = recorded_inputs(spec, options)[:1]
+    sources = {"bench_inputs.h": inputs_header(spec, options, inputs, casadi_sizes(spec, options))}
+    adapter = "kappa" if implementation == "kappa" else "casadi"
+    if implementation == "kappa":
+        sources.update({k: v for k, v in backends.get("float").render(spec, options).files.items()
+                        if k.endswith((".c", ".h"))})
+    else:
+        sources.update(casadi_sources(spec, options, composed=implementation == "casadi"))
+    fixed = [(BENCH_DIR / n).read_text() for n in ("Makefile", "bench.h", "bench_main.c", f"bench_{adapter}.c")]
+    key = backends.content_hash(sources, fixed + [_avr_gcc_id(), "stream"])[:16]
+    root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
+    work = root / f"{spec.name}-{options.label}-{implementation}-stream-{key}"
+    elf = work / f"bench_{adapter}.elf"
+    if elf.exists():
+        return elf
+    work.mkdir(parents=True, exist_ok=True)
+    for name, text in sources.items():
+        (work / name).write_text(text)
+    composed = "1" if implementation == "casadi" else "0"
+    emulator.run_make(BENCH_DIR, str(elf), f"GEN={work}", f"DATA={work}", f"CASADI={work}",
+                      f"CASADI_COMPOSED={composed}", "BENCH_STREAM=1", build_dir=work)
+    return elf
+
+
+def _stream(elf: Path, payload: bytes, count: int, step_marks: tuple[int, int], cal_marks: tuple[int, int],
+            done: int, cycles_per_case: int) -> "emulator.CycleRun":
+    from kappa.host import emulator
+
+    with tempfile.NamedTemporaryFile(prefix="kappa-bench-input-", suffix=".bin") as f:
+        f.write(struct.pack("<H", count) + payload)
+        f.flush()
+        run = emulator.run_cycles(elf, max_cycles=2_000_000 + cycles_per_case * count,
+                                  timeout_s=60.0 + count / 2000, exit_on_marker=done, extra_args=["--input", f.name])
+    if run.state != "done":
+        raise emulator.EmulatorError(f"streamed bench {elf.name} ended in state {run.state}")
+    return run
+
+
+def stream_float(elf: Path, states: np.ndarray, inputs: np.ndarray) -> StreamRun:
+    """Each case (ESO state (3,), inputs y, gyro, r, rd, rdd (5,)) stepped once from its own
+    state on the emulated chip; exact cycles per call and the results (u, u_unc, next state)."""
+    states = np.asarray(states, dtype=np.float32).reshape(-1, 3)
+    inputs = np.asarray(inputs, dtype=np.float32).reshape(-1, 5)
+    cycles, results = [], []
+    for at in range(0, len(states), STREAM_CHUNK):
+        rows = np.concatenate([states[at:at + STREAM_CHUNK], inputs[at:at + STREAM_CHUNK]], axis=1)
+        run = _stream(elf, rows.astype("<f4").tobytes(), len(rows), MARK_STEP, MARK_CAL, MARK_DONE, 40_000)
+        (cal,) = marker_intervals(run.markers, *MARK_CAL)
+        steps = [c - cal for c in marker_intervals(run.markers, *MARK_STEP)]
+        raw = bytes(v for _, v, reg in run.data if reg == 1)
+        cycles += steps
+        results.append(np.frombuffer(raw, dtype="<f4").reshape(-1, 5))
+        if len(steps) != len(rows):
+            raise RuntimeError(f"streamed bench: {len(steps)} steps for {len(rows)} cases")
+    return StreamRun(np.array(cycles, dtype=np.int64), np.concatenate(results), elf)
+
+
+def fixed_stream_elf(spec: PlantSpec, options: ControllerOptions | None = None, fixed: FixedOptions | None = None,
+                     build_dir: Path | None = None) -> tuple[Path, object]:
+    """firmware/bench_fixed/bench_fixed_stream.c built for this design: (ELF, FixedBuild)."""
+    build = cached_build(spec, options, fixed)
+    files, _ = _bench_files(build, 8)
+    macros = [line for line in files.pop("bench_fixed_data.h").splitlines()
+              if line.startswith(("#define BENCH_STATE_", "#include <avr/pgmspace.h>"))]
+    files["bench_fixed_stream.h"] = "/* bench_fixed_stream.h: generated by host/bench_avr.py */\n" + "\n".join(macros) + "\n"
+    key = backends.content_hash(files, [(FIXED_BENCH_DIR / n).read_text() for n in ("bench_fixed_stream.c", "Makefile")])
+    root = Path(build_dir) if build_dir else FIXED_BUILD_DIR
+    work = root / f"{spec.name}-stream-{key[:16]}"
+    elf = work / "bench_fixed_stream.elf"
+    if not elf.exists():
+        (work / "gen").mkdir(parents=True, exist_ok=True)
+        for name, text in files.items():
+            (work / "gen" / name).write_text(text)
+        from kappa.host.emulator import EmulatorError
+
+        cmd = ["make", "-s", "-C", str(FIXED_BENCH_DIR), f"BUILD={work}", f"GEN={work / 'gen'}",
+               f"DATA={work / 'gen'}", str(elf)]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise EmulatorError(f"{' '.join(cmd)} failed:\n{proc.stdout}{proc.stderr}")
+    return elf, build
+
+
+def fixed_cases_from_float(build, cases: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Float cases (N, 8: state xh1-3, y, gyro, r, rd, rdd) in the fixed step's integers: the
+    state rounded to its formats and clamped to the saturation box (as kappa_state_init), the
+    inputs as kappa_input_q (bench_cases.to_q). Returns states (N, 3) and q inputs (N, 5)."""
+    from kappa.codegen.fixed.backend import signal_formats
+
+    design = build.design
+    program = design.chosen.program
+    cases = np.asarray(cases, dtype=np.float32)
+    states = np.zeros((len(cases), 3), dtype=np.int64)
+    for e, f in enumerate(program.state_formats):
+        lo_q, hi_q = saturation_box(design, program, e)
+        states[:, e] = to_q(cases[:, e], f.f, lo_q, hi_q)
+    sig = {s["name"]: s for s in build.context["signals"]}
+    sfmt = signal_formats(design, program)
+    inputs = np.stack([to_q(cases[:, 3 + j], sfmt[n].f, sig[n]["lo_q"], sig[n]["hi_q"])
+                       for j, n in enumerate(SIGNALS)], axis=1)
+    return states, inputs
+
+
+def stream_fixed(elf: Path, states: np.ndarray, inputs_q: np.ndarray) -> StreamRun:
+    """kappa_step_q on each (integer state (3,), Q inputs (5,)) case from its own state: exact
+    cycles per call and the 8 integer results (u, u_unc, xh1-3, next state)."""
+    states = np.asarray(states, dtype=np.int64).reshape(-1, 3)
+    inputs_q = np.asarray(inputs_q, dtype=np.int64).reshape(-1, 5)
+    cycles, results = [], []
+    for at in range(0, len(states), STREAM_CHUNK):
+        s, q = states[at:at + STREAM_CHUNK], inputs_q[at:at + STREAM_CHUNK]
+        rows = np.zeros(len(s), dtype=[("s", "<i4", 3), ("q", "<i2", 5)])
+        rows["s"], rows["q"] = s, q
+        run = _stream(elf, rows.tobytes(), len(rows), (3, 4), (1, 2), 9, 5_000)
+        (cal,) = marker_intervals(run.markers, 1, 2)
+        steps = [c - cal for c in marker_intervals(run.markers, 3, 4)]
+        if len(steps) != len(rows):
+            raise RuntimeError(f"streamed fixed bench: {len(steps)} steps for {len(rows)} cases")
+        cycles += steps
+        results.append(np.array(_int32s(run.data, 1), dtype=np.int64).reshape(-1, 8))
+    return StreamRun(np.array(cycles, dtype=np.int64), np.concatenate(results), elf)

@@ -165,11 +165,11 @@ def test_the_tests_named_beside_figures_exist():
 
 
 def test_the_check_sees_drift_and_unknown_keys(bench):
-    key = "avr.float_step_cycles"
+    key = "avr.float_step_cycles.max"
     right = readme_figures.render(readme_figures.lookup(bench, key))
     text = f"at most <!-- bench: {key} -->{int(right) + 1}<!-- /bench --> cycles, <!-- bench: avr.no_such -->1<!-- /bench -->"
     problems = readme_figures.check(text, bench)
-    assert len(problems) == 2 and "avr.float_step_cycles reads" in problems[0] and "unknown key avr.no_such" in problems[1]
+    assert len(problems) == 2 and "avr.float_step_cycles.max reads" in problems[0] and "unknown key avr.no_such" in problems[1]
     filled, unknown = readme_figures.fill(text, bench)
     assert f"-->{right}<!--" in filled and unknown == ["unknown key avr.no_such"]
     assert readme_figures.check(filled, bench) == ["line 1: unknown key avr.no_such"]
