@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 from kappa.codegen.errors import KappaError
 from kappa.codegen.specs import DEFAULT_SPEC
@@ -24,6 +25,25 @@ class UsageError(KappaError, ValueError):
 
 def add_spec_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spec", default=DEFAULT_SPEC, help="built-in spec name or path to a spec .py file")
+
+
+def add_params_argument(parser: argparse.ArgumentParser) -> None:
+    """--params FILE: a parameter file (codegen.params_file; `kappa identify` writes one) whose
+    values become the spec's nominal physical values."""
+    parser.add_argument("--params", type=Path, default=None, metavar="FILE",
+                        help="parameter file (.toml or .json, e.g. from kappa identify): its values as the"
+                             " spec's nominal physical values (a new spec hash)")
+
+
+def spec_with_params(spec_source: str, params: "Path | None"):
+    """The spec of --spec, with --params applied when given (a ParameterFileError names the file)."""
+    from kappa.codegen import params_file
+    from kappa.codegen.specs import load_spec
+
+    spec = load_spec(spec_source)
+    if params is None:
+        return spec
+    return params_file.read(params).apply(spec, where=f"--params {params}")
 
 
 def add_numeric_argument(parser: argparse.ArgumentParser, help_text: str) -> None:

@@ -1,6 +1,6 @@
 """`kappa generate`: write the controller C, its headers and the manifest for a spec.
 
-    kappa generate [--spec NAME|PATH] [--numeric float|fixed] [--out DIR]
+    kappa generate [--spec NAME|PATH] [--params FILE] [--numeric float|fixed] [--out DIR]
                    [--discretisation euler|zoh|current] [--model-assisted] [--velocity-source observer|gyro]
                    [--check] [--json]
 
@@ -18,7 +18,8 @@ import sys
 from pathlib import Path
 
 from kappa.codegen import paths
-from kappa.host.commands.common import add_numeric_argument, add_spec_argument, print_json
+from kappa.host.commands.common import (add_numeric_argument, add_params_argument, add_spec_argument, print_json,
+                                        spec_with_params)
 
 
 def add_option_arguments(parser: argparse.ArgumentParser) -> None:
@@ -65,6 +66,7 @@ def register(sub) -> None:
     add_spec_argument(parser)
     add_numeric_argument(parser, "float32 C, or fixed point with a proven error bound (written beside the float"
                                  " files as kappa_controller_fixed.{h,c} and kappa_fixed.json)")
+    add_params_argument(parser)
     parser.add_argument("--out", type=Path, default=None, help="output directory (default firmware/generated)")
     add_option_arguments(parser)
     parser.add_argument("--check", action="store_true", help="only compare DIR with a fresh generation")
@@ -82,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None and not args.check:
         check_destination(args.out, "--out", "dir")   # before the work: one line, nothing written
     with step("kappa generate", f"loading the spec {args.spec}"):
-        spec = load_spec(args.spec)
+        spec = spec_with_params(args.spec, args.params)
     options = options_from(args)
     out = Path(args.out if args.out is not None else paths.default_generate_dir())
     backend = backends.get(args.numeric)

@@ -128,6 +128,36 @@ def test_generate_takes_the_values_through_a_spec_file(lever, workdir, capsys):
     assert manifest["spec"]["hash"] == spec.with_physical(values).hash != spec.hash
 
 
+def test_generate_and_build_take_the_parameter_file(lever, workdir, capsys):
+    """`kappa generate --params FILE` and `kappa build --params FILE`: the C and the manifest of
+    the spec with the file's values (the hash of spec.with_physical), the committed sources
+    untouched; a file for another spec is one line, exit 2, nothing written."""
+    spec, _ = lever
+    values = {"r1": 0.165, "r2": 0.161}
+    params_file.write(workdir / "lever_arm_identified.toml", params_file.ParameterFile(values, spec.name))
+    code, _, err = run_cli(["generate", "--params", "lever_arm_identified.toml", "--out", "gen"], capsys)
+    assert code == 0, err
+    manifest = json.loads((workdir / "gen" / "kappa_manifest.json").read_text())
+    assert manifest["spec"]["hash"] == spec.with_physical(values).hash != spec.hash
+    params_file.write(workdir / "other.toml", params_file.ParameterFile({"mass": 1.0}, "damped_pendulum"))
+    code, _, err = run_cli(["generate", "--params", "other.toml", "--out", "gen2"], capsys)
+    assert code == 2 and "--params other.toml: the values are for spec 'damped_pendulum'" in err
+    assert len(err.strip().splitlines()) == 1 and not (workdir / "gen2").exists()
+
+
+@pytest.mark.avr
+def test_build_takes_the_parameter_file(lever, workdir, capsys):
+    spec, _ = lever
+    values = {"r1": 0.165, "r2": 0.161}
+    params_file.write(workdir / "ident.toml", params_file.ParameterFile(values, spec.name))
+    code, out, err = run_cli(["build", "--params", "ident.toml", "--out", "fw", "--json"], capsys)
+    assert code == 0, err
+    result = json.loads(out)
+    manifest = json.loads((workdir / "fw" / "generated" / "kappa_manifest.json").read_text())
+    assert manifest["spec"]["hash"] == spec.with_physical(values).hash
+    assert (workdir / "fw" / "kappa.elf").exists() and result["flash_bytes"] > 0
+
+
 def _short(spec, truth):
     return closed_loop_trace(spec, truth, 1.4, resolution_rad=RESOLUTION), {}
 
