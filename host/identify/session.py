@@ -26,9 +26,11 @@ from kappa.sim.identification.record import IdentificationError
 ARMED = proto.STATE.value("armed")
 #: the wall-clock allowance beyond the board time asked for (a slow link, an emulator under load)
 WALL_FACTOR, WALL_EXTRA_S = 4.0, 20.0
-#: share of the link's bytes the telemetry may take during the excitation (the rest: heartbeats,
-#: requests and their answers)
-LINK_SHARE = 0.8
+#: share of the board-to-host bytes the telemetry may take during the excitation (the rest: the
+#: answers to the few requests made while recording; heartbeats go the other way). 0.85 keeps a
+#: frame every 3 periods at 2 ms and 115200 baud for the lever arm's 49-byte record (81 % of the
+#: link), which the fit needs (every 4: b came out 0.94 % off, outside its interval).
+LINK_SHARE = 0.85
 #: bytes of a TELEMETRY frame besides its record: state, msg id, seq, CRC, COBS overhead, delimiter
 FRAME_OVERHEAD = 7
 

@@ -229,7 +229,8 @@ def test_an_out_of_range_value_shows_the_reason_and_leaves_the_board_value(dash,
     assert dash.board_value("prediction_time") == held == pytest.approx(0.2)
     # an int parameter refuses a fraction, with the board's reason
     record = set_on_page(page, "telemetry_decimation", 2.5)
-    assert not record["ok"] and "out_of_range" in page.find_element("id", "reason-telemetry_decimation").text
+    int_reason = page.find_element("id", "reason-telemetry_decimation").text   # the board's STATUS_NOT_WHOLE
+    assert not record["ok"] and "not_whole" in int_reason and "must be a whole number" in int_reason
     assert dash.board_value("telemetry_decimation") == 5
     # the refusal is an event on the page
     events = dash.state()["events"]

@@ -35,6 +35,9 @@ NOT_RUN = {
     "kappa build --numeric fixed": "minutes of work (tests/firmware/test_fixed_firmware.py runs it)",
     "kappa sim all --report report/": "every scenario: minutes (tests/sim run each)",
     "kappa sim run.json": "the echo of an earlier run (tests/host/test_experiment_cli.py feeds one back)",
+    "kappa generate --params lever_arm_identified.toml": "the file kappa identify writes"
+                                                        " (tests/host/test_identify.py runs it)",
+    "kappa build --params lever_arm_identified.toml": "the file kappa identify writes (tests/host/test_identify.py)",
     "kappa sil --numeric fixed fig12": "minutes (tests/host/test_sil.py)",
     "kappa pil --numeric fixed fig12": "minutes (tests/host/test_pil.py)",
     "kappa demo --numeric fixed": "minutes (tests/host/test_demo.py)",
@@ -48,7 +51,7 @@ NOT_RUN = {
 }
 #: the name of a command in a sentence, not a command line (neither parsed nor run)
 NAMES = {"kappa": "the program's name", "kappa flash": "flash needs --port: the README shows it with one",
-         **{f"kappa {c}": "a command's name in a sentence" for c in ("sim", "sil", "pil", "tune")}}
+         **{f"kappa {c}": "a command's name in a sentence" for c in ("sim", "sil", "pil", "tune", "param set")}}
 #: commands run with something added, and why
 ADDED = {"kappa flash": ["--dry-run"]}   # no UNO on this machine: print the avrdude command instead
 #: documented exit statuses other than 0
