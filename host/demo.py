@@ -3,6 +3,7 @@
 generate (the committed sources of the default spec) -> build the firmware -> start the
 emulated board with the plant on its pins -> set the periodic path over the protocol, arm ->
 capture telemetry -> the same experiment in software-in-the-loop and in the Python reference ->
+a screenshot of `kappa dashboard` armed on its own emulated board and plant (headless Chromium) ->
 report/: markdown, PNG plots, a metrics table, the capture files, and the paper's scenarios.
 
 The experiment is fig. 13's setting: periodic path, arm lengths 20 % off the nominal model,
@@ -42,6 +43,9 @@ from kappa.sim.simulate import simulate
 DURATION_S = 20.0  # two periods of the default periodic path
 REFERENCE_MODE_PERIODIC = 2  # the board's on-board reference = sim.references.PeriodicMultiSine()
 COUNTS_PER_REV = 4 * 600
+DASHBOARD_PNG = "dashboard.png"
+DASHBOARD_ARMED_S = 2.0        # board seconds of armed data on the plots before the screenshot
+DASHBOARD_TIMEOUT_S = 60.0     # the bound of each wait of the screenshot step (page up, armed, data)
 
 
 @dataclass
@@ -101,6 +105,64 @@ def _pin_trace(tr: dict, duration_s: float):
                            wall_time_s=float("nan"))
 
 
+@dataclass
+class DashboardShot:
+    """The screenshot step's outcome: the PNG and what the page showed, or why there is none."""
+
+    png: Path | None = None
+    armed_text: str = ""              # the page's armed indicator just before the shot
+    viewport: tuple[int, int] = (0, 0)   # the page's size in device pixels (the PNG's size)
+    armed_board_s: float = 0.0        # board seconds of armed data on the plots at the shot
+    skipped: str = ""
+
+    def report_line(self) -> str:
+        if self.png is None:
+            return f"No dashboard screenshot: {self.skipped}."
+        return f"![the dashboard, armed]({self.png.name})"
+
+
+def dashboard_screenshot(out: Path, build: firmware.BuildResult, duration_s: float = DASHBOARD_ARMED_S,
+                         timeout_s: float = DASHBOARD_TIMEOUT_S) -> DashboardShot:
+    """`kappa dashboard` on its own emulated board (the built firmware, in real time) and plant,
+    one headless Chromium on it: arm on the page, wait until the plots hold `duration_s` of armed
+    board time, screenshot into out/DASHBOARD_PNG, disarm, close. No browser: a reason, no PNG."""
+    from kappa.host.dashboard import browser
+    from kappa.host.dashboard.app import Dashboard
+
+    why = browser.missing()
+    if why:
+        return DashboardShot(skipped=why)
+    spec = load_spec()
+    manifest = load_manifest()
+    plant = PlantModel(spec, arm_length_error(spec, UNCERTAINTY))
+    page_t = "window.kappa.data.t.length ? window.kappa.data.t[window.kappa.data.t.length - 1] : 0"
+    with PinPlant(spec, plant=plant, disturbance=Sinusoid()) as pins:
+        with Board.open("sim", manifest, elf=build.elf, extra_args=pins.harness_args, realtime=True) as board:
+            pins.start()
+            board.check(manifest)
+            board.param_set("reference_mode", REFERENCE_MODE_PERIODIC)
+            with Dashboard(board, port=0, record_dir=None) as dashboard, browser.chromium(log_console=False) as driver:
+                driver.get(dashboard.url)
+                browser.wait_for(driver, "window.kappa && window.kappa.stats.connected && window.kappa.plots.angle",
+                                 timeout_s)
+                driver.find_element("id", "arm").click()
+                browser.wait_for(driver, "document.getElementById('armed-state').textContent === 'ARMED'", timeout_s)
+                t_armed = driver.execute_script(f"return {page_t};")
+                browser.wait_for(driver, f"({page_t}) >= {t_armed + duration_s}", timeout_s)
+                driver.execute_script("window.scrollTo(0, 0)")
+                armed_text = driver.find_element("id", "armed-state").text
+                size = driver.execute_script("return [Math.round(window.innerWidth * window.devicePixelRatio),"
+                                             " Math.round(window.innerHeight * window.devicePixelRatio)];")
+                armed_s = driver.execute_script(f"return {page_t};") - t_armed
+                png = out / DASHBOARD_PNG
+                if not driver.save_screenshot(str(png)):
+                    raise RuntimeError("chromium took no screenshot of the dashboard")
+                driver.find_element("id", "disarm").click()
+                browser.wait_for(driver, "document.getElementById('armed-state').textContent === 'disarmed'",
+                                 timeout_s)
+    return DashboardShot(png, armed_text, (int(size[0]), int(size[1])), float(armed_s))
+
+
 def run_host_twins(duration_s: float = DURATION_S, numeric: str = "float") -> list:
     """The same experiment with the board's generated C on the host (SIL) and with the Python
     reference, same quantisation."""
@@ -128,7 +190,7 @@ def _metrics_rows(board: BoardRun, twins: list, limit: float) -> list[str]:
     return lines
 
 
-def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
+def write_report(out: Path, board: BoardRun, twins: list, paper: list, shot: DashboardShot | None = None) -> Path:
     spec = load_spec()
     limit = spec.tunable("torque_limit").default
     plot_capture(board.capture, out / "telemetry.png", limit, "the emulated UNO's telemetry (100 Hz)")
@@ -173,6 +235,13 @@ def write_report(out: Path, board: BoardRun, twins: list, paper: list) -> Path:
         "Capture files: [telemetry.mcap](telemetry.mcap) (Foxglove, PlotJuggler), "
         "[telemetry.csv](telemetry.csv).",
         "",
+        "## The live dashboard",
+        "",
+        "`kappa dashboard` on another emulated board with the same plant, armed from the page in headless"
+        f" Chromium, {DASHBOARD_ARMED_S:g} s of the periodic path on its plots:",
+        "",
+        (shot or DashboardShot(skipped="not taken")).report_line(),
+        "",
         "## The paper's experiments in simulation",
         "",
         f"{held} of {total} claims of the paper hold as measured: see [paper/report.md](paper/report.md).",
@@ -213,6 +282,9 @@ def run_demo(out: Path, duration_s: float = DURATION_S, numeric: str = "float") 
     board = run_board_experiment(out, duration_s, numeric)
     _say("running the same experiment in SIL and in the Python reference")
     twins = run_host_twins(duration_s, numeric)
+    _say("a screenshot of the dashboard, armed, on its own emulated board")
+    shot = dashboard_screenshot(out, board.build)
+    _say(f"dashboard screenshot: {shot.png}" if shot.png else f"no dashboard screenshot: {shot.skipped}")
     _say("simulating the paper's scenarios")
     paper = [run_scenario(name, progress=True) for name in SCENARIOS]
-    return write_report(out, board, twins, paper)
+    return write_report(out, board, twins, paper, shot)
