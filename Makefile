@@ -13,7 +13,7 @@ demo: setup
 	$(KAPPA) demo
 
 test: setup
-	$(PY) -m pytest -n 2 --dist worksteal -q $(PYTEST_ARGS)
+	$(PY) -m pytest -n 2 --dist loadgroup -q $(PYTEST_ARGS)
 
 # the inner loop: everything but the tests that need the AVR toolchain or run a whole scenario
 test-fast: setup

@@ -3,6 +3,12 @@
 Markers (pyproject.toml): `avr` for tests that need the AVR toolchain and simavr (skipped, with
 the missing tools named, where they are absent), `slow` for scenario-length runs. `make test`
 runs everything; `make test-fast` runs neither.
+
+`xdist_group("realtime")` (with `make test`'s `--dist loadgroup`) puts the tests whose emulated
+board runs in real time against the host (the flood, the failsafe timing, the retries) and the
+browser tests (chromium is the heaviest load the suite makes) on one worker, one after another:
+run beside chromium, the real-time ones lost their timing (a flood's frame accounting, a heartbeat
+within two periods).
 """
 
 import os

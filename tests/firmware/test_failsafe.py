@@ -13,7 +13,7 @@ from kappa.host.board import BoardRefused
 from kappa.host.emulator import F_CPU_HZ
 from support.firmware import build_default, open_board
 
-pytestmark = pytest.mark.avr
+pytestmark = [pytest.mark.avr, pytest.mark.xdist_group("realtime")]  # see tests/conftest.py
 
 MARK_BOOT, MARK_FRAME, MARK_DISARM, MARK_HB_LOST, MARK_NAN, MARK_ARM = 1, 4, 5, 6, 7, 8
 TS = 0.002

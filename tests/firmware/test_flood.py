@@ -29,7 +29,7 @@ from kappa.host.emulator import F_CPU_HZ
 from kappa.host.protocol import Codec, Decoder
 from support.firmware import build_default, f32, open_board
 
-pytestmark = [pytest.mark.avr, pytest.mark.slow]
+pytestmark = [pytest.mark.avr, pytest.mark.slow, pytest.mark.xdist_group("realtime")]  # see tests/conftest.py
 
 MARK_BOOT, MARK_FRAME, MARK_DISARM, MARK_HB_LOST, MARK_ARM, MARK_TICK = 1, 4, 5, 6, 8, 11
 FLOOD_S = 10.0                        # board time

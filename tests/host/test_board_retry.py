@@ -14,7 +14,7 @@ from kappa.codegen import protocol
 from kappa.host.board import BoardTimeout
 from support.firmware import build_default, open_board
 
-pytestmark = pytest.mark.avr
+pytestmark = [pytest.mark.avr, pytest.mark.xdist_group("realtime")]  # see tests/conftest.py
 
 TIMEOUT_S = 3.0     # per request, shared by its 3 tries: 1 s each
 

@@ -27,7 +27,7 @@ import pytest
 from kappa.codegen import protocol
 from kappa.host.dashboard import browser
 
-pytestmark = [pytest.mark.avr, pytest.mark.slow]
+pytestmark = [pytest.mark.avr, pytest.mark.slow, pytest.mark.xdist_group("realtime")]  # see tests/conftest.py
 
 TS_S = 0.002                  # the default sample_time: one control period
 TELEMETRY_S = 0.01            # default telemetry_decimation 5 at Ts 2 ms: one frame every 10 ms of board time

@@ -18,7 +18,7 @@ import time
 
 import pytest
 
-pytestmark = [pytest.mark.avr, pytest.mark.slow]
+pytestmark = [pytest.mark.avr, pytest.mark.slow, pytest.mark.xdist_group("realtime")]  # see tests/conftest.py
 foxglove = pytest.importorskip("foxglove", reason="no foxglove-sdk (pip install 'kappa[foxglove]')")
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
