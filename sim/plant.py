@@ -62,6 +62,20 @@ def default_substeps(sample_time: float) -> int:
     return max(1, math.ceil(sample_time / MAX_SUBSTEP_S - 1e-9))
 
 
+def rk4_substeps(rhs, x, t0, dt, substeps: int):
+    """`substeps` classical RK4 steps of dx/dt = rhs(x, t) from (x, t0), dt apart: the plant's
+    period (PlantModel) and the tuner's batch (sim.tuning.batch) build the same expression
+    from this one loop, so their results agree bit for bit."""
+    for i in range(substeps):
+        t = t0 + i * dt
+        k1 = rhs(x, t)
+        k2 = rhs(x + dt / 2 * k1, t + dt / 2)
+        k3 = rhs(x + dt / 2 * k2, t + dt / 2)
+        k4 = rhs(x + dt * k3, t + dt)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
 class PlantStepper:
     """Fast scalar evaluation of a one-period Function through CasADi's buffer interface.
 
@@ -202,14 +216,7 @@ class PlantModel:
         def rhs(x: ca.SX, t: ca.SX) -> ca.SX:
             return self._rhs(x, torque(x), disturbance.expression(t), self._p)
 
-        x = x0
-        for i in range(substeps):
-            t = t0 + i * dt
-            k1 = rhs(x, t)
-            k2 = rhs(x + dt / 2 * k1, t + dt / 2)
-            k3 = rhs(x + dt / 2 * k2, t + dt / 2)
-            k4 = rhs(x + dt * k3, t + dt)
-            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_substeps(rhs, x0, t0, dt, substeps)
         if m is not None:
             return ca.Function(f"{self.spec.name}_motor_period", [x0, u, t0, m], [x],
                                ["x", "duty", "t0", "motor"], ["x_next"])

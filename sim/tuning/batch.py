@@ -32,7 +32,7 @@ from kappa.codegen.controller import Controller, ControllerOptions
 from kappa.sim import experiment_schema as schema
 from kappa.sim.experiment import Experiment
 from kappa.sim.experiment_run import build_disturbance, build_reference, kappa_options, plans
-from kappa.sim.plant import default_substeps
+from kappa.sim.plant import default_substeps, rk4_substeps
 from kappa.sim.sensors import whole_samples
 from kappa.sim.tuning.samples import MonteCarloSet
 
@@ -102,14 +102,7 @@ def period_function(experiment: Experiment, plant: schema.Plant, seeds: schema.S
     def rhs(x, t):
         return rhs_fn(x, u, _disturbance_expression(cfg, seeds, t, amplitude, omega), p)
 
-    x = x0
-    for i in range(substeps):  # the same expression, in the same order, as PlantModel._build_period
-        t = t0 + i * dt
-        k1 = rhs(x, t)
-        k2 = rhs(x + dt / 2 * k1, t + dt / 2)
-        k3 = rhs(x + dt / 2 * k2, t + dt / 2)
-        k4 = rhs(x + dt * k3, t + dt)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = rk4_substeps(rhs, x0, t0, dt, substeps)   # the same expression as PlantModel's period
     return ca.Function("batch_period", [x0, u, t0, p, amplitude, omega], [x])
 
 
