@@ -161,12 +161,19 @@ def casadi_sizes(spec: PlantSpec, options: ControllerOptions | None) -> dict[str
 def build_elf(spec: PlantSpec, options: ControllerOptions | None = None, implementation: str = "kappa",
               build_dir: Path | str | None = None, inputs: np.ndarray | None = None) -> Path:
     """Build (or reuse) the bench ELF for one implementation; returns its path."""
-    from kappa.host import emulator
-
     if implementation not in IMPLEMENTATIONS:
         raise ValueError(f"implementation {implementation!r}: choose from {IMPLEMENTATIONS}")
     options = (options or ControllerOptions()).validate()
     inputs = recorded_inputs(spec, options) if inputs is None else inputs
+    return _bench_elf(spec, options, implementation, build_dir, inputs, stream=False)
+
+
+def _bench_elf(spec: PlantSpec, options: ControllerOptions, implementation: str, build_dir: Path | str | None,
+               inputs: np.ndarray, stream: bool) -> Path:
+    """The bench firmware of one implementation: its sources written and built once per content
+    hash (reused while nothing it is built from changed); `stream`: built with BENCH_STREAM=1."""
+    from kappa.host import emulator
+
     sources = {"bench_inputs.h": inputs_header(spec, options, inputs, casadi_sizes(spec, options))}
     adapter = "kappa" if implementation == "kappa" else "casadi"
     if implementation == "kappa":
@@ -175,9 +182,10 @@ def build_elf(spec: PlantSpec, options: ControllerOptions | None = None, impleme
     else:
         sources.update(casadi_sources(spec, options, composed=implementation == "casadi"))
     fixed = [(BENCH_DIR / n).read_text() for n in ("Makefile", "bench.h", "bench_main.c", f"bench_{adapter}.c")]
-    key = backends.content_hash(sources, fixed + [_avr_gcc_id()])[:16]
+    tag = ["stream"] if stream else []
+    key = backends.content_hash(sources, fixed + [_avr_gcc_id(), *tag])[:16]
     root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
-    work = root / f"{spec.name}-{options.label}-{implementation}-{key}"
+    work = root / "-".join([spec.name, options.label, implementation, *tag, key])
     elf = work / f"bench_{adapter}.elf"
     if elf.exists():
         return elf
@@ -186,7 +194,7 @@ def build_elf(spec: PlantSpec, options: ControllerOptions | None = None, impleme
         (work / name).write_text(text)
     composed = "1" if implementation == "casadi" else "0"
     emulator.run_make(BENCH_DIR, str(elf), f"GEN={work}", f"DATA={work}", f"CASADI={work}",
-                      f"CASADI_COMPOSED={composed}", build_dir=work)
+                      f"CASADI_COMPOSED={composed}", *(["BENCH_STREAM=1"] if stream else []), build_dir=work)
     return elf
 
 
@@ -500,31 +508,9 @@ def stream_elf(spec: PlantSpec, options: ControllerOptions | None = None, implem
                build_dir: Path | str | None = None) -> Path:
     """The float bench firmware (`implementation` as for `bench`) built with BENCH_STREAM=1:
     its cases come from the harness's --input file (firmware/bench/bench.h)."""
-    from kappa.host import emulator
-
     options = (options or ControllerOptions()).validate()
     inputs = recorded_inputs(spec, options)[:1]
-    sources = {"bench_inputs.h": inputs_header(spec, options, inputs, casadi_sizes(spec, options))}
-    adapter = "kappa" if implementation == "kappa" else "casadi"
-    if implementation == "kappa":
-        sources.update({k: v for k, v in backends.get("float").render(spec, options).files.items()
-                        if k.endswith((".c", ".h"))})
-    else:
-        sources.update(casadi_sources(spec, options, composed=implementation == "casadi"))
-    fixed = [(BENCH_DIR / n).read_text() for n in ("Makefile", "bench.h", "bench_main.c", f"bench_{adapter}.c")]
-    key = backends.content_hash(sources, fixed + [_avr_gcc_id(), "stream"])[:16]
-    root = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
-    work = root / f"{spec.name}-{options.label}-{implementation}-stream-{key}"
-    elf = work / f"bench_{adapter}.elf"
-    if elf.exists():
-        return elf
-    work.mkdir(parents=True, exist_ok=True)
-    for name, text in sources.items():
-        (work / name).write_text(text)
-    composed = "1" if implementation == "casadi" else "0"
-    emulator.run_make(BENCH_DIR, str(elf), f"GEN={work}", f"DATA={work}", f"CASADI={work}",
-                      f"CASADI_COMPOSED={composed}", "BENCH_STREAM=1", build_dir=work)
-    return elf
+    return _bench_elf(spec, options, implementation, build_dir, inputs, stream=True)
 
 
 def _stream(elf: Path, payload: bytes, count: int, step_marks: tuple[int, int], cal_marks: tuple[int, int],
